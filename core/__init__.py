@@ -1,0 +1,31 @@
+"""Closest Surface core: exact closest points on triangle meshes and in point clouds.
+
+Pure numpy (1.26 and 2.x), no Blender. Every structure is built once and queried
+many times through the same interface::
+
+    tree = CovarianceTree(vertices, triangles)
+    result = tree.closest_points(points, max_distance=0.5)
+    result.points, result.distances, result.indices, result.barycentric
+"""
+
+from .bucket_grid import BucketGrid
+from .covariance_tree import CovarianceTree
+from .linear_search import LinearSearch
+from .spheres import bounding_spheres
+from .sphere_octree import SphereOctree
+from .sphere_search import SphereSearch
+from .structure import ClosestPoints, SearchStructure
+from .triangles import TrianglePoints, closest_points_on_triangles
+
+#: Every search structure, by name.
+STRUCTURES = {
+    cls.__name__: cls for cls in (CovarianceTree, SphereOctree, BucketGrid, SphereSearch, LinearSearch)
+}
+#: The structure the Blender operators use.
+DEFAULT_STRUCTURE = CovarianceTree
+
+__all__ = [
+    "BucketGrid", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "LinearSearch",
+    "STRUCTURES", "SearchStructure", "SphereOctree", "SphereSearch", "TrianglePoints",
+    "bounding_spheres", "closest_points_on_triangles",
+]

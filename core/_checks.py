@@ -1,0 +1,95 @@
+"""Input validation shared by the public entry points.
+
+Every check raises ``TypeError`` (wrong kind of data) or ``ValueError`` (right
+kind, wrong content) with a message that names the argument and says what to fix.
+"""
+
+import numpy as np
+
+
+def as_points(name, values, allow_empty=True):
+    """Return ``values`` as a C-contiguous float64 array of shape (n, 3)."""
+    array = _as_float_array(name, values)
+    if array.ndim == 1 and array.shape[0] == 3:
+        array = array.reshape(1, 3)
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise ValueError(
+            f"{name} must have shape (n, 3), one row of x, y, z per point; "
+            f"got shape {array.shape}"
+        )
+    if not allow_empty and array.shape[0] == 0:
+        raise ValueError(f"{name} is empty: give at least one point")
+    _check_finite(name, array)
+    return np.ascontiguousarray(array, dtype=np.float64)
+
+
+def as_triangles(triangles, n_vertices):
+    """Return ``triangles`` as an int64 array of shape (m, 3) indexing vertices."""
+    array = np.asarray(triangles)
+    if array.dtype == object or not (
+        np.issubdtype(array.dtype, np.integer) or np.issubdtype(array.dtype, np.floating)
+    ):
+        raise TypeError(
+            f"triangles must be an integer array of vertex indices; got dtype {array.dtype}"
+        )
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise ValueError(
+            f"triangles must have shape (m, 3), three vertex indices per triangle; "
+            f"got shape {array.shape}"
+        )
+    if array.shape[0] == 0:
+        raise ValueError("triangles is empty: give at least one triangle, or triangles=None for a point cloud")
+    if np.issubdtype(array.dtype, np.floating):
+        if not np.all(np.isfinite(array)) or np.any(array != np.round(array)):
+            raise TypeError("triangles must hold whole-number vertex indices")
+    array = array.astype(np.int64)
+    bad = np.flatnonzero(np.any((array < 0) | (array >= n_vertices), axis=1))
+    if bad.size:
+        row = int(bad[0])
+        raise ValueError(
+            f"triangles row {row} {array[row].tolist()} indexes a vertex outside 0..{n_vertices - 1} "
+            f"({bad.size} bad row(s) in all)"
+        )
+    return np.ascontiguousarray(array)
+
+
+def as_max_distance(max_distance, n):
+    """Return per-point squared distance limits, shape (n,), float64."""
+    if max_distance is None:
+        return np.full(n, np.inf)
+    array = _as_float_array("max_distance", max_distance)
+    if array.ndim == 0:
+        array = np.full(n, float(array))
+    elif array.shape != (n,):
+        raise ValueError(
+            f"max_distance must be a scalar or have shape ({n},), one value per point; "
+            f"got shape {array.shape}"
+        )
+    bad = np.flatnonzero(np.isnan(array) | (array < 0))
+    if bad.size:
+        raise ValueError(
+            f"max_distance must be >= 0 (inf allowed); entry {int(bad[0])} is {array[bad[0]]!r}"
+        )
+    return array * array
+
+
+def _as_float_array(name, values):
+    try:
+        array = np.asarray(values)
+    except Exception as error:  # ragged lists and the like
+        raise TypeError(f"{name} must be a numeric array: {error}") from None
+    if array.dtype == bool or not (
+        np.issubdtype(array.dtype, np.integer) or np.issubdtype(array.dtype, np.floating)
+    ):
+        raise TypeError(f"{name} must hold real numbers; got dtype {array.dtype}")
+    return array.astype(np.float64, copy=False)
+
+
+def _check_finite(name, array):
+    bad = np.flatnonzero(~np.all(np.isfinite(array), axis=1))
+    if bad.size:
+        row = int(bad[0])
+        raise ValueError(
+            f"{name} row {row} is {array[row].tolist()}: coordinates must be finite "
+            f"(no NaN or inf); {bad.size} such row(s) in all"
+        )

@@ -1,0 +1,113 @@
+"""The seed's bucket grid ("simple spatial sort"): a uniform grid of cells."""
+
+import numpy as np
+
+from .structure import SearchStructure, squared_box_distance, spread_bits
+from .tree import FlatTree
+
+_MAX_LEVEL = 10  # finest grid: 1024 cells along the longest side
+
+
+class BucketGrid(SearchStructure):
+    """Uniform grid of cubic cells (buckets), searched coarse to fine.
+
+    Each item goes to the cell holding its sort point (triangle centroid or cloud
+    point). Every occupied cell keeps the tight box of all corners of its items, the
+    exact lower bound the search prunes with. Cells are visited through a pyramid of
+    coarser grids (each cell of one grid is 2 x 2 x 2 cells of the next), so a query
+    touches the cells near it rather than every cell.
+
+    Parameters
+    ----------
+    bucket_size : float, default 4
+        Mean number of items per occupied cell the resolution is chosen for.
+    resolution : int, optional
+        Cells along the longest side of the bounding box, rounded up to a power of
+        two (at most 1024); overrides ``bucket_size``.
+    """
+
+    defaults = {"bucket_size": 4, "resolution": None}
+
+    def _check_options(self):
+        size = self.options["bucket_size"]
+        if isinstance(size, bool) or not isinstance(size, (int, float, np.integer, np.floating)) or not size > 0:
+            raise ValueError(f"bucket_size must be a number > 0; got {size!r}")
+        res = self.options["resolution"]
+        if res is not None and (isinstance(res, bool) or not isinstance(res, (int, np.integer)) or not 1 <= res <= 1024):
+            raise ValueError(f"resolution must be a whole number from 1 to 1024, or None; got {res!r}")
+
+    def _build(self, items):
+        corners = items.corners
+        low = np.minimum.reduce([c.min(axis=0) for c in corners])
+        high = np.maximum.reduce([c.max(axis=0) for c in corners])
+        extent = max(float((high - low).max()), np.finfo(np.float64).tiny)
+        fine = 1 << _MAX_LEVEL
+        cells = np.minimum(((items.sort_points - low) * (fine / extent)).astype(np.int64), fine - 1)
+        cells = cells.astype(np.uint64)
+        code = spread_bits(cells[:, 0]) | (spread_bits(cells[:, 1]) << np.uint64(1)) | (spread_bits(cells[:, 2]) << np.uint64(2))
+        order = np.argsort(code, kind="stable")
+        code = code[order]
+        levels = self._choose_levels(code, items.count)
+        self.resolution = 1 << levels
+        self.cell_size = extent / self.resolution
+        self.grid_origin = low
+        keys, starts = [], []
+        for depth in range(levels + 1):
+            key = code >> np.uint64(3 * (_MAX_LEVEL - depth))
+            first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+            keys.append(key[first])
+            starts.append(first)
+        sizes = [len(k) for k in keys]
+        level_start = np.r_[0, np.cumsum(sizes)].astype(np.int64)
+        first_child, child_count = [], []
+        for depth in range(levels + 1):
+            if depth == levels:
+                first_child.append(np.full(sizes[depth], -1))
+                child_count.append(np.zeros(sizes[depth], dtype=np.int64))
+                continue
+            parent_of_child = keys[depth + 1] >> np.uint64(3)
+            left = np.searchsorted(parent_of_child, keys[depth], side="left")
+            right = np.searchsorted(parent_of_child, keys[depth], side="right")
+            first_child.append(level_start[depth + 1] + left)
+            child_count.append(right - left)
+        item_start = np.concatenate(starts)
+        item_count = np.concatenate([np.diff(np.r_[s, items.count]) for s in starts])
+        tree = FlatTree(
+            first_child=np.concatenate(first_child).astype(np.int64),
+            child_count=np.concatenate(child_count).astype(np.int64),
+            item_start=item_start.astype(np.int64),
+            item_count=item_count.astype(np.int64),
+            level_start=level_start,
+        )
+        return tree, order.astype(np.int64)
+
+    def _choose_levels(self, sorted_code, count):
+        resolution = self.options["resolution"]
+        if resolution is not None:
+            return int(np.ceil(np.log2(resolution)))
+        best = 0
+        for level in range(1, _MAX_LEVEL + 1):
+            key = sorted_code >> np.uint64(3 * (_MAX_LEVEL - level))
+            occupied = 1 + np.count_nonzero(key[1:] != key[:-1])
+            if count / occupied < self.options["bucket_size"]:
+                break
+            best = level
+        return best
+
+    def _fit_bounds(self):
+        low = np.empty((self.tree.node_count, 3))
+        high = np.empty((self.tree.node_count, 3))
+        for depth in range(self.tree.depth + 1):
+            nodes, low_d, high_d = self._level_corner_extents(depth)
+            low[nodes], high[nodes] = low_d, high_d
+        self._low = tuple(np.ascontiguousarray(low[:, k]) for k in range(3))
+        self._high = tuple(np.ascontiguousarray(high[:, k]) for k in range(3))
+
+    def _lower_bound(self, px, py, pz, nodes):
+        return squared_box_distance(px, py, pz, self._low, self._high, nodes)
+
+    def _node_box_frames(self, depth):
+        nodes = self.tree.level(depth)
+        low = np.stack([lo[nodes] for lo in self._low], axis=1)
+        high = np.stack([hi[nodes] for hi in self._high], axis=1)
+        return None, low, high

@@ -1,0 +1,60 @@
+"""What a search structure searches: the triangles of a mesh or the points of a cloud.
+
+Both kinds offer the same small interface to the tree builders and the traversal:
+``corners`` (the points every bound must enclose), ``sort_points`` (the point that
+decides which side of a split an item goes to), ``squared_distances`` for the hot
+loop and ``closest`` for the final answer. Items are stored in the order given
+(the structures pass them in leaf order).
+"""
+
+import numpy as np
+
+from .triangles import TriangleFrames
+
+
+class TriangleItems:
+    """Triangles of a mesh, ``vertices[triangles]``, in the given order."""
+
+    is_mesh = True
+
+    def __init__(self, vertices, triangles):
+        self.corners = [np.ascontiguousarray(vertices[triangles[:, k]]) for k in range(3)]
+        self.count = len(triangles)
+        self.frames = TriangleFrames(*self.corners)
+
+    @property
+    def sort_points(self):
+        """Triangle centroids, shape (m, 3)."""
+        return (self.corners[0] + self.corners[1] + self.corners[2]) / 3.0
+
+    def squared_distances(self, px, py, pz, items):
+        return self.frames.squared_distances(px, py, pz, items)
+
+    def closest(self, px, py, pz, items):
+        points, weights, sq = self.frames.closest(px, py, pz, items)
+        return points, self.frames.barycentric_in_input_order(weights, items), sq
+
+
+class PointItems:
+    """Points of a cloud in the given order."""
+
+    is_mesh = False
+
+    def __init__(self, points):
+        self.corners = [np.ascontiguousarray(points)]
+        self.count = len(points)
+        self._xyz = [np.ascontiguousarray(points[:, k]) for k in range(3)]
+
+    @property
+    def sort_points(self):
+        return self.corners[0]
+
+    def squared_distances(self, px, py, pz, items):
+        dx = px - np.take(self._xyz[0], items)
+        dy = py - np.take(self._xyz[1], items)
+        dz = pz - np.take(self._xyz[2], items)
+        return dx * dx + dy * dy + dz * dz
+
+    def closest(self, px, py, pz, items):
+        points = np.take(self.corners[0], items, axis=0)
+        return points, None, self.squared_distances(px, py, pz, items)

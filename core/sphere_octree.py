@@ -1,0 +1,104 @@
+"""The seed's octree of bounding spheres."""
+
+import numpy as np
+
+from .spheres import item_spheres, world_spheres
+from .structure import SearchStructure, squared_box_distance
+from .tree import build_tree, segment_positions
+
+
+class SphereOctree(SearchStructure):
+    """Octree over the triangles' bounding spheres.
+
+    Each node splits its spheres into eight octants at the centroid of their centres.
+    A node keeps the box of its sphere centres and its largest radius; a query prunes
+    the node when its distance to that box, less the largest radius, reaches the best
+    distance found. For a point cloud the spheres have radius 0 (a plain octree).
+
+    Parameters
+    ----------
+    min_count : int, default 8
+        Nodes with at most this many triangles are leaves.
+    min_diagonal : float, default 0.0
+        Nodes whose centre box diagonal is at most this are leaves.
+    """
+
+    defaults = {"min_count": 8, "min_diagonal": 0.0}
+
+    def _check_options(self):
+        _check_min_count(self.options["min_count"])
+        _check_min_diagonal(self.options["min_diagonal"])
+
+    def _build(self, items):
+        centres, _ = item_spheres(items)
+        min_count = self.options["min_count"]
+        min_diagonal = self.options["min_diagonal"]
+
+        def split(order, starts, counts, depth):
+            positions = segment_positions(starts, counts)
+            seg = np.cumsum(counts) - counts
+            points = centres[order[positions]]
+            mean = np.add.reduceat(points, seg, axis=0) / counts[:, None]
+            diagonal = np.linalg.norm(
+                np.maximum.reduceat(points, seg, axis=0) - np.minimum.reduceat(points, seg, axis=0), axis=1
+            )
+            splits = (counts > min_count) & (diagonal > min_diagonal)
+            node = np.repeat(np.arange(len(counts)), counts)
+            keep = splits[node]
+            above = points[keep] > mean[node[keep]]
+            labels = above[:, 0] * 1 + above[:, 1] * 2 + above[:, 2] * 4
+            return labels, 8, splits
+
+        return build_tree(items.count, split)
+
+    def _fit_bounds(self):
+        centres, radii = item_spheres(self._items)
+        tree = self.tree
+        low = np.empty((tree.node_count, 3))
+        high = np.empty((tree.node_count, 3))
+        seg = tree.item_start
+        # Every node's items are contiguous, so one reduceat per quantity covers all nodes;
+        # reduceat needs increasing starts, hence the per-level passes.
+        self._max_radius = np.empty(tree.node_count)
+        for depth in range(tree.depth + 1):
+            nodes = tree.level(depth)
+            positions = segment_positions(seg[nodes], tree.item_count[nodes])
+            starts = np.cumsum(tree.item_count[nodes]) - tree.item_count[nodes]
+            low[nodes] = np.minimum.reduceat(centres[positions], starts, axis=0)
+            high[nodes] = np.maximum.reduceat(centres[positions], starts, axis=0)
+            self._max_radius[nodes] = np.maximum.reduceat(radii[positions], starts)
+        self._low = tuple(np.ascontiguousarray(low[:, k]) for k in range(3))
+        self._high = tuple(np.ascontiguousarray(high[:, k]) for k in range(3))
+
+    def _lower_bound(self, px, py, pz, nodes):
+        box = np.sqrt(squared_box_distance(px, py, pz, self._low, self._high, nodes))
+        gap = np.maximum(box - np.take(self._max_radius, nodes), 0.0)
+        return gap * gap
+
+    def _node_box_frames(self, depth):
+        """Box of the sphere centres enlarged by the largest radius: it holds every triangle."""
+        nodes = self.tree.level(depth)
+        radius = self._max_radius[nodes, None]
+        low = np.stack([self._low[k][nodes] for k in range(3)], axis=1) - radius
+        high = np.stack([self._high[k][nodes] for k in range(3)], axis=1) + radius
+        return None, low, high
+
+    def spheres(self):
+        """Bounding sphere of every triangle in triangle order, world space.
+
+        Returns
+        -------
+        centres : ndarray, shape (m, 3), float64
+        radii : ndarray, shape (m,), float64
+        """
+        return world_spheres(self)
+
+
+def _check_min_count(value):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"min_count must be a whole number >= 1; got {value!r}")
+
+
+def _check_min_diagonal(value):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not value >= 0:
+        raise ValueError(f"min_diagonal must be a number >= 0; got {value!r}")

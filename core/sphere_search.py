@@ -1,0 +1,57 @@
+"""The seed's bounding sphere per triangle, pruning the careful checks."""
+
+import numpy as np
+
+from .spheres import item_spheres, world_spheres
+from .structure import SearchStructure
+from .tree import FlatTree
+
+# (query, triangle) sphere tests held at once.
+_PAIR_BUDGET = 1 << 21
+
+
+class SphereSearch(SearchStructure):
+    """Linear list of triangles, each behind its smallest enclosing sphere.
+
+    A triangle is tested exactly only when ``|p - centre| - radius`` is below the best
+    distance found so far (the query is first seeded with the triangle whose sphere
+    bound is smallest). Sphere tests still grow with queries times triangles. For a
+    point cloud the spheres have radius 0. No options.
+    """
+
+    def _build(self, items):
+        m = items.count
+        tree = FlatTree(
+            first_child=np.r_[1, np.full(m, -1)],
+            child_count=np.r_[m, np.zeros(m, dtype=np.int64)],
+            item_start=np.r_[0, np.arange(m)],
+            item_count=np.r_[m, np.ones(m, dtype=np.int64)],
+            level_start=np.array([0, 1, 1 + m]),
+        )
+        return tree, np.arange(m, dtype=np.int64)
+
+    def _fit_bounds(self):
+        centres, radii = item_spheres(self._items)
+        # Node 0 is the root, which bounds nothing (radius inf gives a bound of 0).
+        self._centre = [np.r_[0.0, centres[:, k]] for k in range(3)]
+        self._radius = np.r_[np.inf, radii]
+
+    def spheres(self):
+        """Bounding sphere of every triangle in triangle order, world space.
+
+        Returns
+        -------
+        centres : ndarray, shape (m, 3), float64
+        radii : ndarray, shape (m,), float64
+        """
+        return world_spheres(self)
+
+    def _lower_bound(self, px, py, pz, nodes):
+        dx = px - np.take(self._centre[0], nodes)
+        dy = py - np.take(self._centre[1], nodes)
+        dz = pz - np.take(self._centre[2], nodes)
+        gap = np.maximum(np.sqrt(dx * dx + dy * dy + dz * dz) - np.take(self._radius, nodes), 0.0)
+        return gap * gap
+
+    def _query_block(self):
+        return max(1, min(super()._query_block(), _PAIR_BUDGET // self.item_count))

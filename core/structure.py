@@ -1,0 +1,277 @@
+"""The interface every search structure implements, and what they share."""
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from ._checks import as_max_distance, as_points, as_triangles
+from .items import PointItems, TriangleItems
+from .tree import QUERY_BLOCK, nearest, segment_positions
+
+
+@dataclass
+class ClosestPoints:
+    """Result of :meth:`SearchStructure.closest_points` for ``n`` query points.
+
+    Attributes
+    ----------
+    points : ndarray, shape (n, 3), float64
+        Closest point on the mesh surface (or the closest cloud point); NaN where
+        nothing lies within ``max_distance``.
+    distances : ndarray, shape (n,), float64
+        Distance to ``points``; inf where nothing lies within ``max_distance``.
+    indices : ndarray, shape (n,), int64
+        Triangle (or cloud point) index, the lowest one among exact ties; -1 where
+        nothing lies within ``max_distance``.
+    barycentric : ndarray, shape (n, 3), float64, or None
+        Weights of the triangle's corners (in the order the triangle lists them) that
+        give ``points``; NaN where not found; None for point clouds.
+    """
+
+    points: np.ndarray
+    distances: np.ndarray
+    indices: np.ndarray
+    barycentric: Optional[np.ndarray]
+
+    @property
+    def found(self):
+        """Boolean mask, shape (n,): a closest point lies within ``max_distance``."""
+        return self.indices >= 0
+
+
+class SearchStructure:
+    """Closest-point search over a triangle mesh surface or a point cloud.
+
+    Parameters
+    ----------
+    vertices : array_like, shape (v, 3)
+        Vertex positions (any real dtype; float32 input is widened to float64).
+    triangles : array_like, shape (m, 3), optional
+        Vertex indices of each triangle. ``None`` searches the points ``vertices``.
+    **options
+        Structure-specific build options (see each structure).
+
+    Notes
+    -----
+    Build once, query many times. Coordinates are held relative to the centre of the
+    bounding box so that meshes far from the origin keep their digits.
+    """
+
+    #: Options a structure accepts and their defaults; subclasses override.
+    defaults = {}
+
+    def __init__(self, vertices, triangles=None, **options):
+        unknown = sorted(set(options) - set(self.defaults))
+        if unknown:
+            raise TypeError(
+                f"{type(self).__name__} got unknown option(s) {unknown}; "
+                f"it accepts {sorted(self.defaults) or 'none'}"
+            )
+        self.options = {**self.defaults, **options}
+        self._check_options()
+        vertices = as_points("vertices", vertices, allow_empty=False)
+        self._triangles = None if triangles is None else as_triangles(triangles, len(vertices))
+        self.vertex_count = len(vertices)
+        self.origin = (vertices.min(axis=0) + vertices.max(axis=0)) / 2.0
+        local = vertices - self.origin
+        self.tree, self._order = self._build(self._make_items(local, None))
+        self._inverse = np.argsort(self._order)
+        self._items = self._make_items(local, self._order)
+        self._fit_bounds()
+
+    @property
+    def is_mesh(self):
+        """True when searching triangles, False for a point cloud."""
+        return self._triangles is not None
+
+    @property
+    def item_count(self):
+        """Number of triangles (or cloud points)."""
+        return len(self._order)
+
+    def closest_points(self, points, max_distance=None):
+        """Closest point on the surface (or in the cloud) for each query point.
+
+        Parameters
+        ----------
+        points : array_like, shape (n, 3)
+            Query points.
+        max_distance : float or array_like, shape (n,), optional
+            Only consider answers within this distance (inclusive); one value for all
+            points or one per point. Points with nothing that close get index -1,
+            distance inf and NaN coordinates. An upper bound also speeds the search.
+
+        Returns
+        -------
+        ClosestPoints
+        """
+        points = as_points("points", points)
+        limit_sq = as_max_distance(max_distance, len(points))
+        local = points - self.origin
+        n = len(points)
+        best_sq = np.empty(n)
+        best_id = np.empty(n, dtype=np.int64)
+        order = _morton_order(local)
+        step = self._query_block()
+        for start in range(0, n, step):
+            block = order[start:start + step]
+            px, py, pz = (np.ascontiguousarray(local[block, k]) for k in range(3))
+            best_sq[block], best_id[block] = nearest(
+                self.tree, self._items, self._order, self._lower_bound, px, py, pz, limit_sq[block]
+            )
+        return self._answer(local, best_sq, best_id)
+
+    def refit(self, vertices):
+        """Move the vertices (same count, same triangles) and update the bounds.
+
+        The tree keeps its topology and node frames; only the bounds are refitted, so
+        this is cheaper than a rebuild and queries stay exact (though pruning may be
+        less tight after large deformations).
+
+        Parameters
+        ----------
+        vertices : array_like, shape (v, 3)
+            New vertex positions, in the same order as at build time.
+        """
+        vertices = as_points("vertices", vertices, allow_empty=False)
+        if len(vertices) != self.vertex_count:
+            raise ValueError(
+                f"refit needs the same number of vertices as the build ({self.vertex_count}); "
+                f"got {len(vertices)}. Build a new structure when the topology changes."
+            )
+        self._items = self._make_items(vertices - self.origin, self._order)
+        self._fit_bounds()
+
+    def node_boxes(self, depth):
+        """Boxes of the nodes at ``depth`` (root is 0), for drawing.
+
+        Returns
+        -------
+        ndarray, shape (k, 8, 3), float64
+            World-space corners of each node's box; corner ``i`` has bit 0, 1, 2 of
+            ``i`` choosing the low or high side along the box's local x, y, z axes
+            (oriented for the covariance tree). Empty (0, 8, 3) beyond the deepest level.
+        """
+        rotation, low, high = self._node_box_frames(int(depth))
+        bits = (np.arange(8)[:, None] >> np.arange(3)) & 1  # (8, 3)
+        local = np.where(bits[None], high[:, None, :], low[:, None, :])  # (k, 8, 3)
+        if rotation is not None:
+            local = np.einsum("kij,kci->kcj", rotation, local)
+        return local + self.origin
+
+    def _query_block(self):
+        """Queries traversed together; structures with very wide nodes use fewer."""
+        return QUERY_BLOCK
+
+    # Subclasses provide these.
+    def _check_options(self):
+        pass
+
+    def _build(self, items):
+        """Return ``(FlatTree, order)`` for the items (input order)."""
+        raise NotImplementedError
+
+    def _fit_bounds(self):
+        """Compute node bounds from ``self._items`` (leaf order) and ``self.tree``."""
+        raise NotImplementedError
+
+    def _lower_bound(self, px, py, pz, nodes):
+        """Squared lower bound on the distance from each point to anything under its node."""
+        raise NotImplementedError
+
+    def _node_box_frames(self, depth):
+        """``(rotation (k, 3, 3) or None, low (k, 3), high (k, 3))`` of the boxes at ``depth``.
+
+        By default the axis-aligned box of every corner of the node's items.
+        """
+        _, low, high = self._level_corner_extents(depth)
+        return None, low, high
+
+    # Shared machinery.
+    def _make_items(self, local_vertices, order):
+        if self._triangles is None:
+            return PointItems(local_vertices if order is None else local_vertices[order])
+        triangles = self._triangles if order is None else self._triangles[order]
+        return TriangleItems(local_vertices, triangles)
+
+    def _answer(self, local, best_sq, best_id):
+        n = len(local)
+        found = np.flatnonzero(best_id >= 0)
+        points = np.full((n, 3), np.nan)
+        distances = np.full(n, np.inf)
+        barycentric = np.full((n, 3), np.nan) if self.is_mesh else None
+        if found.size:
+            pos = self._inverse[best_id[found]]
+            px, py, pz = (np.ascontiguousarray(local[found, k]) for k in range(3))
+            closest, weights, _ = self._items.closest(px, py, pz, pos)
+            points[found] = closest + self.origin
+            distances[found] = np.sqrt(best_sq[found])
+            if barycentric is not None:
+                barycentric[found] = weights
+        return ClosestPoints(points=points, distances=distances, indices=best_id, barycentric=barycentric)
+
+    def _level_corner_extents(self, depth, axes=None):
+        """Per node of ``depth``: min and max of every item corner along ``axes``.
+
+        ``axes`` is None for the coordinate axes, else (k, 3, 3) rows of unit axes per
+        node. Returns ``(nodes, low (k, 3), high (k, 3))``.
+        """
+        node_of_item, nodes = self.tree.level_items(depth)
+        if len(nodes) == 0:
+            return nodes, np.empty((0, 3)), np.empty((0, 3))
+        starts = self.tree.item_start[nodes]
+        counts = self.tree.item_count[nodes]
+        positions = segment_positions(starts, counts)
+        seg = np.cumsum(counts) - counts
+        low = np.empty((len(nodes), 3))
+        high = np.empty((len(nodes), 3))
+        coords = [corner[positions] for corner in self._items.corners]
+        for k in range(3):
+            if axes is None:
+                values = [c[:, k] for c in coords]
+            else:
+                axis = axes[node_of_item, k]
+                values = [np.einsum("ij,ij->i", c, axis) for c in coords]
+            lo, hi = values[0], values[0]
+            for v in values[1:]:
+                lo, hi = np.minimum(lo, v), np.maximum(hi, v)
+            low[:, k] = np.minimum.reduceat(lo, seg)
+            high[:, k] = np.maximum.reduceat(hi, seg)
+        return nodes, low, high
+
+
+def squared_box_distance(px, py, pz, low, high, nodes):
+    """Squared Euclidean distance from points to axis-aligned boxes ``low/high[nodes]``.
+
+    ``low`` and ``high`` are tuples of three 1D arrays (structure-of-arrays).
+    """
+    total = None
+    for p, lo, hi in zip((px, py, pz), low, high):
+        gap = np.maximum(np.take(lo, nodes) - p, p - np.take(hi, nodes))
+        gap = np.maximum(gap, 0.0)
+        total = gap * gap if total is None else total + gap * gap
+    return total
+
+
+def _morton_order(points):
+    """Permutation that sorts points along a Morton (Z-order) curve."""
+    if len(points) < 2:
+        return np.arange(len(points))
+    low = points.min(axis=0)
+    extent = max(float((points.max(axis=0) - low).max()), 1e-300)
+    cells = np.minimum((points - low) * (1023.0 / extent), 1023).astype(np.uint64)
+    code = np.zeros(len(points), dtype=np.uint64)
+    for k in range(3):
+        code |= spread_bits(cells[:, k]) << np.uint64(k)
+    return np.argsort(code, kind="stable")
+
+
+def spread_bits(v):
+    """Insert two zero bits between each of the low 10 bits."""
+    v = v & np.uint64(0x3FF)
+    v = (v | (v << np.uint64(16))) & np.uint64(0x030000FF)
+    v = (v | (v << np.uint64(8))) & np.uint64(0x0300F00F)
+    v = (v | (v << np.uint64(4))) & np.uint64(0x030C30C3)
+    v = (v | (v << np.uint64(2))) & np.uint64(0x09249249)
+    return v

@@ -1,0 +1,273 @@
+"""Flat trees and the one batched traversal every search structure shares.
+
+A :class:`FlatTree` stores nodes breadth-first in flat arrays: the children of a node
+are contiguous, every node owns a contiguous range of items (in leaf order), and the
+nodes of depth ``d`` are ``level_start[d]:level_start[d + 1]``. A structure is then a
+builder (which items go to which child) plus a lower bound on the distance from a
+point to anything under a node; :func:`nearest` does the rest for all of them.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_NO_ITEM = np.iinfo(np.int64).max
+# Items evaluated per batch of (query, item) pairs: keeps temporaries in cache-sized
+# blocks and memory bounded for structures with large leaves.
+_ITEM_BATCH = 1 << 16
+QUERY_BLOCK = 4096
+
+
+@dataclass
+class FlatTree:
+    """Node arrays of a tree, breadth-first.
+
+    Attributes
+    ----------
+    first_child, child_count : ndarray, shape (k,), int64
+        Children of node ``i`` are ``first_child[i] : first_child[i] + child_count[i]``;
+        ``child_count == 0`` marks a leaf.
+    item_start, item_count : ndarray, shape (k,), int64
+        The node's items in leaf order.
+    level_start : ndarray, shape (depth + 2,), int64
+        Nodes of depth ``d`` are ``level_start[d] : level_start[d + 1]``.
+    """
+
+    first_child: np.ndarray
+    child_count: np.ndarray
+    item_start: np.ndarray
+    item_count: np.ndarray
+    level_start: np.ndarray
+
+    @property
+    def node_count(self):
+        return len(self.child_count)
+
+    @property
+    def depth(self):
+        """Depth of the deepest level (the root has depth 0)."""
+        return len(self.level_start) - 2
+
+    def level(self, depth):
+        """Node ids at ``depth`` (empty beyond the deepest level)."""
+        if depth < 0 or depth > self.depth:
+            return np.empty(0, dtype=np.int64)
+        return np.arange(self.level_start[depth], self.level_start[depth + 1])
+
+    def level_items(self, depth):
+        """Per item of the nodes at ``depth``: the node's position in that level."""
+        nodes = self.level(depth)
+        return np.repeat(np.arange(len(nodes)), self.item_count[nodes]), nodes
+
+
+def segment_positions(starts, counts):
+    """Concatenate ``arange(s, s + c)`` over the pairs of ``starts`` and ``counts``."""
+    total = int(counts.sum())
+    if total == 0:
+        return np.empty(0, dtype=np.int64)
+    offsets = np.cumsum(counts) - counts
+    return np.repeat(starts - offsets, counts) + np.arange(total)
+
+
+def build_tree(count, split, max_depth=48, halve_stuck=True):
+    """Build a :class:`FlatTree` over ``count`` items, level by level.
+
+    Parameters
+    ----------
+    count : int
+        Number of items.
+    split : callable
+        ``split(order, starts, counts, depth) -> (labels, n_groups, splits)``, called once
+        per level with the current item permutation and the item ranges of that level's
+        nodes. ``splits`` (k,) bool says which nodes divide; ``labels`` gives, for every
+        item of the dividing nodes in node order, a group in ``0..n_groups-1``. Empty
+        groups are dropped. With ``halve_stuck`` a division that leaves everything in one
+        group falls back to halving the range, so that the build always terminates.
+    max_depth : int
+        Nodes at this depth become leaves.
+
+    Returns
+    -------
+    tree : FlatTree
+    order : ndarray, shape (count,), int64
+        Item ids in leaf order.
+    """
+    order = np.arange(count, dtype=np.int64)
+    starts = np.zeros(1, dtype=np.int64)
+    counts = np.array([count], dtype=np.int64)
+    levels_start, levels_count, levels_children = [], [], []
+    next_id = 1
+    for depth in range(max_depth + 1):
+        if depth == max_depth:
+            splits = np.zeros(len(starts), dtype=bool)
+        else:
+            labels, n_groups, splits = split(order, starts, counts, depth)
+        child_counts = np.zeros(len(starts), dtype=np.int64)
+        child_starts, child_sizes = [], []
+        if splits.any():
+            positions = segment_positions(starts[splits], counts[splits])
+            node = np.repeat(np.arange(int(splits.sum())), counts[splits])
+            if halve_stuck:
+                labels = _halve_single_groups(labels, node, counts[splits])
+                n_groups = max(n_groups, 2)
+            perm, sizes = _group_within_nodes(labels, n_groups, node, int(splits.sum()))
+            order[positions] = order[positions[perm]]
+            sizes_nonempty = sizes > 0
+            child_counts[splits] = sizes_nonempty.sum(axis=1)
+            offsets = starts[splits, None] + np.cumsum(sizes, axis=1) - sizes
+            child_starts = offsets[sizes_nonempty]
+            child_sizes = sizes[sizes_nonempty]
+        first_child = next_id + np.cumsum(child_counts) - child_counts
+        levels_start.append(starts)
+        levels_count.append(counts)
+        levels_children.append((np.where(child_counts > 0, first_child, -1), child_counts))
+        next_id += int(child_counts.sum())
+        if len(child_sizes) == 0:
+            break
+        starts, counts = np.asarray(child_starts, dtype=np.int64), np.asarray(child_sizes, dtype=np.int64)
+    sizes = [len(s) for s in levels_start]
+    tree = FlatTree(
+        first_child=np.concatenate([c[0] for c in levels_children]).astype(np.int64),
+        child_count=np.concatenate([c[1] for c in levels_children]).astype(np.int64),
+        item_start=np.concatenate(levels_start),
+        item_count=np.concatenate(levels_count),
+        level_start=np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
+    )
+    return tree, order
+
+
+def _halve_single_groups(labels, node, node_counts):
+    """Where all items of a node share one label, label the first half 0, the rest 1."""
+    labels = np.asarray(labels, dtype=np.int64)
+    starts = np.cumsum(node_counts) - node_counts
+    low = np.minimum.reduceat(labels, starts)
+    high = np.maximum.reduceat(labels, starts)
+    single = low == high
+    if single.any():
+        rank = np.arange(len(labels)) - np.repeat(starts, node_counts)
+        stuck = single[node]
+        labels = labels.copy()
+        labels[stuck] = (rank[stuck] >= (node_counts[node[stuck]] // 2)).astype(np.int64)
+    return labels
+
+
+def _group_within_nodes(labels, n_groups, node, n_nodes):
+    """Stable permutation grouping each node's items by label, and the group sizes.
+
+    ``node`` is sorted (items of a node are contiguous). Returns ``perm`` with
+    ``new[i] = old[perm[i]]`` and ``sizes`` (n_nodes, n_groups). O(items) per group.
+    """
+    key = node * n_groups + labels
+    sizes = np.bincount(key, minlength=n_nodes * n_groups).reshape(n_nodes, n_groups)
+    flat = sizes.ravel()
+    bucket_start = np.cumsum(flat) - flat
+    destination = np.empty(len(labels), dtype=np.int64)
+    for group in range(n_groups):
+        members = np.flatnonzero(labels == group)
+        earlier = np.cumsum(sizes[:, group]) - sizes[:, group]
+        rank = np.arange(len(members)) - earlier[node[members]]
+        destination[members] = bucket_start[key[members]] + rank
+    perm = np.empty_like(destination)
+    perm[destination] = np.arange(len(destination))
+    return perm, sizes
+
+
+def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq):
+    """Nearest item to every query point, exact, by batched best-first pruning.
+
+    Parameters
+    ----------
+    tree : FlatTree
+    items : TriangleItems or PointItems
+        Items in leaf order.
+    item_ids : ndarray, shape (m,), int64
+        Original id of each leaf-order item (ties resolve to the lowest id).
+    lower_bound : callable
+        ``lower_bound(px, py, pz, nodes) -> squared lower bounds``, 1D arrays.
+    px, py, pz : ndarray, shape (n,), float64
+        Query coordinates in the structure's frame.
+    limit_sq : ndarray, shape (n,), float64
+        Squared distance limit per query; farther items are ignored.
+
+    Returns
+    -------
+    best_sq : ndarray, shape (n,), float64
+        Squared distance to the nearest item, or ``limit_sq`` where none lies within it.
+    best_id : ndarray, shape (n,), int64
+        Original id of the nearest item (lowest id among exact ties), -1 where none.
+    """
+    n = len(px)
+    best_sq = limit_sq.astype(np.float64, copy=True)
+    best_id = np.full(n, _NO_ITEM, dtype=np.int64)
+    state = (best_sq, best_id)
+    is_leaf = tree.child_count == 0
+    queries = np.arange(n, dtype=np.int64)
+
+    # Seed every query with a good upper bound: descend to the leaf whose bound is
+    # smallest at each step and test that leaf, so that pruning starts at the root.
+    node = np.zeros(n, dtype=np.int64)
+    inner = np.flatnonzero(~is_leaf[node])
+    while inner.size:
+        q, children = _expand(inner, node[inner], tree)
+        bound = lower_bound(np.take(px, q), np.take(py, q), np.take(pz, q), children)
+        starts = np.flatnonzero(np.r_[True, q[1:] != q[:-1]])
+        smallest = np.minimum.reduceat(bound, starts)
+        first = np.flatnonzero(bound == np.repeat(smallest, np.diff(np.r_[starts, len(q)])))
+        chosen = np.unique(q[first], return_index=True)[1]
+        node[inner] = children[first[chosen]]
+        inner = inner[~is_leaf[node[inner]]]
+    seed_leaf = node
+    _visit_leaves(tree, items, item_ids, queries, seed_leaf, px, py, pz, state)
+
+    # Breadth-first over (query, node) pairs, pruned by the lower bound.
+    q, nodes = queries, np.zeros(n, dtype=np.int64)
+    while q.size:
+        bound = lower_bound(np.take(px, q), np.take(py, q), np.take(pz, q), nodes)
+        keep = bound <= np.take(best_sq, q)
+        q, nodes = q[keep], nodes[keep]
+        leaf = is_leaf[nodes]
+        fresh = leaf & (nodes != np.take(seed_leaf, q))
+        if fresh.any():
+            _visit_leaves(tree, items, item_ids, q[fresh], nodes[fresh], px, py, pz, state)
+        inner = ~leaf
+        q, nodes = _expand(q[inner], nodes[inner], tree)
+    return best_sq, np.where(best_id == _NO_ITEM, -1, best_id)
+
+
+def _expand(q, nodes, tree):
+    """Replace each (query, node) pair by its (query, child) pairs, query order kept."""
+    counts = tree.child_count[nodes]
+    return np.repeat(q, counts), segment_positions(tree.first_child[nodes], counts)
+
+
+def _visit_leaves(tree, items, item_ids, q, leaves, px, py, pz, state):
+    """Test every item of the given (query, leaf) pairs and keep each query's best."""
+    counts = tree.item_count[leaves]
+    ends = np.cumsum(counts)
+    cut = 0
+    while cut < len(q):
+        stop = int(np.searchsorted(ends, ends[cut - 1] + _ITEM_BATCH if cut else _ITEM_BATCH, side="right"))
+        stop = max(stop, cut + 1)
+        qs, ls = q[cut:stop], leaves[cut:stop]
+        iq = np.repeat(qs, counts[cut:stop])
+        pos = segment_positions(tree.item_start[ls], counts[cut:stop])
+        sq = items.squared_distances(np.take(px, iq), np.take(py, iq), np.take(pz, iq), pos)
+        _keep_best(iq, pos, sq, item_ids, state)
+        cut = stop
+
+
+def _keep_best(iq, pos, sq, item_ids, state):
+    """Fold candidate (query, item, squared distance) triples, sorted by query, into the best."""
+    best_sq, best_id = state
+    boundary = np.r_[True, iq[1:] != iq[:-1]]
+    starts = np.flatnonzero(boundary)
+    uq = iq[starts]
+    smallest = np.minimum.reduceat(sq, starts)
+    segment = np.cumsum(boundary) - 1
+    winners = np.flatnonzero(sq == smallest[segment])
+    candidate = np.full(len(starts), _NO_ITEM, dtype=np.int64)
+    np.minimum.at(candidate, segment[winners], item_ids[pos[winners]])
+    current = best_sq[uq]
+    better = (smallest < current) | ((smallest == current) & (candidate < best_id[uq]))
+    best_sq[uq[better]] = smallest[better]
+    best_id[uq[better]] = candidate[better]

@@ -1,0 +1,226 @@
+"""Exact closest points on triangles, vectorised over (point, triangle) pairs.
+
+Each triangle is stored in a local orthonormal frame: origin at one end of its
+longest edge ``A``, ``ex`` along that edge to ``B``, ``ey`` in the plane towards the
+third corner ``C`` (Gram-Schmidt applied twice), ``ez`` the normal. In that frame the
+triangle is ``A=(0, 0)``, ``B=(L, 0)``, ``C=(cx, cy)`` with ``0 <= cx <= L`` and
+``cy >= 0``. A query becomes ``(x, y, z)``; its squared distance is ``z**2`` plus the
+2D squared distance from ``(x, y)`` to the 2D triangle: zero when inside, else the
+minimum over the three clamped edges. Trying every edge (not the seed's if/elif region
+chain) is what keeps obtuse corners right; nothing divides by a small quantity, so
+needles and slivers stay exact. Degenerate triangles (collinear or coincident corners,
+detected relative to the longest edge) have ``cy = 0`` and no interior, so only their
+edges count.
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ._checks import as_points
+
+# Below this height relative to the longest edge a triangle is treated as a segment:
+# the third corner moves by at most a few units in the last place.
+_DEGENERATE_HEIGHT = 4.0 * np.finfo(np.float64).eps
+
+
+class TrianglePoints(NamedTuple):
+    """Closest points on triangles.
+
+    Attributes
+    ----------
+    points : ndarray, shape (n, 3), float64
+        The closest point on each triangle.
+    barycentric : ndarray, shape (n, 3), float64
+        Weights of the corners ``a, b, c`` that give ``points``; they sum to 1.
+    distances : ndarray, shape (n,), float64
+        Euclidean distance from each query point to its closest point.
+    """
+
+    points: np.ndarray
+    barycentric: np.ndarray
+    distances: np.ndarray
+
+
+class TriangleFrames:
+    """Per-triangle frames stored structure-of-arrays for fast gathers.
+
+    Parameters
+    ----------
+    a, b, c : ndarray, shape (m, 3), float64
+        Triangle corners.
+    """
+
+    def __init__(self, a, b, c):
+        corners = np.stack([a, b, c], axis=1)  # (m, 3 corners, 3)
+        edge_sq = np.stack(
+            [_sq(corners[:, 1] - corners[:, 0]), _sq(corners[:, 2] - corners[:, 1]), _sq(corners[:, 0] - corners[:, 2])],
+            axis=1,
+        )
+        # Rotate the corners cyclically (orientation kept) so that A->B is the longest edge.
+        first = np.argmax(edge_sq, axis=1)
+        self.corner_of = (first[:, None] + np.arange(3)) % 3  # frame corner k is input corner corner_of[:, k]
+        rows = np.arange(len(first))[:, None]
+        A, B, C = np.moveaxis(corners[rows, self.corner_of], 1, 0)
+        ab = B - A
+        length = np.sqrt(_sq(ab))
+        ex = _unit_or(ab, length, _fallback_axis(ab))
+        ac = C - A
+        cx = _dot(ac, ex)
+        h = ac - cx[:, None] * ex
+        h -= _dot(h, ex)[:, None] * ex
+        cy = np.sqrt(_sq(h))
+        degenerate = cy <= _DEGENERATE_HEIGHT * length
+        cy[degenerate] = 0.0
+        ey = _unit_or(h, np.where(degenerate, 0.0, cy), np.cross(ex, _fallback_axis(ex)))
+        ey -= _dot(ey, ex)[:, None] * ex  # the fallback is only near-orthogonal
+        ey /= np.sqrt(_sq(ey))[:, None]
+        ez = np.cross(ex, ey)
+        ac_len = np.hypot(cx, cy)
+        bc_len = np.hypot(cx - length, cy)
+        self.count = len(length)
+        self.origin = [np.ascontiguousarray(A[:, k]) for k in range(3)]
+        self.axes = [[np.ascontiguousarray(e[:, k]) for k in range(3)] for e in (ex, ey, ez)]
+        self.length = length
+        self.cx, self.cy = cx, cy
+        self.ac_dir = (_safe_div(cx, ac_len), _safe_div(cy, ac_len))
+        self.ac_len = ac_len
+        self.bc_dir = (_safe_div(cx - length, bc_len), _safe_div(cy, bc_len))
+        self.bc_len = bc_len
+        # The interior test needs y >= y_floor: +inf removes the interior of degenerate triangles.
+        self.y_floor = np.where(degenerate, np.inf, 0.0)
+
+    def _local(self, px, py, pz, t):
+        """Query coordinates (x, y, z) in the frames of triangles ``t``."""
+        vx = px - np.take(self.origin[0], t)
+        vy = py - np.take(self.origin[1], t)
+        vz = pz - np.take(self.origin[2], t)
+        return [
+            vx * np.take(e[0], t) + vy * np.take(e[1], t) + vz * np.take(e[2], t)
+            for e in self.axes
+        ]
+
+    def _planar(self, x, y, t):
+        """2D squared distance and closest point (x, y) and the winning edge parameters."""
+        length = np.take(self.length, t)
+        inside = y >= np.take(self.y_floor, t)
+        # Edge AB along the x axis.
+        ab_x = np.minimum(np.maximum(x, 0.0), length)
+        best = (x - ab_x) ** 2 + y * y
+        # Edge AC from the origin.
+        u1, u2 = np.take(self.ac_dir[0], t), np.take(self.ac_dir[1], t)
+        s_ac = np.minimum(np.maximum(x * u1 + y * u2, 0.0), np.take(self.ac_len, t))
+        d_ac = (x - s_ac * u1) ** 2 + (y - s_ac * u2) ** 2
+        inside &= u2 * x - u1 * y >= 0.0
+        # Edge BC from B = (L, 0).
+        w1, w2 = np.take(self.bc_dir[0], t), np.take(self.bc_dir[1], t)
+        xb = x - length
+        s_bc = np.minimum(np.maximum(xb * w1 + y * w2, 0.0), np.take(self.bc_len, t))
+        d_bc = (xb - s_bc * w1) ** 2 + (y - s_bc * w2) ** 2
+        inside &= w1 * y - w2 * xb >= 0.0
+        return inside, best, (s_ac, d_ac, u1, u2), (s_bc, d_bc, w1, w2, length), ab_x
+
+    def squared_distances(self, px, py, pz, t):
+        """Squared distance from points ``(px, py, pz)`` to triangles ``t`` (1D arrays)."""
+        x, y, z = self._local(px, py, pz, t)
+        inside, best, ac, bc, _ = self._planar(x, y, t)
+        planar = np.minimum(np.minimum(best, ac[1]), bc[1])
+        planar[inside] = 0.0
+        return z * z + planar
+
+    def closest(self, px, py, pz, t):
+        """Closest points, frame-order barycentric weights and squared distances."""
+        x, y, z = self._local(px, py, pz, t)
+        inside, d_ab, (s_ac, d_ac, u1, u2), (s_bc, d_bc, w1, w2, length), ab_x = self._planar(x, y, t)
+        # Closest 2D point and its barycentric weights (A, B, C), edge by edge.
+        use_ac = d_ac < d_ab
+        planar = np.where(use_ac, d_ac, d_ab)
+        use_bc = d_bc < planar
+        planar = np.where(use_bc, d_bc, planar)
+        qx = np.where(use_bc, length + s_bc * w1, np.where(use_ac, s_ac * u1, ab_x))
+        qy = np.where(use_bc, s_bc * w2, np.where(use_ac, s_ac * u2, 0.0))
+        qx[inside], qy[inside], planar[inside] = x[inside], y[inside], 0.0
+        cx, cy = np.take(self.cx, t), np.take(self.cy, t)
+        w_c = np.divide(qy, cy, out=np.zeros_like(qy), where=cy > 0)
+        # Degenerate triangles: C lies on AB, so express the point along AB (or on AC).
+        on_segment = cy == 0
+        w_c[on_segment] = 0.0
+        w_b = _safe_div(qx - w_c * cx, length)
+        w_a = 1.0 - w_b - w_c
+        weights = np.stack([w_a, w_b, w_c], axis=1)
+        ex, ey, _ = self.axes
+        points = np.stack(
+            [np.take(self.origin[k], t) + qx * np.take(ex[k], t) + qy * np.take(ey[k], t) for k in range(3)],
+            axis=1,
+        )
+        return points, weights, z * z + planar
+
+    def barycentric_in_input_order(self, weights, t):
+        """Reorder frame-order weights (A, B, C) to the triangle's own corners (a, b, c)."""
+        out = np.empty_like(weights)
+        np.put_along_axis(out, self.corner_of[t], weights, axis=1)
+        return out
+
+
+def closest_points_on_triangles(points, a, b, c):
+    """Exact closest point on triangle ``(a[i], b[i], c[i])`` to ``points[i]``.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 3)
+        Query points.
+    a, b, c : array_like, shape (n, 3) or (3,)
+        Triangle corners; a single row is used for every point.
+
+    Returns
+    -------
+    TrianglePoints
+        ``points`` (n, 3), ``barycentric`` (n, 3) weights of ``a, b, c`` and
+        ``distances`` (n,), all float64.
+
+    Raises
+    ------
+    TypeError, ValueError
+        Non-numeric input, wrong shapes, NaN or infinite coordinates.
+    """
+    points = as_points("points", points)
+    corners = [as_points(name, value) for name, value in (("a", a), ("b", b), ("c", c))]
+    n = len(points)
+    for name, corner in zip("abc", corners):
+        if len(corner) not in (1, n):
+            raise ValueError(f"{name} must have one row or one row per point ({n}); got {len(corner)} rows")
+    corners = [np.broadcast_to(corner, (n, 3)) for corner in corners]
+    # Work relative to each triangle's first corner so that far-from-origin input keeps its digits.
+    shift = corners[0]
+    frames = TriangleFrames(*(corner - shift for corner in corners))
+    local = points - shift
+    t = np.arange(n)
+    closest, weights, sq = frames.closest(local[:, 0], local[:, 1], local[:, 2], t)
+    return TrianglePoints(closest + shift, frames.barycentric_in_input_order(weights, t), np.sqrt(sq))
+
+
+def _sq(v):
+    return np.einsum("ij,ij->i", v, v)
+
+
+def _dot(u, v):
+    return np.einsum("ij,ij->i", u, v)
+
+
+def _safe_div(numerator, denominator):
+    return np.divide(numerator, denominator, out=np.zeros_like(numerator), where=denominator > 0)
+
+
+def _unit_or(v, length, fallback):
+    """``v / length`` where ``length > 0``, else the unit vector ``fallback``."""
+    out = np.array(fallback, dtype=np.float64)
+    ok = length > 0
+    out[ok] = v[ok] / length[ok, None]
+    return out
+
+
+def _fallback_axis(v):
+    """A unit coordinate axis far from each row of ``v`` (for completing frames)."""
+    axis = np.zeros_like(v)
+    axis[np.arange(len(v)), np.argmin(np.abs(v), axis=1)] = 1.0
+    return axis
