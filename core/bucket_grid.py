@@ -40,7 +40,7 @@ class BucketGrid(SearchStructure):
         corners = items.corners
         low = np.minimum.reduce([c.min(axis=0) for c in corners])
         high = np.maximum.reduce([c.max(axis=0) for c in corners])
-        extent = max(float((high - low).max()), np.finfo(np.float64).tiny)
+        extent = float((high - low).max()) or 1.0  # all items at one point: one cell
         fine = 1 << _MAX_LEVEL
         cells = np.minimum(((items.sort_points - low) * (fine / extent)).astype(np.int64), fine - 1)
         cells = cells.astype(np.uint64)

@@ -73,6 +73,8 @@ class SearchStructure:
         vertices = as_points("vertices", vertices, allow_empty=False)
         self._triangles = None if triangles is None else as_triangles(triangles, len(vertices))
         self.vertex_count = len(vertices)
+        # Cloud answers are input points, returned exactly as given.
+        self._cloud = None if self._triangles is not None else vertices
         self.origin = (vertices.min(axis=0) + vertices.max(axis=0)) / 2.0
         local = vertices - self.origin
         self.tree, self._order = self._build(self._make_items(local, None))
@@ -141,6 +143,8 @@ class SearchStructure:
                 f"got {len(vertices)}. Build a new structure when the topology changes."
             )
         self._items = self._make_items(vertices - self.origin, self._order)
+        if self._cloud is not None:
+            self._cloud = vertices
         self._fit_bounds()
 
     def node_boxes(self, depth):
@@ -205,7 +209,7 @@ class SearchStructure:
             pos = self._inverse[best_id[found]]
             px, py, pz = (np.ascontiguousarray(local[found, k]) for k in range(3))
             closest, weights, _ = self._items.closest(px, py, pz, pos)
-            points[found] = closest + self.origin
+            points[found] = closest + self.origin if self._cloud is None else self._cloud[best_id[found]]
             distances[found] = np.sqrt(best_sq[found])
             if barycentric is not None:
                 barycentric[found] = weights

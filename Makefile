@@ -1,0 +1,34 @@
+# Every target sets up what it needs: a pinned virtual environment in .venv (bpy 5.0.1
+# is Blender 5.0 as a Python module, CPython 3.11) and, for drawing, Mesa's software
+# OpenGL from Debian. A second run reuses both.
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-$(shell cksum < requirements.txt | cut -d' ' -f1)
+
+.PHONY: test demo dist bench system-packages clean
+
+$(STAMP): requirements.txt
+	@command -v $(PYTHON) >/dev/null || { echo "Python 3.11 is required (the bpy 5.0.1 wheel is built for it); set PYTHON=/path/to/python3.11" >&2; exit 1; }
+	rm -rf $(VENV)
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check -r requirements.txt
+	touch $@
+
+system-packages:
+	@sh tools/system_packages.sh
+
+test: $(STAMP) system-packages
+	$(PY) -m pytest tests $(PYTEST_ARGS)
+
+demo: $(STAMP) system-packages
+	$(PY) tools/demo.py --output demo_output
+
+dist: $(STAMP)
+	$(PY) tools/build_dist.py --output dist
+
+bench: $(STAMP) system-packages
+	$(PY) benchmarks/run.py $(BENCH_ARGS)
+
+clean:
+	rm -rf dist demo_output build

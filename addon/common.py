@@ -1,0 +1,37 @@
+"""Helpers shared by the operators: user errors, object lookup, editability."""
+
+import bpy
+
+
+class UserError(Exception):
+    """A problem with the user's input; its text goes into the operator report."""
+
+
+def mesh_object(name, role):
+    """The mesh object called ``name``; ``role`` names it in messages ("target", "source")."""
+    obj = bpy.data.objects.get(name)
+    if obj is None:
+        raise UserError(f"No object named '{name}' for the {role}: check the spelling")
+    if obj.type != 'MESH':
+        raise UserError(f"The {role} '{name}' is a {obj.type.lower()}, not a mesh: pick a mesh object")
+    return obj
+
+
+def check_editable(obj):
+    """Refuse objects whose mesh comes from a linked library and cannot be changed."""
+    for block in (obj, obj.data):
+        if block.library is not None or not getattr(block, "is_editable", True):
+            raise UserError(
+                f"'{obj.name}' uses linked library data that cannot be edited: "
+                "make it local (Object > Relations > Make Local) first"
+            )
+
+
+def redraw_all(context):
+    """Tag every 3D viewport for redraw (no-op without a window)."""
+    screen = context.screen
+    if screen is None:
+        return
+    for area in screen.areas:
+        if area.type == 'VIEW_3D':
+            area.tag_redraw()

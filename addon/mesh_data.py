@@ -1,0 +1,78 @@
+"""Moving mesh data between Blender and numpy, in world space, without per-vertex loops."""
+
+import bmesh
+import bpy
+import numpy as np
+
+
+def world_matrix(obj):
+    """``obj.matrix_world`` as a float64 (4, 4) array."""
+    return np.array(obj.matrix_world, dtype=np.float64)
+
+
+def to_world(local, matrix):
+    return local @ matrix[:3, :3].T + matrix[:3, 3]
+
+
+def to_local(world, matrix):
+    """Inverse of :func:`to_world`; raises ``numpy.linalg.LinAlgError`` for singular matrices."""
+    linear = np.linalg.inv(matrix[:3, :3])
+    return (world - matrix[:3, 3]) @ linear.T
+
+
+def read_vertices(mesh):
+    """Local vertex positions, (v, 3) float64."""
+    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", co)
+    return co.reshape(-1, 3).astype(np.float64)
+
+
+def read_selection(mesh):
+    """Vertex selection flags, (v,) bool."""
+    flags = np.empty(len(mesh.vertices), dtype=bool)
+    mesh.vertices.foreach_get("select", flags)
+    return flags
+
+
+def write_vertices(mesh, local):
+    """Set every vertex position from a (v, 3) array and tag the mesh for redraw."""
+    mesh.vertices.foreach_set("co", np.ascontiguousarray(local, dtype=np.float32).ravel())
+    mesh.update()
+
+
+class EditMeshAccess:
+    """Read and write the vertex positions of a mesh in edit mode.
+
+    Edit mode keeps its own BMesh; ``mesh.vertices`` is refreshed from it with
+    ``update_from_editmode`` for fast reading, and positions are written back through
+    the BMesh so that edit-mode undo records them.
+    """
+
+    def __init__(self, obj):
+        self.obj = obj
+        obj.update_from_editmode()
+        self.mesh = obj.data
+
+    def read(self):
+        return read_vertices(self.mesh), read_selection(self.mesh)
+
+    def write(self, indices, local):
+        bm = bmesh.from_edit_mesh(self.mesh)
+        bm.verts.ensure_lookup_table()
+        verts = bm.verts
+        # BMesh has no bulk setter; this loop only runs over the moved vertices.
+        for index, co in zip(indices.tolist(), local.tolist()):
+            verts[index].co = co
+        bmesh.update_edit_mesh(self.mesh, loop_triangles=False, destructive=False)
+        self.obj.update_from_editmode()
+
+    def select_only(self, indices):
+        """Select exactly the vertices ``indices`` (and deselect edges and faces)."""
+        bm = bmesh.from_edit_mesh(self.mesh)
+        bm.verts.ensure_lookup_table()
+        for element in (*bm.verts, *bm.edges, *bm.faces):
+            element.select = False
+        for index in indices.tolist():
+            bm.verts[index].select = True
+        bm.select_flush(True)
+        bmesh.update_edit_mesh(self.mesh, loop_triangles=False, destructive=False)

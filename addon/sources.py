@@ -1,0 +1,92 @@
+"""The vertices an operator moves or measures: selected ones in edit mode, all (or a
+vertex group's) in object mode, read and written in bulk, in world space."""
+
+import numpy as np
+
+from .common import UserError, check_editable
+from .mesh_data import EditMeshAccess, read_vertices, to_local, to_world, world_matrix, write_vertices
+
+
+class SourceVertices:
+    """Chosen vertices of one mesh object.
+
+    Attributes
+    ----------
+    indices : ndarray, shape (k,), int64
+        Vertex indices chosen.
+    world : ndarray, shape (k, 3), float64
+        Their world-space positions (the active shape key's, if the mesh has keys).
+    weights : ndarray, shape (k,), float64
+        Vertex-group weight of each (1 without a group).
+    """
+
+    def __init__(self, obj, edit_mode, vertex_group=""):
+        self.obj = obj
+        self.edit_mode = edit_mode
+        self.matrix = world_matrix(obj)
+        mesh = obj.data
+        self._key = None
+        if edit_mode:
+            self._edit = EditMeshAccess(obj)
+            local, selected = self._edit.read()
+            indices = np.flatnonzero(selected)
+        else:
+            self._key = mesh.shape_keys.key_blocks[obj.active_shape_key_index] if mesh.shape_keys else None
+            local = _read_key(self._key) if self._key is not None else read_vertices(mesh)
+            indices = np.arange(len(local))
+        weights = np.ones(len(local))
+        if vertex_group:
+            group = obj.vertex_groups.get(vertex_group)
+            if group is None:
+                raise UserError(
+                    f"'{obj.name}' has no vertex group '{vertex_group}': "
+                    f"it has {[g.name for g in obj.vertex_groups] or 'none'}"
+                )
+            weights = _group_weights(mesh, group.index)
+            indices = indices[weights[indices] > 0]
+        self._local = local
+        self.indices = indices
+        self.weights = weights[indices]
+        self.world = to_world(local[indices], self.matrix)
+
+    def check_writable(self):
+        check_editable(self.obj)
+        if abs(np.linalg.det(self.matrix[:3, :3])) < 1e-30:
+            raise UserError(f"'{self.obj.name}' has a zero scale: its vertices cannot be placed in world space")
+
+    def write(self, world):
+        """Move the chosen vertices to ``world`` positions (k, 3)."""
+        local = self._local.copy()
+        local[self.indices] = to_local(world, self.matrix)
+        if self.edit_mode:
+            self._edit.write(self.indices, local[self.indices])
+            return
+        mesh = self.obj.data
+        if self._key is not None:
+            self._key.data.foreach_set("co", local.astype(np.float32).ravel())
+            if self._key == mesh.shape_keys.reference_key:
+                write_vertices(mesh, local)
+            else:
+                mesh.update()
+        else:
+            write_vertices(mesh, local)
+
+    def select_only(self, mask):
+        """Edit mode: make the vertices under ``mask`` (over ``indices``) the selection."""
+        self._edit.select_only(self.indices[mask])
+
+
+def _read_key(key):
+    co = np.empty(len(key.data) * 3, dtype=np.float32)
+    key.data.foreach_get("co", co)
+    return co.reshape(-1, 3).astype(np.float64)
+
+
+def _group_weights(mesh, group_index):
+    # Vertex groups have no bulk accessor in Blender's Python API.
+    weights = np.zeros(len(mesh.vertices))
+    for vertex in mesh.vertices:
+        for element in vertex.groups:
+            if element.group == group_index:
+                weights[vertex.index] = element.weight
+    return weights

@@ -1,0 +1,113 @@
+"""Independent brute-force oracles for closest points on triangles.
+
+Written separately from the core on purpose, by the textbook rule: the projection onto
+the triangle's plane when it falls inside, else the nearest of the three clamped edges.
+``exact_squared_distance`` does it in rational arithmetic (Python fractions), so its
+answer is exact for any float input, needles and degenerate triangles included.
+"""
+
+from fractions import Fraction
+
+import numpy as np
+
+
+def _segment(p, a, b):
+    """Closest points on segments a-b (arrays of shape (n, 3)); zero-length safe."""
+    ab = b - a
+    den = np.einsum("ij,ij->i", ab, ab)
+    t = np.einsum("ij,ij->i", p - a, ab) / np.where(den > 0, den, 1.0)
+    t = np.clip(np.where(den > 0, t, 0.0), 0.0, 1.0)
+    return a + t[:, None] * ab
+
+
+def closest_on_triangles(p, a, b, c):
+    """Float64 closest point per (point, triangle) row pair: (points (n, 3), sq distances (n,))."""
+    candidates = [_segment(p, a, b), _segment(p, b, c), _segment(p, c, a)]
+    e0, e1, v = b - a, c - a, p - a
+    d00, d01, d11 = (np.einsum("ij,ij->i", x, y) for x, y in ((e0, e0), (e0, e1), (e1, e1)))
+    d20, d21 = np.einsum("ij,ij->i", v, e0), np.einsum("ij,ij->i", v, e1)
+    det = d00 * d11 - d01 * d01
+    ok = det > 1e-14 * d00 * d11
+    safe = np.where(ok, det, 1.0)
+    beta = (d11 * d20 - d01 * d21) / safe
+    gamma = (d00 * d21 - d01 * d20) / safe
+    inside = ok & (beta >= 0) & (gamma >= 0) & (beta + gamma <= 1)
+    face = a + beta[:, None] * e0 + gamma[:, None] * e1
+    sq = [np.einsum("ij,ij->i", p - x, p - x) for x in candidates]
+    best = np.argmin(np.stack(sq, axis=1), axis=1)
+    point = np.choose(best[:, None], candidates)
+    dist = np.min(np.stack(sq, axis=1), axis=1)
+    face_sq = np.einsum("ij,ij->i", p - face, p - face)
+    use_face = inside & (face_sq <= dist)
+    point[use_face] = face[use_face]
+    dist[use_face] = face_sq[use_face]
+    return point, dist
+
+
+def closest_on_mesh(points, vertices, triangles, chunk=200000):
+    """Brute force over every triangle: (points (n, 3), distances (n,), indices (n,))."""
+    points = np.asarray(points, dtype=np.float64)
+    a, b, c = (np.asarray(vertices, dtype=np.float64)[triangles[:, k]] for k in range(3))
+    m = len(triangles)
+    out_p = np.empty_like(points)
+    out_d = np.empty(len(points))
+    out_i = np.empty(len(points), dtype=np.int64)
+    step = max(1, chunk // m)
+    for s in range(0, len(points), step):
+        q = points[s:s + step]
+        rep = np.repeat(q, m, axis=0)
+        cp, sq = closest_on_triangles(rep, np.tile(a, (len(q), 1)), np.tile(b, (len(q), 1)), np.tile(c, (len(q), 1)))
+        sq = sq.reshape(len(q), m)
+        idx = np.argmin(sq, axis=1)
+        out_i[s:s + step] = idx
+        out_d[s:s + step] = np.sqrt(sq[np.arange(len(q)), idx])
+        out_p[s:s + step] = cp.reshape(len(q), m, 3)[np.arange(len(q)), idx]
+    return out_p, out_d, out_i
+
+
+def _f(v):
+    return [Fraction(float(x)) for x in v]
+
+
+def _sub(u, v):
+    return [x - y for x, y in zip(u, v)]
+
+
+def _dot(u, v):
+    return sum(x * y for x, y in zip(u, v))
+
+
+def exact_squared_distance(p, a, b, c):
+    """Exact squared distance from point ``p`` to triangle ``a, b, c`` (rational arithmetic)."""
+    p, a, b, c = _f(p), _f(a), _f(b), _f(c)
+    best = None
+    for s, e in ((a, b), (b, c), (c, a)):
+        d = _sub(e, s)
+        den = _dot(d, d)
+        t = Fraction(0) if den == 0 else min(max(_dot(_sub(p, s), d) / den, Fraction(0)), Fraction(1))
+        r = _sub(p, [x + t * y for x, y in zip(s, d)])
+        sq = _dot(r, r)
+        best = sq if best is None else min(best, sq)
+    e0, e1, v = _sub(b, a), _sub(c, a), _sub(p, a)
+    d00, d01, d11 = _dot(e0, e0), _dot(e0, e1), _dot(e1, e1)
+    det = d00 * d11 - d01 * d01
+    if det != 0:
+        d20, d21 = _dot(v, e0), _dot(v, e1)
+        beta = (d11 * d20 - d01 * d21) / det
+        gamma = (d00 * d21 - d01 * d20) / det
+        if beta >= 0 and gamma >= 0 and beta + gamma <= 1:
+            r = [pv - (av + beta * x + gamma * y) for pv, av, x, y in zip(p, a, e0, e1)]
+            best = min(best, _dot(r, r))
+    return best
+
+
+def exact_closest_on_mesh(points, vertices, triangles):
+    """Exact distances (n,) and the set of minimising triangle indices per point."""
+    vertices = np.asarray(vertices, dtype=np.float64)
+    distances, winners = [], []
+    for p in np.asarray(points, dtype=np.float64):
+        sq = [exact_squared_distance(p, *vertices[t]) for t in triangles]
+        low = min(sq)
+        distances.append(float(low) ** 0.5)
+        winners.append({i for i, s in enumerate(sq) if s == low})
+    return np.array(distances), winners

@@ -1,0 +1,243 @@
+"""One consistency suite run over every search structure against brute-force oracles.
+
+Tolerance: distances within 1e-12 of max(distance, mesh size), closest points likewise,
+indices equal except at exact ties (where the oracle's distance to our triangle must
+equal its minimum).
+"""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from hypothesis.extra import numpy as hnp
+
+import core
+from oracle import closest_on_mesh, closest_on_triangles, exact_closest_on_mesh
+
+STRUCTURES = list(core.STRUCTURES.values())
+REL = 1e-12
+
+
+def size_of(vertices):
+    return float(np.ptp(vertices, axis=0).max()) or 1.0
+
+
+def check_exact(structure_cls, vertices, triangles, points, **options):
+    """Compare against the rational (exact) oracle: for small cases."""
+    structure = structure_cls(vertices, triangles, **options)
+    result = structure.closest_points(points)
+    distances, winners = exact_closest_on_mesh(points, vertices, triangles)
+    tol = REL * np.maximum(distances, size_of(vertices))
+    np.testing.assert_array_less(np.abs(result.distances - distances), tol + 1e-300)
+    for i, w in enumerate(winners):
+        assert result.indices[i] in w or _within(result, i, points, vertices, triangles, distances[i], tol[i])
+    # The returned point lies on the returned triangle and is at the returned distance,
+    # up to the rounding of world coordinates themselves (a few ulps of their magnitude).
+    point_tol = tol * 4 + 8 * np.finfo(float).eps * np.abs(vertices).max()
+    tri = vertices[triangles[result.indices]]
+    rebuilt = np.einsum("nc,ncj->nj", result.barycentric, tri)
+    np.testing.assert_array_less(np.linalg.norm(rebuilt - result.points, axis=1), point_tol)
+    np.testing.assert_array_less(np.abs(np.linalg.norm(result.points - points, axis=1) - result.distances), point_tol)
+    assert np.all(result.barycentric >= -1e-9) and np.allclose(result.barycentric.sum(axis=1), 1.0)
+    return result
+
+
+def _within(result, i, points, vertices, triangles, best, tol):
+    from oracle import exact_squared_distance
+
+    d = float(exact_squared_distance(points[i], *vertices[triangles[result.indices[i]]])) ** 0.5
+    return abs(d - best) <= tol
+
+
+def check_float(structure_cls, vertices, triangles, points, **options):
+    """Compare against the float64 oracle: for larger, well-conditioned cases."""
+    result = structure_cls(vertices, triangles, **options).closest_points(points)
+    expected_points, distances, indices = closest_on_mesh(points, vertices, triangles)
+    tol = REL * np.maximum(distances, size_of(vertices)) * 10
+    np.testing.assert_array_less(np.abs(result.distances - distances), tol)
+    differ = result.indices != indices
+    if differ.any():
+        # Only ties may differ: the oracle must find our triangle as close as its own.
+        ours = triangles[result.indices[differ]]
+        _, sq = closest_on_triangles(points[differ], *(vertices[ours[:, k]] for k in range(3)))
+        np.testing.assert_array_less(np.abs(np.sqrt(sq) - distances[differ]), tol[differ])
+    np.testing.assert_array_less(np.linalg.norm(result.points - expected_points, axis=1)[~differ], tol[~differ] * 10)
+    return result
+
+
+@pytest.fixture(params=STRUCTURES, ids=lambda c: c.__name__)
+def structure_cls(request):
+    return request.param
+
+
+def random_mesh(rng, n_vertices=200, n_triangles=400):
+    vertices = rng.normal(size=(n_vertices, 3))
+    triangles = rng.integers(0, n_vertices, size=(n_triangles, 3))
+    return vertices, triangles
+
+
+def sphere_mesh(n=24):
+    """A UV sphere of unit radius (closed, with many queries' exact ties at poles)."""
+    theta = np.linspace(0, np.pi, n)[1:-1]
+    phi = np.linspace(0, 2 * np.pi, 2 * n, endpoint=False)
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    ring = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], axis=-1).reshape(-1, 3)
+    vertices = np.vstack([[0, 0, 1], ring, [0, 0, -1]])
+    rows, cols = len(theta), len(phi)
+    idx = 1 + np.arange(rows * cols).reshape(rows, cols)
+    tris = [[0, idx[0, j], idx[0, (j + 1) % cols]] for j in range(cols)]
+    for i in range(rows - 1):
+        for j in range(cols):
+            a, b, c, d = idx[i, j], idx[i + 1, j], idx[i + 1, (j + 1) % cols], idx[i, (j + 1) % cols]
+            tris += [[a, b, c], [a, c, d]]
+    last = len(vertices) - 1
+    tris += [[last, idx[-1, (j + 1) % cols], idx[-1, j]] for j in range(cols)]
+    return vertices, np.array(tris)
+
+
+def test_random_mesh_and_points(structure_cls):
+    rng = np.random.default_rng(7)
+    vertices, triangles = random_mesh(rng)
+    points = rng.normal(size=(1500, 3)) * 1.5
+    check_float(structure_cls, vertices, triangles, points)
+
+
+def test_closed_sphere_near_and_far(structure_cls):
+    rng = np.random.default_rng(8)
+    vertices, triangles = sphere_mesh()
+    directions = rng.normal(size=(2000, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    radii = np.concatenate([rng.uniform(0.9, 1.1, 1000), rng.uniform(0.0, 5.0, 1000)])
+    check_float(structure_cls, vertices, triangles, directions * radii[:, None])
+
+
+def test_obtuse_corner_trap(structure_cls):
+    # The if/elif region chain answers 0.5 here; the truth is about 0.304.
+    vertices = np.array([[0.0, 0, 0], [-1, 0.1, 0], [1, 0, 0]])
+    result = check_exact(structure_cls, vertices, np.array([[0, 1, 2]]), np.array([[-0.4, -0.01, 0.3]]))
+    assert result.distances[0] == pytest.approx(0.30415, abs=1e-4)
+
+
+ADVERSARIAL = {
+    "needle": (np.array([[0.0, 0, 0], [1, 0, 0], [0.5, 1e-9, 0], [0.2, 1e-7, 1e-8]]), np.array([[0, 1, 2], [0, 3, 1]])),
+    "obtuse": (np.array([[0.0, 0, 0], [-1, 0.1, 0], [1, 0, 0], [0, -0.02, 0.5]]), np.array([[0, 1, 2], [0, 2, 3]])),
+    "collinear": (np.array([[0.0, 0, 0], [1, 1, 1], [2, 2, 2], [3, 0, 1]]), np.array([[0, 1, 2], [2, 1, 0], [1, 2, 3]])),
+    "coincident": (np.array([[0.5, 0.5, 0.5], [0.5, 0.5, 0.5], [1, 0, 0]]), np.array([[0, 1, 1], [0, 0, 0], [0, 1, 2]])),
+    "duplicated": (np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2], [0, 1, 2], [1, 2, 0], [2, 1, 0]])),
+    "coplanar_overlap": (
+        np.array([[0.0, 0, 0], [2, 0, 0], [0, 2, 0], [0.5, 0.5, 0], [3, 0.5, 0], [0.5, 3, 0]]),
+        np.array([[0, 1, 2], [3, 4, 5], [0, 4, 5]]),
+    ),
+    "single": (np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]])),
+}
+
+
+def adversarial_queries(vertices, triangles, rng):
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    s = size_of(vertices)
+    on_vertices = vertices
+    on_edges = np.vstack([(a + b) / 2, a + 0.3 * (c - a), b + 0.7 * (c - b)])
+    on_faces = (a + b + c) / 3
+    near = rng.normal(size=(20, 3)) * s + vertices.mean(axis=0)
+    far = rng.normal(size=(5, 3)) * 1e6 * s
+    return np.vstack([on_vertices, on_edges, on_faces, near, far])
+
+
+@pytest.mark.parametrize("case", sorted(ADVERSARIAL))
+def test_adversarial_meshes_exact(structure_cls, case):
+    vertices, triangles = ADVERSARIAL[case]
+    points = adversarial_queries(vertices, triangles, np.random.default_rng(3))
+    check_exact(structure_cls, vertices, triangles, points, **small_leaves(structure_cls))
+
+
+@pytest.mark.parametrize("scale", [1e-6, 1e-3, 1.0, 1e3, 1e6])
+@pytest.mark.parametrize("offset", [0.0, 1e6])
+def test_scales_and_far_from_origin(structure_cls, scale, offset):
+    rng = np.random.default_rng(11)
+    vertices, triangles = sphere_mesh(8)
+    vertices = vertices * scale + offset
+    points = np.vstack([rng.normal(size=(15, 3)) * scale * 1.3 + offset, vertices[:5]])
+    check_exact(structure_cls, vertices, triangles, points, **small_leaves(structure_cls))
+
+
+def small_leaves(structure_cls):
+    """Options that make every structure split small meshes into several levels."""
+    return {
+        core.CovarianceTree: {"leaf_size": 2},
+        core.SphereOctree: {"min_count": 2},
+        core.BucketGrid: {"bucket_size": 1},
+    }.get(structure_cls, {})
+
+
+coordinate = st.floats(-100, 100, allow_nan=False, width=64)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    vertices=hnp.arrays(np.float64, st.tuples(st.integers(3, 9), st.just(3)), elements=coordinate),
+    data=st.data(),
+)
+def test_hypothesis_meshes(vertices, data):
+    n = len(vertices)
+    triangles = data.draw(hnp.arrays(np.int64, st.tuples(st.integers(1, 10), st.just(3)), elements=st.integers(0, n - 1)))
+    points = data.draw(hnp.arrays(np.float64, st.tuples(st.integers(1, 6), st.just(3)), elements=coordinate))
+    # Queries on the mesh's own vertices and edges are the hardest cases.
+    points = np.vstack([points, vertices[:2], (vertices[triangles[0, 0]] + vertices[triangles[0, 1]]) / 2])
+    for structure_cls in STRUCTURES:
+        check_exact(structure_cls, vertices, triangles, points, **small_leaves(structure_cls))
+
+
+def test_point_cloud(structure_cls):
+    rng = np.random.default_rng(5)
+    cloud = rng.normal(size=(700, 3))
+    points = np.vstack([rng.normal(size=(600, 3)) * 2, cloud[:50]])
+    result = structure_cls(cloud).closest_points(points)
+    d = np.linalg.norm(points[:, None] - cloud[None], axis=2)
+    np.testing.assert_allclose(result.distances, d.min(axis=1), rtol=1e-13, atol=1e-15)
+    assert np.array_equal(result.indices, d.argmin(axis=1))
+    np.testing.assert_array_equal(result.points, cloud[result.indices])
+    assert result.barycentric is None
+
+
+def test_one_point_cloud(structure_cls):
+    result = structure_cls(np.array([[1.0, 2, 3]])).closest_points(np.array([[0.0, 0, 0], [1, 2, 3]]))
+    np.testing.assert_allclose(result.distances, [np.sqrt(14), 0])
+    assert result.indices.tolist() == [0, 0]
+
+
+def test_ties_resolve_to_lowest_index(structure_cls):
+    # Four copies of one triangle, listed in shuffled order, and a duplicate cloud point.
+    vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    triangles = np.array([[1, 2, 0], [0, 1, 2], [2, 0, 1], [0, 1, 2]])
+    points = np.random.default_rng(2).normal(size=(50, 3))
+    assert np.all(structure_cls(vertices, triangles).closest_points(points).indices == 0)
+    cloud = np.array([[5.0, 5, 5], [0, 0, 0], [0, 0, 0], [0, 0, 0]])
+    assert np.all(structure_cls(cloud).closest_points(points * 0.1).indices == 1)
+
+
+def test_max_distance_scalar_and_per_point(structure_cls):
+    vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    triangles = np.array([[0, 1, 2]])
+    points = np.array([[0.2, 0.2, 0.5], [0.2, 0.2, 2.0], [0.2, 0.2, 0.0], [0.2, 0.2, 1.0]])
+    structure = structure_cls(vertices, triangles)
+    result = structure.closest_points(points, max_distance=1.0)
+    assert result.indices.tolist() == [0, -1, 0, 0]  # 1.0 exactly is within (inclusive)
+    assert np.isinf(result.distances[1]) and np.all(np.isnan(result.points[1])) and np.all(np.isnan(result.barycentric[1]))
+    per_point = structure.closest_points(points, max_distance=[0.4, 3.0, 0.0, 0.0])
+    assert per_point.indices.tolist() == [-1, 0, 0, -1]
+    np.testing.assert_allclose(per_point.distances[[1, 2]], [2.0, 0.0])
+    assert per_point.found.tolist() == [False, True, True, False]
+
+
+def test_empty_query(structure_cls):
+    result = structure_cls(np.eye(3), np.array([[0, 1, 2]])).closest_points(np.empty((0, 3)))
+    assert result.points.shape == (0, 3) and result.distances.shape == (0,) and result.indices.shape == (0,)
+
+
+def test_float32_input_is_widened(structure_cls):
+    rng = np.random.default_rng(4)
+    vertices, triangles = random_mesh(rng, 50, 60)
+    points = rng.normal(size=(100, 3)).astype(np.float32)
+    a = structure_cls(vertices.astype(np.float32), triangles).closest_points(points)
+    b = structure_cls(vertices.astype(np.float32).astype(np.float64), triangles).closest_points(points.astype(np.float64))
+    assert a.distances.dtype == np.float64
+    np.testing.assert_array_equal(a.distances, b.distances)
