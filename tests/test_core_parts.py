@@ -1,0 +1,155 @@
+"""The triangle kernel, bounding spheres, refit and node boxes, each against an
+independent reference."""
+
+import numpy as np
+import pytest
+
+import core
+from oracle import closest_on_mesh, exact_squared_distance
+from test_core_consistency import STRUCTURES, random_mesh, sphere_mesh
+
+
+def test_closest_points_on_triangles_matches_exact_oracle():
+    rng = np.random.default_rng(0)
+    n = 400
+    a, b, c = rng.normal(size=(3, n, 3))
+    # Make some triangles degenerate and some obtuse or needle-like.
+    c[:40] = a[:40] + 0.37 * (b[:40] - a[:40])
+    b[40:60] = a[40:60]
+    c[60:80] = (a[60:80] + b[60:80]) / 2 + 1e-9 * rng.normal(size=(20, 3))
+    points = rng.normal(size=(n, 3)) * 2
+    result = core.closest_points_on_triangles(points, a, b, c)
+    exact = np.array([float(exact_squared_distance(p, x, y, z)) ** 0.5 for p, x, y, z in zip(points, a, b, c)])
+    np.testing.assert_allclose(result.distances, exact, rtol=1e-12, atol=1e-13)
+    rebuilt = np.einsum("nc,ncj->nj", result.barycentric, np.stack([a, b, c], axis=1))
+    np.testing.assert_allclose(rebuilt, result.points, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(result.points - points, axis=1), result.distances, atol=1e-12)
+
+
+def test_closest_points_on_triangles_regions_by_hand():
+    a, b, c = np.array([0.0, 0, 0]), np.array([2.0, 0, 0]), np.array([0.0, 2, 0])
+    points = np.array([[0.5, 0.5, 3], [-1, -1, 0], [1, -1, 0], [2, 2, 0], [3, -1, 0]])
+    result = core.closest_points_on_triangles(points, a, b, c)
+    np.testing.assert_allclose(result.points, [[0.5, 0.5, 0], [0, 0, 0], [1, 0, 0], [1, 1, 0], [2, 0, 0]], atol=1e-15)
+    np.testing.assert_allclose(result.barycentric, [[0.5, 0.25, 0.25], [1, 0, 0], [0.5, 0.5, 0], [0, 0.5, 0.5], [0, 1, 0]], atol=1e-15)
+    np.testing.assert_allclose(result.distances, [3, np.sqrt(2), 1, np.sqrt(2), np.sqrt(2)])
+
+
+def test_closest_points_on_triangles_validates():
+    with pytest.raises(ValueError, match="a must have one row or one row per point"):
+        core.closest_points_on_triangles(np.zeros((3, 3)), np.zeros((2, 3)), np.zeros((3, 3)), np.zeros((3, 3)))
+    with pytest.raises(ValueError, match=r"points row 1 .* must be finite"):
+        core.closest_points_on_triangles([[0, 0, 0], [np.nan, 0, 0]], [0, 0, 0], [1, 0, 0], [0, 1, 0])
+
+
+def test_bounding_spheres_enclose_and_are_minimal():
+    rng = np.random.default_rng(1)
+    a, b, c = rng.normal(size=(3, 2000, 3))
+    c[:100] = a[:100] + 0.5 * (b[:100] - a[:100])  # collinear
+    b[100:150] = a[100:150]  # coincident corners
+    centres, radii = core.bounding_spheres(a, b, c)
+    for corner in (a, b, c):
+        assert np.all(np.linalg.norm(corner - centres, axis=1) <= radii * (1 + 1e-12))
+    # By hand: the sphere on the longest edge when it holds the third corner, else the circumsphere.
+    for i in range(len(a)):
+        expected = _minimal_sphere_radius(a[i], b[i], c[i])
+        assert radii[i] == pytest.approx(expected, rel=1e-9, abs=1e-12), i
+
+
+def _minimal_sphere_radius(a, b, c):
+    pairs = [(a, b, c), (b, c, a), (c, a, b)]
+    p, q, r = max(pairs, key=lambda t: np.dot(t[1] - t[0], t[1] - t[0]))
+    mid, half = (p + q) / 2, np.linalg.norm(q - p) / 2
+    if np.linalg.norm(r - mid) <= half * (1 + 1e-12):
+        return half
+    # Circumradius R = |ab| |bc| |ca| / (4 area).
+    ab, bc, ca = np.linalg.norm(b - a), np.linalg.norm(c - b), np.linalg.norm(a - c)
+    area = np.linalg.norm(np.cross(b - a, c - a)) / 2
+    return ab * bc * ca / (4 * area)
+
+
+def test_bounding_sphere_right_and_equilateral_by_hand():
+    centres, radii = core.bounding_spheres(
+        np.array([[0.0, 0, 0], [0, 0, 0]]), np.array([[2.0, 0, 0], [1, 0, 0]]), np.array([[0.0, 2, 0], [0.5, np.sqrt(3) / 2, 0]])
+    )
+    np.testing.assert_allclose(centres[0], [1, 1, 0])
+    assert radii[0] == pytest.approx(np.sqrt(2))
+    np.testing.assert_allclose(centres[1], [0.5, np.sqrt(3) / 6, 0], atol=1e-15)
+    assert radii[1] == pytest.approx(1 / np.sqrt(3))
+
+
+@pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
+@pytest.mark.parametrize("deformation", ["random", "twist"])
+def test_refit_stays_exact_after_deformation(structure_cls, deformation):
+    rng = np.random.default_rng(9)
+    vertices, triangles = sphere_mesh(20)
+    if deformation == "random":
+        moved = vertices + rng.normal(scale=0.15, size=vertices.shape)
+    else:
+        angle = 2.0 * vertices[:, 2]
+        cos, sin = np.cos(angle), np.sin(angle)
+        moved = np.stack([cos * vertices[:, 0] - sin * vertices[:, 1], sin * vertices[:, 0] + cos * vertices[:, 1], vertices[:, 2] * 1.5], axis=1)
+    structure = structure_cls(vertices, triangles)
+    structure.refit(moved)
+    points = rng.normal(size=(800, 3)) * 1.3
+    result = structure.closest_points(points)
+    _, distances, _ = closest_on_mesh(points, moved, triangles)
+    np.testing.assert_allclose(result.distances, distances, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
+def test_refit_point_cloud(structure_cls):
+    rng = np.random.default_rng(10)
+    cloud = rng.normal(size=(300, 3))
+    structure = structure_cls(cloud)
+    moved = cloud * [2.0, 0.5, 1.0] + 3.0
+    structure.refit(moved)
+    points = rng.normal(size=(200, 3)) * 2 + 3
+    d = np.linalg.norm(points[:, None] - moved[None], axis=2)
+    result = structure.closest_points(points)
+    assert np.array_equal(result.indices, d.argmin(axis=1))
+    np.testing.assert_array_equal(result.points, moved[result.indices])
+
+
+def test_refit_rejects_other_vertex_count():
+    structure = core.CovarianceTree(np.eye(3), np.array([[0, 1, 2]]))
+    with pytest.raises(ValueError, match="same number of vertices"):
+        structure.refit(np.eye(4)[:, :3])
+
+
+@pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
+def test_node_boxes_hold_their_items(structure_cls):
+    rng = np.random.default_rng(12)
+    vertices, triangles = random_mesh(rng, 300, 500)
+    vertices = vertices * [3.0, 1.0, 0.2] + 100.0
+    structure = structure_cls(vertices, triangles)
+    tree = structure.tree
+    total = 0
+    for depth in range(tree.depth + 1):
+        boxes = structure.node_boxes(depth)
+        nodes = tree.level(depth)
+        assert boxes.shape == (len(nodes), 8, 3)
+        for box, node in zip(boxes, nodes):
+            # Box axes from its corners: corner 0 is (low, low, low); 1, 2, 4 step along x, y, z.
+            origin = box[0]
+            axes = np.stack([box[1] - origin, box[2] - origin, box[4] - origin])
+            items = structure._order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
+            corners = vertices[triangles[items].ravel()]
+            local = np.linalg.lstsq(axes.T, (corners - origin).T, rcond=None)[0].T if np.linalg.matrix_rank(axes) == 3 else None
+            if local is not None:
+                assert np.all(local >= -1e-9) and np.all(local <= 1 + 1e-9)
+        total += len(nodes)
+    assert total == tree.node_count
+    assert structure.node_boxes(tree.depth + 1).shape == (0, 8, 3)
+
+
+def test_covariance_tree_boxes_are_oriented():
+    # A long thin slab along (1, 1, 0): the root box must follow it, unlike an axis-aligned box.
+    rng = np.random.default_rng(13)
+    t = rng.uniform(-5, 5, 400)
+    s = rng.uniform(-0.1, 0.1, 400)
+    cloud = np.stack([t + s, t - s, rng.uniform(-0.01, 0.01, 400)], axis=1) / np.sqrt(2)
+    box = core.CovarianceTree(cloud).node_boxes(0)[0]
+    edges = np.linalg.norm(np.stack([box[1] - box[0], box[2] - box[0], box[4] - box[0]]), axis=1)
+    assert sorted(edges)[-1] == pytest.approx(np.ptp(t), rel=0.05)
+    assert sorted(edges)[1] < 0.3

@@ -1,0 +1,80 @@
+"""Bad input raises a clear TypeError or ValueError that says what to fix."""
+
+import numpy as np
+import pytest
+
+import core
+from test_core_consistency import STRUCTURES
+
+TRIANGLE = (np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]]))
+
+
+@pytest.fixture(params=STRUCTURES, ids=lambda c: c.__name__)
+def structure_cls(request):
+    return request.param
+
+
+@pytest.mark.parametrize(
+    "vertices, triangles, error, message",
+    [
+        (np.zeros((3, 2)), None, ValueError, r"vertices must have shape \(n, 3\).*got shape \(3, 2\)"),
+        (np.zeros((0, 3)), None, ValueError, "vertices is empty"),
+        ([["a", "b", "c"]], None, TypeError, "vertices must hold real numbers"),
+        ([[0, 0], [1, 2, 3]], None, TypeError, "vertices must be a numeric array"),
+        (np.array([[0, 0, 0], [np.nan, 1, 2], [np.inf, 0, 0]]), None, ValueError, r"vertices row 1 .* finite.*2 such row"),
+        (np.eye(3), np.array([[0, 1, 3]]), ValueError, r"triangles row 0 \[0, 1, 3\] indexes a vertex outside 0..2"),
+        (np.eye(3), np.array([[0, 1, -1]]), ValueError, "triangles row 0"),
+        (np.eye(3), np.array([[0, 1]]), ValueError, r"triangles must have shape \(m, 3\)"),
+        (np.eye(3), np.zeros((0, 3), dtype=int), ValueError, "triangles is empty"),
+        (np.eye(3), np.array([[0.0, 1.5, 2.0]]), TypeError, "whole-number vertex indices"),
+        (np.eye(3), np.array([["0", "1", "2"]]), TypeError, "triangles must be an integer array"),
+    ],
+)
+def test_bad_build_input(structure_cls, vertices, triangles, error, message):
+    with pytest.raises(error, match=message):
+        structure_cls(vertices, triangles)
+
+
+@pytest.mark.parametrize(
+    "points, max_distance, error, message",
+    [
+        (np.zeros((2, 4)), None, ValueError, r"points must have shape \(n, 3\)"),
+        ([[0, 0, np.nan]], None, ValueError, r"points row 0 .* finite"),
+        ([[0, 0, 0], [1, 1, np.inf]], None, ValueError, r"points row 1"),
+        ([[True, False, True]], None, TypeError, "points must hold real numbers"),
+        ([[0, 0, 0]], -1.0, ValueError, r"max_distance must be >= 0.*entry 0 is -1.0"),
+        ([[0, 0, 0], [1, 1, 1]], [1.0, np.nan], ValueError, "entry 1 is nan"),
+        ([[0, 0, 0], [1, 1, 1]], [1.0, 2.0, 3.0], ValueError, r"max_distance must be a scalar or have shape \(2,\)"),
+        ([[0, 0, 0]], "far", TypeError, "max_distance must hold real numbers"),
+    ],
+)
+def test_bad_query_input(structure_cls, points, max_distance, error, message):
+    structure = structure_cls(*TRIANGLE)
+    with pytest.raises(error, match=message):
+        structure.closest_points(points, max_distance=max_distance)
+
+
+def test_single_point_row_is_accepted(structure_cls):
+    result = structure_cls(*TRIANGLE).closest_points([0.2, 0.2, 1.0])
+    assert result.distances.shape == (1,) and result.distances[0] == pytest.approx(1.0, rel=1e-15)
+
+
+@pytest.mark.parametrize(
+    "cls, options, message",
+    [
+        (core.CovarianceTree, {"leaf_size": 0}, "leaf_size must be a whole number >= 1"),
+        (core.CovarianceTree, {"leaf_size": 2.5}, "leaf_size must be a whole number"),
+        (core.CovarianceTree, {"min_diagonal": -1}, "min_diagonal must be a number >= 0"),
+        (core.SphereOctree, {"min_count": True}, "min_count must be a whole number"),
+        (core.BucketGrid, {"bucket_size": 0}, "bucket_size must be a number > 0"),
+        (core.BucketGrid, {"resolution": 5000}, "resolution must be a whole number from 1 to 1024"),
+    ],
+)
+def test_bad_options(cls, options, message):
+    with pytest.raises(ValueError, match=message):
+        cls(*TRIANGLE, **options)
+
+
+def test_unknown_option_is_named(structure_cls):
+    with pytest.raises(TypeError, match=r"unknown option\(s\) \['leafsize'\]"):
+        structure_cls(*TRIANGLE, leafsize=4)
