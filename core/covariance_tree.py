@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from .sphere_octree import _check_min_count, _check_min_diagonal
+from .sphere_octree import check_count, check_length
 from .structure import SearchStructure
 from .tree import build_tree, segment_positions
 
@@ -28,8 +28,8 @@ class CovarianceTree(SearchStructure):
     defaults = {"leaf_size": 8, "min_diagonal": 0.0}
 
     def _check_options(self):
-        _check_min_count(self.options["leaf_size"])
-        _check_min_diagonal(self.options["min_diagonal"])
+        check_count("leaf_size", self.options["leaf_size"])
+        check_length("min_diagonal", self.options["min_diagonal"])
 
     def _build(self, items):
         sort_points = items.sort_points

@@ -26,8 +26,8 @@ class SphereOctree(SearchStructure):
     defaults = {"min_count": 8, "min_diagonal": 0.0}
 
     def _check_options(self):
-        _check_min_count(self.options["min_count"])
-        _check_min_diagonal(self.options["min_diagonal"])
+        check_count("min_count", self.options["min_count"])
+        check_length("min_diagonal", self.options["min_diagonal"])
 
     def _build(self, items):
         centres, _ = item_spheres(items)
@@ -94,11 +94,13 @@ class SphereOctree(SearchStructure):
         return world_spheres(self)
 
 
-def _check_min_count(value):
+def check_count(name, value):
+    """Options that count items: whole numbers >= 1."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"min_count must be a whole number >= 1; got {value!r}")
+        raise ValueError(f"{name} must be a whole number >= 1; got {value!r}")
 
 
-def _check_min_diagonal(value):
+def check_length(name, value):
+    """Options that are lengths: numbers >= 0."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not value >= 0:
-        raise ValueError(f"min_diagonal must be a number >= 0; got {value!r}")
+        raise ValueError(f"{name} must be a number >= 0; got {value!r}")
