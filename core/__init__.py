@@ -14,6 +14,7 @@ from .linear_search import LinearSearch
 from .spheres import bounding_spheres
 from .sphere_octree import SphereOctree
 from .sphere_search import SphereSearch
+from .statistics import distance_statistics
 from .structure import ClosestPoints, SearchStructure
 from .triangles import TrianglePoints, closest_points_on_triangles
 
@@ -27,5 +28,5 @@ DEFAULT_STRUCTURE = CovarianceTree
 __all__ = [
     "BucketGrid", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "LinearSearch",
     "STRUCTURES", "SearchStructure", "SphereOctree", "SphereSearch", "TrianglePoints",
-    "bounding_spheres", "closest_points_on_triangles",
+    "bounding_spheres", "closest_points_on_triangles", "distance_statistics",
 ]

@@ -30,6 +30,13 @@ class TriangleItems:
     def squared_distances(self, px, py, pz, items):
         return self.frames.squared_distances(px, py, pz, items)
 
+    def facing(self, items, nx, ny, nz):
+        """True where triangle ``items`` faces the direction ``n`` (positive dot product
+        with its normal); degenerate triangles have no side and always count."""
+        normal = self.frames.axes[2]
+        dot = nx * np.take(normal[0], items) + ny * np.take(normal[1], items) + nz * np.take(normal[2], items)
+        return (dot > 0) | np.isinf(np.take(self.frames.y_floor, items))
+
     def closest(self, px, py, pz, items):
         points, weights, sq = self.frames.closest(px, py, pz, items)
         return points, self.frames.barycentric_in_input_order(weights, items), sq

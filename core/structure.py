@@ -92,7 +92,7 @@ class SearchStructure:
         """Number of triangles (or cloud points)."""
         return len(self._order)
 
-    def closest_points(self, points, max_distance=None):
+    def closest_points(self, points, max_distance=None, normals=None):
         """Closest point on the surface (or in the cloud) for each query point.
 
         Parameters
@@ -103,6 +103,10 @@ class SearchStructure:
             Only consider answers within this distance (inclusive); one value for all
             points or one per point. Points with nothing that close get index -1,
             distance inf and NaN coordinates. An upper bound also speeds the search.
+        normals : array_like, shape (n, 3), optional
+            Meshes only: a direction per point (need not be unit length). Only
+            triangles whose normal has a positive dot product with it are considered,
+            so that points on one side of a thin shell do not match its back side.
 
         Returns
         -------
@@ -110,6 +114,12 @@ class SearchStructure:
         """
         points = as_points("points", points)
         limit_sq = as_max_distance(max_distance, len(points))
+        if normals is not None:
+            if not self.is_mesh:
+                raise TypeError("normals filter triangles by facing; a point cloud has none: leave normals=None")
+            normals = as_points("normals", normals)
+            if len(normals) != len(points):
+                raise ValueError(f"normals must have one row per point ({len(points)}); got {len(normals)}")
         local = points - self.origin
         n = len(points)
         best_sq = np.empty(n)
@@ -119,8 +129,9 @@ class SearchStructure:
         for start in range(0, n, step):
             block = order[start:start + step]
             px, py, pz = (np.ascontiguousarray(local[block, k]) for k in range(3))
+            block_normals = None if normals is None else tuple(np.ascontiguousarray(normals[block, k]) for k in range(3))
             best_sq[block], best_id[block] = nearest(
-                self.tree, self._items, self._order, self._lower_bound, px, py, pz, limit_sq[block]
+                self.tree, self._items, self._order, self._lower_bound, px, py, pz, limit_sq[block], block_normals
             )
         return self._answer(local, best_sq, best_id)
 

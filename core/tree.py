@@ -172,7 +172,7 @@ def _group_within_nodes(labels, n_groups, node, n_nodes):
     return perm, sizes
 
 
-def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq):
+def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=None):
     """Nearest item to every query point, exact, by batched best-first pruning.
 
     Parameters
@@ -188,6 +188,8 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq):
         Query coordinates in the structure's frame.
     limit_sq : ndarray, shape (n,), float64
         Squared distance limit per query; farther items are ignored.
+    normals : tuple of three ndarrays, shape (n,), optional
+        Query normals; only items facing the same way count (see ``items.facing``).
 
     Returns
     -------
@@ -217,7 +219,7 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq):
         node[inner] = children[first[chosen]]
         inner = inner[~is_leaf[node[inner]]]
     seed_leaf = node
-    _visit_leaves(tree, items, item_ids, queries, seed_leaf, px, py, pz, state)
+    _visit_leaves(tree, items, item_ids, queries, seed_leaf, px, py, pz, normals, state)
 
     # Breadth-first over (query, node) pairs, pruned by the lower bound.
     q, nodes = queries, np.zeros(n, dtype=np.int64)
@@ -228,7 +230,7 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq):
         leaf = is_leaf[nodes]
         fresh = leaf & (nodes != np.take(seed_leaf, q))
         if fresh.any():
-            _visit_leaves(tree, items, item_ids, q[fresh], nodes[fresh], px, py, pz, state)
+            _visit_leaves(tree, items, item_ids, q[fresh], nodes[fresh], px, py, pz, normals, state)
         inner = ~leaf
         q, nodes = _expand(q[inner], nodes[inner], tree)
     return best_sq, np.where(best_id == _NO_ITEM, -1, best_id)
@@ -240,7 +242,7 @@ def _expand(q, nodes, tree):
     return np.repeat(q, counts), segment_positions(tree.first_child[nodes], counts)
 
 
-def _visit_leaves(tree, items, item_ids, q, leaves, px, py, pz, state):
+def _visit_leaves(tree, items, item_ids, q, leaves, px, py, pz, normals, state):
     """Test every item of the given (query, leaf) pairs and keep each query's best."""
     counts = tree.item_count[leaves]
     ends = np.cumsum(counts)
@@ -252,6 +254,8 @@ def _visit_leaves(tree, items, item_ids, q, leaves, px, py, pz, state):
         iq = np.repeat(qs, counts[cut:stop])
         pos = segment_positions(tree.item_start[ls], counts[cut:stop])
         sq = items.squared_distances(np.take(px, iq), np.take(py, iq), np.take(pz, iq), pos)
+        if normals is not None:
+            sq[~items.facing(pos, *(np.take(n, iq) for n in normals))] = np.inf
         _keep_best(iq, pos, sq, item_ids, state)
         cut = stop
 
@@ -268,6 +272,7 @@ def _keep_best(iq, pos, sq, item_ids, state):
     candidate = np.full(len(starts), _NO_ITEM, dtype=np.int64)
     np.minimum.at(candidate, segment[winners], item_ids[pos[winners]])
     current = best_sq[uq]
-    better = (smallest < current) | ((smallest == current) & (candidate < best_id[uq]))
+    # Ties with the limit count (it is inclusive); an infinite distance never does.
+    better = (smallest < current) | ((smallest == current) & (candidate < best_id[uq]) & (smallest < np.inf))
     best_sq[uq[better]] = smallest[better]
     best_id[uq[better]] = candidate[better]

@@ -3,7 +3,6 @@ CI (``CI=true``) a skipped test is a failure, so a missing install step cannot h
 
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import pytest
@@ -11,8 +10,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(ROOT / "tools"))
+import blender_env  # noqa: E402
+
 # Before any ``import bpy``: never touch the user's real Blender profile.
-os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="closest-surface-user-"))
+blender_env.isolate_profile()
 
 IN_CI = os.environ.get("CI", "").lower() == "true"
 
@@ -31,8 +33,6 @@ def pytest_runtest_makereport(item, call):
 def bpy():
     """Blender (the bpy wheel) with Closest Surface enabled from this source tree."""
     bpy = pytest.importorskip("bpy", reason="the bpy 5.0.1 wheel is not installed (run make test)")
-    import blender_env
-
     blender_env.enable_from_source(ROOT)
     return bpy
 

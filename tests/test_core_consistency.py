@@ -241,3 +241,35 @@ def test_float32_input_is_widened(structure_cls):
     b = structure_cls(vertices.astype(np.float32).astype(np.float64), triangles).closest_points(points.astype(np.float64))
     assert a.distances.dtype == np.float64
     np.testing.assert_array_equal(a.distances, b.distances)
+
+
+def test_normals_keep_only_facing_triangles(structure_cls):
+    # A thin shell: an outward-facing sphere and just inside it an inward-facing one.
+    # With outward normals only the outer sphere's triangles may match; the oracle
+    # applies the same rule to every (point, triangle) pair.
+    rng = np.random.default_rng(14)
+    vertices, triangles = sphere_mesh(16)
+    inner = (vertices * 0.98, triangles[:, ::-1])  # faces point inwards
+    shell_vertices = np.vstack([vertices, inner[0]])
+    shell_triangles = np.vstack([triangles, inner[1] + len(vertices)])
+    points = rng.normal(size=(300, 3))
+    points *= (rng.uniform(0.5, 1.5, 300) / np.linalg.norm(points, axis=1))[:, None]
+    normals = points * rng.uniform(0.5, 2.0, (300, 1))  # outward, not unit
+    result = structure_cls(shell_vertices, shell_triangles).closest_points(points, normals=normals)
+    a, b, c = (shell_vertices[shell_triangles[:, k]] for k in range(3))
+    face_normals = np.cross(b - a, c - a)
+    facing = face_normals @ normals.T > 0  # (m, n)
+    _, sq = closest_on_triangles(
+        np.repeat(points, len(a), axis=0), np.tile(a, (300, 1)), np.tile(b, (300, 1)), np.tile(c, (300, 1))
+    )
+    sq = np.where(facing.T, sq.reshape(300, len(a)), np.inf)
+    np.testing.assert_allclose(result.distances, np.sqrt(sq.min(axis=1)), rtol=1e-12, atol=1e-12)
+    assert np.all(result.indices < len(triangles))  # never the inward-facing inner sphere
+
+
+def test_normals_with_nothing_facing_find_nothing(structure_cls):
+    vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    structure = structure_cls(vertices, np.array([[0, 1, 2]]))
+    result = structure.closest_points([[0.2, 0.2, 1.0], [0.2, 0.2, 1.0]], normals=[[0, 0, -1.0], [0, 0, 1.0]])
+    assert result.indices.tolist() == [-1, 0]
+    assert np.isinf(result.distances[0])

@@ -78,3 +78,12 @@ def test_bad_options(cls, options, message):
 def test_unknown_option_is_named(structure_cls):
     with pytest.raises(TypeError, match=r"unknown option\(s\) \['leafsize'\]"):
         structure_cls(*TRIANGLE, leafsize=4)
+
+
+def test_normals_are_validated(structure_cls):
+    with pytest.raises(TypeError, match="a point cloud has none"):
+        structure_cls(np.eye(3)).closest_points(np.zeros((1, 3)), normals=np.ones((1, 3)))
+    with pytest.raises(ValueError, match=r"normals must have one row per point \(2\)"):
+        structure_cls(*TRIANGLE).closest_points(np.zeros((2, 3)), normals=np.ones((1, 3)))
+    with pytest.raises(ValueError, match="normals row 0"):
+        structure_cls(*TRIANGLE).closest_points(np.zeros((1, 3)), normals=[[np.nan, 0, 0]])

@@ -1,17 +1,26 @@
-"""Enabling the extension in the bpy wheel the way Blender does, for the tests."""
+"""Running Closest Surface inside the bpy wheel: an isolated profile and the extension
+enabled from this source tree through a local extension repository (as Blender does)."""
 
+import os
 import tempfile
 from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
 
 REPO_MODULE = "closest_surface_dev"
 EXTENSION_ID = "closest_surface"
 MODULE = f"bl_ext.{REPO_MODULE}.{EXTENSION_ID}"
 
 
-def enable_from_source(root):
+def isolate_profile():
+    """Point Blender at a temporary user folder; call before ``import bpy``."""
+    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="closest-surface-user-"))
+
+
+def enable_from_source(root=ROOT):
     """Register a local extension repository holding a link to ``root`` and enable it."""
-    import addon_utils
     import bpy
+    import addon_utils
 
     if MODULE in bpy.context.preferences.addons:
         return

@@ -1,0 +1,38 @@
+"""Summary statistics of point-to-surface distances."""
+
+import numpy as np
+
+
+def distance_statistics(distances, max_distance=None):
+    """Summarise distances the way the measure tools report them.
+
+    Parameters
+    ----------
+    distances : array_like, shape (n,)
+        Distances; inf marks points with nothing within the search limit.
+    max_distance : float, optional
+        Points farther than this are counted in ``beyond`` and left out of the rest.
+
+    Returns
+    -------
+    dict
+        ``count`` (points summarised), ``beyond`` (points past ``max_distance``, or
+        not found), and ``min``, ``max``, ``mean``, ``median``, ``rms``, ``p95``
+        (95th percentile, linear interpolation) of the rest; None when no point is left.
+    """
+    distances = np.asarray(distances, dtype=np.float64).ravel()
+    if np.isnan(distances).any():
+        raise ValueError("distances contain NaN: pass inf for points with no result")
+    inside = np.isfinite(distances)
+    if max_distance is not None:
+        inside &= distances <= max_distance
+    kept = distances[inside]
+    summary = {"count": int(kept.size), "beyond": int((~inside).sum())}
+    names = ("min", "max", "mean", "median", "rms", "p95")
+    if kept.size == 0:
+        return {**summary, **dict.fromkeys(names)}
+    values = (
+        kept.min(), kept.max(), kept.mean(), np.median(kept),
+        np.sqrt(np.mean(kept * kept)), np.percentile(kept, 95),
+    )
+    return {**summary, **{name: float(v) for name, v in zip(names, values)}}
