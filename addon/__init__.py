@@ -1,8 +1,8 @@
 """Everything that needs Blender: settings, operators, panel, drawing, command line."""
 
-from . import settings, snap
+from . import build, command_line, measure, panel, settings, snap, surface
 
-_modules = (settings, snap)
+_modules = (settings, build, snap, measure, panel, command_line)
 
 
 def register():
@@ -11,8 +11,6 @@ def register():
 
 
 def unregister():
-    from . import surface
-
     for module in reversed(_modules):
         module.unregister()
     surface.clear_cache()

@@ -76,3 +76,11 @@ class EditMeshAccess:
             bm.verts[index].select = True
         bm.select_flush(True)
         bmesh.update_edit_mesh(self.mesh, loop_triangles=False, destructive=False)
+
+    def store_float_layer(self, name, values):
+        """Write a float per vertex into the BMesh layer that becomes the point attribute."""
+        bm = bmesh.from_edit_mesh(self.mesh)
+        layer = bm.verts.layers.float.get(name) or bm.verts.layers.float.new(name)
+        for vertex, value in zip(bm.verts, values.tolist()):
+            vertex[layer] = value
+        bmesh.update_edit_mesh(self.mesh, loop_triangles=False, destructive=False)

@@ -21,6 +21,10 @@ class ClosestSurfaceSettings(bpy.types.PropertyGroup):
         name="Target", type=bpy.types.Object, poll=_is_mesh,
         description="Mesh whose surface the tools snap to and measure against",
     )
+    target_collection: PointerProperty(
+        name="Target Collection", type=bpy.types.Collection,
+        description="Use every mesh in this collection as a target (the closest over all); overrides Target",
+    )
     structure: EnumProperty(
         name="Structure", items=_STRUCTURE_ITEMS, default=core.DEFAULT_STRUCTURE.__name__,
         description="Search structure built over the target's triangles",
@@ -30,6 +34,9 @@ class ClosestSurfaceSettings(bpy.types.PropertyGroup):
         description="Items per leaf (or per grid cell) of the search structure",
     )
     last_report: StringProperty(name="Last Result", description="Summary of the last operation")
+    last_measure: StringProperty(
+        name="Last Measurement", description="Statistics of the last measurement, as JSON",
+    )
 
 
 def structure_options(structure, leaf_size):

@@ -3,7 +3,7 @@ vertex group's) in object mode, read and written in bulk, in world space."""
 
 import numpy as np
 
-from .common import UserError, check_editable
+from .common import UserError, check_editable, mesh_object
 from .mesh_data import EditMeshAccess, read_vertices, to_local, to_world, world_matrix, write_vertices
 
 
@@ -49,6 +49,18 @@ class SourceVertices:
         self.weights = weights[indices]
         self.world = to_world(local[indices], self.matrix)
 
+    @property
+    def vertex_count(self):
+        return len(self._local)
+
+    def vertex_normals(self):
+        """World-space unit vertex normals of the chosen vertices (the base mesh's)."""
+        mesh = self.obj.data
+        normals = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+        mesh.vertex_normals.foreach_get("vector", normals)
+        normals = normals.reshape(-1, 3)[self.indices].astype(np.float64) @ np.linalg.inv(self.matrix[:3, :3])
+        return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+
     def check_writable(self):
         check_editable(self.obj)
         if abs(np.linalg.det(self.matrix[:3, :3])) < 1e-30:
@@ -74,6 +86,47 @@ class SourceVertices:
     def select_only(self, mask):
         """Edit mode: make the vertices under ``mask`` (over ``indices``) the selection."""
         self._edit.select_only(self.indices[mask])
+
+    def store_attribute(self, name, values, fill=np.nan):
+        """Write a float point attribute: ``values`` for the chosen vertices, ``fill`` elsewhere."""
+        full = np.full(self.vertex_count, fill, dtype=np.float32)
+        full[self.indices] = values
+        if self.edit_mode:
+            self._edit.store_float_layer(name, full)
+            return
+        mesh = self.obj.data
+        attribute = mesh.attributes.get(name)
+        if attribute is not None and (attribute.domain != 'POINT' or attribute.data_type != 'FLOAT'):
+            mesh.attributes.remove(attribute)
+            attribute = None
+        if attribute is None:
+            attribute = mesh.attributes.new(name, 'FLOAT', 'POINT')
+        attribute.data.foreach_set("value", full)
+        mesh.update()
+
+
+def resolve_sources(context, targets, source="", vertex_group="", allow_target=False):
+    """The vertices to work on: ``source``'s, edit mode's selection, or the selected objects'."""
+    if source:
+        objects, edit_mode = [mesh_object(source, "source")], False
+    elif context.mode == 'EDIT_MESH':
+        objects, edit_mode = list(context.objects_in_mode_unique_data), True
+    else:
+        objects = [o for o in context.selected_objects if o.type == 'MESH' and o not in targets]
+        edit_mode = False
+        if not objects:
+            raise UserError("Nothing selected: select the mesh objects to work on (other than the target)")
+    if not allow_target:
+        for obj in objects:
+            if obj in targets or any(obj.data == t.data for t in targets):
+                raise UserError(f"'{obj.name}' is the target itself: choose another mesh as the source")
+    sources = [SourceVertices(obj, edit_mode and obj.mode == 'EDIT', vertex_group) for obj in objects]
+    if sum(len(s.indices) for s in sources) == 0:
+        if vertex_group:
+            raise UserError(f"Nothing to do: no vertex is in the group '{vertex_group}'")
+        what = "no vertices are selected" if edit_mode else "the chosen objects have no vertices"
+        raise UserError(f"Nothing to do: {what}")
+    return sources
 
 
 def _read_key(key):

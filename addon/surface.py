@@ -1,4 +1,4 @@
-"""A target object's evaluated surface in world space, with its search structure.
+"""Target objects' evaluated surfaces in world space, with their search structures.
 
 Structures are cached per object and rebuilt only when the evaluated world-space
 geometry (mesh, modifiers, transform) or the structure settings change: the cache key
@@ -7,17 +7,18 @@ is the geometry itself, compared exactly, so no change can be missed.
 
 import time
 
+import bpy
 import numpy as np
 
 from .. import core
-from .common import UserError
-from .mesh_data import to_world, world_matrix
+from .common import UserError, mesh_object
+from .settings import scene_settings, structure_options
 
 _cache = {}
 
 
 class TargetSurface:
-    """Closest-point queries against one object's evaluated surface.
+    """Closest-point queries against one object's evaluated surface, in world space.
 
     Attributes
     ----------
@@ -26,23 +27,98 @@ class TargetSurface:
         Time the build took (0 when it came from the cache).
     """
 
-    def __init__(self, name, vertices, triangles, corner_normals, structure, build_seconds):
-        self.name = name
+    def __init__(self, obj, vertices, triangles, corner_normals, structure, build_seconds):
+        self.name = obj.name
         self.vertices = vertices
         self.triangles = triangles
         self.corner_normals = corner_normals
         self.structure = structure
         self.build_seconds = build_seconds
 
-    def normals(self, result):
-        """Unit surface normals at the found closest points, interpolated over each triangle."""
-        found = result.indices >= 0
-        normals = np.full((len(result.indices), 3), np.nan)
-        corners = self.corner_normals[result.indices[found]]  # (k, 3, 3)
-        blended = np.einsum("kc,kcj->kj", result.barycentric[found], corners)
+    def normals(self, indices, barycentric):
+        """Unit surface normals at closest points, corner normals blended over each triangle."""
+        blended = np.einsum("kc,kcj->kj", barycentric, self.corner_normals[indices])
         length = np.linalg.norm(blended, axis=1, keepdims=True)
-        normals[found] = np.divide(blended, length, out=np.zeros_like(blended), where=length > 0)
-        return normals
+        return np.divide(blended, length, out=np.zeros_like(blended), where=length > 0)
+
+
+class Matches:
+    """Closest points over one or more target surfaces.
+
+    Attributes
+    ----------
+    points, distances, indices, barycentric : as in ``core.ClosestPoints``
+    surface : ndarray, shape (n,), int64
+        Which surface each match lies on (-1 where none was found).
+    normals : ndarray, shape (n, 3)
+        Interpolated unit surface normal at each match (NaN where none was found).
+    """
+
+    def __init__(self, surfaces, n):
+        self.surfaces = surfaces
+        self.points = np.full((n, 3), np.nan)
+        self.distances = np.full(n, np.inf)
+        self.indices = np.full(n, -1, dtype=np.int64)
+        self.barycentric = np.full((n, 3), np.nan)
+        self.surface = np.full(n, -1, dtype=np.int64)
+        self.normals = np.full((n, 3), np.nan)
+
+    @property
+    def found(self):
+        return self.indices >= 0
+
+
+def closest_on_surfaces(surfaces, points, max_distance=None, normals=None, progress=None):
+    """The closest match over all ``surfaces`` for each world-space point."""
+    matches = Matches(surfaces, len(points))
+    limit = np.full(len(points), np.inf if max_distance is None else float(max_distance))
+    for number, surface in enumerate(surfaces):
+        # Each surface searches only within the best distance found on earlier ones.
+        result = surface.structure.closest_points(
+            points, max_distance=np.minimum(limit, matches.distances), normals=normals,
+            progress=None if progress is None else _sub_progress(progress, number, len(surfaces)),
+        )
+        better = result.found & (result.distances < matches.distances)
+        for name in ("points", "distances", "indices", "barycentric"):
+            getattr(matches, name)[better] = getattr(result, name)[better]
+        matches.surface[better] = number
+        matches.normals[better] = surface.normals(result.indices[better], result.barycentric[better])
+    return matches
+
+
+def _sub_progress(progress, number, count):
+    return lambda done, total: progress(number * total + done, count * total)
+
+
+def resolve_targets(context, target="", collection=""):
+    """Target objects: the named object or collection, else the panel's settings."""
+    if target:
+        objects = [mesh_object(target, "target")]
+    elif collection:
+        group = bpy.data.collections.get(collection)
+        if group is None:
+            raise UserError(f"No collection named '{collection}' for the targets: check the spelling")
+        objects = [o for o in group.all_objects if o.type == 'MESH']
+        if not objects:
+            raise UserError(f"The target collection '{collection}' holds no mesh objects")
+    else:
+        settings = scene_settings(context)
+        if settings.target_collection is not None:
+            return resolve_targets(context, collection=settings.target_collection.name)
+        if settings.target is None:
+            raise UserError("No target: set Target in the Closest Surface panel or pass target='Name'")
+        objects = [settings.target]
+    return objects
+
+
+def target_surfaces(context, objects, structure="", leaf_size=0):
+    """The cached :class:`TargetSurface` of each object (structure settings from the panel
+    unless given)."""
+    settings = scene_settings(context)
+    structure = structure or settings.structure
+    options = structure_options(structure, leaf_size or settings.leaf_size)
+    depsgraph = context.evaluated_depsgraph_get()
+    return [target_surface(obj, depsgraph, structure, options) for obj in objects]
 
 
 def read_surface(obj, depsgraph):
@@ -61,8 +137,8 @@ def read_surface(obj, depsgraph):
         mesh.corner_normals.foreach_get("vector", corner)
     finally:
         evaluated.to_mesh_clear()
-    matrix = world_matrix(evaluated)
-    vertices = to_world(co.reshape(-1, 3).astype(np.float64), matrix)
+    matrix = np.array(evaluated.matrix_world, dtype=np.float64)
+    vertices = co.reshape(-1, 3).astype(np.float64) @ matrix[:3, :3].T + matrix[:3, 3]
     # Normals transform with the inverse transpose; it keeps them outward under mirroring.
     normal_matrix = np.linalg.inv(matrix[:3, :3]).T
     normals = corner.reshape(-1, 3).astype(np.float64) @ normal_matrix.T
@@ -70,12 +146,13 @@ def read_surface(obj, depsgraph):
     return vertices, triangles.reshape(-1, 3).astype(np.int64), normals[loops.reshape(-1, 3)]
 
 
-def target_surface(obj, depsgraph, structure_name, options=None):
+def target_surface(obj, depsgraph, structure_name, options):
     """The cached :class:`TargetSurface` of ``obj``, rebuilt when anything changed."""
-    options = dict(options or {})
+    if abs(np.linalg.det(np.array(obj.matrix_world)[:3, :3])) < 1e-30:
+        raise UserError(f"The target '{obj.name}' has a zero scale: it has no surface to search")
     vertices, triangles, corner_normals = read_surface(obj, depsgraph)
     if len(triangles) == 0:
-        raise UserError(f"The target '{obj.name}' has no faces to snap to: pick a mesh with faces")
+        raise UserError(f"The target '{obj.name}' has no faces: pick a mesh with faces")
     if not np.all(np.isfinite(vertices)):
         raise UserError(f"The target '{obj.name}' has non-finite vertex positions (NaN or inf)")
     key = (structure_name, tuple(sorted(options.items())))
@@ -92,9 +169,15 @@ def target_surface(obj, depsgraph, structure_name, options=None):
         return surface
     start = time.perf_counter()
     structure = core.STRUCTURES[structure_name](vertices, triangles, **options)
-    surface = TargetSurface(obj.name_full, vertices, triangles, corner_normals, structure, time.perf_counter() - start)
+    surface = TargetSurface(obj, vertices, triangles, corner_normals, structure, time.perf_counter() - start)
     _cache[obj.name_full] = (key, surface)
     return surface
+
+
+def cached_surface(name):
+    """The cached surface of the object called ``name``, or None."""
+    cached = _cache.get(name)
+    return None if cached is None else cached[1]
 
 
 def clear_cache():

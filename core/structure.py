@@ -92,7 +92,7 @@ class SearchStructure:
         """Number of triangles (or cloud points)."""
         return len(self._order)
 
-    def closest_points(self, points, max_distance=None, normals=None):
+    def closest_points(self, points, max_distance=None, normals=None, progress=None):
         """Closest point on the surface (or in the cloud) for each query point.
 
         Parameters
@@ -107,6 +107,9 @@ class SearchStructure:
             Meshes only: a direction per point (need not be unit length). Only
             triangles whose normal has a positive dot product with it are considered,
             so that points on one side of a thin shell do not match its back side.
+        progress : callable, optional
+            Called as ``progress(done, total)`` after each block of queries; it may
+            raise an exception to cancel the search.
 
         Returns
         -------
@@ -133,6 +136,8 @@ class SearchStructure:
             best_sq[block], best_id[block] = nearest(
                 self.tree, self._items, self._order, self._lower_bound, px, py, pz, limit_sq[block], block_normals
             )
+            if progress is not None:
+                progress(min(start + step, n), n)
         return self._answer(local, best_sq, best_id)
 
     def refit(self, vertices):

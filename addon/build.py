@@ -1,0 +1,40 @@
+"""Build (or refresh) the search structure of the target surface."""
+
+import bpy
+
+from .operator_base import ReportingOperator
+from .properties import TargetProperties
+
+
+class CLOSEST_SURFACE_OT_build_tree(ReportingOperator, TargetProperties, bpy.types.Operator):
+    """Build the search structure over the target's evaluated surface (modifiers applied, world space) so that later snaps and measurements start at once"""
+
+    bl_idname = "closest_surface.build_tree"
+    bl_label = "Build Search Tree"
+    bl_options = {'REGISTER'}
+
+    @classmethod
+    def poll(cls, context):
+        return context.scene is not None
+
+    def _run(self, context):
+        targets, surfaces = self._surfaces(context)
+        parts = []
+        for surface in surfaces:
+            s = surface.structure
+            how = f"built in {surface.build_seconds * 1000:.1f} ms" if surface.build_seconds else "up to date"
+            parts.append(
+                f"'{surface.name}': {type(s).__name__}, {s.item_count} triangles, "
+                f"{s.tree.node_count} nodes, depth {s.tree.depth}, {how}"
+            )
+        details = [
+            {"target": x.name, "structure": type(x.structure).__name__, "triangles": x.structure.item_count,
+             "nodes": x.structure.tree.node_count, "depth": x.structure.tree.depth, "build_seconds": x.build_seconds}
+            for x in surfaces
+        ]
+        return self._finish(context, "; ".join(parts), surfaces=details)
+
+
+classes = (CLOSEST_SURFACE_OT_build_tree,)
+
+register, unregister = bpy.utils.register_classes_factory(classes)

@@ -1,0 +1,140 @@
+"""Headless use: ``blender -b scene.blend -c closest_surface COMMAND [options]``.
+
+The same arguments work through ``python tools/blender.py`` with the bpy wheel. Each
+command runs the matching operator, so results, reports and errors are the ones the
+UI gives; ``--json`` writes the details, ``--save`` the changed scene.
+"""
+
+import argparse
+import json
+import sys
+
+import bpy
+
+from .. import core
+from . import operator_base, progress
+
+COMMAND_ID = "closest_surface"
+_handle = None
+
+
+def _parser():
+    parser = argparse.ArgumentParser(
+        prog=f"blender -b scene.blend -c {COMMAND_ID}",
+        description="Exact closest points on mesh surfaces: build, snap, measure.",
+    )
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def command(name, help_text):
+        sub = commands.add_parser(name, help=help_text, description=help_text)
+        sub.add_argument("--target", default="", help="target mesh object (default: the scene's panel setting)")
+        sub.add_argument("--target-collection", default="", help="use every mesh in this collection as a target")
+        sub.add_argument("--structure", default="PANEL", choices=["PANEL", *core.STRUCTURES], help="search structure")
+        sub.add_argument("--leaf-size", type=_positive_int, default=0, help="items per leaf (default: panel setting)")
+        sub.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
+        sub.add_argument("--save", metavar="FILE", help="save the scene to FILE afterwards")
+        return sub
+
+    command("build", "build the search structure over the target and report it")
+    snap = command("snap", "move the source's vertices onto the target surface")
+    snap.add_argument("--source", default="", help="mesh object to move (default: the selected objects)")
+    snap.add_argument("--vertex-group", default="", help="only move this vertex group, weighted")
+    snap.add_argument("--offset", type=float, default=0.0, help="distance to keep along the surface normal")
+    snap.add_argument("--max-distance", type=_non_negative, help="leave vertices farther than this")
+    snap.add_argument("--influence", type=_fraction, default=1.0, help="fraction of the way to move, 0 to 1")
+    snap.add_argument("--facing", action="store_true", help="ignore target faces pointing away from the vertex normal")
+    measure = command("measure", "measure distances from the source's vertices to the target")
+    measure.add_argument("--source", default="", help="mesh object to measure (default: the selected objects)")
+    measure.add_argument("--max-distance", type=_non_negative, help="count vertices beyond this separately")
+    cursor = command("cursor", "move the 3D cursor onto the target surface")
+    cursor.add_argument("--offset", type=float, default=0.0, help="distance to keep along the surface normal")
+    origins = command("origins", "move the selected objects' origins onto the target surface")
+    origins.add_argument("--offset", type=float, default=0.0, help="distance to keep along the surface normal")
+    origins.add_argument("--max-distance", type=_non_negative, help="leave objects farther than this")
+    return parser
+
+
+def _positive_int(text):
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text}")
+    return value
+
+
+def _non_negative(text):
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
+    return value
+
+
+def _fraction(text):
+    value = float(text)
+    if not 0 <= value <= 1:
+        raise argparse.ArgumentTypeError(f"must be between 0 and 1, got {text}")
+    return value
+
+
+def _operator_call(args):
+    common = {"target": args.target, "target_collection": args.target_collection,
+              "structure": args.structure, "leaf_size": args.leaf_size}
+    limit = getattr(args, "max_distance", None)
+    if limit is not None:
+        common.update(use_max_distance=True, max_distance=limit)
+    if args.command == "build":
+        return bpy.ops.closest_surface.build_tree, common
+    if args.command == "snap":
+        return bpy.ops.closest_surface.snap, dict(
+            common, source=args.source, vertex_group=args.vertex_group, offset=args.offset,
+            influence=args.influence, use_facing=args.facing,
+        )
+    if args.command == "measure":
+        return bpy.ops.closest_surface.measure, dict(common, source=args.source)
+    if args.command == "cursor":
+        return bpy.ops.closest_surface.snap_cursor, dict(common, offset=args.offset)
+    return bpy.ops.closest_surface.snap_origins, dict(common, offset=args.offset)
+
+
+def run(argv):
+    """Run one command; returns the process exit status (0 success, 1 failure, 2 bad arguments)."""
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as stop:
+        return int(stop.code or 0)
+    operator, options = _operator_call(args)
+    progress.command_line = True
+    try:
+        operator(**options)
+    except RuntimeError as error:
+        print(f"closest_surface {args.command}: {str(error).removeprefix('Error: ').strip()}", file=sys.stderr)
+        return 1
+    finally:
+        progress.command_line = False
+    result = dict(operator_base.last_result, command=args.command)
+    print(result["message"])
+    if args.json:
+        try:
+            with open(args.json, "w", encoding="utf-8") as f:
+                json.dump(result, f, indent=2)
+        except OSError as error:
+            print(f"closest_surface: cannot write --json {args.json}: {error.strerror}", file=sys.stderr)
+            return 1
+    if args.save:
+        try:
+            bpy.ops.wm.save_as_mainfile(filepath=bpy.path.abspath(args.save))
+        except RuntimeError as error:
+            print(f"closest_surface: cannot --save {args.save}: {error}", file=sys.stderr)
+            return 1
+    return 0
+
+
+def register():
+    global _handle
+    _handle = bpy.utils.register_cli_command(COMMAND_ID, run)
+
+
+def unregister():
+    global _handle
+    if _handle is not None:
+        bpy.utils.unregister_cli_command(_handle)
+        _handle = None

@@ -1,0 +1,39 @@
+"""What every Closest Surface operator shares: reports, targets, the poll for modes."""
+
+from .common import UserError, redraw_all
+
+#: What the last operator found, for the command line's --json (message plus details).
+last_result = {}
+from .settings import scene_settings
+from .surface import resolve_targets, target_surfaces
+
+
+def poll_modes(cls, context, modes, message):
+    if context.mode not in modes:
+        cls.poll_message_set(message)
+        return False
+    return True
+
+
+class ReportingOperator:
+    """Runs ``self._run`` and turns a :class:`UserError` into a report and CANCELLED."""
+
+    def execute(self, context):
+        try:
+            return self._run(context)
+        except UserError as error:
+            self.report({'ERROR'}, str(error))
+            return {'CANCELLED'}
+
+    def _finish(self, context, message, **details):
+        last_result.clear()
+        last_result.update(operator=self.bl_idname, message=message, **details)
+        scene_settings(context).last_report = message
+        self.report({'INFO'}, message)
+        redraw_all(context)
+        return {'FINISHED'}
+
+    def _surfaces(self, context):
+        targets = resolve_targets(context, self.target, self.target_collection)
+        structure, leaf_size = self.structure_choice()
+        return targets, target_surfaces(context, targets, structure, leaf_size)

@@ -1,0 +1,73 @@
+"""The "Closest Surface" tab in the 3D viewport's sidebar."""
+
+import json
+
+import bpy
+
+from .settings import scene_settings
+from .surface import cached_surface
+
+
+class CLOSEST_SURFACE_PT_main(bpy.types.Panel):
+    bl_label = "Closest Surface"
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "Closest Surface"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = scene_settings(context)
+        column = layout.column()
+        column.prop(settings, "target")
+        column.prop(settings, "target_collection", text="Collection")
+        column.prop(settings, "structure")
+        column.prop(settings, "leaf_size")
+        target = settings.target
+        surface = cached_surface(target.name_full) if target is not None else None
+        if surface is not None:
+            s = surface.structure
+            layout.label(text=f"{type(s).__name__}: {s.item_count} triangles, {s.tree.node_count} nodes", icon='OUTLINER_DATA_LATTICE')
+        layout.operator("closest_surface.build_tree", icon='FILE_REFRESH')
+
+
+class CLOSEST_SURFACE_PT_tools(bpy.types.Panel):
+    bl_label = "Tools"
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "Closest Surface"
+    bl_parent_id = "CLOSEST_SURFACE_PT_main"
+
+    def draw(self, context):
+        column = self.layout.column(align=True)
+        column.operator("closest_surface.snap", icon='SNAP_FACE')
+        column.operator("closest_surface.snap_cursor", icon='PIVOT_CURSOR')
+        column.operator("closest_surface.snap_origins", icon='OBJECT_ORIGIN')
+        column.operator("closest_surface.measure", icon='DRIVER_DISTANCE')
+
+
+class CLOSEST_SURFACE_PT_results(bpy.types.Panel):
+    bl_label = "Last Result"
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "Closest Surface"
+    bl_parent_id = "CLOSEST_SURFACE_PT_main"
+
+    def draw(self, context):
+        layout = self.layout
+        settings = scene_settings(context)
+        if settings.last_report:
+            layout.label(text=settings.last_report, icon='INFO')
+        if settings.last_measure:
+            summary = json.loads(settings.last_measure)
+            grid = layout.grid_flow(columns=2, even_columns=True)
+            for key in ("count", "beyond", "min", "max", "mean", "median", "rms", "p95"):
+                value = summary.get(key)
+                grid.label(text=key.upper() if key in ("rms",) else key.title().replace("P95", "95th pct"))
+                grid.label(text="-" if value is None else f"{value:.6g}")
+
+
+classes = (CLOSEST_SURFACE_PT_main, CLOSEST_SURFACE_PT_tools, CLOSEST_SURFACE_PT_results)
+
+register, unregister = bpy.utils.register_classes_factory(classes)

@@ -1,0 +1,49 @@
+"""Progress for long work: the window manager's progress in the UI, a line on stderr
+on the command line (where Blender shows nothing)."""
+
+import sys
+import time
+
+import bpy
+
+# Set by the command line while it runs an operator.
+command_line = False
+
+
+class Progress:
+    """Context manager reporting ``update(done, total)`` calls.
+
+    Reports start only after ``delay`` seconds so quick work stays silent.
+    """
+
+    def __init__(self, context, label, delay=0.5):
+        self.wm = context.window_manager
+        self.label = label
+        self.delay = delay
+        self.start = time.perf_counter()
+        self.began = False
+        self.last_line = 0.0
+
+    def __enter__(self):
+        return self
+
+    def update(self, done, total):
+        now = time.perf_counter()
+        if now - self.start < self.delay:
+            return
+        if not bpy.app.background and self.wm is not None:
+            if not self.began:
+                self.wm.progress_begin(0, 1000)
+            self.wm.progress_update(int(1000 * done / max(total, 1)))
+        if command_line and (now - self.last_line > 0.5 or done >= total):
+            sys.stderr.write(f"\r{self.label}: {100 * done / max(total, 1):5.1f}% ({done}/{total})")
+            if done >= total:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+            self.last_line = now
+        self.began = True
+
+    def __exit__(self, *exc):
+        if self.began and not bpy.app.background and self.wm is not None:
+            self.wm.progress_end()
+        return False

@@ -1,0 +1,48 @@
+"""Operator properties shared by several tools (mixins, as Blender's ImportHelper is)."""
+
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+
+from .. import core
+
+STRUCTURE_ITEMS = [('PANEL', "Panel Setting", "Use the structure chosen in the Closest Surface panel")] + [
+    (name, name, (cls.__doc__ or "").strip().splitlines()[0]) for name, cls in core.STRUCTURES.items()
+]
+
+
+class TargetProperties:
+    target: StringProperty(
+        name="Target", description="Mesh object to search; empty uses the panel's target (or collection)",
+    )
+    target_collection: StringProperty(
+        name="Target Collection",
+        description="Use every mesh in this collection as a target (the closest over all of them)",
+    )
+    structure: EnumProperty(name="Structure", items=STRUCTURE_ITEMS, default='PANEL',
+                            description="Search structure built over the target")
+    leaf_size: IntProperty(name="Leaf Size", default=0, min=0, max=256,
+                           description="Items per leaf; 0 uses the panel's setting")
+
+    def structure_choice(self):
+        """(structure name or '' for the panel's, leaf size or 0 for the panel's)."""
+        return ("" if self.structure == 'PANEL' else self.structure), self.leaf_size
+
+
+class LimitProperties:
+    use_max_distance: BoolProperty(
+        name="Limit Distance", default=False,
+        description="Leave points farther from the surface than Max Distance alone",
+    )
+    max_distance: FloatProperty(
+        name="Max Distance", default=1.0, min=0.0, unit='LENGTH', subtype='DISTANCE',
+        description="Points farther than this are left alone and reported",
+    )
+
+    def limit(self):
+        return self.max_distance if self.use_max_distance else None
+
+
+class OffsetProperties:
+    offset: FloatProperty(
+        name="Offset", default=0.0, unit='LENGTH', subtype='DISTANCE',
+        description="Distance to keep from the surface along its interpolated normal",
+    )
