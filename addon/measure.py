@@ -25,7 +25,7 @@ class CLOSEST_SURFACE_OT_measure(ReportingOperator, TargetProperties, LimitPrope
     bl_label = "Measure Distances"
     bl_options = {'REGISTER', 'UNDO'}
 
-    source: StringProperty(name="Source", description="Mesh object to measure; empty uses the selection")
+    source: StringProperty(options={'SKIP_SAVE'}, name="Source", description="Mesh object to measure; empty uses the selection")
 
     @classmethod
     def poll(cls, context):

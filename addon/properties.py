@@ -1,4 +1,8 @@
-"""Operator properties shared by several tools (mixins, as Blender's ImportHelper is)."""
+"""Operator properties shared by several tools (mixins, as Blender's ImportHelper is).
+
+Every property is SKIP_SAVE: a call from a script or the command line gets exactly the
+values it passes (or the defaults), never ones left over from an earlier call.
+"""
 
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
@@ -11,15 +15,15 @@ STRUCTURE_ITEMS = [('PANEL', "Panel Setting", "Use the structure chosen in the C
 
 class TargetProperties:
     target: StringProperty(
-        name="Target", description="Mesh object to search; empty uses the panel's target (or collection)",
+        options={'SKIP_SAVE'}, name="Target", description="Mesh object to search; empty uses the panel's target (or collection)",
     )
     target_collection: StringProperty(
-        name="Target Collection",
+        options={'SKIP_SAVE'}, name="Target Collection",
         description="Use every mesh in this collection as a target (the closest over all of them)",
     )
-    structure: EnumProperty(name="Structure", items=STRUCTURE_ITEMS, default='PANEL',
+    structure: EnumProperty(options={'SKIP_SAVE'}, name="Structure", items=STRUCTURE_ITEMS, default='PANEL',
                             description="Search structure built over the target")
-    leaf_size: IntProperty(name="Leaf Size", default=0, min=0, max=256,
+    leaf_size: IntProperty(options={'SKIP_SAVE'}, name="Leaf Size", default=0, min=0, max=256,
                            description="Items per leaf; 0 uses the panel's setting")
 
     def structure_choice(self):
@@ -29,11 +33,11 @@ class TargetProperties:
 
 class LimitProperties:
     use_max_distance: BoolProperty(
-        name="Limit Distance", default=False,
+        options={'SKIP_SAVE'}, name="Limit Distance", default=False,
         description="Leave points farther from the surface than Max Distance alone",
     )
     max_distance: FloatProperty(
-        name="Max Distance", default=1.0, min=0.0, unit='LENGTH', subtype='DISTANCE',
+        options={'SKIP_SAVE'}, name="Max Distance", default=1.0, min=0.0, unit='LENGTH', subtype='DISTANCE',
         description="Points farther than this are left alone and reported",
     )
 
@@ -43,6 +47,6 @@ class LimitProperties:
 
 class OffsetProperties:
     offset: FloatProperty(
-        name="Offset", default=0.0, unit='LENGTH', subtype='DISTANCE',
+        options={'SKIP_SAVE'}, name="Offset", default=0.0, unit='LENGTH', subtype='DISTANCE',
         description="Distance to keep from the surface along its interpolated normal",
     )

@@ -21,16 +21,16 @@ class CLOSEST_SURFACE_OT_snap(ReportingOperator, TargetProperties, LimitProperti
     bl_label = "Snap to Surface"
     bl_options = {'REGISTER', 'UNDO'}
 
-    source: StringProperty(name="Source", description="Mesh object whose vertices move; empty uses the selection")
+    source: StringProperty(options={'SKIP_SAVE'}, name="Source", description="Mesh object whose vertices move; empty uses the selection")
     vertex_group: StringProperty(
-        name="Vertex Group", description="Only move this group's vertices, each weighted by its weight",
+        options={'SKIP_SAVE'}, name="Vertex Group", description="Only move this group's vertices, each weighted by its weight",
     )
     influence: FloatProperty(
-        name="Influence", default=1.0, min=0.0, max=1.0, subtype='FACTOR',
+        options={'SKIP_SAVE'}, name="Influence", default=1.0, min=0.0, max=1.0, subtype='FACTOR',
         description="Fraction of the way to move towards the surface (times the vertex-group weight)",
     )
     use_facing: BoolProperty(
-        name="Facing Only", default=False,
+        options={'SKIP_SAVE'}, name="Facing Only", default=False,
         description="Ignore target faces whose normal points away from the vertex normal, "
         "so thin shells do not snap through to their back side",
     )
@@ -57,7 +57,7 @@ class CLOSEST_SURFACE_OT_snap(ReportingOperator, TargetProperties, LimitProperti
                 step = (self.influence * source.weights[found])[:, None]
                 new = source.world.copy()
                 new[found] += step * (goal - source.world[found])
-                source.write(new)
+                source.write(new, found)
                 moved += int(found.sum())
                 far += int((~found).sum())
                 if source.edit_mode and not found.all():

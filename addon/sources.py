@@ -66,12 +66,16 @@ class SourceVertices:
         if abs(np.linalg.det(self.matrix[:3, :3])) < 1e-30:
             raise UserError(f"'{self.obj.name}' has a zero scale: its vertices cannot be placed in world space")
 
-    def write(self, world):
-        """Move the chosen vertices to ``world`` positions (k, 3)."""
+    def write(self, world, moved):
+        """Move the chosen vertices under ``moved`` (k,) bool to ``world`` (k, 3).
+
+        The others keep their stored coordinates bit for bit.
+        """
         local = self._local.copy()
-        local[self.indices] = to_local(world, self.matrix)
+        changed = self.indices[moved]
+        local[changed] = to_local(world[moved], self.matrix)
         if self.edit_mode:
-            self._edit.write(self.indices, local[self.indices])
+            self._edit.write(changed, local[changed])
             return
         mesh = self.obj.data
         if self._key is not None:

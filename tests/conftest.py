@@ -39,6 +39,8 @@ def bpy():
 
 @pytest.fixture
 def scene(bpy):
-    """An empty scene, fresh for each test."""
+    """An empty scene, fresh for each test, with the undo system started (tests that
+    undo push their own step just before the operation they undo)."""
     bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.ed.undo_push(message="empty scene")
     return bpy.context.scene

@@ -1,0 +1,113 @@
+"""Scene builders and Blender-side oracles shared by the Blender tests.
+
+Geometry is read with plain per-element Python access (not the add-on's bulk paths),
+and world space is applied here independently of the add-on.
+"""
+
+import numpy as np
+
+from oracle import closest_on_mesh
+
+
+def world_positions(obj, key=None):
+    """World-space positions of a mesh's vertices (or of a shape key's points)."""
+    data = key.data if key is not None else obj.data.vertices
+    co = np.array([v.co[:] for v in data], dtype=np.float64)
+    m = np.array(obj.matrix_world)
+    return co @ m[:3, :3].T + m[:3, 3]
+
+
+def evaluated_surface(bpy, obj):
+    """World-space vertices, triangles and corner normals of the evaluated mesh."""
+    dg = bpy.context.evaluated_depsgraph_get()
+    ev = obj.evaluated_get(dg)
+    mesh = ev.to_mesh()
+    m = np.array(ev.matrix_world)
+    co = np.array([v.co[:] for v in mesh.vertices]) @ m[:3, :3].T + m[:3, 3]
+    tris = np.array([t.vertices[:] for t in mesh.loop_triangles])
+    normal_matrix = np.linalg.inv(m[:3, :3]).T
+    split = np.array([[n[:] for n in t.split_normals] for t in mesh.loop_triangles]) @ normal_matrix.T
+    split /= np.linalg.norm(split, axis=2, keepdims=True)
+    ev.to_mesh_clear()
+    return co, tris, split
+
+
+def expected_snap(bpy, points, targets, offset=0.0):
+    """Closest point over the targets (plus offset along the interpolated normal)."""
+    best_d = np.full(len(points), np.inf)
+    best_p = np.full((len(points), 3), np.nan)
+    for target in targets:
+        co, tris, split = evaluated_surface(bpy, target)
+        p, d, i = closest_on_mesh(points, co, tris)
+        if offset:
+            w = barycentric(p, co[tris[i]])
+            n = np.einsum("kc,kcj->kj", w, split[i])
+            p = p + offset * n / np.linalg.norm(n, axis=1, keepdims=True)
+        better = d < best_d
+        best_d[better], best_p[better] = d[better], p[better]
+    return best_p, best_d
+
+
+def barycentric(p, corners):
+    """Barycentric weights of points p in triangles corners (k, 3, 3), by least squares."""
+    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
+    m = np.stack([b - a, c - a], axis=2)  # (k, 3, 2)
+    st = np.array([np.linalg.lstsq(m[k], p[k] - a[k], rcond=None)[0] for k in range(len(p))]).reshape(-1, 2)
+    return np.stack([1 - st[:, 0] - st[:, 1], st[:, 0], st[:, 1]], axis=1)
+
+
+def add_target(bpy, name="Target", scale=(1.2, 0.7, 0.9)):
+    """Suzanne, rotated, non-uniformly scaled, parented, with a Subdivision modifier."""
+    bpy.ops.mesh.primitive_monkey_add(location=(0.3, -0.2, 0.1), rotation=(0.4, 0.2, 1.1), scale=scale)
+    target = bpy.context.object
+    target.name = name
+    # Smooth shading: the interpolated normal is continuous across edges, so offsets do
+    # not depend on which of two equally close triangles a search returns.
+    bpy.ops.object.shade_smooth()
+    bpy.ops.object.empty_add(location=(0.5, 0.1, -0.3), rotation=(0.0, 0.3, 0.2), scale=(1.1, 1.1, 1.1))
+    target.parent = bpy.context.object
+    target.modifiers.new("Subdivision", 'SUBSURF').levels = 1
+    bpy.ops.object.select_all(action='DESELECT')
+    return target
+
+
+def add_source(bpy, name="Source", subdivisions=2, radius=1.5, location=(0.4, 0.0, 0.0)):
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=subdivisions, radius=radius, location=location)
+    source = bpy.context.object
+    source.name = name
+    source.rotation_euler = (0.3, -0.5, 0.2)
+    source.scale = (1.0, 1.3, 0.8)
+    bpy.context.view_layer.update()
+    return source
+
+
+def select_only(bpy, *objects):
+    bpy.ops.object.select_all(action='DESELECT')
+    for obj in objects:
+        obj.select_set(True)
+    if objects:
+        bpy.context.view_layer.objects.active = objects[0]
+
+
+def local_positions(bpy, name):
+    obj = bpy.data.objects[name]
+    if obj.mode == 'EDIT':
+        obj.update_from_editmode()
+    return np.array([v.co[:] for v in obj.data.vertices])
+
+
+def float32_tolerance(points):
+    """Blender stores float32 local coordinates: the resolution to compare at."""
+    return 4e-6 * max(1.0, float(np.abs(points).max()))
+
+
+def edit_with_selection(bpy, obj, indices):
+    """Enter Edit Mode on ``obj`` with exactly the vertices ``indices`` selected."""
+    select_only(bpy, obj)
+    bpy.ops.object.mode_set(mode='EDIT')
+    bpy.ops.mesh.select_all(action='DESELECT')
+    bpy.ops.object.mode_set(mode='OBJECT')
+    chosen = set(int(i) for i in indices)
+    for v in obj.data.vertices:
+        v.select = v.index in chosen
+    bpy.ops.object.mode_set(mode='EDIT')

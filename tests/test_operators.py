@@ -1,0 +1,242 @@
+"""Every operator and option in the bpy wheel, against brute-force oracles in world space."""
+
+import json
+
+import numpy as np
+import pytest
+
+from oracle import closest_on_mesh
+from scenes import (add_source, add_target, evaluated_surface, expected_snap, float32_tolerance,
+                    edit_with_selection, local_positions, select_only, world_positions)
+
+
+def snap(bpy, **options):
+    return bpy.ops.closest_surface.snap('EXEC_DEFAULT', True, **options)
+
+
+@pytest.mark.parametrize("scale", [(1.2, 0.7, 0.9), (-1.2, 0.7, 0.9)], ids=["nonuniform", "mirrored"])
+def test_snap_with_offset_follows_interpolated_normals(bpy, scene, scale):
+    target = add_target(bpy, scale=scale)
+    source = add_source(bpy)
+    select_only(bpy, source)
+    expected, _ = expected_snap(bpy, world_positions(source), [target], offset=0.05)
+    assert snap(bpy, target="Target", offset=0.05) == {'FINISHED'}
+    np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+    # Offset points lie 0.05 from their own closest point, so at most 0.05 from the
+    # surface, and exactly that except in concave places.
+    co, tris, _ = evaluated_surface(bpy, target)
+    distances = closest_on_mesh(world_positions(source), co, tris)[1]
+    assert np.all(distances <= 0.05 + 1e-5)
+    assert np.mean(np.abs(distances - 0.05) < 1e-4) > 0.6
+
+
+def test_snap_max_distance_leaves_far_vertices_and_selects_them(bpy, scene):
+    target = add_target(bpy)
+    source = add_source(bpy, radius=2.0)
+    before = world_positions(source)
+    expected, distance = expected_snap(bpy, before, [target])
+    near = distance <= 0.6
+    assert near.any() and not near.all()
+    select_only(bpy, source)
+    bpy.ops.object.mode_set(mode='EDIT')
+    bpy.ops.mesh.select_all(action='SELECT')
+    assert snap(bpy, target="Target", use_max_distance=True, max_distance=0.6) == {'FINISHED'}
+    bpy.ops.object.mode_set(mode='OBJECT')
+    after = world_positions(source)
+    np.testing.assert_allclose(after[near], expected[near], atol=float32_tolerance(expected))
+    np.testing.assert_array_equal(after[~near], before[~near])
+    selected = np.array([v.select for v in source.data.vertices])
+    np.testing.assert_array_equal(selected, ~near)
+    assert "left in place" in bpy.context.scene.closest_surface.last_report
+
+
+def test_snap_influence_times_vertex_group_weight(bpy, scene):
+    target = add_target(bpy)
+    source = add_source(bpy)
+    group = source.vertex_groups.new(name="Cuff")
+    members = np.arange(0, len(source.data.vertices), 2)
+    weights = np.linspace(0.1, 1.0, len(members))
+    for index, weight in zip(members, weights):
+        group.add([int(index)], float(weight), 'REPLACE')
+    select_only(bpy, source)
+    before = world_positions(source)
+    closest, _ = expected_snap(bpy, before, [target])
+    assert snap(bpy, target="Target", vertex_group="Cuff", influence=0.5) == {'FINISHED'}
+    expected = before.copy()
+    expected[members] += (0.5 * weights)[:, None] * (closest[members] - before[members])
+    np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+
+
+def test_snap_facing_skips_the_back_of_a_thin_shell(bpy, scene):
+    # A thin slab (solidified plane): top faces +z, bottom faces -z. A grid just below the
+    # bottom with upward normals must go to the top, not the nearer bottom.
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    shell = bpy.context.object
+    shell.name = "Shell"
+    solidify = shell.modifiers.new("Solidify", 'SOLIDIFY')
+    solidify.thickness = 0.1
+    solidify.offset = 1.0  # grows upwards: bottom at z=0, top at z=0.1
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=5, y_subdivisions=5, size=1.0, location=(0, 0, -0.02))
+    grid = bpy.context.object
+    name = grid.name
+    select_only(bpy, grid)
+    bpy.ops.ed.undo_push(message="before snap")
+    assert snap(bpy, target="Shell", use_facing=True) == {'FINISHED'}
+    np.testing.assert_allclose(world_positions(grid)[:, 2], 0.1, atol=1e-6)
+    bpy.ops.ed.undo()
+    grid = bpy.data.objects[name]
+    select_only(bpy, grid)
+    assert snap(bpy, target="Shell") == {'FINISHED'}
+    np.testing.assert_allclose(world_positions(grid)[:, 2], 0.0, atol=1e-6)
+
+
+def test_snap_onto_a_collection_takes_the_closest_over_all(bpy, scene):
+    first = add_target(bpy, "Near")
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=0.7, location=(1.8, 0.4, 0.2))
+    second = bpy.context.object
+    second.name = "Ball"
+    group = bpy.data.collections.new("Targets")
+    bpy.context.scene.collection.children.link(group)
+    group.objects.link(first)
+    group.objects.link(second)
+    source = add_source(bpy, radius=2.2)
+    select_only(bpy, source)
+    expected, _ = expected_snap(bpy, world_positions(source), [first, second])
+    bpy.ops.ed.undo_push(message="before snap")
+    assert snap(bpy, target_collection="Targets") == {'FINISHED'}
+    np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+    # The panel's collection setting does the same.
+    bpy.ops.ed.undo()
+    bpy.context.scene.closest_surface.target_collection = bpy.data.collections["Targets"]
+    select_only(bpy, bpy.data.objects["Source"])
+    assert snap(bpy) == {'FINISHED'}
+    np.testing.assert_allclose(world_positions(bpy.data.objects["Source"]), expected, atol=float32_tolerance(expected))
+
+
+def test_snap_moves_the_active_shape_key_only(bpy, scene):
+    target = add_target(bpy)
+    source = add_source(bpy)
+    basis = source.shape_key_add(name="Basis")
+    key = source.shape_key_add(name="Fitted", from_mix=False)
+    source.active_shape_key_index = 1
+    select_only(bpy, source)
+    basis_before = world_positions(source, basis)
+    expected, _ = expected_snap(bpy, world_positions(source, key), [target])
+    assert snap(bpy, target="Target") == {'FINISHED'}
+    np.testing.assert_allclose(world_positions(source, key), expected, atol=float32_tolerance(expected))
+    np.testing.assert_array_equal(world_positions(source, basis), basis_before)
+
+
+def test_snap_reports_modifiers_on_the_source(bpy, scene):
+    add_target(bpy)
+    source = add_source(bpy)
+    source.modifiers.new("Smooth", 'SMOOTH')
+    select_only(bpy, source)
+    assert snap(bpy, target="Target") == {'FINISHED'}
+    # The warning is the operator's second report; the last_report keeps the summary.
+    assert "Snapped" in bpy.context.scene.closest_surface.last_report
+
+
+def test_snap_cursor_lands_on_the_surface(bpy, scene):
+    target = add_target(bpy)
+    bpy.context.scene.cursor.location = (2.0, 1.5, -0.5)
+    expected, _ = expected_snap(bpy, np.array([[2.0, 1.5, -0.5]]), [target], offset=0.1)
+    assert bpy.ops.closest_surface.snap_cursor('EXEC_DEFAULT', True, target="Target", offset=0.1) == {'FINISHED'}
+    np.testing.assert_allclose(bpy.context.scene.cursor.location[:], expected[0], atol=1e-5)
+
+
+def test_snap_origins_moves_objects_not_meshes(bpy, scene):
+    target = add_target(bpy)
+    bpy.ops.object.empty_add(location=(1.0, 2.0, 0.5))
+    pivot = bpy.context.object
+    bpy.ops.mesh.primitive_cube_add(size=0.2, location=(2.5, -1.0, 1.0))
+    cube = bpy.context.object
+    cube.parent = pivot
+    bpy.ops.mesh.primitive_cone_add(radius1=0.1, depth=0.2, location=(-2.0, 0.5, 2.0))
+    cone = bpy.context.object
+    bpy.context.view_layer.update()
+    origins = np.array([cube.matrix_world.translation[:], cone.matrix_world.translation[:]])
+    local_before = local_positions(bpy, cube.name)
+    expected, _ = expected_snap(bpy, origins, [target])
+    select_only(bpy, cube, cone)
+    assert bpy.ops.closest_surface.snap_origins('EXEC_DEFAULT', True, target="Target") == {'FINISHED'}
+    bpy.context.view_layer.update()
+    moved = np.array([cube.matrix_world.translation[:], cone.matrix_world.translation[:]])
+    np.testing.assert_allclose(moved, expected, atol=1e-5)
+    np.testing.assert_array_equal(local_positions(bpy, cube.name), local_before)
+
+
+def test_measure_statistics_and_attribute_match_the_oracle(bpy, scene):
+    target = add_target(bpy)
+    source = add_source(bpy)
+    select_only(bpy, source)
+    _, distances = expected_snap(bpy, world_positions(source), [target])
+    assert bpy.ops.closest_surface.measure('EXEC_DEFAULT', True, target="Target", use_max_distance=True, max_distance=0.5) == {'FINISHED'}
+    summary = json.loads(bpy.context.scene.closest_surface.last_measure)
+    kept = distances[distances <= 0.5]
+    assert summary["count"] == len(kept) and summary["beyond"] == int((distances > 0.5).sum())
+    for key, value in (("min", kept.min()), ("max", kept.max()), ("mean", kept.mean()), ("median", np.median(kept)),
+                       ("rms", np.sqrt(np.mean(kept ** 2))), ("p95", np.percentile(kept, 95))):
+        assert summary[key] == pytest.approx(value, rel=1e-5, abs=1e-6), key
+    attribute = source.data.attributes["surface_distance"]
+    assert attribute.domain == 'POINT' and attribute.data_type == 'FLOAT'
+    stored = np.array([d.value for d in attribute.data])
+    np.testing.assert_allclose(stored, distances, rtol=1e-5, atol=1e-6)
+
+
+def test_measure_in_edit_mode_measures_the_selection(bpy, scene):
+    target = add_target(bpy)
+    source = add_source(bpy)
+    chosen = np.arange(0, len(source.data.vertices), 4)
+    _, distances = expected_snap(bpy, world_positions(source)[chosen], [target])
+    edit_with_selection(bpy, source, chosen)
+    assert bpy.ops.closest_surface.measure('EXEC_DEFAULT', True, target="Target") == {'FINISHED'}
+    bpy.ops.object.mode_set(mode='OBJECT')
+    summary = json.loads(bpy.context.scene.closest_surface.last_measure)
+    assert summary["count"] == len(chosen)
+    assert summary["max"] == pytest.approx(distances.max(), rel=1e-5)
+    stored = np.array([d.value for d in source.data.attributes["surface_distance"].data])
+    np.testing.assert_allclose(stored[chosen], distances, rtol=1e-5, atol=1e-6)
+    assert np.all(np.isnan(np.delete(stored, chosen)))
+
+
+def test_build_tree_reports_and_reuses_the_cache(bpy, scene):
+    add_target(bpy)
+    bpy.context.scene.closest_surface.target = bpy.data.objects["Target"]
+    assert bpy.ops.closest_surface.build_tree() == {'FINISHED'}
+    report = bpy.context.scene.closest_surface.last_report
+    assert "CovarianceTree" in report and "nodes" in report and "built in" in report
+    assert bpy.ops.closest_surface.build_tree() == {'FINISHED'}
+    assert "up to date" in bpy.context.scene.closest_surface.last_report
+    assert bpy.ops.closest_surface.build_tree(structure="BucketGrid") == {'FINISHED'}
+    assert "BucketGrid" in bpy.context.scene.closest_surface.last_report
+
+
+@pytest.mark.parametrize("change", ["mesh", "modifier", "transform"])
+def test_cache_follows_changes_to_the_target(bpy, scene, change):
+    target = add_target(bpy)
+    source = add_source(bpy)
+    select_only(bpy, source)
+    assert bpy.ops.closest_surface.build_tree(target="Target") == {'FINISHED'}
+    if change == "mesh":
+        for v in target.data.vertices:
+            v.co.z += 0.3
+        target.data.update()
+    elif change == "modifier":
+        target.modifiers["Subdivision"].levels = 2
+    else:
+        target.location.x += 0.4
+    bpy.context.view_layer.update()
+    expected, _ = expected_snap(bpy, world_positions(source), [target])
+    assert snap(bpy, target="Target") == {'FINISHED'}
+    np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+
+
+@pytest.mark.parametrize("structure", ["CovarianceTree", "SphereOctree", "BucketGrid", "SphereSearch", "LinearSearch"])
+def test_every_structure_snaps_the_same(bpy, scene, structure):
+    target = add_target(bpy)
+    source = add_source(bpy, subdivisions=1)
+    select_only(bpy, source)
+    expected, _ = expected_snap(bpy, world_positions(source), [target])
+    assert snap(bpy, target="Target", structure=structure) == {'FINISHED'}
+    np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
