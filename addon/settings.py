@@ -33,6 +33,10 @@ class ClosestSurfaceSettings(bpy.types.PropertyGroup):
         name="Leaf Size", default=8, min=1, max=256,
         description="Items per leaf (or per grid cell) of the search structure",
     )
+    cursor_step: StringProperty(
+        name="Cursor Step", options={'HIDDEN', 'SKIP_SAVE'},
+        description="Internal: the cursor move this undo state belongs to",
+    )
     last_report: StringProperty(name="Last Result", description="Summary of the last operation")
     last_measure: StringProperty(
         name="Last Measurement", description="Statistics of the last measurement, as JSON",

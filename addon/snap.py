@@ -7,6 +7,7 @@ import numpy as np
 from bpy.props import BoolProperty, FloatProperty, StringProperty
 
 from .common import UserError, check_editable
+from .cursor_undo import move_cursor
 from .operator_base import ReportingOperator, poll_modes
 from .progress import Progress
 from .properties import LimitProperties, OffsetProperties, TargetProperties
@@ -92,7 +93,7 @@ class CLOSEST_SURFACE_OT_snap_cursor(ReportingOperator, TargetProperties, Offset
         matches = closest_on_surfaces(surfaces, np.array([cursor.location[:]]))
         point = matches.points[0] + self.offset * matches.normals[0]
         distance = matches.distances[0]
-        cursor.location = point.tolist()
+        move_cursor(context.scene, point.tolist())
         name = targets[matches.surface[0]].name
         return self._finish(context, f"Cursor moved {distance:.6g} onto '{name}'", location=point.tolist(), distance=float(distance))
 

@@ -1,0 +1,105 @@
+"""The command line through the launcher (the bpy wheel in a fresh process), on saved files."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scenes import add_source, add_target, expected_snap, float32_tolerance, world_positions
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def launch(*args, timeout=300):
+    return subprocess.run(
+        [sys.executable, str(ROOT / "tools" / "blender.py"), *map(str, args)],
+        capture_output=True, text=True, timeout=timeout,
+    )
+
+
+@pytest.fixture
+def saved_scene(bpy, scene, tmp_path):
+    """A saved .blend with a target and a source, and the oracle's answers for it."""
+    target = add_target(bpy)
+    source = add_source(bpy)
+    points = world_positions(source)
+    expected, distances = expected_snap(bpy, points, [target])
+    path = tmp_path / "scene.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    return path, expected, distances
+
+
+def test_measure_json_matches_the_oracle(saved_scene, tmp_path):
+    path, _, distances = saved_scene
+    out = tmp_path / "measure.json"
+    run = launch("-b", path, "-c", "closest_surface", "measure", "--source", "Source", "--target", "Target",
+                 "--max-distance", "0.4", "--json", out)
+    assert run.returncode == 0, run.stderr
+    result = json.loads(out.read_text())
+    stats = result["statistics"]
+    kept = distances[distances <= 0.4]
+    assert result["command"] == "measure" and stats["count"] == len(kept)
+    assert stats["beyond"] == int((distances > 0.4).sum())
+    assert stats["mean"] == pytest.approx(kept.mean(), rel=1e-5)
+    assert stats["max"] == pytest.approx(kept.max(), rel=1e-5)
+    assert stats["p95"] == pytest.approx(np.percentile(kept, 95), rel=1e-5)
+    assert "vertices: min" in run.stdout
+
+
+def test_snap_save_writes_the_snapped_positions(bpy, saved_scene, tmp_path):
+    path, expected, _ = saved_scene
+    out = tmp_path / "snapped.blend"
+    run = launch("-b", path, "-c", "closest_surface", "snap", "--source", "Source", "--target", "Target",
+                 "--structure", "SphereOctree", "--save", out)
+    assert run.returncode == 0, run.stderr
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    np.testing.assert_allclose(world_positions(bpy.data.objects["Source"]), expected, atol=float32_tolerance(expected))
+
+
+def test_build_reports_the_tree(saved_scene, tmp_path):
+    path, _, _ = saved_scene
+    out = tmp_path / "build.json"
+    run = launch("-b", path, "-c", "closest_surface", "build", "--target", "Target", "--leaf-size", "4", "--json", out)
+    assert run.returncode == 0, run.stderr
+    surface = json.loads(out.read_text())["surfaces"][0]
+    assert surface["structure"] == "CovarianceTree" and surface["triangles"] > 0 and surface["nodes"] > 1
+
+
+@pytest.mark.parametrize(
+    "args, status, message",
+    [
+        (["teleport"], 2, "invalid choice: 'teleport'"),
+        (["snap", "--influence", "2"], 2, "must be between 0 and 1"),
+        (["snap", "--max-distance", "-1"], 2, "must be a number >= 0"),
+        (["measure", "--structure", "KDTree"], 2, "invalid choice: 'KDTree'"),
+        (["snap", "--source", "Source", "--target", "Missing"], 1, "No object named 'Missing' for the target"),
+        (["measure", "--source", "Target", "--target", "Target"], 1, "is the target itself"),
+    ],
+)
+def test_bad_arguments_exit_non_zero_with_a_message(saved_scene, args, status, message):
+    path, _, _ = saved_scene
+    run = launch("-b", path, "-c", "closest_surface", *args)
+    assert run.returncode == status
+    assert message in run.stderr
+
+
+def test_launcher_usage_errors(tmp_path):
+    assert launch("-b", tmp_path / "missing.blend", "-c", "closest_surface", "build").returncode == 1
+    run = launch("-b", "scene.blend")
+    assert run.returncode == 2 and "usage" in run.stderr
+    run = launch("-c", "other_command")
+    assert run.returncode == 2 and "the only command here is closest_surface" in run.stderr
+
+
+def test_the_registered_command_handler_runs_in_process(bpy, scene):
+    """``blender -c closest_surface`` calls the handler registered with register_cli_command."""
+    import blender_env
+
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    assert command_line._handle is not None
+    add_target(bpy)
+    assert command_line.run(["build", "--target", "Target"]) == 0
+    assert command_line.run(["build", "--target", "Nope"]) == 1

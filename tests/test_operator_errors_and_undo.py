@@ -1,0 +1,155 @@
+"""Bad input is reported and changes nothing; undo restores every change bit for bit."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from scenes import add_source, add_target, edit_with_selection, local_positions, select_only
+
+
+def scene_state(bpy):
+    """Everything the tools may change: vertex positions, attributes, transforms, cursor."""
+    state = {"cursor": tuple(bpy.context.scene.cursor.location)}
+    for obj in bpy.data.objects:
+        state[obj.name] = (tuple(map(tuple, obj.matrix_world)),)
+        if obj.type == 'MESH':
+            state[obj.name] += (local_positions(bpy, obj.name).tobytes(), tuple(sorted(a.name for a in obj.data.attributes)))
+    return state
+
+
+def assert_cancelled(bpy, call, message):
+    before = scene_state(bpy)
+    with pytest.raises(RuntimeError, match=message):
+        call()
+    assert scene_state(bpy) == before
+
+
+def test_no_target(bpy, scene):
+    source = add_source(bpy)
+    select_only(bpy, source)
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(), "No target: set Target in the Closest Surface panel")
+
+
+def test_missing_target(bpy, scene):
+    select_only(bpy, add_source(bpy))
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Nope"), "No object named 'Nope' for the target")
+
+
+def test_target_not_a_mesh(bpy, scene):
+    bpy.ops.object.light_add(type='POINT')
+    bpy.context.object.name = "Lamp"
+    select_only(bpy, add_source(bpy))
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.measure(target="Lamp"), "'Lamp' is a light, not a mesh")
+
+
+def test_target_without_faces(bpy, scene):
+    bpy.ops.mesh.primitive_plane_add()
+    plane = bpy.context.object
+    plane.name = "Wire"
+    bpy.ops.object.mode_set(mode='EDIT')
+    bpy.ops.mesh.delete(type='ONLY_FACE')
+    bpy.ops.object.mode_set(mode='OBJECT')
+    select_only(bpy, add_source(bpy))
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Wire"), "'Wire' has no faces")
+
+
+def test_source_equal_to_target(bpy, scene):
+    target = add_target(bpy)
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target", source="Target"), "is the target itself")
+    edit_with_selection(bpy, target, range(10))
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target"), "is the target itself")
+
+
+def test_nothing_selected(bpy, scene):
+    add_target(bpy)
+    select_only(bpy)
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target"), "Nothing selected")
+    source = add_source(bpy)
+    edit_with_selection(bpy, source, [])
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target"), "no vertices are selected")
+
+
+def test_missing_vertex_group(bpy, scene):
+    add_target(bpy)
+    source = add_source(bpy)
+    source.vertex_groups.new(name="Cuff")
+    select_only(bpy, source)
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target", vertex_group="Collar"),
+                     r"'Source' has no vertex group 'Collar': it has \['Cuff'\]")
+
+
+def test_linked_library_data_is_refused(bpy, scene, tmp_path):
+    add_target(bpy)
+    bpy.ops.mesh.primitive_cube_add()
+    bpy.context.object.name = "LinkedCube"
+    library = tmp_path / "library.blend"
+    bpy.data.libraries.write(str(library), {bpy.data.objects["LinkedCube"], bpy.data.objects["LinkedCube"].data})
+    bpy.data.objects.remove(bpy.data.objects["LinkedCube"])
+    with bpy.data.libraries.load(str(library), link=True) as (data_from, data_to):
+        data_to.objects = ["LinkedCube"]
+    linked = data_to.objects[0]
+    bpy.context.scene.collection.objects.link(linked)
+    assert linked.library is not None
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target", source="LinkedCube"),
+                     "uses linked library data that cannot be edited")
+
+
+def test_poll_outside_object_and_edit_mode(bpy, scene):
+    source = add_source(bpy)
+    select_only(bpy, source)
+    bpy.ops.object.mode_set(mode='SCULPT')
+    with pytest.raises(RuntimeError, match="Works in Object Mode or mesh Edit Mode"):
+        bpy.ops.closest_surface.snap(target="Source")
+
+
+def undo_redo_check(bpy, call, read):
+    bpy.ops.ed.undo_push(message="before")
+    original = read()
+    assert call() == {'FINISHED'}
+    changed = read()
+    assert changed != original
+    bpy.ops.ed.undo()
+    assert read() == original
+    bpy.ops.ed.redo()
+    assert read() == changed
+
+
+def test_undo_redo_cursor(bpy, scene):
+    add_target(bpy)
+    bpy.context.scene.cursor.location = (2.0, 1.0, 0.5)
+    undo_redo_check(
+        bpy, lambda: bpy.ops.closest_surface.snap_cursor('EXEC_DEFAULT', True, target="Target"),
+        lambda: tuple(bpy.context.scene.cursor.location),
+    )
+
+
+def test_undo_redo_origins(bpy, scene):
+    add_target(bpy)
+    bpy.ops.mesh.primitive_cube_add(size=0.2, location=(2.5, -1.0, 1.0))
+    bpy.ops.mesh.primitive_cone_add(location=(-2.0, 0.5, 2.0))
+    select_only(bpy, bpy.data.objects["Cube"], bpy.data.objects["Cone"])
+    undo_redo_check(
+        bpy, lambda: bpy.ops.closest_surface.snap_origins('EXEC_DEFAULT', True, target="Target"),
+        lambda: tuple(tuple(map(tuple, bpy.data.objects[n].matrix_world)) for n in ("Cube", "Cone")),
+    )
+
+
+@pytest.mark.parametrize("mode", ["OBJECT", "EDIT"])
+def test_undo_redo_measure_attribute(bpy, scene, mode):
+    add_target(bpy)
+    source = add_source(bpy)
+    select_only(bpy, source)
+    if mode == "EDIT":
+        edit_with_selection(bpy, source, range(0, 40, 2))
+
+    def read():
+        obj = bpy.data.objects["Source"]
+        if obj.mode == 'EDIT':
+            obj.update_from_editmode()
+        attribute = obj.data.attributes.get("surface_distance")
+        return None if attribute is None else np.array([d.value for d in attribute.data]).tobytes()
+
+    undo_redo_check(bpy, lambda: bpy.ops.closest_surface.measure('EXEC_DEFAULT', True, target="Target"), read)
