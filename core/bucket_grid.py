@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from .structure import SearchStructure, squared_box_distance, spread_bits
+from .structure import SearchStructure, box_table, spread_bits, squared_box_distance
 from .tree import FlatTree
 
 _MAX_LEVEL = 10  # finest grid: 1024 cells along the longest side
@@ -100,14 +100,11 @@ class BucketGrid(SearchStructure):
         for depth in range(self.tree.depth + 1):
             nodes, low_d, high_d = self._level_corner_extents(depth)
             low[nodes], high[nodes] = low_d, high_d
-        self._low = tuple(np.ascontiguousarray(low[:, k]) for k in range(3))
-        self._high = tuple(np.ascontiguousarray(high[:, k]) for k in range(3))
+        self._boxes = box_table(low, high)
 
     def _lower_bound(self, px, py, pz, nodes):
-        return squared_box_distance(px, py, pz, self._low, self._high, nodes)
+        return squared_box_distance(px, py, pz, self._boxes, nodes)
 
     def _node_box_frames(self, depth):
         nodes = self.tree.level(depth)
-        low = np.stack([lo[nodes] for lo in self._low], axis=1)
-        high = np.stack([hi[nodes] for hi in self._high], axis=1)
-        return None, low, high
+        return None, self._boxes[:3, nodes].T, self._boxes[3:, nodes].T

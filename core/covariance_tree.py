@@ -37,6 +37,7 @@ class CovarianceTree(SearchStructure):
         leaf_size = self.options["leaf_size"]
         min_diagonal = self.options["min_diagonal"]
         frames = []
+        split_offsets = []
 
         def split(order, starts, counts, depth):
             positions = segment_positions(starts, counts)
@@ -46,6 +47,7 @@ class CovarianceTree(SearchStructure):
             points = sort_points[ids]
             mean, rotation = _covariance_frames(points, seg, counts, node)
             frames.append(rotation)
+            split_offsets.append(np.einsum("ij,ij->i", mean, rotation[:, 0]))
             splits = counts > leaf_size
             if min_diagonal > 0:
                 low = np.minimum.reduceat(np.minimum.reduce([c[ids] for c in corners]), seg, axis=0)
@@ -66,8 +68,21 @@ class CovarianceTree(SearchStructure):
             node = np.repeat(np.arange(len(counts)), counts)
             frames.append(_covariance_frames(sort_points[ids], seg, counts, node)[1])
         self._rotation = np.concatenate(frames[: tree.depth + 1])
-        self._axes = [[np.ascontiguousarray(self._rotation[:, i, j]) for j in range(3)] for i in range(3)]
+        self._set_split_planes(tree, np.concatenate(split_offsets))
         return tree, order
+
+    def _set_split_planes(self, tree, offsets):
+        """Each inner node's split plane: x axis and centroid offset along it.
+
+        The seeding descent goes to the query's own side of each split (child boxes
+        overlap, and near the surface a query is often inside both).
+        """
+        self._split = np.ascontiguousarray(np.concatenate([self._rotation[:, 0].T, offsets[None]]))
+
+    def _seed_child(self, px, py, pz, nodes):
+        g = np.take(self._split, nodes, axis=1)
+        right = px * g[0] + py * g[1] + pz * g[2] >= g[3]
+        return self.tree.first_child[nodes] + (right & (self.tree.child_count[nodes] > 1))
 
     def _fit_bounds(self):
         low = np.empty((self.tree.node_count, 3))
@@ -75,22 +90,21 @@ class CovarianceTree(SearchStructure):
         for depth in range(self.tree.depth + 1):
             nodes = self.tree.level(depth)
             _, low[nodes], high[nodes] = self._level_corner_extents(depth, self._rotation[nodes])
-        self._low = [np.ascontiguousarray(low[:, k]) for k in range(3)]
-        self._high = [np.ascontiguousarray(high[:, k]) for k in range(3)]
+        # Rows: the frame's 9 entries (x axis, y axis, z axis), then low x, y, z, high x, y, z.
+        self._boxes = np.ascontiguousarray(np.concatenate([self._rotation.reshape(-1, 9).T, low.T, high.T]))
 
     def _lower_bound(self, px, py, pz, nodes):
+        g = np.take(self._boxes, nodes, axis=1)
         total = None
-        for axis, lo, hi in zip(self._axes, self._low, self._high):
-            local = px * np.take(axis[0], nodes) + py * np.take(axis[1], nodes) + pz * np.take(axis[2], nodes)
-            gap = np.maximum(np.maximum(np.take(lo, nodes) - local, local - np.take(hi, nodes)), 0.0)
+        for k in range(3):
+            local = px * g[3 * k] + py * g[3 * k + 1] + pz * g[3 * k + 2]
+            gap = np.maximum(np.maximum(g[9 + k] - local, local - g[12 + k]), 0.0)
             total = gap * gap if total is None else total + gap * gap
         return total
 
     def _node_box_frames(self, depth):
         nodes = self.tree.level(depth)
-        low = np.stack([lo[nodes] for lo in self._low], axis=1)
-        high = np.stack([hi[nodes] for hi in self._high], axis=1)
-        return self._rotation[nodes], low, high
+        return self._rotation[nodes], self._boxes[9:12, nodes].T, self._boxes[12:15, nodes].T
 
 
 def _covariance_frames(points, seg, counts, node):

@@ -7,6 +7,8 @@ loop and ``closest`` for the final answer. Items are stored in the order given
 (the structures pass them in leaf order).
 """
 
+from functools import cached_property
+
 import numpy as np
 
 from .triangles import TriangleFrames
@@ -20,7 +22,11 @@ class TriangleItems:
     def __init__(self, vertices, triangles):
         self.corners = [np.ascontiguousarray(vertices[triangles[:, k]]) for k in range(3)]
         self.count = len(triangles)
-        self.frames = TriangleFrames(*self.corners)
+
+    @cached_property
+    def frames(self):
+        """Per-triangle frames, built on first query (builders need only the corners)."""
+        return TriangleFrames(*self.corners)
 
     @property
     def sort_points(self):
@@ -33,9 +39,9 @@ class TriangleItems:
     def facing(self, items, nx, ny, nz):
         """True where triangle ``items`` faces the direction ``n`` (positive dot product
         with its normal); degenerate triangles have no side and always count."""
-        normal = self.frames.axes[2]
-        dot = nx * np.take(normal[0], items) + ny * np.take(normal[1], items) + nz * np.take(normal[2], items)
-        return (dot > 0) | np.isinf(np.take(self.frames.y_floor, items))
+        normal = np.take(self.frames.normals, items, axis=1)
+        dot = nx * normal[0] + ny * normal[1] + nz * normal[2]
+        return (dot > 0) | np.take(self.frames.degenerate, items)
 
     def closest(self, px, py, pz, items):
         points, weights, sq = self.frames.closest(px, py, pz, items)

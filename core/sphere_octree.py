@@ -3,7 +3,7 @@
 import numpy as np
 
 from .spheres import item_spheres, world_spheres
-from .structure import SearchStructure, squared_box_distance
+from .structure import SearchStructure, box_table, squared_box_distance
 from .tree import build_tree, segment_positions
 
 
@@ -67,11 +67,10 @@ class SphereOctree(SearchStructure):
             low[nodes] = np.minimum.reduceat(centres[positions], starts, axis=0)
             high[nodes] = np.maximum.reduceat(centres[positions], starts, axis=0)
             self._max_radius[nodes] = np.maximum.reduceat(radii[positions], starts)
-        self._low = tuple(np.ascontiguousarray(low[:, k]) for k in range(3))
-        self._high = tuple(np.ascontiguousarray(high[:, k]) for k in range(3))
+        self._boxes = box_table(low, high)
 
     def _lower_bound(self, px, py, pz, nodes):
-        box = np.sqrt(squared_box_distance(px, py, pz, self._low, self._high, nodes))
+        box = np.sqrt(squared_box_distance(px, py, pz, self._boxes, nodes))
         gap = np.maximum(box - np.take(self._max_radius, nodes), 0.0)
         return gap * gap
 
@@ -79,8 +78,8 @@ class SphereOctree(SearchStructure):
         """Box of the sphere centres enlarged by the largest radius: it holds every triangle."""
         nodes = self.tree.level(depth)
         radius = self._max_radius[nodes, None]
-        low = np.stack([self._low[k][nodes] for k in range(3)], axis=1) - radius
-        high = np.stack([self._high[k][nodes] for k in range(3)], axis=1) + radius
+        low = self._boxes[:3, nodes].T - radius
+        high = self._boxes[3:, nodes].T + radius
         return None, low, high
 
     def spheres(self):

@@ -134,7 +134,8 @@ class SearchStructure:
             px, py, pz = (np.ascontiguousarray(local[block, k]) for k in range(3))
             block_normals = None if normals is None else tuple(np.ascontiguousarray(normals[block, k]) for k in range(3))
             best_sq[block], best_id[block] = nearest(
-                self.tree, self._items, self._order, self._lower_bound, px, py, pz, limit_sq[block], block_normals
+                self.tree, self._items, self._order, self._lower_bound, px, py, pz, limit_sq[block], block_normals,
+                self._seed_child,
             )
             if progress is not None:
                 progress(min(start + step, n), n)
@@ -179,6 +180,9 @@ class SearchStructure:
         if rotation is not None:
             local = np.einsum("kij,kci->kcj", rotation, local)
         return local + self.origin
+
+    #: Optional ``(px, py, pz, nodes) -> child``: the seeding descent's choice of child.
+    _seed_child = None
 
     def _query_block(self):
         """Queries traversed together; structures with very wide nodes use fewer."""
@@ -261,15 +265,17 @@ class SearchStructure:
         return nodes, low, high
 
 
-def squared_box_distance(px, py, pz, low, high, nodes):
-    """Squared Euclidean distance from points to axis-aligned boxes ``low/high[nodes]``.
+def box_table(low, high):
+    """(6, k) table of box bounds, rows low x, y, z then high x, y, z, from (k, 3) arrays."""
+    return np.ascontiguousarray(np.concatenate([low.T, high.T]))
 
-    ``low`` and ``high`` are tuples of three 1D arrays (structure-of-arrays).
-    """
+
+def squared_box_distance(px, py, pz, table, nodes):
+    """Squared Euclidean distance from points to the axis-aligned boxes ``table[:, nodes]``."""
+    g = np.take(table, nodes, axis=1)
     total = None
-    for p, lo, hi in zip((px, py, pz), low, high):
-        gap = np.maximum(np.take(lo, nodes) - p, p - np.take(hi, nodes))
-        gap = np.maximum(gap, 0.0)
+    for k, p in enumerate((px, py, pz)):
+        gap = np.maximum(np.maximum(g[k] - p, p - g[k + 3]), 0.0)
         total = gap * gap if total is None else total + gap * gap
     return total
 

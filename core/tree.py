@@ -172,7 +172,7 @@ def _group_within_nodes(labels, n_groups, node, n_nodes):
     return perm, sizes
 
 
-def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=None):
+def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=None, seed_child=None):
     """Nearest item to every query point, exact, by batched best-first pruning.
 
     Parameters
@@ -190,6 +190,10 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
         Squared distance limit per query; farther items are ignored.
     normals : tuple of three ndarrays, shape (n,), optional
         Query normals; only items facing the same way count (see ``items.facing``).
+    seed_child : callable, optional
+        ``seed_child(px, py, pz, nodes) -> child`` picks the child the seeding descent
+        follows (the query's own side of a split); by default the child with the
+        smallest lower bound.
 
     Returns
     -------
@@ -205,35 +209,70 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
     is_leaf = tree.child_count == 0
     queries = np.arange(n, dtype=np.int64)
 
-    # Seed every query with a good upper bound: descend to the leaf whose bound is
+    # Seed every query with a good upper bound: descend to the leaf whose key is
     # smallest at each step and test that leaf, so that pruning starts at the root.
-    node = np.zeros(n, dtype=np.int64)
-    inner = np.flatnonzero(~is_leaf[node])
-    while inner.size:
-        q, children = _expand(inner, node[inner], tree)
-        bound = lower_bound(np.take(px, q), np.take(py, q), np.take(pz, q), children)
-        starts = np.flatnonzero(np.r_[True, q[1:] != q[:-1]])
-        smallest = np.minimum.reduceat(bound, starts)
-        first = np.flatnonzero(bound == np.repeat(smallest, np.diff(np.r_[starts, len(q)])))
-        chosen = np.unique(q[first], return_index=True)[1]
-        node[inner] = children[first[chosen]]
-        inner = inner[~is_leaf[node[inner]]]
-    seed_leaf = node
-    _visit_leaves(tree, items, item_ids, queries, seed_leaf, px, py, pz, normals, state)
+    guide = ("child", seed_child) if seed_child is not None else ("key", lower_bound)
+    visited = _descend(tree, is_leaf, queries, np.zeros(n, dtype=np.int64), guide, px, py, pz)
+    _visit_leaves(tree, items, item_ids, queries, visited, px, py, pz, normals, state)
+    reseed_at = {max(1, tree.depth // 3), max(1, 2 * tree.depth // 3)}
 
     # Breadth-first over (query, node) pairs, pruned by the lower bound.
     q, nodes = queries, np.zeros(n, dtype=np.int64)
+    depth = 0
     while q.size:
         bound = lower_bound(np.take(px, q), np.take(py, q), np.take(pz, q), nodes)
         keep = bound <= np.take(best_sq, q)
-        q, nodes = q[keep], nodes[keep]
+        q, nodes, bound = q[keep], nodes[keep], bound[keep]
+        if depth in reseed_at and q.size:
+            # Re-seed part-way down: from each query's most promising node, descend
+            # again; far from the surface this tightens the bound a lot.
+            first = _first_minimum(q, bound)
+            # Only where that node does not already hold the leaf the query tested.
+            start, held = tree.item_start[nodes[first]], tree.item_start[visited[q[first]]]
+            first = first[(held < start) | (held >= start + tree.item_count[nodes[first]])]
+            uq = q[first]
+            leaves = _descend(tree, is_leaf, uq, nodes[first], guide, px, py, pz)
+            new = leaves != visited[uq]
+            _visit_leaves(tree, items, item_ids, uq[new], leaves[new], px, py, pz, normals, state)
+            visited[uq[new]] = leaves[new]  # an earlier seed leaf may be tested twice: harmless
         leaf = is_leaf[nodes]
-        fresh = leaf & (nodes != np.take(seed_leaf, q))
+        fresh = leaf & (nodes != np.take(visited, q))
         if fresh.any():
             _visit_leaves(tree, items, item_ids, q[fresh], nodes[fresh], px, py, pz, normals, state)
         inner = ~leaf
         q, nodes = _expand(q[inner], nodes[inner], tree)
+        depth += 1
     return best_sq, np.where(best_id == _NO_ITEM, -1, best_id)
+
+
+def _first_minimum(q, values):
+    """Index of the first smallest value in each run of equal ``q`` (``q`` sorted)."""
+    starts = np.flatnonzero(np.r_[True, q[1:] != q[:-1]])
+    smallest = np.repeat(np.minimum.reduceat(values, starts), np.diff(np.r_[starts, len(q)]))
+    at_min = np.flatnonzero(values == smallest)
+    return at_min[np.r_[True, q[at_min][1:] != q[at_min][:-1]]]
+
+
+def _descend(tree, is_leaf, queries, start, guide, px, py, pz):
+    """Greedy descent from ``start`` nodes to leaves, one child per step.
+
+    ``guide`` is either ``("child", f)`` with ``f(px, py, pz, nodes) -> child`` choosing
+    directly, or ``("key", f)`` with ``f`` scoring each child (the smallest wins).
+    """
+    kind, function = guide
+    node = start.copy()
+    inner = np.flatnonzero(~is_leaf[node])
+    while inner.size:
+        if kind == "child":
+            qq = queries[inner]
+            node[inner] = function(np.take(px, qq), np.take(py, qq), np.take(pz, qq), node[inner])
+        else:
+            q, children = _expand(inner, node[inner], tree)
+            qq = queries[q]
+            value = function(np.take(px, qq), np.take(py, qq), np.take(pz, qq), children)
+            node[inner] = children[_first_minimum(q, value)]
+        inner = inner[~is_leaf[node[inner]]]
+    return node
 
 
 def _expand(q, nodes, tree):

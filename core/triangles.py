@@ -79,59 +79,66 @@ class TriangleFrames:
         ac_len = np.hypot(cx, cy)
         bc_len = np.hypot(cx - length, cy)
         self.count = len(length)
-        self.origin = [np.ascontiguousarray(A[:, k]) for k in range(3)]
-        self.axes = [[np.ascontiguousarray(e[:, k]) for k in range(3)] for e in (ex, ey, ez)]
-        self.length = length
-        self.cx, self.cy = cx, cy
-        self.ac_dir = (_safe_div(cx, ac_len), _safe_div(cy, ac_len))
-        self.ac_len = ac_len
-        self.bc_dir = (_safe_div(cx - length, bc_len), _safe_div(cy, bc_len))
-        self.bc_len = bc_len
-        # The interior test needs y >= y_floor: +inf removes the interior of degenerate triangles.
-        self.y_floor = np.where(degenerate, np.inf, 0.0)
+        # One (row, triangle) table: a single gather along axis 1 fetches every field a
+        # kernel needs, each row contiguous (faster than one gather per field).
+        self.table = np.ascontiguousarray(np.stack([
+            A[:, 0], A[:, 1], A[:, 2], *ex.T, *ey.T, *ez.T, length,
+            _safe_div(cx, ac_len), _safe_div(cy, ac_len), ac_len,
+            _safe_div(cx - length, bc_len), _safe_div(cy, bc_len), bc_len,
+            # The interior test needs y >= y_floor: +inf removes the interior of degenerate triangles.
+            np.where(degenerate, np.inf, 0.0), cx, cy,
+        ]))
 
-    def _local(self, px, py, pz, t):
-        """Query coordinates (x, y, z) in the frames of triangles ``t``."""
-        vx = px - np.take(self.origin[0], t)
-        vy = py - np.take(self.origin[1], t)
-        vz = pz - np.take(self.origin[2], t)
-        return [
-            vx * np.take(e[0], t) + vy * np.take(e[1], t) + vz * np.take(e[2], t)
-            for e in self.axes
-        ]
+    @property
+    def normals(self):
+        """Unit normal of each triangle (arbitrary for degenerate ones), rows x, y, z."""
+        return self.table[9:12]
 
-    def _planar(self, x, y, t):
-        """2D squared distance and closest point (x, y) and the winning edge parameters."""
-        length = np.take(self.length, t)
-        inside = y >= np.take(self.y_floor, t)
+    @property
+    def degenerate(self):
+        return np.isinf(self.table[19])
+
+    def _gather(self, px, py, pz, t, rows):
+        """Local (x, y, z) of the queries in the frames of triangles ``t`` and the fields."""
+        g = np.take(self.table[:rows], t, axis=1)
+        vx, vy, vz = px - g[0], py - g[1], pz - g[2]
+        x = vx * g[3] + vy * g[4] + vz * g[5]
+        y = vx * g[6] + vy * g[7] + vz * g[8]
+        z = vx * g[9] + vy * g[10] + vz * g[11]
+        return x, y, z, g
+
+    @staticmethod
+    def _planar(x, y, g):
+        """2D squared distances to the three edges, their parameters, and the interior test."""
+        length = g[12]
         # Edge AB along the x axis.
         ab_x = np.minimum(np.maximum(x, 0.0), length)
-        best = (x - ab_x) ** 2 + y * y
+        d_ab = (x - ab_x) ** 2 + y * y
         # Edge AC from the origin.
-        u1, u2 = np.take(self.ac_dir[0], t), np.take(self.ac_dir[1], t)
-        s_ac = np.minimum(np.maximum(x * u1 + y * u2, 0.0), np.take(self.ac_len, t))
+        u1, u2 = g[13], g[14]
+        s_ac = np.minimum(np.maximum(x * u1 + y * u2, 0.0), g[15])
         d_ac = (x - s_ac * u1) ** 2 + (y - s_ac * u2) ** 2
-        inside &= u2 * x - u1 * y >= 0.0
         # Edge BC from B = (L, 0).
-        w1, w2 = np.take(self.bc_dir[0], t), np.take(self.bc_dir[1], t)
+        w1, w2 = g[16], g[17]
         xb = x - length
-        s_bc = np.minimum(np.maximum(xb * w1 + y * w2, 0.0), np.take(self.bc_len, t))
+        s_bc = np.minimum(np.maximum(xb * w1 + y * w2, 0.0), g[18])
         d_bc = (xb - s_bc * w1) ** 2 + (y - s_bc * w2) ** 2
-        inside &= w1 * y - w2 * xb >= 0.0
-        return inside, best, (s_ac, d_ac, u1, u2), (s_bc, d_bc, w1, w2, length), ab_x
+        inside = (y >= g[19]) & (u2 * x - u1 * y >= 0.0) & (w1 * y - w2 * xb >= 0.0)
+        return inside, (ab_x, d_ab), (s_ac, d_ac), (s_bc, d_bc)
 
     def squared_distances(self, px, py, pz, t):
         """Squared distance from points ``(px, py, pz)`` to triangles ``t`` (1D arrays)."""
-        x, y, z = self._local(px, py, pz, t)
-        inside, best, ac, bc, _ = self._planar(x, y, t)
-        planar = np.minimum(np.minimum(best, ac[1]), bc[1])
+        x, y, z, g = self._gather(px, py, pz, t, 20)
+        inside, ab, ac, bc = self._planar(x, y, g)
+        planar = np.minimum(np.minimum(ab[1], ac[1]), bc[1])
         planar[inside] = 0.0
         return z * z + planar
 
     def closest(self, px, py, pz, t):
         """Closest points, frame-order barycentric weights and squared distances."""
-        x, y, z = self._local(px, py, pz, t)
-        inside, d_ab, (s_ac, d_ac, u1, u2), (s_bc, d_bc, w1, w2, length), ab_x = self._planar(x, y, t)
+        x, y, z, g = self._gather(px, py, pz, t, 22)
+        inside, (ab_x, d_ab), (s_ac, d_ac), (s_bc, d_bc) = self._planar(x, y, g)
+        length, u1, u2, w1, w2, cx, cy = g[12], g[13], g[14], g[16], g[17], g[20], g[21]
         # Closest 2D point and its barycentric weights (A, B, C), edge by edge.
         use_ac = d_ac < d_ab
         planar = np.where(use_ac, d_ac, d_ab)
@@ -140,19 +147,12 @@ class TriangleFrames:
         qx = np.where(use_bc, length + s_bc * w1, np.where(use_ac, s_ac * u1, ab_x))
         qy = np.where(use_bc, s_bc * w2, np.where(use_ac, s_ac * u2, 0.0))
         qx[inside], qy[inside], planar[inside] = x[inside], y[inside], 0.0
-        cx, cy = np.take(self.cx, t), np.take(self.cy, t)
+        # Degenerate triangles have cy = 0: their points are expressed along AB.
         w_c = np.divide(qy, cy, out=np.zeros_like(qy), where=cy > 0)
-        # Degenerate triangles: C lies on AB, so express the point along AB (or on AC).
-        on_segment = cy == 0
-        w_c[on_segment] = 0.0
         w_b = _safe_div(qx - w_c * cx, length)
         w_a = 1.0 - w_b - w_c
         weights = np.stack([w_a, w_b, w_c], axis=1)
-        ex, ey, _ = self.axes
-        points = np.stack(
-            [np.take(self.origin[k], t) + qx * np.take(ex[k], t) + qy * np.take(ey[k], t) for k in range(3)],
-            axis=1,
-        )
+        points = np.stack([g[k] + qx * g[3 + k] + qy * g[6 + k] for k in range(3)], axis=1)
         return points, weights, z * z + planar
 
     def barycentric_in_input_order(self, weights, t):
