@@ -1,0 +1,306 @@
+"""Closest Surface against Blender's BVHTree, side by side in one process.
+
+Meshes are made by Blender (Suzanne with a Subdivision modifier, levels 0-5: about 1k to
+991k triangles). Two query sets of 100k points: "near" (within 2% of the mesh size from
+the surface) and "spread" (uniform in the bounding box enlarged by 20%). For every core
+structure and for ``mathutils.bvhtree.BVHTree`` (``FromPolygons`` from the numpy
+arrays, list conversion counted; ``find_nearest`` in a Python loop) build and query are
+timed separately (best of ``--repeat`` runs), distances are checked against BVHTree to
+float32 precision and against each other, and a table with ratios to BVHTree is printed
+and written to ``benchmarks/results/`` as JSON and a log-log PNG.
+
+Usage: python benchmarks/run.py [--levels 0 1 2 3 4 5] [--structures CovarianceTree ...]
+                                [--queries 100000] [--quick] [--operator] [--workers]
+"""
+
+import argparse
+import gc
+import json
+import platform
+import resource
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(ROOT / "tools"))
+sys.path.insert(0, str(ROOT))
+import blender_env  # noqa: E402
+
+blender_env.isolate_profile()
+import bpy  # noqa: E402
+import numpy as np  # noqa: E402
+from mathutils.bvhtree import BVHTree  # noqa: E402
+
+import core  # noqa: E402
+
+# Structures whose query cost grows with triangles times points run on a subset of the
+# queries so that no row takes minutes (--pair-budget (point, triangle) pairs at most).
+QUADRATIC = {"LinearSearch", "SphereSearch"}
+
+
+def suzanne(level):
+    """World-space vertices (float32, as Blender stores them) and triangles."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.mesh.primitive_monkey_add()
+    obj = bpy.context.object
+    if level:
+        obj.modifiers.new("Subdivision", 'SUBSURF').levels = level
+    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    mesh = evaluated.to_mesh()
+    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", co)
+    tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+    mesh.loop_triangles.foreach_get("vertices", tris)
+    evaluated.to_mesh_clear()
+    return co.reshape(-1, 3), tris.reshape(-1, 3)
+
+
+def query_sets(vertices, triangles, n, rng):
+    v = vertices.astype(np.float64)
+    low, high = v.min(axis=0), v.max(axis=0)
+    size = float(np.linalg.norm(high - low))
+    centre, extent = (low + high) / 2, (high - low) * 1.2
+    spread = centre + (rng.random((n, 3)) - 0.5) * extent
+    a, b, c = (v[triangles[:, k]] for k in range(3))
+    area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    pick = rng.choice(len(triangles), n, p=area / area.sum())
+    r1, r2 = np.sqrt(rng.random(n)), rng.random(n)
+    on_surface = (1 - r1)[:, None] * a[pick] + (r1 * (1 - r2))[:, None] * b[pick] + (r1 * r2)[:, None] * c[pick]
+    direction = rng.normal(size=(n, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    near = on_surface + direction * (rng.random(n) * 0.02 * size)[:, None]
+    return {"near": near, "spread": spread}, size
+
+
+def best_of(repeat, function):
+    times, result = [], None
+    for _ in range(repeat):
+        gc.collect()
+        start = time.perf_counter()
+        result = function()
+        times.append(time.perf_counter() - start)
+    return min(times), result
+
+
+def held_bytes(obj, seen=None):
+    """Bytes of every numpy array reachable from ``obj``'s attributes."""
+    seen = set() if seen is None else seen
+    if id(obj) in seen:
+        return 0
+    seen.add(id(obj))
+    if isinstance(obj, np.ndarray):
+        return obj.nbytes if obj.base is None or id(obj.base) not in seen else 0
+    if isinstance(obj, (list, tuple)):
+        return sum(held_bytes(x, seen) for x in obj)
+    if isinstance(obj, dict):
+        return sum(held_bytes(x, seen) for x in obj.values())
+    if hasattr(obj, "__dict__"):
+        return sum(held_bytes(x, seen) for x in vars(obj).values())
+    return 0
+
+
+def bvh_rows(vertices, triangles, queries, repeat):
+    build, bvh = best_of(repeat, lambda: BVHTree.FromPolygons(vertices.tolist(), triangles.tolist()))
+    row = {"structure": "BVHTree", "build": build}
+    distances = {}
+    for name, points in queries.items():
+        listed = points.tolist()
+        find = bvh.find_nearest
+
+        def run():
+            return np.array([find(p)[3] for p in listed])
+
+        row[name], distances[name] = best_of(repeat, run)
+    return row, distances
+
+
+def structure_row(cls, vertices, triangles, queries, repeat, reference, size, pair_budget):
+    v64 = vertices.astype(np.float64)
+    build, structure = best_of(repeat, lambda: cls(v64, triangles))
+    row = {"structure": cls.__name__, "build": build, "bytes_per_triangle": held_bytes(structure) / len(triangles)}
+    for name, points in queries.items():
+        n = len(points)
+        subset = n
+        if cls.__name__ in QUADRATIC:
+            subset = int(min(n, max(100, pair_budget / len(triangles))))
+        part = points[:subset]
+        seconds, result = best_of(repeat if subset == n else 1, lambda: structure.closest_points(part))
+        row[name] = seconds * n / subset
+        row[f"{name}_subset"] = subset
+        # float32 precision: Blender's tree works on float32 coordinates.
+        error = np.abs(result.distances - reference[name][:subset]).max() / size
+        row[f"{name}_error_vs_bvh"] = float(error)
+        row[f"{name}_distances"] = result.distances
+    rng = np.random.default_rng(1)
+    moved = v64 + rng.normal(scale=1e-3 * size, size=v64.shape)
+    row["refit"], _ = best_of(repeat, lambda: structure.refit(moved))
+    return row
+
+
+def workers_rows(cls, vertices, triangles, points, repeat):
+    """Two threads over halves of the queries against one: does the GIL let numpy overlap?"""
+    structure = cls(vertices.astype(np.float64), triangles)
+    one, _ = best_of(repeat, lambda: structure.closest_points(points))
+    halves = np.array_split(points, 2)
+    with ThreadPoolExecutor(2) as pool:
+        two, _ = best_of(repeat, lambda: list(pool.map(structure.closest_points, halves)))
+    return {"one_thread": one, "two_threads": two, "speedup": one / two}
+
+
+def operator_row(repeat):
+    """End to end: bpy.ops.closest_surface.snap of 100k vertices onto the 991k-triangle Suzanne."""
+    blender_env.enable_from_source()
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.mesh.primitive_monkey_add()
+    target = bpy.context.object
+    target.name = "Target"
+    target.modifiers.new("Subdivision", 'SUBSURF').levels = 5
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=316, y_subdivisions=316, size=2.5)
+    source = bpy.context.object
+    source.name = "Source"
+    co = np.empty(len(source.data.vertices) * 3, dtype=np.float32)
+    source.data.vertices.foreach_get("co", co)
+    bpy.ops.ed.undo_push(message="benchmark start")
+    vertices, triangles = (np.asarray(x) for x in _evaluated(target))
+    world = co.reshape(-1, 3).astype(np.float64)
+    core_build, tree = best_of(1, lambda: core.DEFAULT_STRUCTURE(vertices.astype(np.float64), triangles))
+    core_query, _ = best_of(1, lambda: tree.closest_points(world))
+    times = []
+    for _ in range(repeat):
+        source.data.vertices.foreach_set("co", co)
+        source.data.update()
+        sys.modules[blender_env.MODULE].addon.surface.clear_cache()
+        bpy.ops.object.select_all(action='DESELECT')
+        source.select_set(True)
+        start = time.perf_counter()
+        bpy.ops.closest_surface.snap('EXEC_DEFAULT', True, target="Target")
+        times.append(time.perf_counter() - start)
+    total = min(times)
+    return {"source_vertices": len(world), "target_triangles": len(triangles), "operator_total": total,
+            "core_build": core_build, "core_query": core_query, "ratio": total / (core_build + core_query)}
+
+
+def _evaluated(obj):
+    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    mesh = evaluated.to_mesh()
+    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", co)
+    tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+    mesh.loop_triangles.foreach_get("vertices", tris)
+    evaluated.to_mesh_clear()
+    return co.reshape(-1, 3), tris.reshape(-1, 3)
+
+
+def agreement(rows, size):
+    """Largest distance difference between structures, relative to the mesh size."""
+    worst = 0.0
+    for name in ("near", "spread"):
+        arrays = [r[f"{name}_distances"] for r in rows]
+        n = min(len(a) for a in arrays)
+        for a in arrays[1:]:
+            worst = max(worst, float(np.abs(a[:n] - arrays[0][:n]).max() / size))
+    return worst
+
+
+def print_table(results):
+    header = f"{'triangles':>9} {'structure':<15} {'build s':>8} {'x BVH':>6} {'near s':>7} {'x BVH':>6} {'spread s':>8} {'x BVH':>6} {'refit/build':>11} {'B/tri':>6}"
+    print(header)
+    print("-" * len(header))
+    for level in results["levels"]:
+        bvh = level["rows"][0]
+        for row in level["rows"]:
+            def ratio(key):
+                return f"{bvh[key] / row[key]:6.2f}" if row is not bvh else "      "
+            subset = row.get("near_subset", results["queries"])
+            note = "" if subset == results["queries"] else f"  (timed on {subset} queries, scaled to {results['queries']})"
+            refit = f"{row['refit'] / row['build']:11.2f}" if "refit" in row else " " * 11
+            memory = f"{row['bytes_per_triangle']:6.0f}" if "bytes_per_triangle" in row else " " * 6
+            print(f"{level['triangles']:>9} {row['structure']:<15} {row['build']:8.3f} {ratio('build')} "
+                  f"{row['near']:7.3f} {ratio('near')} {row['spread']:8.3f} {ratio('spread')} {refit} {memory}{note}")
+    print("x BVH: how many times faster than BVHTree (above 1 is faster).")
+
+
+def plot(results, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    names = [r["structure"] for r in results["levels"][0]["rows"]]
+    for ax, key in zip(axes, ("build", "near", "spread")):
+        for name in names:
+            xs = [lv["triangles"] for lv in results["levels"] for r in lv["rows"] if r["structure"] == name]
+            ys = [r[key] for lv in results["levels"] for r in lv["rows"] if r["structure"] == name]
+            ax.loglog(xs, ys, marker="o", label=name, linestyle="--" if name == "BVHTree" else "-")
+        ax.set_title({"build": "build", "near": "100k queries near the surface", "spread": "100k queries spread in the box"}[key])
+        ax.set_xlabel("triangles")
+        ax.set_ylabel("seconds")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5], help="Subdivision levels (0: 968 triangles, 5: 1M)")
+    parser.add_argument("--structures", nargs="+", default=list(core.STRUCTURES), choices=list(core.STRUCTURES))
+    parser.add_argument("--queries", type=int, default=100_000)
+    parser.add_argument("--repeat", type=int, default=3, help="best of this many runs")
+    parser.add_argument("--quick", action="store_true", help="levels 0-3, 20k queries, one run: under a minute")
+    parser.add_argument("--operator", action="store_true", help="also time bpy.ops.closest_surface.snap end to end at 991k")
+    parser.add_argument("--workers", action="store_true", help="also measure two threads against one")
+    parser.add_argument("--pair-budget", type=float, default=2e8,
+                        help="(point, triangle) pairs the linear searches may test per row; they run on fewer queries")
+    parser.add_argument("--output", type=Path, default=HERE / "results")
+    args = parser.parse_args()
+    if args.quick:
+        args.levels, args.queries, args.repeat = [lv for lv in args.levels if lv <= 3], 20_000, 1
+        args.pair_budget = min(args.pair_budget, 5e6)
+    rng = np.random.default_rng(0)
+    results = {"machine": platform.platform(), "python": platform.python_version(), "numpy": np.__version__,
+               "blender": bpy.app.version_string, "queries": args.queries, "repeat": args.repeat, "levels": []}
+    for level in args.levels:
+        vertices, triangles = suzanne(level)
+        queries, size = query_sets(vertices, triangles, args.queries, rng)
+        bvh, reference = bvh_rows(vertices, triangles, queries, args.repeat)
+        rows = [bvh]
+        for name in args.structures:
+            rows.append(structure_row(core.STRUCTURES[name], vertices, triangles, queries, args.repeat, reference, size, args.pair_budget))
+            print(f"  level {level} ({len(triangles)} triangles): {name} done", file=sys.stderr)
+        entry = {"level": level, "triangles": int(len(triangles)), "mesh_size": size,
+                 "agreement_between_structures": agreement(rows[1:], size), "rows": rows}
+        if args.workers:
+            entry["workers"] = workers_rows(core.DEFAULT_STRUCTURE, vertices, triangles, queries["near"], args.repeat)
+        for row in rows[1:]:
+            for key in ("near", "spread"):
+                assert row[f"{key}_error_vs_bvh"] < 1e-5, f"{row['structure']} disagrees with BVHTree on {key}"
+                row.pop(f"{key}_distances")
+        assert entry["agreement_between_structures"] < 1e-12, "structures disagree with each other"
+        results["levels"].append(entry)
+    if args.operator:
+        results["operator"] = operator_row(max(1, min(args.repeat, 2)))
+    results["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print_table(results)
+    for entry in results["levels"]:
+        if "workers" in entry:
+            w = entry["workers"]
+            print(f"{entry['triangles']:>9} triangles: 2 threads {w['speedup']:.2f}x one thread (near queries)")
+    if "operator" in results:
+        op = results["operator"]
+        print(f"snap operator end to end: {op['operator_total']:.2f} s for {op['source_vertices']} vertices onto "
+              f"{op['target_triangles']} triangles = {op['ratio']:.2f}x the core's build plus query")
+    print(f"peak process memory: {results['peak_memory_mb']:.0f} MB")
+    args.output.mkdir(parents=True, exist_ok=True)
+    stem = "quick" if args.quick else "full"
+    (args.output / f"{stem}.json").write_text(json.dumps(results, indent=2))
+    plot(results, args.output / f"{stem}.png")
+    print(f"wrote {args.output / (stem + '.json')} and {args.output / (stem + '.png')}")
+
+
+if __name__ == "__main__":
+    main()
