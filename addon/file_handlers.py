@@ -1,20 +1,34 @@
-"""Forget per-file state when another file is loaded."""
+"""Forget per-file state when another file is loaded; restore the overlay after it."""
 
 import bpy
 from bpy.app.handlers import persistent
 
-from . import surface
+from . import overlay, surface
+
+
+@persistent
+def _on_load_pre(*_args):
+    overlay.set_enabled(False)
+    overlay.clear()
+    surface.clear_cache()
 
 
 @persistent
 def _on_load_post(*_args):
-    surface.clear_cache()
+    scene = bpy.context.scene
+    overlay.set_enabled(scene is not None and scene.closest_surface.show_overlay)
+
+
+_handlers = (("load_pre", _on_load_pre), ("load_post", _on_load_post))
 
 
 def register():
-    bpy.app.handlers.load_post.append(_on_load_post)
+    for name, function in _handlers:
+        getattr(bpy.app.handlers, name).append(function)
 
 
 def unregister():
-    if _on_load_post in bpy.app.handlers.load_post:
-        bpy.app.handlers.load_post.remove(_on_load_post)
+    for name, function in _handlers:
+        handlers = getattr(bpy.app.handlers, name)
+        if function in handlers:
+            handlers.remove(function)

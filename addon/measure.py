@@ -8,6 +8,7 @@ import numpy as np
 from bpy.props import StringProperty
 
 from .. import core
+from . import overlay
 from .operator_base import ReportingOperator, poll_modes
 from .progress import Progress
 from .properties import LimitProperties, TargetProperties
@@ -39,6 +40,7 @@ class CLOSEST_SURFACE_OT_measure(ReportingOperator, TargetProperties, LimitPrope
         with Progress(context, "Measuring") as progress:
             for source in sources:
                 matches = closest_on_surfaces(surfaces, source.world, progress=progress.update)
+                overlay.store_matches(source.obj.name, source.world, matches.points, matches.distances)
                 source.store_attribute(ATTRIBUTE, matches.distances)
                 distances.append(matches.distances)
         summary = core.distance_statistics(np.concatenate(distances), self.limit())

@@ -4,6 +4,7 @@ import json
 
 import bpy
 
+from . import overlay
 from .settings import scene_settings
 from .surface import cached_surface
 
@@ -68,6 +69,37 @@ class CLOSEST_SURFACE_PT_results(bpy.types.Panel):
                 grid.label(text="-" if value is None else f"{value:.6g}")
 
 
-classes = (CLOSEST_SURFACE_PT_main, CLOSEST_SURFACE_PT_tools, CLOSEST_SURFACE_PT_results)
+class CLOSEST_SURFACE_PT_overlay(bpy.types.Panel):
+    bl_label = "Overlay"
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "Closest Surface"
+    bl_parent_id = "CLOSEST_SURFACE_PT_main"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw_header(self, context):
+        self.layout.prop(scene_settings(context), "show_overlay", text="")
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        settings = scene_settings(context)
+        layout.active = settings.show_overlay
+        column = layout.column()
+        column.prop(settings, "overlay_depth")
+        column.prop(settings, "overlay_levels")
+        row = column.row(heading="Show")
+        row.prop(settings, "overlay_show_tree", toggle=True)
+        row.prop(settings, "overlay_show_spheres", toggle=True)
+        row.prop(settings, "overlay_show_matches", toggle=True)
+        column.prop(settings, "overlay_box_colour")
+        column.prop(settings, "overlay_sphere_colour")
+        column.prop(settings, "overlay_line_width")
+        column.prop(settings, "overlay_max_nodes")
+        if overlay.note():
+            layout.label(text=overlay.note(), icon='INFO')
+
+
+classes = (CLOSEST_SURFACE_PT_main, CLOSEST_SURFACE_PT_tools, CLOSEST_SURFACE_PT_overlay, CLOSEST_SURFACE_PT_results)
 
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -1,7 +1,7 @@
 """Scene settings behind the sidebar panel and the operators' defaults."""
 
 import bpy
-from bpy.props import EnumProperty, IntProperty, PointerProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, PointerProperty, StringProperty
 
 from .. import core
 
@@ -14,6 +14,12 @@ _LEAF_OPTION = {"CovarianceTree": "leaf_size", "SphereOctree": "min_count", "Buc
 
 def _is_mesh(_self, obj):
     return obj.type == 'MESH'
+
+
+def _show_overlay(settings, context):
+    from . import overlay
+
+    overlay.on_show_overlay(settings, context)
 
 
 class ClosestSurfaceSettings(bpy.types.PropertyGroup):
@@ -32,6 +38,26 @@ class ClosestSurfaceSettings(bpy.types.PropertyGroup):
     leaf_size: IntProperty(
         name="Leaf Size", default=8, min=1, max=256,
         description="Items per leaf (or per grid cell) of the search structure",
+    )
+    show_overlay: BoolProperty(
+        name="Show Overlay", default=False, update=_show_overlay,
+        description="Draw the target's search tree and the last matches in the viewport",
+    )
+    overlay_depth: IntProperty(name="Depth", default=4, min=0, max=64, description="First tree depth drawn (the root is 0)")
+    overlay_levels: IntProperty(name="Levels", default=1, min=1, max=64, description="How many depths to draw from Depth down")
+    overlay_show_tree: BoolProperty(name="Nodes", default=True, description="Draw the node boxes (oriented for the covariance tree)")
+    overlay_show_spheres: BoolProperty(name="Spheres", default=False, description="Draw the triangles' bounding spheres (sphere structures)")
+    overlay_show_matches: BoolProperty(name="Matches", default=True, description="Draw lines from measured points to their closest points, coloured by distance")
+    overlay_max_nodes: IntProperty(
+        name="Node Limit", default=20000, min=1, max=1000000,
+        description="Draw at most this many nodes so the viewport stays interactive",
+    )
+    overlay_line_width: FloatProperty(name="Line Width", default=1.5, min=0.5, max=10.0, subtype='PIXEL')
+    overlay_box_colour: FloatVectorProperty(
+        name="Node Colour", subtype='COLOR', size=4, min=0.0, max=1.0, default=(1.0, 0.6, 0.1, 0.9),
+    )
+    overlay_sphere_colour: FloatVectorProperty(
+        name="Sphere Colour", subtype='COLOR', size=4, min=0.0, max=1.0, default=(0.35, 0.7, 1.0, 0.6),
     )
     cursor_step: StringProperty(
         name="Cursor Step", options={'HIDDEN', 'SKIP_SAVE'},

@@ -6,6 +6,7 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, FloatProperty, StringProperty
 
+from . import overlay
 from .common import UserError, check_editable
 from .cursor_undo import move_cursor
 from .operator_base import ReportingOperator, poll_modes
@@ -53,6 +54,7 @@ class CLOSEST_SURFACE_OT_snap(ReportingOperator, TargetProperties, LimitProperti
             for source in sources:
                 normals = source.vertex_normals() if self.use_facing else None
                 matches = closest_on_surfaces(surfaces, source.world, self.limit(), normals, progress.update)
+                overlay.store_matches(source.obj.name, source.world, matches.points, matches.distances)
                 found = matches.found
                 goal = matches.points[found] + self.offset * matches.normals[found]
                 step = (self.influence * source.weights[found])[:, None]

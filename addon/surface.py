@@ -29,6 +29,7 @@ class TargetSurface:
 
     def __init__(self, obj, vertices, triangles, corner_normals, structure, build_seconds):
         self.name = obj.name
+        self.matrix = np.array(obj.matrix_world)  # the transform the world-space structure has
         self.vertices = vertices
         self.triangles = triangles
         self.corner_normals = corner_normals

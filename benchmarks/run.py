@@ -183,6 +183,30 @@ def operator_row(repeat):
             "core_build": core_build, "core_query": core_query, "ratio": total / (core_build + core_query)}
 
 
+def overlay_row(repeat):
+    """Per-frame cost of drawing the overlay offscreen for the 991k-triangle target."""
+    blender_env.enable_from_source()
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    scene.render.engine = 'BLENDER_WORKBENCH'
+    scene.render.resolution_x = scene.render.resolution_y = 4
+    bpy.ops.object.camera_add(location=(0.0, -6.0, 0.0), rotation=(1.5708, 0.0, 0.0))
+    camera = bpy.context.object
+    scene.camera = camera
+    bpy.ops.render.render()  # switches the GPU on in background mode
+    bpy.ops.mesh.primitive_monkey_add()
+    target = bpy.context.object
+    target.modifiers.new("Subdivision", 'SUBSURF').levels = 5
+    scene.closest_surface.target = target
+    bpy.ops.closest_surface.build_tree()
+    scene.closest_surface.show_overlay = True
+    overlay = sys.modules[blender_env.MODULE].addon.overlay
+    first, _ = best_of(1, lambda: overlay.render_offscreen(scene, camera, 1280, 720))
+    frame, _ = best_of(max(repeat, 5), lambda: overlay.render_offscreen(scene, camera, 1280, 720))
+    return {"first_frame": first, "frame": frame, "note": overlay.note(),
+            "settings": {"depth": scene.closest_surface.overlay_depth, "node_limit": scene.closest_surface.overlay_max_nodes}}
+
+
 def _evaluated(obj):
     evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
     mesh = evaluated.to_mesh()
@@ -254,6 +278,7 @@ def main():
     parser.add_argument("--quick", action="store_true", help="levels 0-3, 20k queries, one run: under a minute")
     parser.add_argument("--operator", action="store_true", help="also time bpy.ops.closest_surface.snap end to end at 991k")
     parser.add_argument("--workers", action="store_true", help="also measure two threads against one")
+    parser.add_argument("--overlay", action="store_true", help="also time drawing the overlay at 991k triangles")
     parser.add_argument("--pair-budget", type=float, default=2e8,
                         help="(point, triangle) pairs the linear searches may test per row; they run on fewer queries")
     parser.add_argument("--output", type=Path, default=HERE / "results")
@@ -284,6 +309,8 @@ def main():
         results["levels"].append(entry)
     if args.operator:
         results["operator"] = operator_row(max(1, min(args.repeat, 2)))
+    if args.overlay:
+        results["overlay"] = overlay_row(args.repeat)
     results["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print_table(results)
     for entry in results["levels"]:
@@ -294,6 +321,10 @@ def main():
         op = results["operator"]
         print(f"snap operator end to end: {op['operator_total']:.2f} s for {op['source_vertices']} vertices onto "
               f"{op['target_triangles']} triangles = {op['ratio']:.2f}x the core's build plus query")
+    if "overlay" in results:
+        ov = results["overlay"]
+        print(f"overlay at 991k triangles, 1280x720 offscreen: first frame {ov['first_frame'] * 1000:.0f} ms "
+              f"(builds the batches), then {ov['frame'] * 1000:.1f} ms per frame; {ov['note'] or 'all nodes shown'}")
     print(f"peak process memory: {results['peak_memory_mb']:.0f} MB")
     args.output.mkdir(parents=True, exist_ok=True)
     stem = "quick" if args.quick else "full"

@@ -11,6 +11,7 @@ many times through the same interface::
 from .bucket_grid import BucketGrid
 from .covariance_tree import CovarianceTree
 from .linear_search import LinearSearch
+from . import overlay_geometry
 from .spheres import bounding_spheres
 from .sphere_octree import SphereOctree
 from .sphere_search import SphereSearch
@@ -27,6 +28,6 @@ DEFAULT_STRUCTURE = CovarianceTree
 
 __all__ = [
     "BucketGrid", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "LinearSearch",
-    "STRUCTURES", "SearchStructure", "SphereOctree", "SphereSearch", "TrianglePoints",
+    "STRUCTURES", "SearchStructure", "overlay_geometry", "SphereOctree", "SphereSearch", "TrianglePoints",
     "bounding_spheres", "closest_points_on_triangles", "distance_statistics",
 ]

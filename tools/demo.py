@@ -55,6 +55,7 @@ def run(output):
 
     built = step("build_seconds", bpy.ops.closest_surface.build_tree)["surfaces"][0]
     before = step("measure_before_seconds", bpy.ops.closest_surface.measure, source=source.name)["statistics"]
+    pictures = draw_pictures(bpy, np, output, source)
     snapped = step("snap_seconds", bpy.ops.closest_surface.snap, source=source.name)
     after = step("measure_after_seconds", bpy.ops.closest_surface.measure, source=source.name)["statistics"]
     bpy.ops.wm.save_as_mainfile(filepath=str(output / "demo.blend"))
@@ -70,6 +71,7 @@ def run(output):
         "timings": {**timings, "structure_build_seconds": built["build_seconds"]},
         "distance_before": _stats(before),
         "distance_after": _stats(after),
+        "pictures": pictures,
     }
     (output / "report.json").write_text(json.dumps(report, indent=2))
     print(
@@ -79,8 +81,66 @@ def run(output):
         f"  distance before: mean {before['mean']:.4g}, max {before['max']:.4g}\n"
         f"  distance after:  mean {after['mean']:.3g}, max {after['max']:.3g}\n"
         f"  wrote {output / 'demo.blend'} and {output / 'report.json'}"
+        + (f" and {len(pictures)} pictures" if pictures else " (no pictures: headless drawing unavailable)")
     )
     return report
+
+
+def draw_pictures(bpy, np, output, source, width=800, height=600):
+    """Workbench renders of the scene with the overlay drawn over them (PNG files)."""
+    from mathutils import Vector
+
+    scene = bpy.context.scene
+    bpy.ops.object.camera_add(location=(2.6, -5.2, 1.9))
+    camera = bpy.context.object
+    camera.rotation_euler = (Vector((0.0, 0.0, 0.1)) - camera.location).to_track_quat('-Z', 'Y').to_euler()
+    camera.data.lens = 45
+    scene.camera = camera
+    scene.render.engine = 'BLENDER_WORKBENCH'
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.render.resolution_percentage = 100
+    settings = scene.closest_surface
+    overlay = sys.modules[blender_env.MODULE].addon.overlay
+    source.hide_render = True
+    written = []
+    try:
+        background = _render(bpy, np, output / "_render.png")
+    except Exception as error:  # no software OpenGL: the rest of the demo still runs
+        print(f"  pictures skipped: {error}", file=sys.stderr)
+        return written
+    settings.show_overlay = True
+    settings.overlay_show_matches = False
+    settings.overlay_line_width = 1.5
+    for depth in (2, 5, 8):
+        settings.overlay_depth = depth
+        written.append(_composite(np, background, overlay.render_offscreen(scene, camera, width, height),
+                                  output / f"tree_depth_{depth}.png"))
+    settings.overlay_show_tree = False
+    settings.overlay_show_matches = True
+    written.append(_composite(np, background, overlay.render_offscreen(scene, camera, width, height), output / "matches.png"))
+    settings.overlay_show_tree = True
+    settings.show_overlay = False
+    source.hide_render = False
+    (output / "_render.png").unlink()
+    return [p.name for p in written]
+
+
+def _render(bpy, np, path):
+    bpy.ops.render.render(write_still=False)
+    bpy.data.images["Render Result"].save_render(filepath=str(path))
+    from PIL import Image
+
+    return np.asarray(Image.open(path).convert("RGB"), dtype=np.float32) / 255.0
+
+
+def _composite(np, background, overlay_pixels, path):
+    """Overlay pixels (premultiplied RGBA, row 0 at the bottom) over an RGB picture."""
+    from PIL import Image
+
+    layer = overlay_pixels[::-1]
+    rgb = np.clip(layer[:, :, :3] + background * (1.0 - layer[:, :, 3:4]), 0.0, 1.0)
+    Image.fromarray((rgb * 255 + 0.5).astype(np.uint8)).save(path)
+    return path
 
 
 def _stats(summary):

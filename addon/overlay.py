@@ -1,0 +1,279 @@
+"""Viewport overlay: the search tree's nodes and the last matches, drawn with ``gpu``.
+
+Geometry comes from ``core.overlay_geometry``; batches are made on the first draw after
+the data or the settings change, never at import or register time. Drawing is
+``draw(batches, viewport_size, ...)``, a function of its data and the viewport size, so
+tests and the demo draw it offscreen from a camera (see :func:`render_offscreen`).
+The draw handler does nothing in background mode, where Blender never calls it.
+"""
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from .. import core
+from .settings import scene_settings
+from .surface import cached_surface
+
+geometry = core.overlay_geometry
+
+_state = {"handle": None, "key": None, "batches": None, "note": ""}
+# Last matches per source object: (source points, closest points, distances), world space.
+_matches = {"version": 0, "sets": {}}
+
+
+def store_matches(name, sources, closest, distances):
+    """Remember a snap's or measurement's matches for drawing."""
+    _matches["sets"][name] = (np.array(sources), np.array(closest), np.array(distances))
+    _matches["version"] += 1
+
+
+def clear():
+    """Forget matches and batches (file load, unregister)."""
+    _matches["sets"].clear()
+    _matches["version"] += 1
+    _state.update(key=None, batches=None, note="")
+
+
+class OverlayData:
+    """What to draw, as numpy arrays in world space.
+
+    Attributes
+    ----------
+    box_lines, sphere_lines, match_lines : ndarray (2k, 3) float32
+    match_colours : ndarray (2k, 4) float32
+    dots : ndarray (n, 3) float32 (closest points)
+    models : list of (4, 4) matrices, one per surface: current transform over build-time transform
+    shown, total : int
+        Nodes drawn and nodes in the chosen depth range.
+    """
+
+    def __init__(self):
+        self.box_lines = np.empty((0, 3), np.float32)
+        self.sphere_lines = np.empty((0, 3), np.float32)
+        self.match_lines = np.empty((0, 3), np.float32)
+        self.match_colours = np.empty((0, 4), np.float32)
+        self.dots = np.empty((0, 3), np.float32)
+        self.shown = self.total = 0
+
+
+def overlay_surfaces(scene):
+    """The cached surfaces of the panel's target (or target collection)."""
+    settings = scene.closest_surface
+    objects = []
+    if settings.target_collection is not None:
+        objects = [o for o in settings.target_collection.all_objects if o.type == 'MESH']
+    elif settings.target is not None:
+        objects = [settings.target]
+    pairs = [(o, cached_surface(o.name_full)) for o in objects]
+    return [(o, s) for o, s in pairs if s is not None]
+
+
+def overlay_data(scene):
+    """Gather the geometry the scene's overlay settings ask for."""
+    settings = scene.closest_surface
+    data = OverlayData()
+    boxes, spheres = [], []
+    budget = settings.overlay_max_nodes
+    for _obj, surface in overlay_surfaces(scene):
+        structure = surface.structure
+        depths = range(settings.overlay_depth, settings.overlay_depth + settings.overlay_levels)
+        if settings.overlay_show_tree:
+            corners = np.concatenate([structure.node_boxes(d) for d in depths])
+            data.total += len(corners)
+            keep = geometry.capped(len(corners), max(budget - data.shown, 0))
+            data.shown += len(keep)
+            boxes.append(geometry.box_lines(corners[keep]))
+        if settings.overlay_show_spheres and hasattr(structure, "spheres"):
+            centres, radii = structure.spheres()
+            keep = geometry.capped(len(radii), max(budget // 4, 1))
+            spheres.append(geometry.sphere_lines(centres[keep], radii[keep], segments=16))
+    if boxes:
+        data.box_lines = np.concatenate(boxes)
+    if spheres:
+        data.sphere_lines = np.concatenate(spheres)
+    if settings.overlay_show_matches and _matches["sets"]:
+        sources, closest, distances = (np.concatenate(parts) for parts in zip(*_matches["sets"].values()))
+        keep = geometry.capped(len(distances), budget * 4)
+        lines, found = geometry.match_lines(sources[keep], closest[keep])
+        colours = geometry.distance_colours(distances[keep][found])
+        data.match_lines = lines
+        data.match_colours = np.repeat(colours, 2, axis=0)
+        data.dots = np.ascontiguousarray(closest[keep][found], dtype=np.float32)
+    return data
+
+
+def batches_for(data):
+    """GPU batches for ``data`` (call with a GPU context)."""
+    import gpu
+    from gpu_extras.batch import batch_for_shader
+
+    uniform = gpu.shader.from_builtin('POLYLINE_UNIFORM_COLOR')
+    flat = gpu.shader.from_builtin('POLYLINE_FLAT_COLOR')
+    point = gpu.shader.from_builtin('POINT_UNIFORM_COLOR')
+    batches = {}
+    if len(data.box_lines):
+        batches["boxes"] = (uniform, batch_for_shader(uniform, 'LINES', {"pos": data.box_lines}))
+    if len(data.sphere_lines):
+        batches["spheres"] = (uniform, batch_for_shader(uniform, 'LINES', {"pos": data.sphere_lines}))
+    if len(data.match_lines):
+        batches["matches"] = (flat, batch_for_shader(flat, 'LINES', {"pos": data.match_lines, "color": data.match_colours}))
+        batches["dots"] = (point, batch_for_shader(point, 'POINTS', {"pos": data.dots}))
+    return batches
+
+
+def draw(batches, viewport_size, line_width=1.5, box_colour=(1.0, 0.6, 0.1, 0.9),
+         sphere_colour=(0.35, 0.7, 1.0, 0.6), dot_colour=(1.0, 1.0, 1.0, 1.0), dot_size=5.0):
+    """Draw overlay batches with the current view and projection matrices."""
+    import gpu
+
+    gpu.state.blend_set('ALPHA')
+    gpu.state.depth_test_set('LESS_EQUAL')
+    for name, colour in (("boxes", box_colour), ("spheres", sphere_colour), ("matches", None)):
+        if name in batches:
+            shader, batch = batches[name]
+            shader.bind()
+            shader.uniform_float("viewportSize", viewport_size)
+            shader.uniform_float("lineWidth", line_width)
+            if colour is not None:
+                shader.uniform_float("color", colour)
+            batch.draw(shader)
+    if "dots" in batches:
+        shader, batch = batches["dots"]
+        gpu.state.point_size_set(dot_size)
+        shader.bind()
+        shader.uniform_float("color", dot_colour)
+        batch.draw(shader)
+    gpu.state.depth_test_set('NONE')
+    gpu.state.blend_set('NONE')
+
+
+def _current_batches(scene):
+    """Batches for the scene, rebuilt only when data or settings changed."""
+    settings = scene.closest_surface
+    surfaces = overlay_surfaces(scene)
+    key = (
+        tuple(id(s.structure) for _, s in surfaces), settings.overlay_depth, settings.overlay_levels,
+        settings.overlay_show_tree, settings.overlay_show_spheres, settings.overlay_show_matches,
+        settings.overlay_max_nodes, _matches["version"],
+    )
+    if _state["key"] != key:
+        data = overlay_data(scene)
+        _state["batches"] = batches_for(data)
+        _state["key"] = key
+        _state["note"] = f"Showing {data.shown} of {data.total} nodes" if data.shown < data.total else ""
+    return _state["batches"], surfaces
+
+
+def _model_matrix(surfaces):
+    """Follow the object's transform since the structure was built (one target)."""
+    if len(surfaces) != 1:
+        return Matrix.Identity(4)
+    obj, surface = surfaces[0]
+    return obj.matrix_world @ Matrix(surface.matrix.tolist()).inverted_safe()
+
+
+def draw_scene(scene, viewport_size):
+    """Draw the scene's overlay with the current matrices (viewport or offscreen)."""
+    import gpu
+
+    settings = scene.closest_surface
+    if not settings.show_overlay:
+        return
+    batches, surfaces = _current_batches(scene)
+    with gpu.matrix.push_pop():
+        gpu.matrix.multiply_matrix(_model_matrix(surfaces))
+        draw(batches, viewport_size, settings.overlay_line_width, tuple(settings.overlay_box_colour),
+             tuple(settings.overlay_sphere_colour))
+
+
+def _draw_callback():
+    context = bpy.context
+    region = context.region
+    if context.scene is None or region is None:
+        return
+    draw_scene(context.scene, (region.width, region.height))
+
+
+def render_offscreen(scene, camera, width, height):
+    """Draw the scene's overlay from ``camera`` into an offscreen buffer.
+
+    Returns
+    -------
+    ndarray, shape (height, width, 4), float32
+        RGBA pixels, row 0 at the bottom, transparent where nothing was drawn.
+    """
+    import gpu
+
+    offscreen = gpu.types.GPUOffScreen(width, height)
+    try:
+        view = camera.matrix_world.inverted()
+        projection = camera.calc_matrix_camera(bpy.context.evaluated_depsgraph_get(), x=width, y=height)
+        with offscreen.bind():
+            framebuffer = gpu.state.active_framebuffer_get()
+            framebuffer.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+            with gpu.matrix.push_pop():
+                gpu.matrix.load_matrix(view)
+                gpu.matrix.load_projection_matrix(projection)
+                draw_scene(scene, (width, height))
+            buffer = framebuffer.read_color(0, 0, width, height, 4, 0, 'FLOAT')
+    finally:
+        offscreen.free()
+    buffer.dimensions = width * height * 4
+    return np.array(buffer, dtype=np.float32).reshape(height, width, 4)
+
+
+def note():
+    """Panel note when the node cap hides some nodes."""
+    return _state["note"]
+
+
+def set_enabled(enabled):
+    """Add or remove the viewport draw handler (no GPU work happens here)."""
+    handle = _state["handle"]
+    if enabled and handle is None:
+        _state["handle"] = bpy.types.SpaceView3D.draw_handler_add(_draw_callback, (), 'WINDOW', 'POST_VIEW')
+    elif not enabled and handle is not None:
+        bpy.types.SpaceView3D.draw_handler_remove(handle, 'WINDOW')
+        _state["handle"] = None
+        _state.update(key=None, batches=None)
+
+
+def is_enabled():
+    return _state["handle"] is not None
+
+
+def on_show_overlay(settings, context):
+    """Update callback of the show_overlay setting."""
+    set_enabled(settings.show_overlay)
+    from .common import redraw_all
+
+    redraw_all(context)
+
+
+class CLOSEST_SURFACE_OT_overlay(bpy.types.Operator):
+    """Show or hide the search tree and the last matches in the viewport"""
+
+    bl_idname = "closest_surface.overlay"
+    bl_label = "Toggle Overlay"
+    bl_options = {'REGISTER'}
+
+    def execute(self, context):
+        settings = scene_settings(context)
+        settings.show_overlay = not settings.show_overlay
+        return {'FINISHED'}
+
+
+classes = (CLOSEST_SURFACE_OT_overlay,)
+
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
+
+
+def register():
+    _register_classes()
+
+
+def unregister():
+    set_enabled(False)
+    clear()
+    _unregister_classes()

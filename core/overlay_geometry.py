@@ -1,0 +1,85 @@
+"""Line and point geometry for drawing search trees and matches (numpy only).
+
+The Blender overlay turns these arrays into GPU batches; keeping them here lets the
+geometry be tested without Blender.
+"""
+
+import numpy as np
+
+# The 12 edges of a box whose corner i has bits (x, y, z) = (i & 1, i >> 1 & 1, i >> 2 & 1).
+BOX_EDGES = np.array([(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7)])
+
+
+def box_lines(corners):
+    """Line segments of boxes.
+
+    Parameters
+    ----------
+    corners : ndarray, shape (k, 8, 3)
+        Box corners as returned by ``node_boxes``.
+
+    Returns
+    -------
+    ndarray, shape (k * 24, 3), float32
+        Segment end points, two per edge, 12 edges per box.
+    """
+    corners = np.asarray(corners, dtype=np.float64)
+    return np.ascontiguousarray(corners[:, BOX_EDGES.ravel()].reshape(-1, 3), dtype=np.float32)
+
+
+def sphere_lines(centres, radii, segments=24):
+    """Three great circles per sphere (in the xy, yz and zx planes) as line segments.
+
+    Returns
+    -------
+    ndarray, shape (k * 3 * segments * 2, 3), float32
+    """
+    angle = np.linspace(0.0, 2.0 * np.pi, segments + 1)
+    circle = np.stack([np.cos(angle), np.sin(angle)], axis=1)  # (segments + 1, 2)
+    unit = []
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        ring = np.zeros((segments + 1, 3))
+        ring[:, a], ring[:, b] = circle[:, 0], circle[:, 1]
+        unit.append(np.stack([ring[:-1], ring[1:]], axis=1).reshape(-1, 3))
+    unit = np.concatenate(unit)  # (3 * segments * 2, 3)
+    points = centres[:, None, :] + radii[:, None, None] * unit[None]
+    return np.ascontiguousarray(points.reshape(-1, 3), dtype=np.float32)
+
+
+def capped(count, limit):
+    """Indices of at most ``limit`` of ``count`` items, spread evenly over them."""
+    if count <= limit:
+        return np.arange(count)
+    return np.unique(np.linspace(0, count - 1, limit).round().astype(np.int64))
+
+
+def distance_colours(distances, low=None, high=None, ramp=None):
+    """RGBA colours (n, 4) float32 for distances on a ramp (from ``low`` to ``high``).
+
+    The default ramp runs blue, cyan, green, yellow, red; NaN and inf get grey.
+    """
+    distances = np.asarray(distances, dtype=np.float64)
+    finite = np.isfinite(distances)
+    if ramp is None:
+        ramp = np.array([[0.10, 0.35, 0.95, 1], [0.10, 0.80, 0.90, 1], [0.25, 0.85, 0.30, 1],
+                         [0.95, 0.85, 0.15, 1], [0.90, 0.20, 0.15, 1]])
+    ramp = np.asarray(ramp, dtype=np.float64)
+    values = distances[finite]
+    low = float(values.min()) if low is None and values.size else (low or 0.0)
+    high = float(values.max()) if high is None and values.size else (high if high is not None else 1.0)
+    span = high - low if high > low else 1.0
+    t = np.clip((np.where(finite, distances, low) - low) / span, 0.0, 1.0) * (len(ramp) - 1)
+    index = np.minimum(t.astype(np.int64), len(ramp) - 2)
+    frac = (t - index)[:, None]
+    colours = ramp[index] * (1 - frac) + ramp[index + 1] * frac
+    colours[~finite] = (0.5, 0.5, 0.5, 1.0)
+    return colours.astype(np.float32)
+
+
+def match_lines(sources, targets):
+    """Segments from each source point to its match, (2n, 3) float32 (rows without a match dropped)."""
+    sources = np.asarray(sources, dtype=np.float64)
+    targets = np.asarray(targets, dtype=np.float64)
+    keep = np.all(np.isfinite(targets), axis=1)
+    lines = np.stack([sources[keep], targets[keep]], axis=1).reshape(-1, 3)
+    return np.ascontiguousarray(lines, dtype=np.float32), keep
