@@ -8,6 +8,7 @@ many times through the same interface::
     result.points, result.distances, result.indices, result.barycentric
 """
 
+from .align import AlignResult, align
 from .bucket_grid import BucketGrid
 from .covariance_tree import CovarianceTree
 from .linear_search import LinearSearch
@@ -27,7 +28,7 @@ STRUCTURES = {
 DEFAULT_STRUCTURE = CovarianceTree
 
 __all__ = [
-    "BucketGrid", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "LinearSearch",
+    "AlignResult", "BucketGrid", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "LinearSearch",
     "STRUCTURES", "SearchStructure", "overlay_geometry", "SphereOctree", "SphereSearch", "TrianglePoints",
-    "bounding_spheres", "closest_points_on_triangles", "distance_statistics",
+    "align", "bounding_spheres", "closest_points_on_triangles", "distance_statistics",
 ]

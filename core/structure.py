@@ -164,6 +164,24 @@ class SearchStructure:
             self._cloud = vertices
         self._fit_bounds()
 
+    def face_normals(self, indices):
+        """Unit normals of triangles ``indices`` (mesh only), shape (k, 3).
+
+        Degenerate triangles get an arbitrary unit vector.
+        """
+        if not self.is_mesh:
+            raise TypeError("a point cloud has no face normals")
+        return np.take(self._items.frames.normals, self._inverse[np.asarray(indices)], axis=1).T
+
+    def surface_samples(self):
+        """Points spread over the surface with weights: triangle centroids and areas
+        (cloud points and ones for a point cloud), world space."""
+        if not self.is_mesh:
+            return self._cloud, np.ones(len(self._cloud))
+        a, b, c = self._items.corners
+        areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+        return (a + b + c) / 3.0 + self.origin, areas + 1e-300
+
     def node_boxes(self, depth):
         """Boxes of the nodes at ``depth`` (root is 0), for drawing.
 

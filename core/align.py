@@ -1,0 +1,250 @@
+"""Rigid (optionally scaled) registration of points onto a surface: ICP with exact
+closest points on the triangles, not on a sampled copy of the mesh."""
+
+from dataclasses import dataclass, field
+from itertools import product
+
+import numpy as np
+
+from ._checks import as_points
+from .structure import SearchStructure
+
+METHODS = ("point_to_plane", "point_to_point")
+
+
+@dataclass
+class AlignResult:
+    """Outcome of :func:`align`.
+
+    Attributes
+    ----------
+    transform : ndarray, shape (4, 4), float64
+        Maps source points onto the surface: ``p' = R s p + t`` as a homogeneous matrix.
+    rms_before, rms_after : float
+        RMS distance of the inlier pairs before the first and after the last iteration.
+    inlier_fraction : float
+        Fraction of the points used in the last iteration (within ``max_distance`` and
+        kept by trimming).
+    iterations : int
+        Iterations run.
+    converged : bool
+        Stopped because the RMS stopped changing (not because of ``max_iterations``).
+    warnings : list of str
+        Signs that the fit may be wrong (heavy-tailed residuals, few inliers).
+    """
+
+    transform: np.ndarray
+    rms_before: float
+    rms_after: float
+    inlier_fraction: float
+    iterations: int
+    converged: bool
+    warnings: list = field(default_factory=list)
+
+
+def align(source_points, structure, method="point_to_plane", scale=False, max_distance=None, overlap=1.0,
+          max_iterations=100, tolerance=1e-10, initial=None, principal_axes=False, progress=None):
+    """Align ``source_points`` to the surface of ``structure`` by iterative closest points.
+
+    Parameters
+    ----------
+    source_points : array_like, shape (n, 3)
+        Points to move (a scan, a part).
+    structure : SearchStructure
+        The target surface (a mesh structure; point clouds work with point_to_point).
+    method : {"point_to_plane", "point_to_point"}
+        Point-to-plane (linearised, Gauss-Newton) converges in far fewer iterations on
+        surfaces; point-to-point is the closed-form SVD step (never a reflection).
+    scale : bool
+        Also fit one uniform scale (point_to_point only).
+    max_distance : float, optional
+        Pairs farther apart than this are ignored.
+    overlap : float in (0, 1]
+        Trimmed ICP: only this fraction of the pairs, the closest ones, is used, for
+        partial scans and outliers.
+    max_iterations : int
+    tolerance : float
+        Stop when the RMS changes by less than this fraction of the source's size
+        (the diagonal of its bounding box).
+    initial : array_like, shape (4, 4), optional
+        Starting transform.
+    principal_axes : bool
+        Coarse start for large misalignments: match centroids and principal axes
+        (trying each proper sign flip of the axes) and keep the best.
+    progress : callable, optional
+        ``progress(iteration, max_iterations)``; may raise to cancel.
+
+    Returns
+    -------
+    AlignResult
+    """
+    points = as_points("source_points", source_points, allow_empty=False)
+    _check_options(structure, method, scale, max_distance, overlap, max_iterations, tolerance)
+    if principal_axes:
+        starts = _principal_axes_starts(points, structure)
+        trials = [_icp(points, structure, method, scale, max_distance, overlap, 10, tolerance, start, None) for start in starts]
+        start = min(trials, key=lambda r: r.rms_after).transform
+    elif initial is not None:
+        start = np.array(initial, dtype=np.float64)
+        if start.shape != (4, 4) or not np.all(np.isfinite(start)):
+            raise ValueError("initial must be a finite (4, 4) transform")
+    else:
+        start = np.eye(4)
+    return _icp(points, structure, method, scale, max_distance, overlap, max_iterations, tolerance, start, progress)
+
+
+def _check_options(structure, method, scale, max_distance, overlap, max_iterations, tolerance):
+    if not isinstance(structure, SearchStructure):
+        raise TypeError("structure must be a core search structure, e.g. CovarianceTree(vertices, triangles)")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}; got {method!r}")
+    if method == "point_to_plane" and not structure.is_mesh:
+        raise ValueError("point_to_plane needs a mesh (surface normals); use method='point_to_point' for a point cloud")
+    if scale and method != "point_to_point":
+        raise ValueError("scale=True needs method='point_to_point'")
+    if max_distance is not None and not max_distance > 0:
+        raise ValueError(f"max_distance must be > 0 or None; got {max_distance!r}")
+    if not 0 < overlap <= 1:
+        raise ValueError(f"overlap must be in (0, 1]; got {overlap!r}")
+    if int(max_iterations) != max_iterations or max_iterations < 1:
+        raise ValueError(f"max_iterations must be a whole number >= 1; got {max_iterations!r}")
+    if not tolerance >= 0:
+        raise ValueError(f"tolerance must be >= 0; got {tolerance!r}")
+
+
+def _icp(points, structure, method, scale, max_distance, overlap, max_iterations, tolerance, start, progress):
+    transform = start.copy()
+    size = float(np.linalg.norm(np.ptp(points, axis=0))) or 1.0
+    previous = None  # last matches: an upper bound that seeds the next search
+    rms_before = rms = None
+    converged = False
+    iterations = 0
+    used = np.zeros(len(points), dtype=bool)
+    for iterations in range(1, int(max_iterations) + 1):
+        moved = points @ transform[:3, :3].T + transform[:3, 3]
+        limit = np.full(len(points), np.inf if max_distance is None else float(max_distance))
+        if previous is not None:
+            # The previous closest point is still on the surface: the new one is no farther.
+            bound = np.linalg.norm(moved - previous, axis=1)
+            limit = np.fmin(limit, np.nextafter(bound, np.inf))  # fmin: NaN (no previous match) is ignored
+        result = structure.closest_points(moved, max_distance=limit)
+        previous = np.where(result.found[:, None], result.points, previous if previous is not None else np.nan)
+        used = _inliers(result.distances, overlap)
+        if used.sum() < 3:
+            raise ValueError(
+                "fewer than 3 point pairs within max_distance: raise max_distance or start closer (principal_axes=True)"
+            )
+        current = float(np.sqrt(np.mean(result.distances[used] ** 2)))
+        if rms_before is None:
+            rms_before = current
+        if rms is not None and abs(rms - current) <= tolerance * size:
+            rms = current
+            converged = True
+            break
+        rms = current
+        p, q = moved[used], result.points[used]
+        if method == "point_to_point":
+            step = _point_to_point(p, q, scale)
+        else:
+            step = _point_to_plane(p, q, structure.face_normals(result.indices[used]))
+        transform = step @ transform
+        if progress is not None:
+            progress(iterations, int(max_iterations))
+    moved = points @ transform[:3, :3].T + transform[:3, 3]
+    final = structure.closest_points(moved, max_distance=max_distance)
+    used = _inliers(final.distances, overlap)
+    rms_after = float(np.sqrt(np.mean(final.distances[used] ** 2))) if used.any() else float("inf")
+    return AlignResult(
+        transform=transform, rms_before=rms_before, rms_after=rms_after,
+        inlier_fraction=float(used.mean()), iterations=iterations, converged=converged,
+        warnings=_warnings(final.distances[used], converged, max_iterations, used.mean()),
+    )
+
+
+def _inliers(distances, overlap):
+    """Pairs found within the limit, trimmed to the closest ``overlap`` fraction."""
+    found = np.isfinite(distances)
+    if overlap < 1 and found.any():
+        keep = max(3, int(round(overlap * found.sum())))
+        cut = np.partition(distances[found], min(keep, found.sum()) - 1)[min(keep, found.sum()) - 1]
+        found &= distances <= cut
+    return found
+
+
+def _point_to_point(p, q, scale):
+    """Best rotation (never a reflection), translation and optional scale taking p to q."""
+    mp, mq = p.mean(axis=0), q.mean(axis=0)
+    a, b = p - mp, q - mq
+    u, s, vt = np.linalg.svd(b.T @ a)
+    d = np.sign(np.linalg.det(u @ vt)) or 1.0
+    fix = np.diag([1.0, 1.0, d])
+    rotation = u @ fix @ vt
+    factor = float((s * np.diag(fix)).sum() / np.sum(a * a)) if scale else 1.0
+    step = np.eye(4)
+    step[:3, :3] = factor * rotation
+    step[:3, 3] = mq - factor * rotation @ mp
+    return step
+
+
+def _point_to_plane(p, q, n):
+    """One Gauss-Newton step of the point-to-plane error, as an exact rigid transform."""
+    centre = p.mean(axis=0)
+    pc = p - centre
+    a = np.hstack([np.cross(pc, n), n])  # (k, 6): d/d(omega, t) of ((R p + t - q) . n)
+    b = np.einsum("ij,ij->i", q - p, n)
+    x, *_ = np.linalg.lstsq(a, b, rcond=None)
+    rotation = _rodrigues(x[:3])
+    step = np.eye(4)
+    step[:3, :3] = rotation
+    step[:3, 3] = centre + x[3:] - rotation @ centre
+    return step
+
+
+def _rodrigues(omega):
+    angle = float(np.linalg.norm(omega))
+    if angle < 1e-300:
+        return np.eye(3)
+    k = omega / angle
+    cross = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(angle) * cross + (1 - np.cos(angle)) * cross @ cross
+
+
+def _principal_axes_starts(points, structure):
+    """Transforms matching centroid and principal axes, one per proper sign flip."""
+    samples, weights = structure.surface_samples()
+    (mp, ap), (mq, aq) = _frame(points, np.ones(len(points))), _frame(samples, weights)
+    starts = []
+    for signs in product((1.0, -1.0), repeat=3):
+        flip = np.diag(signs)
+        rotation = aq @ flip @ ap.T
+        if np.linalg.det(rotation) < 0:
+            continue
+        start = np.eye(4)
+        start[:3, :3] = rotation
+        start[:3, 3] = mq - rotation @ mp
+        starts.append(start)
+    return starts
+
+
+def _frame(points, weights):
+    """Weighted centroid and principal axes (columns, largest variance first)."""
+    mean = np.average(points, axis=0, weights=weights)
+    _, vectors = np.linalg.eigh(np.cov((points - mean).T, aweights=weights))
+    return mean, vectors[:, ::-1]
+
+
+def _warnings(distances, converged, max_iterations, inlier_fraction):
+    notes = []
+    if not converged:
+        notes.append(f"did not converge in {max_iterations} iterations: start closer (principal axes) or allow more")
+    if distances.size >= 10:
+        robust = 1.4826 * np.median(distances)
+        rms = np.sqrt(np.mean(distances ** 2))
+        if rms > 3.0 * max(robust, 1e-300):
+            notes.append(
+                f"residuals are heavy-tailed (RMS {rms:.3g} against a typical {robust:.3g}): outliers or a partial "
+                "overlap pull the fit; set overlap below 1 (trimming) or a max distance"
+            )
+    if inlier_fraction < 0.3:
+        notes.append(f"only {inlier_fraction:.0%} of the points were used")
+    return notes

@@ -1,0 +1,161 @@
+"""ICP against the exact surface: recovery of known transforms, partial scans, validation."""
+
+import numpy as np
+import pytest
+
+import core
+from core.align import _rodrigues
+from test_core_consistency import sphere_mesh
+
+
+@pytest.fixture(scope="module")
+def suzanne():
+    """Suzanne subdivided twice, as Blender makes it (tools/make_test_data.py)."""
+    from pathlib import Path
+
+    data = np.load(Path(__file__).with_name("data") / "suzanne_level2.npz")
+    vertices, triangles = data["vertices"].astype(np.float64), data["triangles"].astype(np.int64)
+    return vertices, triangles, core.CovarianceTree(vertices, triangles)
+
+
+def rigid(rng, degrees, shift, axis=None):
+    if axis is None:
+        axis = rng.normal(size=3)
+    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    m = np.eye(4)
+    m[:3, :3] = _rodrigues(axis * np.radians(degrees))
+    direction = rng.normal(size=3)
+    m[:3, 3] = shift * direction / np.linalg.norm(direction)
+    return m
+
+
+def apply(m, points):
+    return points @ m[:3, :3].T + m[:3, 3]
+
+
+def relative_error(found, truth):
+    return np.abs(found - truth).max() / max(np.abs(truth).max(), 1.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("method", ["point_to_plane", "point_to_point"])
+def test_recovers_a_random_rigid_transform(suzanne, method, seed):
+    vertices, _, tree = suzanne
+    rng = np.random.default_rng(seed)
+    size = np.ptp(vertices, axis=0).max()
+    truth = rigid(rng, rng.uniform(5, 30), rng.uniform(0.05, 0.2) * size)
+    source = apply(np.linalg.inv(truth), vertices[::2])
+    result = core.align(source, tree, method=method, max_iterations=300)
+    assert result.converged and not result.warnings
+    assert relative_error(result.transform, truth) < 1e-6
+    assert result.rms_after < 1e-6 * size < result.rms_before
+    assert result.inlier_fraction == 1.0
+    assert np.linalg.det(result.transform[:3, :3]) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("degrees", [90, 150, 180])
+def test_principal_axes_start_recovers_large_rotations(suzanne, degrees):
+    vertices, _, tree = suzanne
+    rng = np.random.default_rng(degrees)
+    truth = rigid(rng, degrees, 0.15 * np.ptp(vertices, axis=0).max(), axis=[0.3, 1.0, 0.2])
+    source = apply(np.linalg.inv(truth), vertices[::2])
+    result = core.align(source, tree, principal_axes=True)
+    assert relative_error(result.transform, truth) < 1e-6
+
+
+def test_point_to_plane_needs_fewer_iterations(suzanne):
+    vertices, _, tree = suzanne
+    rng = np.random.default_rng(5)
+    truth = rigid(rng, 20, 0.1 * np.ptp(vertices, axis=0).max())
+    source = apply(np.linalg.inv(truth), vertices[::2])
+    plane = core.align(source, tree, method="point_to_plane", max_iterations=500)
+    point = core.align(source, tree, method="point_to_point", max_iterations=500)
+    assert plane.converged and point.converged
+    assert plane.iterations < point.iterations / 2
+
+
+def partial_scan(vertices, rng, noise):
+    """60% of the surface (a slab cut away), 5% outliers, Gaussian noise."""
+    size = np.ptp(vertices, axis=0).max()
+    keep = vertices[:, 0] < np.quantile(vertices[:, 0], 0.6)
+    scan = vertices[keep] + rng.normal(scale=noise * size, size=(keep.sum(), 3))
+    low, high = vertices.min(axis=0), vertices.max(axis=0)
+    outliers = low + rng.random((int(0.05 * len(scan)), 3)) * (high - low) * 1.5
+    return np.vstack([scan, outliers]), keep.sum()
+
+
+def test_partial_scan_aligns_with_trimming_and_warns_without(suzanne):
+    vertices, _, tree = suzanne
+    rng = np.random.default_rng(11)
+    size = np.ptp(vertices, axis=0).max()
+    noise = 0.002
+    scan, inliers = partial_scan(vertices, rng, noise)
+    truth = rigid(rng, 15, 0.1 * size)
+    source = apply(np.linalg.inv(truth), scan)
+    trimmed = core.align(source, tree, overlap=0.9)
+    # Within the noise: the scan's true points land within a few noise levels of where they belong.
+    error = np.linalg.norm(apply(trimmed.transform, source[:inliers]) - apply(truth, source[:inliers]), axis=1)
+    assert error.max() < 3 * noise * size
+    assert trimmed.inlier_fraction == pytest.approx(0.9, abs=0.01)
+    assert not trimmed.warnings
+    plain = core.align(source, tree)
+    plain_error = np.linalg.norm(apply(plain.transform, source[:inliers]) - apply(truth, source[:inliers]), axis=1)
+    assert plain_error.max() > error.max()
+    assert any("heavy-tailed" in w for w in plain.warnings)
+
+
+def test_max_iterations_reached_is_reported(suzanne):
+    vertices, _, tree = suzanne
+    rng = np.random.default_rng(6)
+    source = apply(np.linalg.inv(rigid(rng, 25, 0.2)), vertices[::4])
+    result = core.align(source, tree, method="point_to_point", max_iterations=3)
+    assert not result.converged and result.iterations == 3
+    assert any("did not converge in 3 iterations" in w for w in result.warnings)
+
+
+def test_uniform_scale_is_recovered_and_never_a_reflection(suzanne):
+    vertices, _, tree = suzanne
+    rng = np.random.default_rng(8)
+    truth = rigid(rng, 10, 0.1)
+    truth[:3, :3] *= 1.3
+    source = apply(np.linalg.inv(truth), vertices[::2])
+    result = core.align(source, tree, method="point_to_point", scale=True, max_iterations=500)
+    assert relative_error(result.transform, truth) < 1e-6
+    mirrored = vertices[::2] * [-1.0, 1.0, 1.0]
+    flipped = core.align(mirrored, tree, method="point_to_point", max_iterations=50)
+    assert np.linalg.det(flipped.transform[:3, :3]) > 0
+
+
+def test_point_cloud_target_with_point_to_point():
+    vertices, triangles = sphere_mesh(12)
+    stretched = vertices * [2.0, 1.0, 0.5]
+    cloud = core.CovarianceTree(stretched)
+    rng = np.random.default_rng(9)
+    truth = rigid(rng, 12, 0.2)
+    result = core.align(apply(np.linalg.inv(truth), stretched), cloud, method="point_to_point", max_iterations=300)
+    assert relative_error(result.transform, truth) < 1e-6
+
+
+@pytest.mark.parametrize(
+    "options, error, message",
+    [
+        ({"method": "point_to_line"}, ValueError, "method must be one of"),
+        ({"scale": True}, ValueError, "scale=True needs method='point_to_point'"),
+        ({"overlap": 0.0}, ValueError, r"overlap must be in \(0, 1\]"),
+        ({"max_distance": -1.0}, ValueError, "max_distance must be > 0"),
+        ({"max_iterations": 0}, ValueError, "max_iterations must be a whole number >= 1"),
+        ({"initial": np.eye(3)}, ValueError, r"initial must be a finite \(4, 4\) transform"),
+        ({"max_distance": 1e-9}, ValueError, "fewer than 3 point pairs within max_distance"),
+    ],
+)
+def test_bad_options(suzanne, options, error, message):
+    vertices, _, tree = suzanne
+    with pytest.raises(error, match=message):
+        core.align(vertices[::10] + 0.5, tree, **options)
+
+
+def test_bad_structure_and_cloud_with_plane():
+    with pytest.raises(TypeError, match="structure must be a core search structure"):
+        core.align(np.zeros((5, 3)), object())
+    with pytest.raises(ValueError, match="point_to_plane needs a mesh"):
+        core.align(np.zeros((5, 3)), core.LinearSearch(np.eye(3)))
