@@ -21,7 +21,7 @@ _handle = None
 def _parser():
     parser = argparse.ArgumentParser(
         prog=f"blender -b scene.blend -c {COMMAND_ID}",
-        description="Exact closest points on mesh surfaces: build, snap, measure.",
+        description="Exact closest points on mesh surfaces: build, snap, measure, align.",
     )
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -51,6 +51,14 @@ def _parser():
     origins = command("origins", "move the selected objects' origins onto the target surface")
     origins.add_argument("--offset", type=float, default=0.0, help="distance to keep along the surface normal")
     origins.add_argument("--max-distance", type=_non_negative, help="leave objects farther than this")
+    align = command("align", "move the source object onto the target surface by ICP (its transform)")
+    align.add_argument("--source", default="", help="object to move (default: the active object)")
+    align.add_argument("--method", default="point_to_plane", choices=["point_to_plane", "point_to_point"])
+    align.add_argument("--scale", action="store_true", help="also fit a uniform scale (point_to_point)")
+    align.add_argument("--max-distance", type=_non_negative, help="ignore pairs farther apart than this")
+    align.add_argument("--overlap", type=_fraction, default=1.0, help="use this fraction of the closest pairs (trimming)")
+    align.add_argument("--iterations", type=_positive_int, default=100)
+    align.add_argument("--coarse", action="store_true", help="start from principal axes (large misalignments)")
     return parser
 
 
@@ -90,6 +98,11 @@ def _operator_call(args):
         )
     if args.command == "measure":
         return bpy.ops.closest_surface.measure, dict(common, source=args.source)
+    if args.command == "align":
+        return bpy.ops.closest_surface.align, dict(
+            common, source=args.source, method=args.method, use_scale=args.scale, overlap=args.overlap,
+            iterations=args.iterations, use_principal_axes=args.coarse,
+        )
     if args.command == "cursor":
         return bpy.ops.closest_surface.snap_cursor, dict(common, offset=args.offset)
     return bpy.ops.closest_surface.snap_origins, dict(common, offset=args.offset)

@@ -46,6 +46,7 @@ class CLOSEST_SURFACE_PT_tools(bpy.types.Panel):
         column.operator("closest_surface.snap_cursor", icon='PIVOT_CURSOR')
         column.operator("closest_surface.snap_origins", icon='OBJECT_ORIGIN')
         column.operator("closest_surface.measure", icon='DRIVER_DISTANCE')
+        column.operator("closest_surface.align", icon='CON_OBJECTSOLVER')
 
 
 class CLOSEST_SURFACE_PT_results(bpy.types.Panel):

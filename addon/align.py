@@ -1,0 +1,178 @@
+"""Align an object onto the target surface by ICP (moves its matrix, not its vertices)."""
+
+import bpy
+import numpy as np
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+from mathutils import Matrix
+
+from .. import core
+from .common import UserError, check_editable, mesh_object
+from .operator_base import ReportingOperator, poll_modes
+from .progress import Progress
+from .properties import LimitProperties, TargetProperties
+from .surface import read_surface
+
+# Points used from the source: more only slow the fit down.
+_MAX_POINTS = 200_000
+
+
+class CLOSEST_SURFACE_OT_align(ReportingOperator, TargetProperties, LimitProperties, bpy.types.Operator):
+    """Move the source object (its transform, not its vertices) so that its surface fits the target's, by iterative closest points. Esc cancels"""
+
+    bl_idname = "closest_surface.align"
+    bl_label = "Align to Surface"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    source: StringProperty(options={'SKIP_SAVE'}, name="Source",
+                           description="Object to move; empty uses the active object (or the selected one that is not the target)")
+    method: EnumProperty(
+        options={'SKIP_SAVE'}, name="Method", default='point_to_plane',
+        items=[('point_to_plane', "Point to Plane", "Fast convergence on surfaces"),
+               ('point_to_point', "Point to Point", "Closed-form steps; allows uniform scale")],
+    )
+    use_scale: BoolProperty(options={'SKIP_SAVE'}, name="Uniform Scale", default=False,
+                            description="Also fit a uniform scale (Point to Point)")
+    overlap: FloatProperty(options={'SKIP_SAVE'}, name="Overlap", default=1.0, min=0.05, max=1.0, subtype='FACTOR',
+                           description="Use only this fraction of the closest pairs (for partial scans and outliers)")
+    iterations: IntProperty(options={'SKIP_SAVE'}, name="Iterations", default=100, min=1, max=10000)
+    use_principal_axes: BoolProperty(options={'SKIP_SAVE'}, name="Coarse Start", default=False,
+                                     description="Start from matching principal axes, for misalignments over about 30 degrees")
+
+    @classmethod
+    def poll(cls, context):
+        return poll_modes(cls, context, {'OBJECT'}, "Works in Object Mode")
+
+    def _prepare(self, context):
+        targets = resolve_single_target(self, context)
+        source = self._source(context, targets[0])
+        check_editable(source)
+        _, surfaces = self._surfaces(context)
+        points = _world_points(source, context.evaluated_depsgraph_get())
+        return targets[0], source, surfaces[0].structure, points
+
+    def _source(self, context, target):
+        if self.source:
+            obj = mesh_object(self.source, "source")
+        else:
+            active = context.active_object
+            candidates = [o for o in context.selected_objects if o.type == 'MESH' and o != target]
+            obj = active if active in candidates else (candidates[0] if candidates else None)
+            if obj is None:
+                raise UserError("Nothing to align: select the mesh object to move (other than the target)")
+        if obj == target:
+            raise UserError(f"'{obj.name}' is the target itself: choose another object to align")
+        return obj
+
+    def _options(self):
+        return dict(method=self.method, scale=self.use_scale, max_distance=self.limit(), overlap=self.overlap)
+
+    def _run(self, context):
+        target, source, structure, points = self._prepare(context)
+        with Progress(context, "Aligning") as progress:
+            try:
+                result = core.align(points, structure, max_iterations=self.iterations,
+                                    principal_axes=self.use_principal_axes, progress=progress.update, **self._options())
+            except ValueError as error:
+                raise UserError(str(error)) from None
+        return self._apply(context, target, source, result)
+
+    def _apply(self, context, target, source, result):
+        if not result.converged:
+            raise UserError(f"Alignment of '{source.name}' failed: {result.warnings[0]}; nothing was moved")
+        source.matrix_world = Matrix(result.transform.tolist()) @ source.matrix_world
+        for warning in result.warnings:
+            self.report({'WARNING'}, warning)
+        message = (
+            f"Aligned '{source.name}' onto '{target.name}': RMS {result.rms_before:.4g} -> {result.rms_after:.4g} "
+            f"in {result.iterations} iterations, {result.inlier_fraction:.0%} of points used"
+        )
+        return self._finish(context, message, transform=result.transform.tolist(), rms_before=result.rms_before,
+                            rms_after=result.rms_after, iterations=result.iterations,
+                            inlier_fraction=result.inlier_fraction, warnings=result.warnings)
+
+    # Interactive use: iterations run on a timer so the viewport stays live and Esc cancels.
+    def invoke(self, context, event):
+        try:
+            self._target, self._object, self._structure, self._points = self._prepare(context)
+        except UserError as error:
+            self.report({'ERROR'}, str(error))
+            return {'CANCELLED'}
+        self._start_matrix = self._object.matrix_world.copy()
+        self._transform = None
+        self._done = 0
+        self._result = None
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.01, window=context.window)
+        wm.progress_begin(0, self.iterations)
+        wm.modal_handler_add(self)
+        return {'RUNNING_MODAL'}
+
+    def modal(self, context, event):
+        if event.type == 'ESC':
+            self._object.matrix_world = self._start_matrix
+            self._stop(context)
+            self.report({'INFO'}, "Alignment cancelled")
+            return {'CANCELLED'}
+        if event.type != 'TIMER':
+            return {'PASS_THROUGH'}
+        step = min(5, self.iterations - self._done)
+        try:
+            result = core.align(self._points, self._structure, max_iterations=step, initial=self._transform,
+                                principal_axes=self.use_principal_axes and self._transform is None, **self._options())
+        except ValueError as error:
+            self._object.matrix_world = self._start_matrix
+            self._stop(context)
+            self.report({'ERROR'}, str(error))
+            return {'CANCELLED'}
+        self._done += result.iterations
+        self._transform = result.transform
+        self._result = result if self._result is None else _continued(self._result, result, self._done)
+        self._object.matrix_world = Matrix(result.transform.tolist()) @ self._start_matrix
+        context.window_manager.progress_update(self._done)
+        if result.converged or self._done >= self.iterations:
+            self._object.matrix_world = self._start_matrix
+            self._stop(context)
+            try:
+                return self._apply(context, self._target, self._object, self._result)
+            except UserError as error:
+                self.report({'ERROR'}, str(error))
+                return {'CANCELLED'}
+        return {'RUNNING_MODAL'}
+
+    def _stop(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+
+
+def _continued(first, latest, iterations):
+    """A result covering every slice so far: the first RMS, the latest everything else."""
+    latest.rms_before = first.rms_before
+    latest.iterations = iterations
+    return latest
+
+
+def resolve_single_target(operator, context):
+    from .surface import resolve_targets
+
+    targets = resolve_targets(context, operator.target, operator.target_collection)
+    if len(targets) != 1:
+        raise UserError(f"Align needs one target object; the collection has {len(targets)}: name one with target=")
+    return targets
+
+
+def _world_points(obj, depsgraph):
+    """The evaluated vertices of ``obj`` in world space (a spread subset of large meshes)."""
+    if obj.type != 'MESH':
+        raise UserError(f"'{obj.name}' is not a mesh: only meshes can be aligned")
+    vertices, _, _ = read_surface(obj, depsgraph)
+    if len(vertices) < 3:
+        raise UserError(f"'{obj.name}' has fewer than 3 vertices: nothing to fit")
+    if len(vertices) > _MAX_POINTS:
+        vertices = vertices[core.overlay_geometry.capped(len(vertices), _MAX_POINTS)]
+    return vertices
+
+
+classes = (CLOSEST_SURFACE_OT_align,)
+
+register, unregister = bpy.utils.register_classes_factory(classes)

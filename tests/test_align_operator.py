@@ -1,0 +1,89 @@
+"""The align operator and command in the bpy wheel: known transforms recovered, undo, failure."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scenes import select_only
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def scan_scene(bpy, degrees=20.0):
+    """Target: subdivided Suzanne, moved and rotated; source: a copy of its surface displaced."""
+    from mathutils import Matrix
+
+    bpy.ops.mesh.primitive_monkey_add(location=(0.5, 0.2, -0.1), rotation=(0.2, 0.1, 0.4))
+    target = bpy.context.object
+    target.name = "Model"
+    target.modifiers.new("Subdivision", 'SUBSURF').levels = 2
+    bpy.context.view_layer.update()
+    mesh = bpy.data.meshes.new_from_object(target.evaluated_get(bpy.context.evaluated_depsgraph_get()))
+    scan = bpy.data.objects.new("Scan", mesh)
+    bpy.context.scene.collection.objects.link(scan)
+    offset = Matrix.Translation((0.3, -0.2, 0.25)) @ Matrix.Rotation(np.radians(degrees), 4, (0.3, 0.8, 0.5))
+    scan.matrix_world = offset @ target.matrix_world
+    bpy.context.view_layer.update()
+    select_only(bpy, scan)
+    return target, scan
+
+
+def test_align_recovers_the_transform(bpy, scene):
+    target, scan = scan_scene(bpy)
+    assert bpy.ops.closest_surface.align('EXEC_DEFAULT', True, target="Model") == {'FINISHED'}
+    np.testing.assert_allclose(np.array(scan.matrix_world), np.array(target.matrix_world), atol=1e-5)
+    assert "Aligned 'Scan' onto 'Model'" in bpy.context.scene.closest_surface.last_report
+
+
+def test_align_coarse_start_for_large_rotations(bpy, scene):
+    target, scan = scan_scene(bpy, degrees=150.0)
+    assert bpy.ops.closest_surface.align('EXEC_DEFAULT', True, target="Model", use_principal_axes=True) == {'FINISHED'}
+    np.testing.assert_allclose(np.array(scan.matrix_world), np.array(target.matrix_world), atol=1e-5)
+
+
+def test_align_undo_and_redo(bpy, scene):
+    scan_scene(bpy)
+    bpy.ops.ed.undo_push(message="before align")
+    before = [tuple(r) for r in bpy.data.objects["Scan"].matrix_world]
+    assert bpy.ops.closest_surface.align('EXEC_DEFAULT', True, target="Model") == {'FINISHED'}
+    after = [tuple(r) for r in bpy.data.objects["Scan"].matrix_world]
+    bpy.ops.ed.undo()
+    assert [tuple(r) for r in bpy.data.objects["Scan"].matrix_world] == before
+    bpy.ops.ed.redo()
+    assert [tuple(r) for r in bpy.data.objects["Scan"].matrix_world] == after
+
+
+def test_align_that_cannot_converge_is_reported_and_changes_nothing(bpy, scene):
+    _, scan = scan_scene(bpy)
+    before = [tuple(r) for r in scan.matrix_world]
+    with pytest.raises(RuntimeError, match="Alignment of 'Scan' failed: did not converge in 2 iterations"):
+        bpy.ops.closest_surface.align(target="Model", method='point_to_point', iterations=2)
+    assert [tuple(r) for r in scan.matrix_world] == before
+
+
+def test_align_bad_input(bpy, scene):
+    scan_scene(bpy)
+    with pytest.raises(RuntimeError, match="is the target itself"):
+        bpy.ops.closest_surface.align(target="Model", source="Model")
+    with pytest.raises(RuntimeError, match="scale=True needs method='point_to_point'"):
+        bpy.ops.closest_surface.align(target="Model", use_scale=True)
+
+
+def test_align_command_line(bpy, scene, tmp_path):
+    target, _ = scan_scene(bpy)
+    expected = np.array(target.matrix_world)
+    path, out, report = tmp_path / "scan.blend", tmp_path / "aligned.blend", tmp_path / "align.json"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    run = subprocess.run(
+        [sys.executable, str(ROOT / "tools" / "blender.py"), "-b", str(path), "-c", "closest_surface", "align",
+         "--source", "Scan", "--target", "Model", "--json", str(report), "--save", str(out)],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert run.returncode == 0, run.stderr
+    result = json.loads(report.read_text())
+    assert result["command"] == "align" and result["rms_after"] < 1e-5 < result["rms_before"]
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    np.testing.assert_allclose(np.array(bpy.data.objects["Scan"].matrix_world), expected, atol=1e-5)
