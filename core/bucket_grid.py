@@ -3,7 +3,7 @@
 import numpy as np
 
 from .structure import SearchStructure, box_table, spread_bits, squared_box_distance
-from .tree import FlatTree
+from .tree import FlatTree, run_starts
 
 _MAX_LEVEL = 10  # finest grid: 1024 cells along the longest side
 
@@ -54,7 +54,7 @@ class BucketGrid(SearchStructure):
         keys, starts = [], []
         for depth in range(levels + 1):
             key = code >> np.uint64(3 * (_MAX_LEVEL - depth))
-            first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+            first = np.flatnonzero(run_starts(key))
             keys.append(key[first])
             starts.append(first)
         sizes = [len(k) for k in keys]
@@ -102,9 +102,9 @@ class BucketGrid(SearchStructure):
             low[nodes], high[nodes] = low_d, high_d
         self._boxes = box_table(low, high)
 
-    def _lower_bound(self, px, py, pz, nodes):
-        return squared_box_distance(px, py, pz, self._boxes, nodes)
+    def _lower_bound(self, px, py, pz, nodes, slack):
+        return squared_box_distance(px, py, pz, self._boxes, nodes, slack)
 
     def _node_box_frames(self, depth):
         nodes = self.tree.level(depth)
-        return None, self._boxes[:3, nodes].T, self._boxes[3:, nodes].T
+        return None, self._boxes[:3, nodes].T.astype(np.float64), self._boxes[3:, nodes].T.astype(np.float64)

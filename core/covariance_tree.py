@@ -3,7 +3,7 @@
 import numpy as np
 
 from .sphere_octree import check_count, check_length
-from .structure import SearchStructure
+from .structure import SearchStructure, outward_float32
 from .tree import build_tree, segment_positions
 
 
@@ -77,7 +77,7 @@ class CovarianceTree(SearchStructure):
         The seeding descent goes to the query's own side of each split (child boxes
         overlap, and near the surface a query is often inside both).
         """
-        self._split = np.ascontiguousarray(np.concatenate([self._rotation[:, 0].T, offsets[None]]))
+        self._split = np.ascontiguousarray(np.concatenate([self._rotation[:, 0].T, offsets[None]]), dtype=np.float32)
 
     def _seed_child(self, px, py, pz, nodes):
         g = np.take(self._split, nodes, axis=1)
@@ -90,21 +90,25 @@ class CovarianceTree(SearchStructure):
         for depth in range(self.tree.depth + 1):
             nodes = self.tree.level(depth)
             _, low[nodes], high[nodes] = self._level_corner_extents(depth, self._rotation[nodes])
-        # Rows: the frame's 9 entries (x axis, y axis, z axis), then low x, y, z, high x, y, z.
-        self._boxes = np.ascontiguousarray(np.concatenate([self._rotation.reshape(-1, 9).T, low.T, high.T]))
+        # float32 rows: the frame's 9 entries (x, y, z axes), then low x, y, z, high x, y, z
+        # rounded outwards; the query's slack covers the rotation's rounding.
+        self._low, self._high = low, high
+        low32, high32 = outward_float32(low, high)
+        self._boxes = np.ascontiguousarray(np.concatenate([self._rotation.reshape(-1, 9).T.astype(np.float32), low32.T, high32.T]))
 
-    def _lower_bound(self, px, py, pz, nodes):
+    def _lower_bound(self, px, py, pz, nodes, slack):
         g = np.take(self._boxes, nodes, axis=1)
         total = None
+        slack = np.float32(slack)
         for k in range(3):
             local = px * g[3 * k] + py * g[3 * k + 1] + pz * g[3 * k + 2]
-            gap = np.maximum(np.maximum(g[9 + k] - local, local - g[12 + k]), 0.0)
+            gap = np.maximum(np.maximum(g[9 + k] - local, local - g[12 + k]) - slack, np.float32(0.0))
             total = gap * gap if total is None else total + gap * gap
         return total
 
     def _node_box_frames(self, depth):
         nodes = self.tree.level(depth)
-        return self._rotation[nodes], self._boxes[9:12, nodes].T, self._boxes[12:15, nodes].T
+        return self._rotation[nodes], self._low[nodes], self._high[nodes]
 
 
 def _covariance_frames(points, seg, counts, node):

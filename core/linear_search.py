@@ -39,5 +39,5 @@ class LinearSearch(SearchStructure):
     def _fit_bounds(self):
         pass
 
-    def _lower_bound(self, px, py, pz, nodes):
-        return np.zeros(len(nodes))
+    def _lower_bound(self, px, py, pz, nodes, slack):
+        return np.zeros(len(nodes), dtype=np.float32)

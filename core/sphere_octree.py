@@ -3,7 +3,7 @@
 import numpy as np
 
 from .spheres import item_spheres, world_spheres
-from .structure import SearchStructure, box_table, squared_box_distance
+from .structure import SearchStructure, box_table, outward_float32, squared_box_distance
 from .tree import build_tree, segment_positions
 
 
@@ -68,18 +68,19 @@ class SphereOctree(SearchStructure):
             high[nodes] = np.maximum.reduceat(centres[positions], starts, axis=0)
             self._max_radius[nodes] = np.maximum.reduceat(radii[positions], starts)
         self._boxes = box_table(low, high)
+        self._max_radius32 = outward_float32(self._max_radius, self._max_radius)[1]
 
-    def _lower_bound(self, px, py, pz, nodes):
-        box = np.sqrt(squared_box_distance(px, py, pz, self._boxes, nodes))
-        gap = np.maximum(box - np.take(self._max_radius, nodes), 0.0)
+    def _lower_bound(self, px, py, pz, nodes, slack):
+        box = np.sqrt(squared_box_distance(px, py, pz, self._boxes, nodes, slack))
+        gap = np.maximum(box - np.take(self._max_radius32, nodes), np.float32(0.0))
         return gap * gap
 
     def _node_box_frames(self, depth):
         """Box of the sphere centres enlarged by the largest radius: it holds every triangle."""
         nodes = self.tree.level(depth)
         radius = self._max_radius[nodes, None]
-        low = self._boxes[:3, nodes].T - radius
-        high = self._boxes[3:, nodes].T + radius
+        low = self._boxes[:3, nodes].T.astype(np.float64) - radius
+        high = self._boxes[3:, nodes].T.astype(np.float64) + radius
         return None, low, high
 
     def spheres(self):

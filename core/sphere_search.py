@@ -3,7 +3,7 @@
 import numpy as np
 
 from .spheres import item_spheres, world_spheres
-from .structure import SearchStructure
+from .structure import SearchStructure, outward_float32
 from .tree import FlatTree
 
 # (query, triangle) sphere tests held at once.
@@ -33,8 +33,8 @@ class SphereSearch(SearchStructure):
     def _fit_bounds(self):
         centres, radii = item_spheres(self._items)
         # Node 0 is the root, which bounds nothing (radius inf gives a bound of 0).
-        self._centre = [np.r_[0.0, centres[:, k]] for k in range(3)]
-        self._radius = np.r_[np.inf, radii]
+        self._centre = [np.concatenate([[0.0], centres[:, k]]).astype(np.float32) for k in range(3)]
+        self._radius = outward_float32(np.zeros(1), np.concatenate([[np.inf], radii]))[1]
 
     def spheres(self):
         """Bounding sphere of every triangle in triangle order, world space.
@@ -46,11 +46,12 @@ class SphereSearch(SearchStructure):
         """
         return world_spheres(self)
 
-    def _lower_bound(self, px, py, pz, nodes):
+    def _lower_bound(self, px, py, pz, nodes, slack):
         dx = px - np.take(self._centre[0], nodes)
         dy = py - np.take(self._centre[1], nodes)
         dz = pz - np.take(self._centre[2], nodes)
-        gap = np.maximum(np.sqrt(dx * dx + dy * dy + dz * dz) - np.take(self._radius, nodes), 0.0)
+        distance = np.sqrt(dx * dx + dy * dy + dz * dz)
+        gap = np.maximum(distance - np.take(self._radius, nodes) - np.float32(slack), np.float32(0.0))
         return gap * gap
 
     def _query_block(self):

@@ -1,6 +1,7 @@
 """The interface every search structure implements, and what they share."""
 
 from dataclasses import dataclass
+from functools import partial
 from typing import Optional
 
 import numpy as np
@@ -77,6 +78,7 @@ class SearchStructure:
         self._cloud = None if self._triangles is not None else vertices
         self.origin = (vertices.min(axis=0) + vertices.max(axis=0)) / 2.0
         local = vertices - self.origin
+        self._extent = float(np.abs(local).max())
         self.tree, self._order = self._build(self._make_items(local, None))
         self._inverse = np.argsort(self._order)
         self._items = self._make_items(local, self._order)
@@ -132,10 +134,13 @@ class SearchStructure:
         for start in range(0, n, step):
             block = order[start:start + step]
             px, py, pz = (np.ascontiguousarray(local[block, k]) for k in range(3))
+            # Bounds are screened in float32; the slack covers its rounding for these points.
+            slack = 4e-6 * (float(np.abs(local[block]).max(initial=0.0)) + self._extent)
+            coords32 = tuple(c.astype(np.float32) for c in (px, py, pz))
             block_normals = None if normals is None else tuple(np.ascontiguousarray(normals[block, k]) for k in range(3))
             best_sq[block], best_id[block] = nearest(
-                self.tree, self._items, self._order, self._lower_bound, px, py, pz, limit_sq[block], block_normals,
-                self._seed_child,
+                self.tree, self._items, self._order, partial(self._lower_bound, slack=slack), px, py, pz,
+                limit_sq[block], block_normals, self._seed_child, coords32,
             )
             if progress is not None:
                 progress(min(start + step, n), n)
@@ -159,7 +164,9 @@ class SearchStructure:
                 f"refit needs the same number of vertices as the build ({self.vertex_count}); "
                 f"got {len(vertices)}. Build a new structure when the topology changes."
             )
-        self._items = self._make_items(vertices - self.origin, self._order)
+        local = vertices - self.origin
+        self._extent = float(np.abs(local).max())
+        self._items = self._make_items(local, self._order)
         if self._cloud is not None:
             self._cloud = vertices
         self._fit_bounds()
@@ -218,8 +225,12 @@ class SearchStructure:
         """Compute node bounds from ``self._items`` (leaf order) and ``self.tree``."""
         raise NotImplementedError
 
-    def _lower_bound(self, px, py, pz, nodes):
-        """Squared lower bound on the distance from each point to anything under its node."""
+    def _lower_bound(self, px, py, pz, nodes, slack):
+        """Squared lower bound on the distance from each point to anything under its node.
+
+        ``px, py, pz`` are float32; the bound must hold after subtracting ``slack`` from
+        every distance computed from them (the float32 rounding it allows for).
+        """
         raise NotImplementedError
 
     def _node_box_frames(self, depth):
@@ -283,17 +294,27 @@ class SearchStructure:
         return nodes, low, high
 
 
+def outward_float32(low, high):
+    """float32 copies of bounds rounded outwards, so the boxes only grow."""
+    low32, high32 = low.astype(np.float32), high.astype(np.float32)
+    low32 = np.where(low32 > low, np.nextafter(low32, np.float32(-np.inf)), low32)
+    high32 = np.where(high32 < high, np.nextafter(high32, np.float32(np.inf)), high32)
+    return low32, high32
+
+
 def box_table(low, high):
-    """(6, k) table of box bounds, rows low x, y, z then high x, y, z, from (k, 3) arrays."""
-    return np.ascontiguousarray(np.concatenate([low.T, high.T]))
+    """(6, k) float32 table of box bounds (rows low x, y, z, high x, y, z), rounded outwards."""
+    low32, high32 = outward_float32(low, high)
+    return np.ascontiguousarray(np.concatenate([low32.T, high32.T]))
 
 
-def squared_box_distance(px, py, pz, table, nodes):
-    """Squared Euclidean distance from points to the axis-aligned boxes ``table[:, nodes]``."""
+def squared_box_distance(px, py, pz, table, nodes, slack):
+    """Squared distance from float32 points to the boxes ``table[:, nodes]``, less ``slack``."""
     g = np.take(table, nodes, axis=1)
     total = None
+    slack = np.float32(slack)
     for k, p in enumerate((px, py, pz)):
-        gap = np.maximum(np.maximum(g[k] - p, p - g[k + 3]), 0.0)
+        gap = np.maximum(np.maximum(g[k] - p, p - g[k + 3]) - slack, np.float32(0.0))
         total = gap * gap if total is None else total + gap * gap
     return total
 

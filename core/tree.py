@@ -172,7 +172,7 @@ def _group_within_nodes(labels, n_groups, node, n_nodes):
     return perm, sizes
 
 
-def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=None, seed_child=None):
+def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=None, seed_child=None, bound_coords=None):
     """Nearest item to every query point, exact, by batched best-first pruning.
 
     Parameters
@@ -190,6 +190,9 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
         Squared distance limit per query; farther items are ignored.
     normals : tuple of three ndarrays, shape (n,), optional
         Query normals; only items facing the same way count (see ``items.facing``).
+    bound_coords : tuple of three ndarrays, optional
+        The query coordinates handed to ``lower_bound`` and ``seed_child`` (for
+        example float32 copies); default ``(px, py, pz)``.
     seed_child : callable, optional
         ``seed_child(px, py, pz, nodes) -> child`` picks the child the seeding descent
         follows (the query's own side of a split); by default the child with the
@@ -208,11 +211,12 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
     state = (best_sq, best_id)
     is_leaf = tree.child_count == 0
     queries = np.arange(n, dtype=np.int64)
+    bx, by, bz = bound_coords if bound_coords is not None else (px, py, pz)
 
     # Seed every query with a good upper bound: descend to the leaf whose key is
     # smallest at each step and test that leaf, so that pruning starts at the root.
     guide = ("child", seed_child) if seed_child is not None else ("key", lower_bound)
-    visited = _descend(tree, is_leaf, queries, np.zeros(n, dtype=np.int64), guide, px, py, pz)
+    visited = _descend(tree, is_leaf, queries, np.zeros(n, dtype=np.int64), guide, bx, by, bz)
     _visit_leaves(tree, items, item_ids, queries, visited, px, py, pz, normals, state)
     reseed_at = {max(1, tree.depth // 3), max(1, 2 * tree.depth // 3)}
 
@@ -220,7 +224,7 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
     q, nodes = queries, np.zeros(n, dtype=np.int64)
     depth = 0
     while q.size:
-        bound = lower_bound(np.take(px, q), np.take(py, q), np.take(pz, q), nodes)
+        bound = lower_bound(np.take(bx, q), np.take(by, q), np.take(bz, q), nodes)
         keep = bound <= np.take(best_sq, q)
         q, nodes, bound = q[keep], nodes[keep], bound[keep]
         if depth in reseed_at and q.size:
@@ -231,7 +235,7 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
             start, held = tree.item_start[nodes[first]], tree.item_start[visited[q[first]]]
             first = first[(held < start) | (held >= start + tree.item_count[nodes[first]])]
             uq = q[first]
-            leaves = _descend(tree, is_leaf, uq, nodes[first], guide, px, py, pz)
+            leaves = _descend(tree, is_leaf, uq, nodes[first], guide, bx, by, bz)
             new = leaves != visited[uq]
             _visit_leaves(tree, items, item_ids, uq[new], leaves[new], px, py, pz, normals, state)
             visited[uq[new]] = leaves[new]  # an earlier seed leaf may be tested twice: harmless
@@ -245,12 +249,22 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
     return best_sq, np.where(best_id == _NO_ITEM, -1, best_id)
 
 
+def run_starts(values):
+    """Boolean mask of the first element of each run of equal values."""
+    flags = np.empty(len(values), dtype=bool)
+    if len(values):
+        flags[0] = True
+        np.not_equal(values[1:], values[:-1], out=flags[1:])
+    return flags
+
+
 def _first_minimum(q, values):
     """Index of the first smallest value in each run of equal ``q`` (``q`` sorted)."""
-    starts = np.flatnonzero(np.r_[True, q[1:] != q[:-1]])
-    smallest = np.repeat(np.minimum.reduceat(values, starts), np.diff(np.r_[starts, len(q)]))
+    boundary = run_starts(q)
+    starts = np.flatnonzero(boundary)
+    smallest = np.minimum.reduceat(values, starts)[np.cumsum(boundary) - 1]
     at_min = np.flatnonzero(values == smallest)
-    return at_min[np.r_[True, q[at_min][1:] != q[at_min][:-1]]]
+    return at_min[run_starts(q[at_min])]
 
 
 def _descend(tree, is_leaf, queries, start, guide, px, py, pz):
@@ -302,7 +316,7 @@ def _visit_leaves(tree, items, item_ids, q, leaves, px, py, pz, normals, state):
 def _keep_best(iq, pos, sq, item_ids, state):
     """Fold candidate (query, item, squared distance) triples, sorted by query, into the best."""
     best_sq, best_id = state
-    boundary = np.r_[True, iq[1:] != iq[:-1]]
+    boundary = run_starts(iq)
     starts = np.flatnonzero(boundary)
     uq = iq[starts]
     smallest = np.minimum.reduceat(sq, starts)
