@@ -10,6 +10,7 @@ many times through the same interface::
 
 from .align import AlignResult, align
 from .bucket_grid import BucketGrid
+from .hausdorff import HausdorffResult, hausdorff
 from .covariance_tree import CovarianceTree
 from .linear_search import LinearSearch
 from . import overlay_geometry
@@ -28,7 +29,7 @@ STRUCTURES = {
 DEFAULT_STRUCTURE = CovarianceTree
 
 __all__ = [
-    "AlignResult", "BucketGrid", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "LinearSearch",
+    "AlignResult", "BucketGrid", "HausdorffResult", "hausdorff", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "LinearSearch",
     "STRUCTURES", "SearchStructure", "overlay_geometry", "SphereOctree", "SphereSearch", "TrianglePoints",
     "align", "bounding_spheres", "closest_points_on_triangles", "distance_statistics",
 ]

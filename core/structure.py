@@ -117,6 +117,45 @@ class SearchStructure:
         -------
         ClosestPoints
         """
+        best_sq, best_id, local = self._search(points, max_distance, normals, progress)
+        return self._answer(best_sq, best_id, local)
+
+    def signed_distances(self, points, method="pseudonormal", max_distance=None):
+        """Like :meth:`closest_points`, with ``distances`` signed: positive outside,
+        negative inside (meshes only).
+
+        Parameters
+        ----------
+        method : {"pseudonormal", "winding_number"}
+            ``"pseudonormal"`` (the sign of the closest feature's angle-weighted
+            normal) is exact and fast on closed, consistently oriented meshes. Use
+            ``"winding_number"`` (inside where the generalised winding number exceeds
+            1/2) on open meshes, meshes with holes or some inverted faces.
+        """
+        from .signed import signed_distances
+
+        return signed_distances(self, points, method, max_distance)
+
+    def winding_numbers(self, points):
+        """Generalised winding number of the mesh at each point, shape (n,)."""
+        from .signed import winding_numbers
+
+        return winding_numbers(self, as_points("points", points))
+
+    def _closest_with_features(self, points, max_distance):
+        """Closest points plus the corner pair of the feature each lies on (see TriangleFrames.closest)."""
+        best_sq, best_id, local = self._search(points, max_distance, None, None)
+        result = self._answer(best_sq, best_id, local)
+        features = np.full((len(best_id), 2), -1, dtype=np.int64)
+        found = np.flatnonzero(best_id >= 0)
+        if found.size:
+            pos = self._inverse[best_id[found]]
+            px, py, pz = (np.ascontiguousarray(local[found, k]) for k in range(3))
+            features[found] = self._items.frames.closest(px, py, pz, pos, features=True)[3]
+        return result, features
+
+    def _search(self, points, max_distance, normals, progress):
+        """Squared distances and ids of the nearest items, and the local query points."""
         points = as_points("points", points)
         limit_sq = as_max_distance(max_distance, len(points))
         if normals is not None:
@@ -144,7 +183,7 @@ class SearchStructure:
             )
             if progress is not None:
                 progress(min(start + step, n), n)
-        return self._answer(local, best_sq, best_id)
+        return best_sq, best_id, local
 
     def refit(self, vertices):
         """Move the vertices (same count, same triangles) and update the bounds.
@@ -248,7 +287,7 @@ class SearchStructure:
         triangles = self._triangles if order is None else self._triangles[order]
         return TriangleItems(local_vertices, triangles)
 
-    def _answer(self, local, best_sq, best_id):
+    def _answer(self, best_sq, best_id, local):
         n = len(local)
         found = np.flatnonzero(best_id >= 0)
         points = np.full((n, 3), np.nan)

@@ -40,6 +40,14 @@ class FlatTree:
     level_start: np.ndarray
 
     @property
+    def fanout(self):
+        """Children of every inner node when they all have the same number, else 0."""
+        if not hasattr(self, "_fanout"):
+            counts = np.unique(self.child_count[self.child_count > 0])
+            self._fanout = int(counts[0]) if len(counts) == 1 else 0
+        return self._fanout
+
+    @property
     def node_count(self):
         return len(self.child_count)
 
@@ -291,6 +299,11 @@ def _descend(tree, is_leaf, queries, start, guide, px, py, pz):
 
 def _expand(q, nodes, tree):
     """Replace each (query, node) pair by its (query, child) pairs, query order kept."""
+    fanout = tree.fanout
+    if fanout:
+        # Every inner node has the same number of children: no per-pair counts needed.
+        children = (tree.first_child[nodes][:, None] + np.arange(fanout)).ravel()
+        return np.repeat(q, fanout), children
     counts = tree.child_count[nodes]
     return np.repeat(q, counts), segment_positions(tree.first_child[nodes], counts)
 

@@ -134,8 +134,13 @@ class TriangleFrames:
         planar[inside] = 0.0
         return z * z + planar
 
-    def closest(self, px, py, pz, t):
-        """Closest points, frame-order barycentric weights and squared distances."""
+    def closest(self, px, py, pz, t, features=False):
+        """Closest points, frame-order barycentric weights and squared distances.
+
+        With ``features`` also the feature the point lies on, as a pair of the
+        triangle's own corner indices per row: (-1, -1) inside the face, (i, j) on the
+        edge between corners i and j, (i, i) at corner i.
+        """
         x, y, z, g = self._gather(px, py, pz, t, 22)
         inside, (ab_x, d_ab), (s_ac, d_ac), (s_bc, d_bc) = self._planar(x, y, g)
         length, u1, u2, w1, w2, cx, cy = g[12], g[13], g[14], g[16], g[17], g[20], g[21]
@@ -153,8 +158,22 @@ class TriangleFrames:
         w_a = 1.0 - w_b - w_c
         weights = np.stack([w_a, w_b, w_c], axis=1)
         points = np.stack([g[k] + qx * g[3 + k] + qy * g[6 + k] for k in range(3)], axis=1)
-        return points, weights, z * z + planar
+        if not features:
+            return points, weights, z * z + planar
+        return points, weights, z * z + planar, self._features(t, inside, use_ac, use_bc, ab_x, s_ac, s_bc, g)
 
+    def _features(self, t, inside, use_ac, use_bc, ab_x, s_ac, s_bc, g):
+        """Which face, edge or corner each closest point is on (see ``closest``)."""
+        # In frame corners (A=0, B=1, C=2): the winning edge's ends, collapsed at a clamp.
+        first = np.where(use_bc, 1, 0)
+        second = np.where(use_bc | use_ac, 2, 1)
+        param = np.where(use_bc, s_bc, np.where(use_ac, s_ac, ab_x))
+        end = np.where(use_bc, g[18], np.where(use_ac, g[15], g[12]))
+        second = np.where(param <= 0, first, second)
+        first = np.where(param >= end, second, first)
+        pair = self.corner_of[t[:, None], np.stack([first, second], axis=1)]
+        pair[inside] = -1
+        return pair
     def barycentric_in_input_order(self, weights, t):
         """Reorder frame-order weights (A, B, C) to the triangle's own corners (a, b, c)."""
         out = np.empty_like(weights)

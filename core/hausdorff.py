@@ -1,0 +1,65 @@
+"""Two-way Hausdorff distance between two triangle meshes."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._checks import as_points
+
+
+@dataclass
+class HausdorffResult:
+    """Directed and symmetric Hausdorff distances, with where they are attained.
+
+    Attributes
+    ----------
+    forward : float
+        Largest distance from a sample of mesh A to the surface of mesh B.
+    backward : float
+        Largest distance from a sample of mesh B to the surface of mesh A.
+    symmetric : float
+        ``max(forward, backward)``.
+    forward_point, backward_point : ndarray, shape (3,)
+        The samples (of A and of B) where the directed distances are attained.
+    """
+
+    forward: float
+    backward: float
+    symmetric: float
+    forward_point: np.ndarray
+    backward_point: np.ndarray
+
+
+def hausdorff(structure_a, structure_b, samples_a=None, samples_b=None):
+    """Two-way Hausdorff distance between the surfaces of two mesh structures.
+
+    Each direction takes the largest exact distance from the samples of one mesh to the
+    other surface; the samples default to each mesh's vertices and triangle centroids
+    (pass denser ``samples_a`` / ``samples_b`` arrays to bound the surface-to-surface
+    value more tightly: it can be attained inside a triangle).
+
+    Parameters
+    ----------
+    structure_a, structure_b : SearchStructure
+        Mesh structures (``triangles`` given).
+    samples_a, samples_b : array_like, shape (k, 3), optional
+
+    Returns
+    -------
+    HausdorffResult
+    """
+    for name, structure in (("structure_a", structure_a), ("structure_b", structure_b)):
+        if not getattr(structure, "is_mesh", False):
+            raise TypeError(f"{name} must be a mesh search structure (built with triangles)")
+    a = _samples(structure_a) if samples_a is None else as_points("samples_a", samples_a, allow_empty=False)
+    b = _samples(structure_b) if samples_b is None else as_points("samples_b", samples_b, allow_empty=False)
+    forward = structure_b.closest_points(a).distances
+    backward = structure_a.closest_points(b).distances
+    i, j = int(np.argmax(forward)), int(np.argmax(backward))
+    return HausdorffResult(float(forward[i]), float(backward[j]), float(max(forward[i], backward[j])), a[i], b[j])
+
+
+def _samples(structure):
+    corners = structure._items.corners
+    vertices = np.concatenate(corners) + structure.origin
+    return np.vstack([np.unique(vertices, axis=0), structure.surface_samples()[0]])

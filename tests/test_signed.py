@@ -1,0 +1,127 @@
+"""Signed distances (pseudo-normals, winding numbers) and two-way Hausdorff distance."""
+
+import numpy as np
+import pytest
+
+import core
+from oracle import closest_on_mesh
+from core.signed import METHODS as SIGN_METHODS
+from test_core_consistency import STRUCTURES, sphere_mesh
+
+
+def torus_mesh(major=1.0, minor=0.35, nu=40, nv=20):
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, nu, endpoint=False), np.linspace(0, 2 * np.pi, nv, endpoint=False), indexing="ij")
+    vertices = np.stack([(major + minor * np.cos(v)) * np.cos(u), (major + minor * np.cos(v)) * np.sin(u), minor * np.sin(v)], -1).reshape(-1, 3)
+    idx = np.arange(nu * nv).reshape(nu, nv)
+    a, b = idx, np.roll(idx, -1, axis=0)
+    c, d = np.roll(b, -1, axis=1), np.roll(a, -1, axis=1)
+    triangles = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    return vertices, triangles
+
+
+def inradius(vertices, triangles):
+    """Distance from the origin to the nearest face plane (the polyhedron's inscribed sphere)."""
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    n = np.cross(b - a, c - a)
+    return float(np.min(np.abs(np.einsum("ij,ij->i", a, n)) / np.linalg.norm(n, axis=1)))
+
+
+def sphere_cases(rng, n=1500):
+    vertices, triangles = sphere_mesh(24)
+    directions = rng.normal(size=(n, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    radius = rng.uniform(0.0, 2.0, n)
+    inner = inradius(vertices, triangles)
+    # Between the inscribed sphere and the unit sphere the analytic answer is not the mesh's.
+    keep = (radius < inner * 0.999) | (radius > 1.0)
+    return vertices, triangles, directions[keep] * radius[keep, None], radius[keep] < 1.0
+
+
+@pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
+@pytest.mark.parametrize("method", SIGN_METHODS)
+def test_sphere_signs_and_magnitudes(structure_cls, method):
+    rng = np.random.default_rng(1)
+    vertices, triangles, points, inside = sphere_cases(rng, 600 if structure_cls in (core.LinearSearch, core.SphereSearch) else 1500)
+    result = structure_cls(vertices, triangles).signed_distances(points, method=method)
+    np.testing.assert_array_equal(result.distances < 0, inside)
+    _, distances, _ = closest_on_mesh(points, vertices, triangles)
+    np.testing.assert_allclose(np.abs(result.distances), distances, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", SIGN_METHODS)
+def test_torus_signs(method):
+    vertices, triangles = torus_mesh()
+    rng = np.random.default_rng(2)
+    points = rng.uniform(-1.6, 1.6, size=(3000, 3)) * [1, 1, 0.4]
+    ring = np.hypot(np.hypot(points[:, 0], points[:, 1]) - 1.0, points[:, 2])  # distance to the core circle
+    # The faceted torus lies between these tubes (chords cut inside the smooth one).
+    inside, outside = ring < 0.35 * np.cos(np.pi / 20) * np.cos(np.pi / 40) - 0.01, ring > 0.36
+    points, inside = points[inside | outside], inside[inside | outside]
+    result = core.CovarianceTree(vertices, triangles).signed_distances(points, method=method)
+    np.testing.assert_array_equal(result.distances < 0, inside)
+
+
+def test_open_half_sphere_needs_the_winding_number():
+    vertices, triangles = sphere_mesh(24)
+    keep = np.all(vertices[triangles][:, :, 2] <= 1e-9, axis=1)  # the lower half, open at z = 0
+    bowl = core.CovarianceTree(vertices, triangles[keep])
+    rng = np.random.default_rng(3)
+    # Inside the bowl and well below the rim (just under the opening the winding number is
+    # about 1/2, honestly undecided); outside the sphere it is well below 1/2.
+    deep = rng.uniform(-0.6, 0.6, size=(300, 3))
+    deep[:, 2] = -rng.uniform(0.3, 0.75, 300)
+    deep *= np.minimum(1.0, 0.9 / np.linalg.norm(deep, axis=1))[:, None]  # stay inside the sphere
+    far = rng.normal(size=(300, 3))
+    far = far / np.linalg.norm(far, axis=1, keepdims=True) * rng.uniform(1.1, 2.0, (300, 1))
+    points = np.vstack([deep, far])
+    truth = np.r_[np.ones(300, bool), np.zeros(300, bool)]
+    winding = bowl.signed_distances(points, method="winding_number")
+    np.testing.assert_array_equal(winding.distances < 0, truth)
+    pseudo = bowl.signed_distances(points, method="pseudonormal")
+    assert np.any((pseudo.distances < 0) != truth)  # near the rim the closest feature's side misleads
+    numbers = bowl.winding_numbers(points)
+    assert np.all(numbers[:300] > 0.5) and np.all(numbers[300:] < 0.5)
+
+
+def test_some_flipped_faces():
+    vertices, triangles = sphere_mesh(24)
+    rng = np.random.default_rng(4)
+    flipped = triangles.copy()
+    chosen = rng.choice(len(triangles), len(triangles) // 20, replace=False)
+    flipped[chosen] = flipped[chosen][:, ::-1]
+    structure = core.CovarianceTree(vertices, flipped)
+    directions = rng.normal(size=(2000, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    radius = np.r_[rng.uniform(0.0, 0.6, 1000), rng.uniform(1.4, 2.5, 1000)]  # away from the surface
+    points = directions * radius[:, None]
+    inside = radius < 1
+    winding = structure.signed_distances(points, method="winding_number")
+    np.testing.assert_array_equal(winding.distances < 0, inside)
+    # Pseudo-normals need consistent orientation: near the flipped faces they get it wrong.
+    pseudo = structure.signed_distances(points, method="pseudonormal")
+    assert np.any((pseudo.distances < 0) != inside)
+    np.testing.assert_allclose(np.abs(pseudo.distances), np.abs(winding.distances), rtol=1e-12)
+
+
+def test_signed_distances_validate():
+    with pytest.raises(TypeError, match="a point cloud has no inside"):
+        core.CovarianceTree(np.eye(3)).signed_distances(np.zeros((1, 3)))
+    with pytest.raises(ValueError, match="method must be one of"):
+        core.CovarianceTree(np.eye(3), np.array([[0, 1, 2]])).signed_distances(np.zeros((1, 3)), method="ray")
+
+
+def test_two_way_hausdorff_against_brute_force():
+    va, ta = sphere_mesh(16)
+    vb, tb = sphere_mesh(10)
+    vb = vb * [1.2, 0.9, 1.0] + [0.1, 0.0, -0.05]
+    result = core.hausdorff(core.CovarianceTree(va, ta), core.BucketGrid(vb, tb))
+    samples_a = np.vstack([va, va[ta].mean(axis=1)])
+    samples_b = np.vstack([vb, vb[tb].mean(axis=1)])
+    forward = closest_on_mesh(samples_a, vb, tb)[1].max()
+    backward = closest_on_mesh(samples_b, va, ta)[1].max()
+    assert result.forward == pytest.approx(forward, rel=1e-12)
+    assert result.backward == pytest.approx(backward, rel=1e-12)
+    assert result.symmetric == max(result.forward, result.backward)
+    assert closest_on_mesh(result.forward_point[None], vb, tb)[1][0] == pytest.approx(forward, rel=1e-12)
+    with pytest.raises(TypeError, match="structure_b must be a mesh search structure"):
+        core.hausdorff(core.CovarianceTree(va, ta), core.CovarianceTree(vb))
