@@ -32,20 +32,23 @@ class CovarianceTree(SearchStructure):
         check_length("min_diagonal", self.options["min_diagonal"])
 
     def _build(self, items):
-        sort_points = items.sort_points
+        # Structure-of-arrays: long 1D arrays are several times faster than (m, 3) rows.
+        sort = [np.ascontiguousarray(items.sort_points[:, k]) for k in range(3)]
         corners = items.corners
         leaf_size = self.options["leaf_size"]
         min_diagonal = self.options["min_diagonal"]
-        frames = []
-        split_offsets = []
+        frames, split_offsets = [], []
 
-        def split(order, starts, counts, depth):
-            positions = segment_positions(starts, counts)
-            ids = order[positions]
+        def level_frames(order, starts, counts):
+            ids = order[segment_positions(starts, counts)]
             seg = np.cumsum(counts) - counts
             node = np.repeat(np.arange(len(counts)), counts)
-            points = sort_points[ids]
-            mean, rotation = _covariance_frames(points, seg, counts, node)
+            coords = [np.take(c, ids) for c in sort]
+            mean, rotation = _covariance_frames(coords, seg, counts, node)
+            return ids, seg, node, coords, mean, rotation
+
+        def split(order, starts, counts, depth):
+            ids, seg, node, coords, mean, rotation = level_frames(order, starts, counts)
             frames.append(rotation)
             split_offsets.append(np.einsum("ij,ij->i", mean, rotation[:, 0]))
             splits = counts > leaf_size
@@ -53,20 +56,19 @@ class CovarianceTree(SearchStructure):
                 low = np.minimum.reduceat(np.minimum.reduce([c[ids] for c in corners]), seg, axis=0)
                 high = np.maximum.reduceat(np.maximum.reduce([c[ids] for c in corners]), seg, axis=0)
                 splits &= np.linalg.norm(high - low, axis=1) > min_diagonal
-            keep = splits[node]
-            offset = points[keep] - mean[node[keep]]
-            x = np.einsum("ij,ij->i", offset, rotation[node[keep], 0])
-            return (x >= 0).astype(np.int64), 2, splits
+            keep = np.flatnonzero(splits[node])
+            owner = node[keep]
+            # Local x of each sort point: its offset from the node centroid along the x axis,
+            # i.e. the sign of p . x_axis - centroid . x_axis.
+            axis = [np.take(np.ascontiguousarray(rotation[:, 0, k]), owner) for k in range(3)]
+            x = np.take(coords[0], keep) * axis[0] + np.take(coords[1], keep) * axis[1] + np.take(coords[2], keep) * axis[2]
+            return (x >= np.take(split_offsets[-1], owner)).astype(np.int64), 2, splits
 
         tree, order = build_tree(items.count, split)
         # Levels the builder did not split (the last one) still need frames.
         for depth in range(len(frames), tree.depth + 1):
             nodes = tree.level(depth)
-            counts = tree.item_count[nodes]
-            ids = order[segment_positions(tree.item_start[nodes], counts)]
-            seg = np.cumsum(counts) - counts
-            node = np.repeat(np.arange(len(counts)), counts)
-            frames.append(_covariance_frames(sort_points[ids], seg, counts, node)[1])
+            frames.append(level_frames(order, tree.item_start[nodes], tree.item_count[nodes])[5])
         self._rotation = np.concatenate(frames[: tree.depth + 1])
         self._set_split_planes(tree, np.concatenate(split_offsets))
         return tree, order
@@ -85,11 +87,50 @@ class CovarianceTree(SearchStructure):
         return self.tree.first_child[nodes] + (right & (self.tree.child_count[nodes] > 1))
 
     def _fit_bounds(self):
-        low = np.empty((self.tree.node_count, 3))
-        high = np.empty((self.tree.node_count, 3))
-        for depth in range(self.tree.depth + 1):
-            nodes = self.tree.level(depth)
-            _, low[nodes], high[nodes] = self._level_corner_extents(depth, self._rotation[nodes])
+        """Exact boxes for the leaves from their triangles' corners, then each inner node's
+        box around the leaf boxes beneath it (what refit runs too)."""
+        tree = self.tree
+        k = tree.node_count
+        low = np.empty((k, 3))
+        high = np.empty((k, 3))
+        leaves = np.flatnonzero(tree.child_count == 0)
+        counts = tree.item_count[leaves]
+        positions = segment_positions(tree.item_start[leaves], counts)
+        owner = np.repeat(leaves, counts)
+        seg = np.cumsum(counts) - counts
+        coords = [[np.take(corner[:, j], positions) for j in range(3)] for corner in self._items.corners]
+        for i in range(3):
+            axis = [np.take(self._rotation[:, i, j], owner) for j in range(3)]
+            values = [c[0] * axis[0] + c[1] * axis[1] + c[2] * axis[2] for c in coords]
+            low[leaves, i] = np.minimum.reduceat(np.minimum.reduce(values), seg)
+            high[leaves, i] = np.maximum.reduceat(np.maximum.reduce(values), seg)
+        # Every inner node: the union of the leaf boxes beneath it, each projected into
+        # the node's frame (tight: no box of boxes compounding up the levels).
+        leaf_order = np.argsort(tree.item_start[leaves], kind="stable")
+        leaves, starts = leaves[leaf_order], tree.item_start[leaves][leaf_order]
+        centre = [(low[leaves, k] + high[leaves, k]) / 2 for k in range(3)]
+        half = [(high[leaves, k] - low[leaves, k]) / 2 for k in range(3)]
+        leaf_axes = [[np.ascontiguousarray(self._rotation[leaves, i, j]) for j in range(3)] for i in range(3)]
+        node_axes = [[np.ascontiguousarray(self._rotation[:, i, j]) for j in range(3)] for i in range(3)]
+        inner = np.flatnonzero(tree.child_count > 0)
+        first = np.searchsorted(starts, tree.item_start[inner])
+        last = np.searchsorted(starts, tree.item_start[inner] + tree.item_count[inner])
+        for chunk in np.array_split(np.arange(len(inner)), max(1, int((last - first).sum()) // 500_000)):
+            nodes, fan = inner[chunk], last[chunk] - first[chunk]
+            below = segment_positions(first[chunk], fan)
+            owner = np.repeat(nodes, fan)
+            lc = [np.take(c, below) for c in centre]
+            lh = [np.take(h, below) for h in half]
+            la = [[np.take(leaf_axes[k][j], below) for j in range(3)] for k in range(3)]
+            seg = np.cumsum(fan) - fan
+            for i in range(3):
+                # Row i of M = R_node R_leaf^T; the leaf box spans M_i . c -+ |M_i| . h along axis i.
+                ni = [np.take(node_axes[i][j], owner) for j in range(3)]
+                row = [ni[0] * la[k][0] + ni[1] * la[k][1] + ni[2] * la[k][2] for k in range(3)]
+                c = row[0] * lc[0] + row[1] * lc[1] + row[2] * lc[2]
+                h = np.abs(row[0]) * lh[0] + np.abs(row[1]) * lh[1] + np.abs(row[2]) * lh[2]
+                low[nodes, i] = np.minimum.reduceat(c - h, seg)
+                high[nodes, i] = np.maximum.reduceat(c + h, seg)
         # float32 rows: the frame's 9 entries (x, y, z axes), then low x, y, z, high x, y, z
         # rounded outwards; the query's slack covers the rotation's rounding.
         self._low, self._high = low, high
@@ -111,15 +152,18 @@ class CovarianceTree(SearchStructure):
         return self._rotation[nodes], self._low[nodes], self._high[nodes]
 
 
-def _covariance_frames(points, seg, counts, node):
-    """Centroid and rotation (rows x, y, z; x of largest variance) per segment of points."""
-    mean = np.add.reduceat(points, seg, axis=0) / counts[:, None]
-    u = points - mean[node]
-    products = np.stack([u[:, i] * u[:, j] for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))], axis=1)
-    sums = np.add.reduceat(products, seg, axis=0)
-    cov = sums[:, [0, 1, 2, 1, 3, 4, 2, 4, 5]].reshape(-1, 3, 3)
+def _covariance_frames(coords, seg, counts, node):
+    """Centroid (k, 3) and rotation (k, 3, 3) per segment: rows x, y, z, x of largest variance.
+
+    ``coords`` are the points' x, y, z as three 1D arrays, grouped by segment.
+    """
+    means = [np.add.reduceat(c, seg) / counts for c in coords]
+    mean = np.stack(means, axis=1)
+    u = [c - np.take(m, node) for m, c in zip(means, coords)]
+    cov = np.empty((len(counts), 3, 3))
+    for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)):
+        cov[:, i, j] = cov[:, j, i] = np.add.reduceat(u[i] * u[j], seg)
     _, vectors = np.linalg.eigh(cov)  # ascending eigenvalues, vectors in columns
     x = vectors[:, :, 2]
     y = vectors[:, :, 1]
-    z = np.cross(x, y)
-    return mean, np.stack([x, y, z], axis=1)
+    return mean, np.stack([x, y, np.cross(x, y)], axis=1)
