@@ -71,6 +71,18 @@ class CovarianceTree(SearchStructure):
             frames.append(level_frames(order, tree.item_start[nodes], tree.item_count[nodes])[5])
         self._rotation = np.concatenate(frames[: tree.depth + 1])
         self._set_split_planes(tree, np.concatenate(split_offsets))
+        # Leaves bound only a few triangles, whose centroids alone leave the frame
+        # arbitrary (two coplanar triangles give a line): use all their corners.
+        leaves = np.flatnonzero(tree.child_count == 0)
+        counts = tree.item_count[leaves]
+        ids = order[segment_positions(tree.item_start[leaves], counts)]
+        node = np.repeat(np.arange(len(leaves)), counts)
+        every = [np.concatenate([np.take(corner[:, k], ids) for corner in corners]) for k in range(3)]
+        triple = np.concatenate([node, node + len(leaves), node + 2 * len(leaves)])
+        grouping = np.argsort(triple % len(leaves), kind="stable")
+        grouped = [c[grouping] for c in every]
+        self._rotation[leaves] = _covariance_frames(grouped, np.cumsum(3 * counts) - 3 * counts, 3 * counts,
+                                                    np.repeat(np.arange(len(leaves)), 3 * counts))[1]
         return tree, order
 
     def _set_split_planes(self, tree, offsets):

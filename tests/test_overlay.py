@@ -78,13 +78,23 @@ def render(bpy, camera):
     return addon().overlay.render_offscreen(bpy.context.scene, camera, WIDTH, HEIGHT)
 
 
+def box_edge_midpoints(corners):
+    """Midpoints of the 12 edges of each box (k, 8, 3) -> (12k, 3)."""
+    from core.overlay_geometry import BOX_EDGES
+
+    return ((corners[:, BOX_EDGES[:, 0]] + corners[:, BOX_EDGES[:, 1]]) / 2).reshape(-1, 3)
+
+
 def test_root_box_edges_appear_where_they_project(bpy, slab):
     _, camera = slab
     pixels = render(bpy, camera)
-    edge_midpoints = project(bpy, camera, np.array([[0, 1.0, 0.5], [0, -1.0, 0.5], [2.0, 0, 0.5], [-2.0, 0, 0.5]]))
-    assert drawn(pixels, edge_midpoints).all()
-    # Inside the box's outline and far outside it nothing is drawn.
-    empty = project(bpy, camera, np.array([[0.0, 0.0, 0.0], [1.0, 0.5, 0.0], [2.7, 1.6, 0.0]]))
+    root = addon().surface.cached_surface("Slab").structure.node_boxes(0)
+    # The root box holds the slab: its outline is at least the slab's.
+    assert np.all(np.abs(root[0]).max(axis=0) >= [2.0, 1.0, 0.5])
+    assert drawn(pixels, project(bpy, camera, box_edge_midpoints(root))).all()
+    # The box is hollow from above, and nothing is drawn well outside it.
+    outside = np.abs(root[0, :, :2]).max(axis=0) + 0.3
+    empty = project(bpy, camera, np.array([[0.0, 0.0, 0.0], [outside[0], outside[1], 0.0], [-outside[0], 0.0, 0.0]]))
     assert not drawn(pixels, empty).any()
     # Lines are blended (alpha, antialiasing): compare hue, not brightness.
     colour = pixels[pixels[:, :, 3] > 0.5][:, :3].mean(axis=0)
@@ -102,8 +112,7 @@ def test_depth_setting_changes_what_is_drawn(bpy, slab):
     # Every depth-2 box is drawn where it projects: its top face's edge midpoints.
     corners = addon().surface.cached_surface("Slab").structure.node_boxes(2)
     assert len(corners) >= 2
-    midpoints = (corners[:, [4, 5, 6, 4]] + corners[:, [5, 7, 7, 6]]).reshape(-1, 3) / 2
-    assert drawn(render(bpy, camera), project(bpy, camera, midpoints)).all()
+    assert drawn(render(bpy, camera), project(bpy, camera, box_edge_midpoints(corners))).all()
 
 
 def test_nothing_is_drawn_when_toggled_off(bpy, slab):
@@ -145,11 +154,14 @@ def test_match_lines_end_on_the_closest_points(bpy, slab):
 
 def test_overlay_follows_the_object_transform(bpy, slab):
     box, camera = slab
-    box.location.x += 1.0
+    root = addon().surface.cached_surface("Slab").structure.node_boxes(0)
+    box.location.x += 0.3
     bpy.context.view_layer.update()
     pixels = render(bpy, camera)
-    assert drawn(pixels, project(bpy, camera, np.array([[3.0, 0.0, 0.5]]))).all()
-    assert not drawn(pixels, project(bpy, camera, np.array([[-2.0, 0.0, 0.5]]))).any()
+    assert drawn(pixels, project(bpy, camera, box_edge_midpoints(root) + [0.3, 0.0, 0.0])).all()
+    # Where the left end of the box was, nothing is drawn any more.
+    left = root[0, :, 0].min()
+    assert not drawn(pixels, project(bpy, camera, np.array([[left + 0.1, 0.0, 0.0]])), radius=1).any()
 
 
 def test_handlers_and_batches_are_gone_after_unregister(bpy, slab):
