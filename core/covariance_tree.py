@@ -77,12 +77,11 @@ class CovarianceTree(SearchStructure):
         counts = tree.item_count[leaves]
         ids = order[segment_positions(tree.item_start[leaves], counts)]
         node = np.repeat(np.arange(len(leaves)), counts)
-        every = [np.concatenate([np.take(corner[:, k], ids) for corner in corners]) for k in range(3)]
-        triple = np.concatenate([node, node + len(leaves), node + 2 * len(leaves)])
-        grouping = np.argsort(triple % len(leaves), kind="stable")
-        grouped = [c[grouping] for c in every]
-        self._rotation[leaves] = _covariance_frames(grouped, np.cumsum(3 * counts) - 3 * counts, 3 * counts,
-                                                    np.repeat(np.arange(len(leaves)), 3 * counts))[1]
+        per = len(corners)  # 3 for triangles, 1 for cloud points
+        grouping = np.argsort(np.tile(node, per), kind="stable")
+        grouped = [np.concatenate([np.take(corner[:, k], ids) for corner in corners])[grouping] for k in range(3)]
+        self._rotation[leaves] = _covariance_frames(grouped, per * (np.cumsum(counts) - counts), per * counts,
+                                                    np.repeat(np.arange(len(leaves)), per * counts))[1]
         return tree, order
 
     def _set_split_planes(self, tree, offsets):
