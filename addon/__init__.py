@@ -1,8 +1,8 @@
 """Everything that needs Blender: settings, operators, panel, drawing, command line."""
 
-from . import align, build, command_line, cursor_undo, file_handlers, measure, overlay, panel, settings, snap, surface
+from . import align, build, command_line, cursor_undo, file_handlers, legend, measure, overlay, panel, settings, snap, surface
 
-_modules = (settings, file_handlers, cursor_undo, overlay, build, snap, measure, align, panel, command_line)
+_modules = (settings, file_handlers, cursor_undo, overlay, legend, build, snap, measure, align, panel, command_line)
 
 
 def register():

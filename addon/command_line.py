@@ -46,6 +46,15 @@ def _parser():
     measure = command("measure", "measure distances from the source's vertices to the target")
     measure.add_argument("--source", default="", help="mesh object to measure (default: the selected objects)")
     measure.add_argument("--max-distance", type=_non_negative, help="count vertices beyond this separately")
+    measure.add_argument("--signed", action="store_true", help="signed distances: negative inside the target")
+    measure.add_argument("--winding-number", action="store_true",
+                         help="decide inside by the winding number (open meshes, holes); implies --signed")
+    measure.add_argument("--hausdorff", action="store_true", help="also the two-way Hausdorff distance")
+    measure.add_argument("--heatmap", action="store_true", help="colour the source's vertices by distance")
+    measure.add_argument("--range", nargs=2, type=float, metavar=("LOW", "HIGH"), help="fixed heatmap range")
+    measure.add_argument("--tolerance", type=_non_negative, help="select the vertices farther than this")
+    measure.add_argument("--csv", metavar="FILE", help="write per-vertex distances as CSV (and a JSON summary beside it)")
+    measure.add_argument("--legend", metavar="FILE", help="write the heatmap legend and histogram as PNG")
     cursor = command("cursor", "move the 3D cursor onto the target surface")
     cursor.add_argument("--offset", type=float, default=0.0, help="distance to keep along the surface normal")
     origins = command("origins", "move the selected objects' origins onto the target surface")
@@ -97,7 +106,14 @@ def _operator_call(args):
             influence=args.influence, use_facing=args.facing,
         )
     if args.command == "measure":
-        return bpy.ops.closest_surface.measure, dict(common, source=args.source)
+        options = dict(common, source=args.source, use_signed=args.signed or args.winding_number,
+                       sign_method='winding_number' if args.winding_number else 'pseudonormal',
+                       use_hausdorff=args.hausdorff, use_heatmap=args.heatmap or bool(args.legend))
+        if args.range:
+            options.update(heatmap_range='FIXED', heatmap_min=args.range[0], heatmap_max=args.range[1])
+        if args.tolerance is not None:
+            options.update(use_select_beyond=True, tolerance=args.tolerance)
+        return bpy.ops.closest_surface.measure, options
     if args.command == "align":
         return bpy.ops.closest_surface.align, dict(
             common, source=args.source, method=args.method, use_scale=args.scale, overlap=args.overlap,
@@ -132,12 +148,61 @@ def run(argv):
         except OSError as error:
             print(f"closest_surface: cannot write --json {args.json}: {error.strerror}", file=sys.stderr)
             return 1
+    for write in (_write_csv, _write_legend):
+        status = write(args)
+        if status:
+            return status
     if args.save:
         try:
             bpy.ops.wm.save_as_mainfile(filepath=bpy.path.abspath(args.save))
         except RuntimeError as error:
             print(f"closest_surface: cannot --save {args.save}: {error}", file=sys.stderr)
             return 1
+    return 0
+
+
+def _write_csv(args):
+    if not getattr(args, "csv", None):
+        return 0
+    from .measure import write_measurement
+
+    try:
+        for path in write_measurement(bpy.path.abspath(args.csv)):
+            print(f"wrote {path}")
+    except OSError as error:
+        print(f"closest_surface: cannot write --csv {args.csv}: {error.strerror}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _write_legend(args):
+    if not getattr(args, "legend", None):
+        return 0
+    from . import legend
+
+    try:
+        scene = bpy.context.scene
+        camera_made = scene.camera is None
+        if camera_made:  # starting the GPU headless takes a render, and a render a camera
+            scene.camera = bpy.data.objects.new("closest_surface_camera", bpy.data.cameras.new("closest_surface_camera"))
+        legend.enable_gpu(scene)
+        if camera_made:
+            camera = scene.camera
+            scene.camera = None
+            bpy.data.objects.remove(camera)
+        pixels = legend.render_offscreen(legend.current())
+    except Exception as error:  # noqa: BLE001 - no GPU: say so and fail
+        print(f"closest_surface: cannot draw --legend without (software) OpenGL: {error}", file=sys.stderr)
+        return 1
+    image = bpy.data.images.new("closest_surface_legend", pixels.shape[1], pixels.shape[0], alpha=True)
+    try:
+        image.pixels.foreach_set(pixels.ravel())
+        image.filepath_raw = bpy.path.abspath(args.legend)
+        image.file_format = 'PNG'
+        image.save()
+    finally:
+        bpy.data.images.remove(image)
+    print(f"wrote {args.legend}")
     return 0
 
 

@@ -3,13 +3,15 @@
 import bpy
 from bpy.app.handlers import persistent
 
-from . import overlay, surface
+from . import legend, measure, overlay, surface
 
 
 @persistent
 def _on_load_pre(*_args):
     overlay.set_enabled(False)
     overlay.clear()
+    legend.hide()
+    measure.last_measurement.update(rows=[], summary=None)
     surface.clear_cache()
 
 

@@ -5,18 +5,22 @@ import time
 
 import bpy
 import numpy as np
-from bpy.props import StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+from bpy_extras.io_utils import ExportHelper
 
 from .. import core
-from . import overlay
+from . import heatmap, legend, overlay
+from .common import UserError
 from .operator_base import ReportingOperator, poll_modes
 from .progress import Progress
 from .properties import LimitProperties, TargetProperties
 from .settings import scene_settings
 from .sources import resolve_sources
-from .surface import closest_on_surfaces
+from .surface import closest_on_surfaces, target_surfaces
 
 ATTRIBUTE = "surface_distance"
+#: The last measurement, per source: what the CSV export writes.
+last_measurement = {"rows": [], "summary": None}
 
 
 class CLOSEST_SURFACE_OT_measure(ReportingOperator, TargetProperties, LimitProperties, bpy.types.Operator):
@@ -27,6 +31,30 @@ class CLOSEST_SURFACE_OT_measure(ReportingOperator, TargetProperties, LimitPrope
     bl_options = {'REGISTER', 'UNDO'}
 
     source: StringProperty(options={'SKIP_SAVE'}, name="Source", description="Mesh object to measure; empty uses the selection")
+    use_signed: BoolProperty(options={'SKIP_SAVE'}, name="Signed", default=False,
+                             description="Negative inside the target, positive outside")
+    sign_method: EnumProperty(
+        options={'SKIP_SAVE'}, name="Sign", default='pseudonormal',
+        items=[('pseudonormal', "Pseudo-Normal", "Exact and fast on closed, consistently oriented meshes"),
+               ('winding_number', "Winding Number", "For open meshes, holes and some inverted faces")],
+    )
+    use_hausdorff: BoolProperty(options={'SKIP_SAVE'}, name="Hausdorff", default=False,
+                                description="Also the two-way Hausdorff distance between the source and target surfaces")
+    use_heatmap: BoolProperty(options={'SKIP_SAVE'}, name="Heatmap", default=False,
+                              description="Colour the vertices by distance (attribute 'surface_distance_color') and show a legend")
+    heatmap_range: EnumProperty(
+        options={'SKIP_SAVE'}, name="Range", default='DATA',
+        items=[('DATA', "From Data", "Span the measured distances (symmetric about 0 when signed)"),
+               ('FIXED', "Fixed", "Span Range Min to Range Max")],
+    )
+    heatmap_min: FloatProperty(options={'SKIP_SAVE'}, name="Range Min", default=0.0, unit='LENGTH')
+    heatmap_max: FloatProperty(options={'SKIP_SAVE'}, name="Range Max", default=0.1, unit='LENGTH')
+    heatmap_clamp: BoolProperty(options={'SKIP_SAVE'}, name="Clamp", default=True,
+                                description="Distances outside the range take the end colours (else grey)")
+    use_select_beyond: BoolProperty(options={'SKIP_SAVE'}, name="Select Beyond Tolerance", default=False,
+                                    description="Select the vertices farther from the target than Tolerance")
+    tolerance: FloatProperty(options={'SKIP_SAVE'}, name="Tolerance", default=0.01, min=0.0, unit='LENGTH')
+    histogram_bins: IntProperty(options={'SKIP_SAVE'}, name="Histogram Bins", default=20, min=2, max=200)
 
     @classmethod
     def poll(cls, context):
@@ -36,21 +64,67 @@ class CLOSEST_SURFACE_OT_measure(ReportingOperator, TargetProperties, LimitPrope
         start = time.perf_counter()
         targets, surfaces = self._surfaces(context)
         sources = resolve_sources(context, targets, self.source, allow_target=False)
-        distances = []
+        if self.use_heatmap and self.heatmap_range == 'FIXED' and not self.heatmap_max > self.heatmap_min:
+            raise UserError("The heatmap's Range Max must be above Range Min")
+        sign = self.sign_method if self.use_signed else None
+        per_source = []
         with Progress(context, "Measuring") as progress:
             for source in sources:
-                matches = closest_on_surfaces(surfaces, source.world, progress=progress.update)
-                overlay.store_matches(source.obj.name, source.world, matches.points, matches.distances)
-                source.store_attribute(ATTRIBUTE, matches.distances)
-                distances.append(matches.distances)
-        summary = core.distance_statistics(np.concatenate(distances), self.limit())
+                matches = closest_on_surfaces(surfaces, source.world, progress=progress.update, sign=sign)
+                per_source.append((source, matches))
+        distances = np.concatenate([m.distances for _, m in per_source])
+        summary = core.distance_statistics(distances, self.limit())
+        low, high = core.heatmap.colour_range(distances, bool(sign), *self._fixed_range())
+        counts, edges = core.heatmap.histogram(distances, low, high, self.histogram_bins)
         summary.update(
-            sources=[s.obj.name for s in sources], targets=[t.name for t in targets],
-            max_distance=self.limit(), seconds=time.perf_counter() - start,
+            sources=[s.obj.name for s in sources], targets=[t.name for t in targets], signed=bool(sign),
+            sign_method=sign, max_distance=self.limit(), histogram={"counts": counts.tolist(), "edges": edges.tolist()},
         )
+        if self.use_hausdorff:
+            summary["hausdorff"] = self._hausdorff(context, sources, surfaces)
+        last_measurement["rows"] = []
+        for source, matches in per_source:
+            overlay.store_matches(source.obj.name, source.world, matches.points, matches.distances)
+            source.store_attribute(ATTRIBUTE, matches.distances)
+            last_measurement["rows"].append((source.obj.name, source.indices, source.world, matches))
+            if self.use_heatmap:
+                heatmap.apply(source, matches.distances, bool(sign), low, high, clamp=self.heatmap_clamp)
+            if self.use_select_beyond:
+                source.select(~(np.abs(matches.distances) <= self.tolerance))
+        if self.use_heatmap:
+            texture = heatmap.ramp_texture(bool(sign))
+            labels = [_length(context, v) for v in (low, (low + high) / 2, high)]
+            legend.show(legend.LegendData(heatmap.ramp_lut(texture), low, high, counts,
+                                          "Signed distance" if sign else "Distance", labels))
+            heatmap.show_attribute_colours(context)
+        if self.use_select_beyond:
+            summary["selected_beyond_tolerance"] = int((np.abs(distances) > self.tolerance).sum())
+        summary["seconds"] = time.perf_counter() - start
+        last_measurement["summary"] = summary
         scene_settings(context).last_measure = json.dumps(summary)
-        message = format_summary(summary)
-        return self._finish(context, message, statistics=summary)
+        return self._finish(context, format_summary(summary), statistics=summary)
+
+    def _fixed_range(self):
+        return (self.heatmap_min, self.heatmap_max) if self.heatmap_range == 'FIXED' else (None, None)
+
+    def _hausdorff(self, context, sources, surfaces):
+        """Two-way Hausdorff between each source's surface and the (first) target."""
+        if len(surfaces) != 1:
+            raise UserError("Hausdorff distance needs one target object, not a collection")
+        result = {}
+        for source in sources:
+            own = target_surfaces(context, [source.obj])[0].structure
+            h = core.hausdorff(own, surfaces[0].structure)
+            result[source.obj.name] = {"forward": h.forward, "backward": h.backward, "symmetric": h.symmetric}
+        return result
+
+
+def _length(context, value):
+    """A length as the scene's unit system writes it."""
+    units = context.scene.unit_settings
+    if units.system == 'NONE':
+        return f"{value:.4g}"
+    return bpy.utils.units.to_string(units.system, 'LENGTH', value * units.scale_length, precision=4)
 
 
 def format_summary(summary):
@@ -63,9 +137,58 @@ def format_summary(summary):
     )
     if summary["max_distance"] is not None:
         text += f"; {summary['beyond']} beyond {summary['max_distance']:g}"
+    for name, h in summary.get("hausdorff", {}).items():
+        text += f"; Hausdorff '{name}' {h['symmetric']:.6g} (to target {h['forward']:.6g}, back {h['backward']:.6g})"
     return text
 
 
-classes = (CLOSEST_SURFACE_OT_measure,)
+def write_measurement(path):
+    """Write the last measurement: per-vertex CSV at ``path`` and its JSON summary beside it.
+
+    With several sources, one CSV per source (``path`` stem plus the source's name).
+    Returns the files written.
+    """
+    from pathlib import Path
+
+    rows, summary = last_measurement["rows"], last_measurement["summary"]
+    if summary is None:
+        raise UserError("Nothing measured yet: run Measure Distances first")
+    path = Path(path)
+    written = []
+    for name, indices, world, matches in rows:
+        target = path if len(rows) == 1 else path.with_name(f"{path.stem}_{bpy.path.clean_name(name)}{path.suffix}")
+        target.write_text(core.heatmap.csv_table(indices, world, matches.points, matches.distances, matches.indices))
+        written.append(target)
+    summary_path = path.with_suffix(".json")
+    summary_path.write_text(json.dumps(summary, indent=2))
+    return written + [summary_path]
+
+
+class CLOSEST_SURFACE_OT_export_measurement(bpy.types.Operator, ExportHelper):
+    """Write the last measurement as a per-vertex CSV (index, world position, closest point, distance, triangle) and a JSON summary"""
+
+    bl_idname = "closest_surface.export_measurement"
+    bl_label = "Export Measurement"
+    filename_ext = ".csv"
+    filter_glob: StringProperty(default="*.csv", options={'HIDDEN'})
+
+    @classmethod
+    def poll(cls, context):
+        if last_measurement["summary"] is None:
+            cls.poll_message_set("Measure distances first")
+            return False
+        return True
+
+    def execute(self, context):
+        try:
+            files = write_measurement(self.filepath)
+        except (UserError, OSError) as error:
+            self.report({'ERROR'}, str(error))
+            return {'CANCELLED'}
+        self.report({'INFO'}, f"Wrote {', '.join(f.name for f in files)}")
+        return {'FINISHED'}
+
+
+classes = (CLOSEST_SURFACE_OT_measure, CLOSEST_SURFACE_OT_export_measurement)
 
 register, unregister = bpy.utils.register_classes_factory(classes)

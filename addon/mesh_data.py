@@ -84,3 +84,11 @@ class EditMeshAccess:
         for vertex, value in zip(bm.verts, values.tolist()):
             vertex[layer] = value
         bmesh.update_edit_mesh(self.mesh, loop_triangles=False, destructive=False)
+
+    def store_colour_layer(self, name, rgba):
+        """Write an RGBA colour per vertex into the BMesh layer of that point colour attribute."""
+        bm = bmesh.from_edit_mesh(self.mesh)
+        layer = bm.verts.layers.float_color.get(name) or bm.verts.layers.float_color.new(name)
+        for vertex, colour in zip(bm.verts, rgba.tolist()):
+            vertex[layer] = colour
+        bmesh.update_edit_mesh(self.mesh, loop_triangles=False, destructive=False)

@@ -4,7 +4,7 @@ import json
 
 import bpy
 
-from . import overlay
+from . import heatmap, overlay
 from .settings import scene_settings
 from .surface import cached_surface
 
@@ -49,6 +49,30 @@ class CLOSEST_SURFACE_PT_tools(bpy.types.Panel):
         column.operator("closest_surface.align", icon='CON_OBJECTSOLVER')
 
 
+class CLOSEST_SURFACE_PT_deviation(bpy.types.Panel):
+    bl_label = "Deviation Map"
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "Closest Surface"
+    bl_parent_id = "CLOSEST_SURFACE_PT_main"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        layout = self.layout
+        column = layout.column(align=True)
+        for signed, text in ((False, "Distance Ramp"), (True, "Signed Distance Ramp")):
+            texture = heatmap.ramp_texture(signed, create=False)
+            if texture is not None:
+                column.label(text=text)
+                column.template_color_ramp(texture, "color_ramp", expand=True)
+        row = layout.row(align=True)
+        op = row.operator("closest_surface.measure", text="Heatmap", icon='COLORSET_04_VEC')
+        op.use_heatmap = True
+        op = row.operator("closest_surface.measure", text="Signed", icon='COLORSET_01_VEC')
+        op.use_heatmap, op.use_signed = True, True
+        layout.operator("closest_surface.export_measurement", icon='EXPORT')
+
+
 class CLOSEST_SURFACE_PT_results(bpy.types.Panel):
     bl_label = "Last Result"
     bl_space_type = 'VIEW_3D'
@@ -68,6 +92,9 @@ class CLOSEST_SURFACE_PT_results(bpy.types.Panel):
                 value = summary.get(key)
                 grid.label(text=key.upper() if key in ("rms",) else key.title().replace("P95", "95th pct"))
                 grid.label(text="-" if value is None else f"{value:.6g}")
+            for name, h in summary.get("hausdorff", {}).items():
+                grid.label(text=f"Hausdorff {name}")
+                grid.label(text=f"{h['symmetric']:.6g}")
 
 
 class CLOSEST_SURFACE_PT_overlay(bpy.types.Panel):
@@ -101,6 +128,7 @@ class CLOSEST_SURFACE_PT_overlay(bpy.types.Panel):
             layout.label(text=overlay.note(), icon='INFO')
 
 
-classes = (CLOSEST_SURFACE_PT_main, CLOSEST_SURFACE_PT_tools, CLOSEST_SURFACE_PT_overlay, CLOSEST_SURFACE_PT_results)
+classes = (CLOSEST_SURFACE_PT_main, CLOSEST_SURFACE_PT_tools, CLOSEST_SURFACE_PT_overlay, CLOSEST_SURFACE_PT_deviation,
+           CLOSEST_SURFACE_PT_results)
 
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -109,6 +109,36 @@ class SourceVertices:
         mesh.update()
 
 
+    def store_colour_attribute(self, name, rgba, fill=(0.5, 0.5, 0.5, 1.0)):
+        """Write a point colour attribute, made the displayed one: ``rgba`` for the chosen
+        vertices, ``fill`` elsewhere."""
+        full = np.tile(np.array(fill, dtype=np.float32), (self.vertex_count, 1))
+        full[self.indices] = rgba
+        mesh = self.obj.data
+        attribute = mesh.color_attributes.get(name)
+        if attribute is not None and (attribute.domain != 'POINT' or attribute.data_type != 'FLOAT_COLOR'):
+            mesh.color_attributes.remove(attribute)
+            attribute = None
+        if attribute is None:
+            attribute = mesh.color_attributes.new(name, 'FLOAT_COLOR', 'POINT')
+        mesh.color_attributes.active_color = attribute
+        if self.edit_mode:
+            self._edit.store_colour_layer(name, full)
+        else:
+            attribute.data.foreach_set("color", full.ravel())
+            mesh.update()
+
+    def select(self, mask):
+        """Select exactly the chosen vertices under ``mask`` (edit mode through the BMesh)."""
+        if self.edit_mode:
+            self._edit.select_only(self.indices[mask])
+            return
+        flags = np.zeros(self.vertex_count, dtype=bool)
+        flags[self.indices[mask]] = True
+        self.obj.data.vertices.foreach_set("select", flags)
+        self.obj.data.update()
+
+
 def resolve_sources(context, targets, source="", vertex_group="", allow_target=False):
     """The vertices to work on: ``source``'s, edit mode's selection, or the selected objects'."""
     if source:

@@ -69,17 +69,25 @@ class Matches:
         return self.indices >= 0
 
 
-def closest_on_surfaces(surfaces, points, max_distance=None, normals=None, progress=None):
-    """The closest match over all ``surfaces`` for each world-space point."""
+def closest_on_surfaces(surfaces, points, max_distance=None, normals=None, progress=None, sign=None):
+    """The closest match over all ``surfaces`` for each world-space point.
+
+    With ``sign`` ("pseudonormal" or "winding_number") distances are signed, negative
+    inside the surface the match lies on.
+    """
     matches = Matches(surfaces, len(points))
     limit = np.full(len(points), np.inf if max_distance is None else float(max_distance))
     for number, surface in enumerate(surfaces):
         # Each surface searches only within the best distance found on earlier ones.
-        result = surface.structure.closest_points(
-            points, max_distance=np.minimum(limit, matches.distances), normals=normals,
-            progress=None if progress is None else _sub_progress(progress, number, len(surfaces)),
-        )
-        better = result.found & (result.distances < matches.distances)
+        bound = np.minimum(limit, np.abs(matches.distances))
+        if sign:
+            result = surface.structure.signed_distances(points, method=sign, max_distance=bound)
+        else:
+            result = surface.structure.closest_points(
+                points, max_distance=bound, normals=normals,
+                progress=None if progress is None else _sub_progress(progress, number, len(surfaces)),
+            )
+        better = result.found & (np.abs(result.distances) < np.abs(matches.distances))
         for name in ("points", "distances", "indices", "barycentric"):
             getattr(matches, name)[better] = getattr(result, name)[better]
         matches.surface[better] = number

@@ -10,6 +10,7 @@ many times through the same interface::
 
 from .align import AlignResult, align
 from .bucket_grid import BucketGrid
+from . import heatmap
 from .hausdorff import HausdorffResult, hausdorff
 from .covariance_tree import CovarianceTree
 from .linear_search import LinearSearch
@@ -29,7 +30,7 @@ STRUCTURES = {
 DEFAULT_STRUCTURE = CovarianceTree
 
 __all__ = [
-    "AlignResult", "BucketGrid", "HausdorffResult", "hausdorff", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "LinearSearch",
+    "AlignResult", "BucketGrid", "HausdorffResult", "hausdorff", "heatmap", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "LinearSearch",
     "STRUCTURES", "SearchStructure", "overlay_geometry", "SphereOctree", "SphereSearch", "TrianglePoints",
     "align", "bounding_spheres", "closest_points_on_triangles", "distance_statistics",
 ]

@@ -11,7 +11,8 @@ def distance_statistics(distances, max_distance=None):
     distances : array_like, shape (n,)
         Distances; inf marks points with nothing within the search limit.
     max_distance : float, optional
-        Points farther than this are counted in ``beyond`` and left out of the rest.
+        Points farther than this (in absolute value, for signed distances) are counted
+        in ``beyond`` and left out of the rest.
 
     Returns
     -------
@@ -25,7 +26,7 @@ def distance_statistics(distances, max_distance=None):
         raise ValueError("distances contain NaN: pass inf for points with no result")
     inside = np.isfinite(distances)
     if max_distance is not None:
-        inside &= distances <= max_distance
+        inside &= np.abs(distances) <= max_distance
     kept = distances[inside]
     summary = {"count": int(kept.size), "beyond": int((~inside).sum())}
     names = ("min", "max", "mean", "median", "rms", "p95")

@@ -1,0 +1,146 @@
+"""Colour bar with values and a histogram, drawn in the viewport corner (POST_PIXEL)
+while a heatmap is shown, and offscreen for the command line's --legend PNG."""
+
+import bpy
+import numpy as np
+
+_state = {"handle": None, "data": None}
+
+
+class LegendData:
+    """What the legend shows: the ramp, its range, units and the histogram."""
+
+    def __init__(self, lut, low, high, counts, title, labels=None):
+        self.lut = np.asarray(lut, dtype=np.float32)
+        self.low, self.high = float(low), float(high)
+        self.counts = np.asarray(counts)
+        self.title = title
+        # Text at the bottom, middle and top of the bar (values with units).
+        self.labels = labels or [f"{v:.4g}" for v in (low, (low + high) / 2, high)]
+
+
+def layout(width, height):
+    """Pixel rectangles (x0, y0, x1, y1) of the colour bar and the histogram, bottom left."""
+    bar = (20, 40, 44, min(height - 40, 300))
+    histogram = (bar[2] + 70, bar[1], bar[2] + 70 + min(220, width - bar[2] - 90), bar[3])
+    return bar, histogram
+
+
+def draw(data, viewport_size):
+    """Draw the legend for ``data`` in pixel space (call with an identity view)."""
+    import blf
+    import gpu
+    from gpu_extras.batch import batch_for_shader
+
+    width, height = viewport_size
+    bar, hist = layout(width, height)
+    gpu.state.blend_set('ALPHA')
+    smooth = gpu.shader.from_builtin('SMOOTH_COLOR')
+    steps = len(data.lut)
+    ys = np.linspace(bar[1], bar[3], steps)
+    positions, colours = [], []
+    for i in range(steps - 1):
+        y0, y1 = ys[i], ys[i + 1]
+        quad = [(bar[0], y0), (bar[2], y0), (bar[2], y1), (bar[0], y0), (bar[2], y1), (bar[0], y1)]
+        positions += quad
+        colours += [data.lut[i], data.lut[i], data.lut[i + 1], data.lut[i], data.lut[i + 1], data.lut[i + 1]]
+    batch_for_shader(smooth, 'TRIS', {"pos": positions, "color": colours}).draw(smooth)
+    # Histogram bars: one per bin, left to right from low to high, coloured like the bar.
+    uniform = gpu.shader.from_builtin('UNIFORM_COLOR')
+    counts = data.counts
+    top = max(int(counts.max()) if counts.size else 0, 1)
+    bin_width = (hist[2] - hist[0]) / max(len(counts), 1)
+    for i, count in enumerate(counts.tolist()):
+        if count == 0:
+            continue
+        x0 = hist[0] + i * bin_width
+        y1 = hist[1] + (hist[3] - hist[1]) * count / top
+        colour = data.lut[int(round((i + 0.5) / len(counts) * (steps - 1)))]
+        uniform.bind()
+        uniform.uniform_float("color", tuple(colour[:3]) + (1.0,))
+        left, right = x0 + 1, x0 + bin_width - 1
+        rect = [(left, hist[1]), (right, hist[1]), (right, y1), (left, hist[1]), (right, y1), (left, y1)]
+        batch_for_shader(uniform, 'TRIS', {"pos": rect}).draw(uniform)
+    # Labels: range at the ends and middle of the bar, the title above.
+    font = 0
+    blf.size(font, 12)
+    blf.color(font, 1.0, 1.0, 1.0, 1.0)
+    for text, y in zip(data.labels, (bar[1], (bar[1] + bar[3]) / 2, bar[3])):
+        blf.position(font, bar[2] + 6, y - 4, 0)
+        blf.draw(font, text)
+    blf.position(font, bar[0], bar[3] + 10, 0)
+    blf.draw(font, data.title)
+    gpu.state.blend_set('NONE')
+
+
+def _callback():
+    region = bpy.context.region
+    if _state["data"] is not None and region is not None:
+        draw(_state["data"], (region.width, region.height))
+
+
+def show(data):
+    """Show ``data`` in every 3D viewport's corner (replacing what was shown)."""
+    _state["data"] = data
+    if _state["handle"] is None:
+        _state["handle"] = bpy.types.SpaceView3D.draw_handler_add(_callback, (), 'WINDOW', 'POST_PIXEL')
+
+
+def hide():
+    if _state["handle"] is not None:
+        bpy.types.SpaceView3D.draw_handler_remove(_state["handle"], 'WINDOW')
+    _state.update(handle=None, data=None)
+
+
+def current():
+    return _state["data"]
+
+
+def enable_gpu(scene):
+    """In background mode the GPU starts with the first render: make a tiny Workbench one."""
+    if not bpy.app.background:
+        return
+    render = scene.render
+    saved = render.engine, render.resolution_x, render.resolution_y, render.resolution_percentage
+    try:
+        render.engine = 'BLENDER_WORKBENCH'
+        render.resolution_x = render.resolution_y = 4
+        render.resolution_percentage = 100
+        if scene.camera is None:
+            raise RuntimeError("the scene needs a camera to start the GPU in background mode")
+        bpy.ops.render.render()
+    finally:
+        render.engine, render.resolution_x, render.resolution_y, render.resolution_percentage = saved
+
+
+def render_offscreen(data, width=400, height=360):
+    """The legend on a dark background, (height, width, 4) float RGBA, row 0 at the bottom."""
+    import gpu
+    from mathutils import Matrix
+
+    offscreen = gpu.types.GPUOffScreen(width, height)
+    try:
+        with offscreen.bind():
+            framebuffer = gpu.state.active_framebuffer_get()
+            framebuffer.clear(color=(0.12, 0.12, 0.12, 1.0))
+            with gpu.matrix.push_pop():
+                # Pixel space: x, y in pixels from the bottom left.
+                gpu.matrix.load_matrix(Matrix.Identity(4))
+                projection = Matrix.Identity(4)
+                projection[0][0], projection[1][1] = 2.0 / width, 2.0 / height
+                projection[0][3] = projection[1][3] = -1.0
+                gpu.matrix.load_projection_matrix(projection)
+                draw(data, (width, height))
+            buffer = framebuffer.read_color(0, 0, width, height, 4, 0, 'FLOAT')
+    finally:
+        offscreen.free()
+    buffer.dimensions = width * height * 4
+    return np.array(buffer, dtype=np.float32).reshape(height, width, 4)
+
+
+def register():
+    pass
+
+
+def unregister():
+    hide()

@@ -1,0 +1,176 @@
+"""Deviation maps in Blender: signed measure, Hausdorff, heatmap colours, legend pixels,
+selection beyond a tolerance, CSV and JSON export, and the command line."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import blender_env
+from oracle import closest_on_mesh
+from scenes import evaluated_surface, select_only, world_positions
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def addon():
+    return sys.modules[blender_env.MODULE].addon
+
+
+def ball_and_probe(bpy):
+    """Target: a UV sphere of radius 1; source: a cube of points straddling its surface."""
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=1.0, segments=48, ring_count=24)
+    bpy.context.object.name = "Ball"
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=12, y_subdivisions=12, size=2.6, location=(0.0, 0.0, 0.3))
+    probe = bpy.context.object
+    probe.name = "Probe"
+    select_only(bpy, probe)
+    return bpy.data.objects["Ball"], probe
+
+
+def oracle(bpy, probe, target):
+    co, tris, _ = evaluated_surface(bpy, target)
+    points = world_positions(probe)
+    closest, distances, indices = closest_on_mesh(points, co, tris)
+    return points, closest, distances, indices, co, tris
+
+
+def test_signed_measure_and_hausdorff(bpy, scene):
+    ball, probe = ball_and_probe(bpy)
+    points, _, distances, _, co, tris = oracle(bpy, probe, ball)
+    inner = 0.995 * np.cos(np.pi / 48)  # the faceted sphere lies between this and 1
+    radius = np.linalg.norm(points, axis=1)
+    decided = (radius < inner * 0.99) | (radius > 1.0)
+    for method in ("pseudonormal", "winding_number"):
+        assert bpy.ops.closest_surface.measure(target="Ball", use_signed=True, sign_method=method,
+                                               use_hausdorff=True) == {'FINISHED'}
+        stored = np.array([d.value for d in probe.data.attributes["surface_distance"].data])
+        np.testing.assert_array_equal((stored < 0)[decided], (radius < 1.0)[decided])
+        np.testing.assert_allclose(np.abs(stored), distances, rtol=1e-5, atol=1e-6)
+    summary = json.loads(bpy.context.scene.closest_surface.last_measure)
+    assert summary["signed"] and summary["sign_method"] == "winding_number"
+    pco, ptris, _ = evaluated_surface(bpy, probe)
+    samples_probe = np.vstack([pco, pco[ptris].mean(axis=1)])
+    samples_ball = np.vstack([co, co[tris].mean(axis=1)])
+    forward = closest_on_mesh(samples_probe, co, tris)[1].max()
+    backward = closest_on_mesh(samples_ball, pco, ptris)[1].max()
+    h = summary["hausdorff"]["Probe"]
+    assert h["forward"] == pytest.approx(forward, rel=1e-5)
+    assert h["backward"] == pytest.approx(backward, rel=1e-5)
+    assert h["symmetric"] == pytest.approx(max(forward, backward), rel=1e-5)
+    assert "Hausdorff 'Probe'" in bpy.context.scene.closest_surface.last_report
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_heatmap_colours_follow_the_ramp(bpy, scene, signed):
+    ball, probe = ball_and_probe(bpy)
+    assert bpy.ops.closest_surface.measure(target="Ball", use_heatmap=True, use_signed=signed) == {'FINISHED'}
+    stored = np.array([d.value for d in probe.data.attributes["surface_distance"].data])
+    attribute = probe.data.color_attributes["surface_distance_color"]
+    assert attribute.domain == 'POINT' and attribute.data_type == 'FLOAT_COLOR'
+    assert probe.data.color_attributes.active_color.name == "surface_distance_color"
+    colours = np.array([d.color[:] for d in attribute.data])
+    texture = addon().heatmap.ramp_texture(signed)
+    reach = np.abs(stored).max()
+    low, high = (-reach, reach) if signed else (0.0, stored.max())
+    expected = np.array([texture.color_ramp.evaluate(float((d - low) / (high - low)))[:] for d in stored])
+    np.testing.assert_allclose(colours, expected, atol=2e-3)
+    summary = json.loads(bpy.context.scene.closest_surface.last_measure)
+    counts, edges = np.histogram(stored, bins=20, range=(low, high))
+    assert summary["histogram"]["counts"] == counts.tolist()
+
+
+def test_fixed_range_and_clamp(bpy, scene):
+    ball, probe = ball_and_probe(bpy)
+    bpy.ops.closest_surface.measure(target="Ball", use_heatmap=True, heatmap_range='FIXED',
+                                    heatmap_min=0.0, heatmap_max=0.2, heatmap_clamp=False)
+    stored = np.array([d.value for d in probe.data.attributes["surface_distance"].data])
+    colours = np.array([d.color[:] for d in probe.data.color_attributes["surface_distance_color"].data])
+    np.testing.assert_allclose(colours[stored > 0.2], [[0.5, 0.5, 0.5, 1.0]] * int((stored > 0.2).sum()), atol=1e-6)
+    with pytest.raises(RuntimeError, match="Range Max must be above Range Min"):
+        bpy.ops.closest_surface.measure(target="Ball", use_heatmap=True, heatmap_range='FIXED', heatmap_min=1, heatmap_max=0)
+
+
+def test_select_beyond_tolerance(bpy, scene):
+    ball, probe = ball_and_probe(bpy)
+    _, _, distances, _, _, _ = oracle(bpy, probe, ball)
+    bpy.ops.closest_surface.measure(target="Ball", use_select_beyond=True, tolerance=0.3)
+    selected = np.array([v.select for v in probe.data.vertices])
+    np.testing.assert_array_equal(selected, distances > 0.3)
+    assert json.loads(bpy.context.scene.closest_surface.last_measure)["selected_beyond_tolerance"] == int((distances > 0.3).sum())
+
+
+def test_legend_and_histogram_drawn_offscreen(bpy, scene):
+    ball, probe = ball_and_probe(bpy)
+    bpy.ops.object.camera_add()
+    bpy.context.scene.camera = bpy.context.object
+    select_only(bpy, probe)
+    bpy.ops.closest_surface.measure(target="Ball", use_heatmap=True)
+    legend = addon().legend
+    data = legend.current()
+    assert data is not None and legend._state["handle"] is not None
+    legend.enable_gpu(bpy.context.scene)
+    pixels = legend.render_offscreen(data, 400, 360)
+    (bx0, by0, bx1, by1), (hx0, hy0, hx1, hy1) = legend.layout(400, 360)
+    middle = (bx0 + bx1) // 2
+    np.testing.assert_allclose(pixels[by0 + 1, middle, :3], data.lut[0, :3], atol=0.03)
+    np.testing.assert_allclose(pixels[by1 - 2, middle, :3], data.lut[-1, :3], atol=0.03)
+    background = pixels[5, 399, :3]
+    # The tallest histogram bin reaches the top of the histogram area; empty bins draw nothing.
+    width = (hx1 - hx0) / len(data.counts)
+    tallest = int(np.argmax(data.counts))
+    column = int(hx0 + (tallest + 0.5) * width)
+    assert np.abs(pixels[hy1 - 3, column, :3] - background).max() > 0.1
+    for i in np.flatnonzero(data.counts == 0):
+        assert np.abs(pixels[hy0 + 2, int(hx0 + (i + 0.5) * width), :3] - background).max() < 0.02
+    # Labels (text) are drawn to the right of the bar.
+    assert np.abs(pixels[by0:by1, bx1 + 6:bx1 + 60, :3] - background).max() > 0.3
+
+
+def test_export_csv_and_json_match_the_oracle(bpy, scene, tmp_path):
+    ball, probe = ball_and_probe(bpy)
+    points, closest, distances, indices, _, _ = oracle(bpy, probe, ball)
+    bpy.ops.closest_surface.measure(target="Ball")
+    assert bpy.ops.closest_surface.export_measurement(filepath=str(tmp_path / "probe.csv")) == {'FINISHED'}
+    check_csv(tmp_path / "probe.csv", points, closest, distances, indices)
+    summary = json.loads((tmp_path / "probe.json").read_text())
+    assert summary["count"] == len(distances) and summary["max"] == pytest.approx(distances.max(), rel=1e-6)
+
+
+def check_csv(path, points, closest, distances, indices):
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(points)
+    got = np.array([[float(r[k]) for k in ("x", "y", "z", "closest_x", "closest_y", "closest_z", "distance")] for r in rows])
+    assert [int(r["index"]) for r in rows] == list(range(len(points)))
+    np.testing.assert_allclose(got[:, :3], points, atol=1e-6)
+    np.testing.assert_allclose(got[:, 3:6], closest, atol=1e-5)
+    np.testing.assert_allclose(got[:, 6], distances, rtol=1e-5, atol=1e-6)
+    tri = np.array([int(r["triangle"]) for r in rows])
+    assert np.mean(tri == indices) > 0.9  # ties at shared edges may pick the neighbour
+
+
+def test_command_line_writes_csv_json_and_legend(bpy, scene, tmp_path):
+    ball, probe = ball_and_probe(bpy)
+    points, closest, distances, indices, _, _ = oracle(bpy, probe, ball)
+    path = tmp_path / "scene.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    out = tmp_path / "deviation.csv"
+    run = subprocess.run(
+        [sys.executable, str(ROOT / "tools" / "blender.py"), "-b", str(path), "-c", "closest_surface", "measure",
+         "--source", "Probe", "--target", "Ball", "--signed", "--heatmap", "--csv", str(out),
+         "--legend", str(tmp_path / "legend.png"), "--json", str(tmp_path / "result.json")],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert run.returncode == 0, run.stderr
+    with open(out) as f:
+        rows = list(csv.DictReader(f))
+    np.testing.assert_allclose(np.abs([float(r["distance"]) for r in rows]), distances, rtol=1e-5, atol=1e-6)
+    assert json.loads((tmp_path / "deviation.json").read_text())["signed"] is True
+    assert json.loads((tmp_path / "result.json").read_text())["statistics"]["count"] == len(distances)
+    image = bpy.data.images.load(str(tmp_path / "legend.png"))
+    assert tuple(image.size) == (400, 360)
