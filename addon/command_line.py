@@ -31,6 +31,7 @@ def _parser():
         sub.add_argument("--target-collection", default="", help="use every mesh in this collection as a target")
         sub.add_argument("--structure", default="PANEL", choices=["PANEL", *core.STRUCTURES], help="search structure")
         sub.add_argument("--leaf-size", type=_positive_int, default=0, help="items per leaf (default: panel setting)")
+        sub.add_argument("--threads", type=_positive_int, help="threads searching blocks of points at once")
         sub.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
         sub.add_argument("--save", metavar="FILE", help="save the scene to FILE afterwards")
         return sub
@@ -131,6 +132,8 @@ def run(argv):
     except SystemExit as stop:
         return int(stop.code or 0)
     operator, options = _operator_call(args)
+    if args.threads:
+        bpy.context.scene.closest_surface.threads = args.threads
     progress.command_line = True
     try:
         operator(**options)

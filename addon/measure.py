@@ -70,7 +70,8 @@ class CLOSEST_SURFACE_OT_measure(ReportingOperator, TargetProperties, LimitPrope
         per_source = []
         with Progress(context, "Measuring") as progress:
             for source in sources:
-                matches = closest_on_surfaces(surfaces, source.world, progress=progress.update, sign=sign)
+                matches = closest_on_surfaces(surfaces, source.world, progress=progress.update, sign=sign,
+                                              workers=context.scene.closest_surface.threads)
                 per_source.append((source, matches))
         distances = np.concatenate([m.distances for _, m in per_source])
         summary = core.distance_statistics(distances, self.limit())

@@ -25,6 +25,7 @@ class CLOSEST_SURFACE_PT_main(bpy.types.Panel):
         column.prop(settings, "target_collection", text="Collection")
         column.prop(settings, "structure")
         column.prop(settings, "leaf_size")
+        column.prop(settings, "threads")
         target = settings.target
         surface = cached_surface(target.name_full) if target is not None else None
         if surface is not None:

@@ -35,6 +35,10 @@ class ClosestSurfaceSettings(bpy.types.PropertyGroup):
         name="Structure", items=_STRUCTURE_ITEMS, default=core.DEFAULT_STRUCTURE.__name__,
         description="Search structure built over the target's triangles",
     )
+    threads: IntProperty(
+        name="Threads", default=1, min=1, max=64,
+        description="Threads searching blocks of points at once (2 gave about 1.25x on 2 cores)",
+    )
     leaf_size: IntProperty(
         name="Leaf Size", default=8, min=1, max=256,
         description="Items per leaf (or per grid cell) of the search structure",

@@ -53,7 +53,8 @@ class CLOSEST_SURFACE_OT_snap(ReportingOperator, TargetProperties, LimitProperti
         with Progress(context, "Snapping") as progress:
             for source in sources:
                 normals = source.vertex_normals() if self.use_facing else None
-                matches = closest_on_surfaces(surfaces, source.world, self.limit(), normals, progress.update)
+                matches = closest_on_surfaces(surfaces, source.world, self.limit(), normals, progress.update,
+                                              workers=context.scene.closest_surface.threads)
                 overlay.store_matches(source.obj.name, source.world, matches.points, matches.distances)
                 found = matches.found
                 goal = matches.points[found] + self.offset * matches.normals[found]

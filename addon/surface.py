@@ -69,7 +69,7 @@ class Matches:
         return self.indices >= 0
 
 
-def closest_on_surfaces(surfaces, points, max_distance=None, normals=None, progress=None, sign=None):
+def closest_on_surfaces(surfaces, points, max_distance=None, normals=None, progress=None, sign=None, workers=1):
     """The closest match over all ``surfaces`` for each world-space point.
 
     With ``sign`` ("pseudonormal" or "winding_number") distances are signed, negative
@@ -84,7 +84,7 @@ def closest_on_surfaces(surfaces, points, max_distance=None, normals=None, progr
             result = surface.structure.signed_distances(points, method=sign, max_distance=bound)
         else:
             result = surface.structure.closest_points(
-                points, max_distance=bound, normals=normals,
+                points, max_distance=bound, normals=normals, workers=workers,
                 progress=None if progress is None else _sub_progress(progress, number, len(surfaces)),
             )
         better = result.found & (np.abs(result.distances) < np.abs(matches.distances))

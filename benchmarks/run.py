@@ -20,7 +20,6 @@ import platform
 import resource
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -141,12 +140,10 @@ def structure_row(cls, vertices, triangles, queries, repeat, reference, size, pa
 
 
 def workers_rows(cls, vertices, triangles, points, repeat):
-    """Two threads over halves of the queries against one: does the GIL let numpy overlap?"""
+    """closest_points(workers=2) against one worker: how far numpy's released GIL lets threads overlap."""
     structure = cls(vertices.astype(np.float64), triangles)
     one, _ = best_of(repeat, lambda: structure.closest_points(points))
-    halves = np.array_split(points, 2)
-    with ThreadPoolExecutor(2) as pool:
-        two, _ = best_of(repeat, lambda: list(pool.map(structure.closest_points, halves)))
+    two, _ = best_of(repeat, lambda: structure.closest_points(points, workers=2))
     return {"one_thread": one, "two_threads": two, "speedup": one / two}
 
 

@@ -1,5 +1,6 @@
 """The interface every search structure implements, and what they share."""
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import partial
 from typing import Optional
@@ -94,7 +95,7 @@ class SearchStructure:
         """Number of triangles (or cloud points)."""
         return len(self._order)
 
-    def closest_points(self, points, max_distance=None, normals=None, progress=None):
+    def closest_points(self, points, max_distance=None, normals=None, progress=None, workers=1):
         """Closest point on the surface (or in the cloud) for each query point.
 
         Parameters
@@ -112,12 +113,16 @@ class SearchStructure:
         progress : callable, optional
             Called as ``progress(done, total)`` after each block of queries; it may
             raise an exception to cancel the search.
+        workers : int
+            Threads searching blocks of queries at once. numpy releases the GIL in
+            its array loops, so 2 threads run about 1.2-1.3 times faster on a 2-core
+            machine (see the benchmarks); results are identical.
 
         Returns
         -------
         ClosestPoints
         """
-        best_sq, best_id, local = self._search(points, max_distance, normals, progress)
+        best_sq, best_id, local = self._search(points, max_distance, normals, progress, workers)
         return self._answer(best_sq, best_id, local)
 
     def signed_distances(self, points, method="pseudonormal", max_distance=None):
@@ -154,8 +159,10 @@ class SearchStructure:
             features[found] = self._items.frames.closest(px, py, pz, pos, features=True)[3]
         return result, features
 
-    def _search(self, points, max_distance, normals, progress):
+    def _search(self, points, max_distance, normals, progress, workers=1):
         """Squared distances and ids of the nearest items, and the local query points."""
+        if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+            raise ValueError(f"workers must be a whole number >= 1; got {workers!r}")
         points = as_points("points", points)
         limit_sq = as_max_distance(max_distance, len(points))
         if normals is not None:
@@ -170,8 +177,9 @@ class SearchStructure:
         best_id = np.empty(n, dtype=np.int64)
         order = _morton_order(local)
         step = self._query_block()
-        for start in range(0, n, step):
-            block = order[start:start + step]
+        blocks = [order[start:start + step] for start in range(0, n, step)]
+
+        def search(block):
             px, py, pz = (np.ascontiguousarray(local[block, k]) for k in range(3))
             # Bounds are screened in float32; the slack covers its rounding for these points.
             slack = 4e-6 * (float(np.abs(local[block]).max(initial=0.0)) + self._extent)
@@ -181,8 +189,22 @@ class SearchStructure:
                 self.tree, self._items, self._order, partial(self._lower_bound, slack=slack), px, py, pz,
                 limit_sq[block], block_normals, self._seed_child, coords32,
             )
-            if progress is not None:
-                progress(min(start + step, n), n)
+            return len(block)
+
+        done = 0
+        if workers == 1 or len(blocks) < 2:
+            finished = map(search, blocks)
+        else:
+            pool = ThreadPoolExecutor(workers)
+            finished = pool.map(search, blocks)
+        try:
+            for count in finished:
+                done += count
+                if progress is not None:
+                    progress(done, n)
+        finally:
+            if workers > 1 and len(blocks) >= 2:
+                pool.shutdown(cancel_futures=True)
         return best_sq, best_id, local
 
     def refit(self, vertices):

@@ -273,3 +273,16 @@ def test_normals_with_nothing_facing_find_nothing(structure_cls):
     result = structure.closest_points([[0.2, 0.2, 1.0], [0.2, 0.2, 1.0]], normals=[[0, 0, -1.0], [0, 0, 1.0]])
     assert result.indices.tolist() == [-1, 0]
     assert np.isinf(result.distances[0])
+
+
+def test_workers_give_identical_results(structure_cls):
+    rng = np.random.default_rng(15)
+    vertices, triangles = random_mesh(rng, 300, 500)
+    points = rng.normal(size=(9000, 3))
+    structure = structure_cls(vertices, triangles)
+    one = structure.closest_points(points)
+    two = structure.closest_points(points, workers=2)
+    np.testing.assert_array_equal(one.distances, two.distances)
+    np.testing.assert_array_equal(one.indices, two.indices)
+    with pytest.raises(ValueError, match="workers must be a whole number >= 1"):
+        structure.closest_points(points[:3], workers=0)

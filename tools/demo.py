@@ -99,6 +99,7 @@ def draw_pictures(bpy, np, output, source, width=800, height=600):
     scene.render.engine = 'BLENDER_WORKBENCH'
     scene.render.resolution_x, scene.render.resolution_y = width, height
     scene.render.resolution_percentage = 100
+    scene.view_settings.view_transform = 'Standard'  # show the heatmap's colours as they are
     settings = scene.closest_surface
     overlay = sys.modules[blender_env.MODULE].addon.overlay
     source.hide_render = True
@@ -121,8 +122,28 @@ def draw_pictures(bpy, np, output, source, width=800, height=600):
     settings.overlay_show_tree = True
     settings.show_overlay = False
     source.hide_render = False
+    written.append(_heatmap_picture(bpy, np, output, source, width, height))
     (output / "_render.png").unlink()
     return [p.name for p in written]
+
+
+def _heatmap_picture(bpy, np, output, source, width, height):
+    """The noisy sphere coloured by its signed distance to Suzanne, with the legend."""
+    legend = sys.modules[blender_env.MODULE].addon.legend
+    bpy.ops.closest_surface.measure(source=source.name, use_signed=True, sign_method='winding_number',
+                                    use_heatmap=True, heatmap_range='FIXED', heatmap_min=-0.6, heatmap_max=0.6)
+    scene = bpy.context.scene
+    scene.display.shading.color_type = 'VERTEX'
+    scene.display.shading.light = 'STUDIO'
+    picture = _render(bpy, np, output / "_render.png")
+    key = legend.render_offscreen(legend.current(), 320, 330)[::-1, :, :3]
+    picture[height - key.shape[0]:, :key.shape[1]] = key
+    from PIL import Image
+
+    path = output / "heatmap.png"
+    Image.fromarray((np.clip(picture, 0, 1) * 255 + 0.5).astype(np.uint8)).save(path)
+    scene.display.shading.color_type = 'MATERIAL'
+    return path
 
 
 def _render(bpy, np, path):
