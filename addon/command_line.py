@@ -183,16 +183,10 @@ def _write_legend(args):
         return 0
     from . import legend
 
+    from .offscreen import enable_gpu
+
     try:
-        scene = bpy.context.scene
-        camera_made = scene.camera is None
-        if camera_made:  # starting the GPU headless takes a render, and a render a camera
-            scene.camera = bpy.data.objects.new("closest_surface_camera", bpy.data.cameras.new("closest_surface_camera"))
-        legend.enable_gpu(scene)
-        if camera_made:
-            camera = scene.camera
-            scene.camera = None
-            bpy.data.objects.remove(camera)
+        enable_gpu(bpy.context.scene)
         pixels = legend.render_offscreen(legend.current())
     except Exception as error:  # noqa: BLE001 - no GPU: say so and fail
         print(f"closest_surface: cannot draw --legend without (software) OpenGL: {error}", file=sys.stderr)

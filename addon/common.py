@@ -35,3 +35,17 @@ def redraw_all(context):
     for area in screen.areas:
         if area.type == 'VIEW_3D':
             area.tag_redraw()
+
+
+def add_handlers(pairs):
+    """Append ``(handler list name, function)`` pairs to ``bpy.app.handlers``."""
+    for name, function in pairs:
+        getattr(bpy.app.handlers, name).append(function)
+
+
+def remove_handlers(pairs):
+    """Remove what :func:`add_handlers` added (those still there)."""
+    for name, function in pairs:
+        handlers = getattr(bpy.app.handlers, name)
+        if function in handlers:
+            handlers.remove(function)

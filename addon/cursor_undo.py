@@ -7,8 +7,9 @@ an id stored in the scene; the undo and redo handlers put the cursor back accord
 
 import uuid
 
-import bpy
 from bpy.app.handlers import persistent
+
+from .common import add_handlers, remove_handlers
 
 _moves = {}
 _undoing = {"step": ""}
@@ -45,13 +46,9 @@ _handlers = (("undo_pre", _on_undo_pre), ("undo_post", _on_undo_post), ("redo_po
 
 
 def register():
-    for name, function in _handlers:
-        getattr(bpy.app.handlers, name).append(function)
+    add_handlers(_handlers)
 
 
 def unregister():
-    for name, function in _handlers:
-        handlers = getattr(bpy.app.handlers, name)
-        if function in handlers:
-            handlers.remove(function)
+    remove_handlers(_handlers)
     _moves.clear()

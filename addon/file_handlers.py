@@ -4,6 +4,7 @@ import bpy
 from bpy.app.handlers import persistent
 
 from . import legend, measure, overlay, surface
+from .common import add_handlers, remove_handlers
 
 
 @persistent
@@ -25,12 +26,8 @@ _handlers = (("load_pre", _on_load_pre), ("load_post", _on_load_post))
 
 
 def register():
-    for name, function in _handlers:
-        getattr(bpy.app.handlers, name).append(function)
+    add_handlers(_handlers)
 
 
 def unregister():
-    for name, function in _handlers:
-        handlers = getattr(bpy.app.handlers, name)
-        if function in handlers:
-            handlers.remove(function)
+    remove_handlers(_handlers)

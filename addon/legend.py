@@ -4,6 +4,8 @@ while a heatmap is shown, and offscreen for the command line's --legend PNG."""
 import bpy
 import numpy as np
 
+from .offscreen import draw_pixels, pixel_projection
+
 _state = {"handle": None, "data": None}
 
 
@@ -96,46 +98,12 @@ def current():
     return _state["data"]
 
 
-def enable_gpu(scene):
-    """In background mode the GPU starts with the first render: make a tiny Workbench one."""
-    if not bpy.app.background:
-        return
-    render = scene.render
-    saved = render.engine, render.resolution_x, render.resolution_y, render.resolution_percentage
-    try:
-        render.engine = 'BLENDER_WORKBENCH'
-        render.resolution_x = render.resolution_y = 4
-        render.resolution_percentage = 100
-        if scene.camera is None:
-            raise RuntimeError("the scene needs a camera to start the GPU in background mode")
-        bpy.ops.render.render()
-    finally:
-        render.engine, render.resolution_x, render.resolution_y, render.resolution_percentage = saved
-
-
 def render_offscreen(data, width=400, height=360):
     """The legend on a dark background, (height, width, 4) float RGBA, row 0 at the bottom."""
-    import gpu
     from mathutils import Matrix
 
-    offscreen = gpu.types.GPUOffScreen(width, height)
-    try:
-        with offscreen.bind():
-            framebuffer = gpu.state.active_framebuffer_get()
-            framebuffer.clear(color=(0.12, 0.12, 0.12, 1.0))
-            with gpu.matrix.push_pop():
-                # Pixel space: x, y in pixels from the bottom left.
-                gpu.matrix.load_matrix(Matrix.Identity(4))
-                projection = Matrix.Identity(4)
-                projection[0][0], projection[1][1] = 2.0 / width, 2.0 / height
-                projection[0][3] = projection[1][3] = -1.0
-                gpu.matrix.load_projection_matrix(projection)
-                draw(data, (width, height))
-            buffer = framebuffer.read_color(0, 0, width, height, 4, 0, 'FLOAT')
-    finally:
-        offscreen.free()
-    buffer.dimensions = width * height * 4
-    return np.array(buffer, dtype=np.float32).reshape(height, width, 4)
+    return draw_pixels(width, height, Matrix.Identity(4), pixel_projection(width, height),
+                       lambda: draw(data, (width, height)), background=(0.12, 0.12, 0.12, 1.0))
 
 
 def register():

@@ -77,18 +77,15 @@ class EditMeshAccess:
         bm.select_flush(True)
         bmesh.update_edit_mesh(self.mesh, loop_triangles=False, destructive=False)
 
-    def store_float_layer(self, name, values):
-        """Write a float per vertex into the BMesh layer that becomes the point attribute."""
+    def store_layer(self, kind, name, values):
+        """Write one value per vertex into the BMesh layer behind a point attribute.
+
+        ``kind`` is the BMesh layer type: "float" for a float attribute, "float_color"
+        for a colour attribute (``values`` then has 4 columns).
+        """
         bm = bmesh.from_edit_mesh(self.mesh)
-        layer = bm.verts.layers.float.get(name) or bm.verts.layers.float.new(name)
+        layers = getattr(bm.verts.layers, kind)
+        layer = layers.get(name) or layers.new(name)
         for vertex, value in zip(bm.verts, values.tolist()):
             vertex[layer] = value
-        bmesh.update_edit_mesh(self.mesh, loop_triangles=False, destructive=False)
-
-    def store_colour_layer(self, name, rgba):
-        """Write an RGBA colour per vertex into the BMesh layer of that point colour attribute."""
-        bm = bmesh.from_edit_mesh(self.mesh)
-        layer = bm.verts.layers.float_color.get(name) or bm.verts.layers.float_color.new(name)
-        for vertex, colour in zip(bm.verts, rgba.tolist()):
-            vertex[layer] = colour
         bmesh.update_edit_mesh(self.mesh, loop_triangles=False, destructive=False)

@@ -12,6 +12,7 @@ import numpy as np
 from mathutils import Matrix
 
 from .. import core
+from .offscreen import draw_pixels
 from .settings import scene_settings
 from .surface import cached_surface
 
@@ -203,24 +204,9 @@ def render_offscreen(scene, camera, width, height):
     ndarray, shape (height, width, 4), float32
         RGBA pixels, row 0 at the bottom, transparent where nothing was drawn.
     """
-    import gpu
-
-    offscreen = gpu.types.GPUOffScreen(width, height)
-    try:
-        view = camera.matrix_world.inverted()
-        projection = camera.calc_matrix_camera(bpy.context.evaluated_depsgraph_get(), x=width, y=height)
-        with offscreen.bind():
-            framebuffer = gpu.state.active_framebuffer_get()
-            framebuffer.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-            with gpu.matrix.push_pop():
-                gpu.matrix.load_matrix(view)
-                gpu.matrix.load_projection_matrix(projection)
-                draw_scene(scene, (width, height))
-            buffer = framebuffer.read_color(0, 0, width, height, 4, 0, 'FLOAT')
-    finally:
-        offscreen.free()
-    buffer.dimensions = width * height * 4
-    return np.array(buffer, dtype=np.float32).reshape(height, width, 4)
+    view = camera.matrix_world.inverted()
+    projection = camera.calc_matrix_camera(bpy.context.evaluated_depsgraph_get(), x=width, y=height)
+    return draw_pixels(width, height, view, projection, lambda: draw_scene(scene, (width, height)))
 
 
 def note():

@@ -9,11 +9,18 @@ from .settings import scene_settings
 from .surface import cached_surface
 
 
-class CLOSEST_SURFACE_PT_main(bpy.types.Panel):
-    bl_label = "Closest Surface"
+class SidebarPanel:
     bl_space_type = 'VIEW_3D'
     bl_region_type = 'UI'
     bl_category = "Closest Surface"
+
+
+class SubPanel(SidebarPanel):
+    bl_parent_id = "CLOSEST_SURFACE_PT_main"
+
+
+class CLOSEST_SURFACE_PT_main(SidebarPanel, bpy.types.Panel):
+    bl_label = "Closest Surface"
 
     def draw(self, context):
         layout = self.layout
@@ -34,12 +41,8 @@ class CLOSEST_SURFACE_PT_main(bpy.types.Panel):
         layout.operator("closest_surface.build_tree", icon='FILE_REFRESH')
 
 
-class CLOSEST_SURFACE_PT_tools(bpy.types.Panel):
+class CLOSEST_SURFACE_PT_tools(SubPanel, bpy.types.Panel):
     bl_label = "Tools"
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "Closest Surface"
-    bl_parent_id = "CLOSEST_SURFACE_PT_main"
 
     def draw(self, context):
         column = self.layout.column(align=True)
@@ -50,12 +53,8 @@ class CLOSEST_SURFACE_PT_tools(bpy.types.Panel):
         column.operator("closest_surface.align", icon='CON_OBJECTSOLVER')
 
 
-class CLOSEST_SURFACE_PT_deviation(bpy.types.Panel):
+class CLOSEST_SURFACE_PT_deviation(SubPanel, bpy.types.Panel):
     bl_label = "Deviation Map"
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "Closest Surface"
-    bl_parent_id = "CLOSEST_SURFACE_PT_main"
     bl_options = {'DEFAULT_CLOSED'}
 
     def draw(self, context):
@@ -74,12 +73,8 @@ class CLOSEST_SURFACE_PT_deviation(bpy.types.Panel):
         layout.operator("closest_surface.export_measurement", icon='EXPORT')
 
 
-class CLOSEST_SURFACE_PT_results(bpy.types.Panel):
+class CLOSEST_SURFACE_PT_results(SubPanel, bpy.types.Panel):
     bl_label = "Last Result"
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "Closest Surface"
-    bl_parent_id = "CLOSEST_SURFACE_PT_main"
 
     def draw(self, context):
         layout = self.layout
@@ -98,12 +93,8 @@ class CLOSEST_SURFACE_PT_results(bpy.types.Panel):
                 grid.label(text=f"{h['symmetric']:.6g}")
 
 
-class CLOSEST_SURFACE_PT_overlay(bpy.types.Panel):
+class CLOSEST_SURFACE_PT_overlay(SubPanel, bpy.types.Panel):
     bl_label = "Overlay"
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "Closest Surface"
-    bl_parent_id = "CLOSEST_SURFACE_PT_main"
     bl_options = {'DEFAULT_CLOSED'}
 
     def draw_header(self, context):

@@ -95,38 +95,31 @@ class SourceVertices:
         """Write a float point attribute: ``values`` for the chosen vertices, ``fill`` elsewhere."""
         full = np.full(self.vertex_count, fill, dtype=np.float32)
         full[self.indices] = values
-        if self.edit_mode:
-            self._edit.store_float_layer(name, full)
-            return
-        mesh = self.obj.data
-        attribute = mesh.attributes.get(name)
-        if attribute is not None and (attribute.domain != 'POINT' or attribute.data_type != 'FLOAT'):
-            mesh.attributes.remove(attribute)
-            attribute = None
-        if attribute is None:
-            attribute = mesh.attributes.new(name, 'FLOAT', 'POINT')
-        attribute.data.foreach_set("value", full)
-        mesh.update()
-
+        self._store(self.obj.data.attributes, name, 'FLOAT', "float", "value", full)
 
     def store_colour_attribute(self, name, rgba, fill=(0.5, 0.5, 0.5, 1.0)):
         """Write a point colour attribute, made the displayed one: ``rgba`` for the chosen
         vertices, ``fill`` elsewhere."""
         full = np.tile(np.array(fill, dtype=np.float32), (self.vertex_count, 1))
         full[self.indices] = rgba
-        mesh = self.obj.data
-        attribute = mesh.color_attributes.get(name)
-        if attribute is not None and (attribute.domain != 'POINT' or attribute.data_type != 'FLOAT_COLOR'):
-            mesh.color_attributes.remove(attribute)
+        attribute = self._store(self.obj.data.color_attributes, name, 'FLOAT_COLOR', "float_color", "color", full)
+        self.obj.data.color_attributes.active_color = attribute
+
+    def _store(self, attributes, name, data_type, layer_kind, field, values):
+        """Create (or retype) a point attribute and fill it, through the BMesh in edit mode."""
+        attribute = attributes.get(name)
+        if attribute is not None and (attribute.domain != 'POINT' or attribute.data_type != data_type):
+            attributes.remove(attribute)
             attribute = None
         if attribute is None:
-            attribute = mesh.color_attributes.new(name, 'FLOAT_COLOR', 'POINT')
-        mesh.color_attributes.active_color = attribute
+            attribute = attributes.new(name, data_type, 'POINT')
+        name = attribute.name
         if self.edit_mode:
-            self._edit.store_colour_layer(name, full)
+            self._edit.store_layer(layer_kind, name, values)
         else:
-            attribute.data.foreach_set("color", full.ravel())
-            mesh.update()
+            attribute.data.foreach_set(field, values.ravel())
+            self.obj.data.update()
+        return attributes.get(name)
 
     def select(self, mask):
         """Select exactly the chosen vertices under ``mask`` (edit mode through the BMesh)."""

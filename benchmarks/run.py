@@ -40,23 +40,6 @@ import core  # noqa: E402
 QUADRATIC = {"LinearSearch", "SphereSearch"}
 
 
-def suzanne(level):
-    """World-space vertices (float32, as Blender stores them) and triangles."""
-    bpy.ops.wm.read_homefile(use_empty=True)
-    bpy.ops.mesh.primitive_monkey_add()
-    obj = bpy.context.object
-    if level:
-        obj.modifiers.new("Subdivision", 'SUBSURF').levels = level
-    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    mesh = evaluated.to_mesh()
-    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
-    mesh.vertices.foreach_get("co", co)
-    tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
-    mesh.loop_triangles.foreach_get("vertices", tris)
-    evaluated.to_mesh_clear()
-    return co.reshape(-1, 3), tris.reshape(-1, 3)
-
-
 def query_sets(vertices, triangles, n, rng):
     v = vertices.astype(np.float64)
     low, high = v.min(axis=0), v.max(axis=0)
@@ -161,7 +144,7 @@ def operator_row(repeat):
     co = np.empty(len(source.data.vertices) * 3, dtype=np.float32)
     source.data.vertices.foreach_get("co", co)
     bpy.ops.ed.undo_push(message="benchmark start")
-    vertices, triangles = (np.asarray(x) for x in _evaluated(target))
+    vertices, triangles = blender_env.evaluated_arrays(target)
     world = co.reshape(-1, 3).astype(np.float64)
     core_build, tree = best_of(1, lambda: core.DEFAULT_STRUCTURE(vertices.astype(np.float64), triangles))
     core_query, _ = best_of(1, lambda: tree.closest_points(world))
@@ -202,17 +185,6 @@ def overlay_row(repeat):
     frame, _ = best_of(max(repeat, 5), lambda: overlay.render_offscreen(scene, camera, 1280, 720))
     return {"first_frame": first, "frame": frame, "note": overlay.note(),
             "settings": {"depth": scene.closest_surface.overlay_depth, "node_limit": scene.closest_surface.overlay_max_nodes}}
-
-
-def _evaluated(obj):
-    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    mesh = evaluated.to_mesh()
-    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
-    mesh.vertices.foreach_get("co", co)
-    tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
-    mesh.loop_triangles.foreach_get("vertices", tris)
-    evaluated.to_mesh_clear()
-    return co.reshape(-1, 3), tris.reshape(-1, 3)
 
 
 def agreement(rows, size):
@@ -287,7 +259,7 @@ def main():
     results = {"machine": platform.platform(), "python": platform.python_version(), "numpy": np.__version__,
                "blender": bpy.app.version_string, "queries": args.queries, "repeat": args.repeat, "levels": []}
     for level in args.levels:
-        vertices, triangles = suzanne(level)
+        vertices, triangles = blender_env.suzanne(level)
         queries, size = query_sets(vertices, triangles, args.queries, rng)
         bvh, reference = bvh_rows(vertices, triangles, queries, args.repeat)
         rows = [bvh]

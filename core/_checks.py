@@ -93,3 +93,15 @@ def _check_finite(name, array):
             f"{name} row {row} is {array[row].tolist()}: coordinates must be finite "
             f"(no NaN or inf); {bad.size} such row(s) in all"
         )
+
+
+def check_count(name, value):
+    """Options that count items: whole numbers >= 1."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a whole number >= 1; got {value!r}")
+
+
+def check_length(name, value):
+    """Options that are lengths: numbers >= 0."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not value >= 0:
+        raise ValueError(f"{name} must be a number >= 0; got {value!r}")

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from .sphere_octree import check_count, check_length
+from ._checks import check_count, check_length
 from .structure import SearchStructure, outward_float32
 from .tree import build_tree, segment_positions
 

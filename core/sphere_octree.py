@@ -2,12 +2,13 @@
 
 import numpy as np
 
-from .spheres import item_spheres, world_spheres
+from ._checks import check_count, check_length
+from .spheres import SphereAccess, item_spheres
 from .structure import SearchStructure, box_table, outward_float32, squared_box_distance
 from .tree import build_tree, segment_positions
 
 
-class SphereOctree(SearchStructure):
+class SphereOctree(SphereAccess, SearchStructure):
     """Octree over the triangles' bounding spheres.
 
     Each node splits its spheres into eight octants at the centroid of their centres.
@@ -82,25 +83,3 @@ class SphereOctree(SearchStructure):
         low = self._boxes[:3, nodes].T.astype(np.float64) - radius
         high = self._boxes[3:, nodes].T.astype(np.float64) + radius
         return None, low, high
-
-    def spheres(self):
-        """Bounding sphere of every triangle in triangle order, world space.
-
-        Returns
-        -------
-        centres : ndarray, shape (m, 3), float64
-        radii : ndarray, shape (m,), float64
-        """
-        return world_spheres(self)
-
-
-def check_count(name, value):
-    """Options that count items: whole numbers >= 1."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a whole number >= 1; got {value!r}")
-
-
-def check_length(name, value):
-    """Options that are lengths: numbers >= 0."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not value >= 0:
-        raise ValueError(f"{name} must be a number >= 0; got {value!r}")

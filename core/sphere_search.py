@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from .spheres import item_spheres, world_spheres
+from .spheres import SphereAccess, item_spheres
 from .structure import SearchStructure, outward_float32
 from .tree import FlatTree
 
@@ -10,7 +10,7 @@ from .tree import FlatTree
 _PAIR_BUDGET = 1 << 21
 
 
-class SphereSearch(SearchStructure):
+class SphereSearch(SphereAccess, SearchStructure):
     """Linear list of triangles, each behind its smallest enclosing sphere.
 
     A triangle is tested exactly only when ``|p - centre| - radius`` is below the best
@@ -35,16 +35,6 @@ class SphereSearch(SearchStructure):
         # Node 0 is the root, which bounds nothing (radius inf gives a bound of 0).
         self._centre = [np.concatenate([[0.0], centres[:, k]]).astype(np.float32) for k in range(3)]
         self._radius = outward_float32(np.zeros(1), np.concatenate([[np.inf], radii]))[1]
-
-    def spheres(self):
-        """Bounding sphere of every triangle in triangle order, world space.
-
-        Returns
-        -------
-        centres : ndarray, shape (m, 3), float64
-        radii : ndarray, shape (m,), float64
-        """
-        return world_spheres(self)
 
     def _lower_bound(self, px, py, pz, nodes, slack):
         dx = px - np.take(self._centre[0], nodes)

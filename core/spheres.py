@@ -61,8 +61,16 @@ def item_spheres(items):
     return bounding_spheres(*items.corners)
 
 
-def world_spheres(structure):
-    """A structure's per-item spheres in original item order and world coordinates."""
-    centres, radii = item_spheres(structure._items)
-    inverse = structure._inverse
-    return centres[inverse] + structure.origin, radii[inverse]
+class SphereAccess:
+    """For structures built on the triangles' bounding spheres."""
+
+    def spheres(self):
+        """Bounding sphere of every triangle in triangle order, world space.
+
+        Returns
+        -------
+        centres : ndarray, shape (m, 3), float64
+        radii : ndarray, shape (m,), float64
+        """
+        centres, radii = item_spheres(self._items)
+        return centres[self._inverse] + self.origin, radii[self._inverse]

@@ -106,14 +106,11 @@ def test_select_beyond_tolerance(bpy, scene):
 
 def test_legend_and_histogram_drawn_offscreen(bpy, scene):
     ball, probe = ball_and_probe(bpy)
-    bpy.ops.object.camera_add()
-    bpy.context.scene.camera = bpy.context.object
-    select_only(bpy, probe)
     bpy.ops.closest_surface.measure(target="Ball", use_heatmap=True)
     legend = addon().legend
     data = legend.current()
     assert data is not None and legend._state["handle"] is not None
-    legend.enable_gpu(bpy.context.scene)
+    addon().offscreen.enable_gpu(bpy.context.scene)
     pixels = legend.render_offscreen(data, 400, 360)
     (bx0, by0, bx1, by1), (hx0, hy0, hx1, hy1) = legend.layout(400, 360)
     middle = (bx0 + bx1) // 2

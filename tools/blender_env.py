@@ -35,3 +35,33 @@ def enable_from_source(root=ROOT):
 
     addon_utils.enable(MODULE, default_set=True, handle_error=fail)
     assert MODULE in bpy.context.preferences.addons, f"{MODULE} did not enable"
+
+
+def evaluated_arrays(obj):
+    """An object's evaluated mesh as numpy: local vertices (v, 3) float32, triangles (m, 3) int32."""
+    import bpy
+    import numpy as np
+
+    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    mesh = evaluated.to_mesh()
+    try:
+        co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+        mesh.vertices.foreach_get("co", co)
+        tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+        mesh.loop_triangles.foreach_get("vertices", tris)
+    finally:
+        evaluated.to_mesh_clear()
+    return co.reshape(-1, 3), tris.reshape(-1, 3)
+
+
+def suzanne(level):
+    """Blender's Suzanne with ``level`` Subdivision levels in an empty file (968 triangles
+    at 0, four times more per level); returns its evaluated arrays."""
+    import bpy
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.mesh.primitive_monkey_add()
+    obj = bpy.context.object
+    if level:
+        obj.modifiers.new("Subdivision", 'SUBSURF').levels = level
+    return evaluated_arrays(obj)

@@ -15,22 +15,12 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def main():
     blender_env.isolate_profile()
-    import bpy
+    import bpy  # noqa: F401  (Blender first)
     import numpy as np
 
-    bpy.ops.wm.read_homefile(use_empty=True)
-    bpy.ops.mesh.primitive_monkey_add()
-    obj = bpy.context.object
-    obj.modifiers.new("Subdivision", 'SUBSURF').levels = 2
-    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    mesh = evaluated.to_mesh()
-    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
-    mesh.vertices.foreach_get("co", co)
-    tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
-    mesh.loop_triangles.foreach_get("vertices", tris)
-    evaluated.to_mesh_clear()
+    co, tris = blender_env.suzanne(2)
     out = ROOT / "tests" / "data" / "suzanne_level2.npz"
-    np.savez_compressed(out, vertices=co.reshape(-1, 3), triangles=tris.reshape(-1, 3))
+    np.savez_compressed(out, vertices=co, triangles=tris)
     print(out)
 
 
