@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import blender_env
 from scenes import add_source, add_target, expected_snap, float32_tolerance, world_positions
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,10 +97,21 @@ def test_launcher_usage_errors(tmp_path):
 
 def test_the_registered_command_handler_runs_in_process(bpy, scene):
     """``blender -c closest_surface`` calls the handler registered with register_cli_command."""
-    import blender_env
-
     command_line = sys.modules[blender_env.MODULE].addon.command_line
     assert command_line._handle is not None
     add_target(bpy)
     assert command_line.run(["build", "--target", "Target"]) == 0
     assert command_line.run(["build", "--target", "Nope"]) == 1
+
+
+def test_progress_line_on_the_command_line(bpy, scene, capfd):
+    progress = sys.modules[blender_env.MODULE].addon.progress
+    progress.command_line = True
+    try:
+        with progress.Progress(bpy.context, "Snapping", delay=0.0) as p:
+            p.update(5, 10)
+            p.update(10, 10)
+    finally:
+        progress.command_line = False
+    err = capfd.readouterr().err
+    assert "Snapping:  50.0% (5/10)" in err and "Snapping: 100.0% (10/10)" in err
