@@ -286,3 +286,25 @@ def test_workers_give_identical_results(structure_cls):
     np.testing.assert_array_equal(one.indices, two.indices)
     with pytest.raises(ValueError, match="workers must be a whole number >= 1"):
         structure.closest_points(points[:3], workers=0)
+
+
+@pytest.mark.parametrize(
+    "structure_cls, options",
+    [
+        (core.CovarianceTree, {"leaf_size": 1}), (core.CovarianceTree, {"leaf_size": 64}),
+        (core.CovarianceTree, {"min_diagonal": 0.5}), (core.SphereOctree, {"min_count": 1}),
+        (core.SphereOctree, {"min_diagonal": 0.5}), (core.BucketGrid, {"resolution": 1}),
+        (core.BucketGrid, {"resolution": 1000}), (core.BucketGrid, {"bucket_size": 0.5}),
+    ],
+    ids=lambda v: v.__name__ if isinstance(v, type) else "-".join(f"{k}={x}" for k, x in v.items()),
+)
+def test_build_options_keep_results_exact(structure_cls, options):
+    rng = np.random.default_rng(16)
+    vertices, triangles = random_mesh(rng, 200, 300)
+    points = rng.normal(size=(500, 3)) * 1.5
+    check_float(structure_cls, vertices, triangles, points, **options)
+    structure, default = structure_cls(vertices, triangles, **options), structure_cls(vertices, triangles)
+    if "min_diagonal" in options:
+        assert structure.tree.node_count < default.tree.node_count
+    if options.get("resolution") == 1:
+        assert structure.tree.depth == 0
