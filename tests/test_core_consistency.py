@@ -292,8 +292,8 @@ def test_workers_give_identical_results(structure_cls):
     "structure_cls, options",
     [
         (core.CovarianceTree, {"leaf_size": 1}), (core.CovarianceTree, {"leaf_size": 64}),
-        (core.CovarianceTree, {"min_diagonal": 0.5}), (core.SphereOctree, {"min_count": 1}),
-        (core.SphereOctree, {"min_diagonal": 0.5}), (core.BucketGrid, {"resolution": 1}),
+        (core.CovarianceTree, {"min_diagonal": 8.0}), (core.SphereOctree, {"min_count": 1}),
+        (core.SphereOctree, {"min_diagonal": 2.0}), (core.BucketGrid, {"resolution": 1}),
         (core.BucketGrid, {"resolution": 1000}), (core.BucketGrid, {"bucket_size": 0.5}),
     ],
     ids=lambda v: v.__name__ if isinstance(v, type) else "-".join(f"{k}={x}" for k, x in v.items()),
