@@ -92,7 +92,9 @@ class CLOSEST_SURFACE_OT_measure(ReportingOperator, TargetProperties, LimitPrope
                 heatmap.apply(source, matches.distances, bool(sign), low, high, clamp=self.heatmap_clamp)
             if self.use_select_beyond:
                 source.select(~(np.abs(matches.distances) <= self.tolerance))
-        if self.use_heatmap:
+        if not self.use_heatmap:
+            legend.hide()
+        else:
             texture = heatmap.ramp_texture(bool(sign))
             labels = [_length(context, v) for v in (low, (low + high) / 2, high)]
             legend.show(legend.LegendData(heatmap.ramp_lut(texture), low, high, counts,

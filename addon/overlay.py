@@ -80,7 +80,9 @@ def overlay_data(scene):
         structure = surface.structure
         depths = range(settings.overlay_depth, settings.overlay_depth + settings.overlay_levels)
         if settings.overlay_show_tree:
-            corners = np.concatenate([structure.node_boxes(d) for d in depths])
+            # The bucket grid is drawn as its occupied cells, the others as their node boxes.
+            geometry_of = getattr(structure, "cells", structure.node_boxes)
+            corners = np.concatenate([geometry_of(d) for d in depths])
             data.total += len(corners)
             keep = geometry.capped(len(corners), max(budget - data.shown, 0))
             data.shown += len(keep)

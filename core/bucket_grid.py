@@ -105,6 +105,18 @@ class BucketGrid(SearchStructure):
     def _lower_bound(self, px, py, pz, nodes, slack):
         return squared_box_distance(px, py, pz, self._boxes, nodes, slack)
 
+    def cells(self, depth):
+        """The grid cells of the nodes at ``depth`` (cubes, the finest grid at the
+        deepest level), as ``(k, 8, 3)`` world-space corners like ``node_boxes``."""
+        nodes = self.tree.level(int(depth))
+        size = self.cell_size * 2 ** (self.tree.depth - int(depth))
+        # A cell holds the sort point of each of its items; the first one names it.
+        first = self._items.sort_points[self.tree.item_start[nodes]]
+        index = np.minimum(np.floor((first - self.grid_origin) / size), 2 ** int(depth) - 1)  # top face: last cell
+        low = self.grid_origin + index * size
+        bits = (np.arange(8)[:, None] >> np.arange(3)) & 1
+        return low[:, None, :] + bits[None] * size + self.origin
+
     def _node_box_frames(self, depth):
         nodes = self.tree.level(depth)
         return None, self._boxes[:3, nodes].T.astype(np.float64), self._boxes[3:, nodes].T.astype(np.float64)

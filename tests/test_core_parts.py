@@ -153,3 +153,18 @@ def test_covariance_tree_boxes_are_oriented():
     edges = np.linalg.norm(np.stack([box[1] - box[0], box[2] - box[0], box[4] - box[0]]), axis=1)
     assert sorted(edges)[-1] == pytest.approx(np.ptp(t), rel=0.05)
     assert sorted(edges)[1] < 0.3
+
+
+def test_bucket_grid_cells_are_the_cubes_holding_the_centroids():
+    rng = np.random.default_rng(17)
+    vertices, triangles = random_mesh(rng, 200, 300)
+    grid = core.BucketGrid(vertices + 50.0, triangles)
+    for depth in range(grid.tree.depth + 1):
+        cells = grid.cells(depth)
+        edge = grid.cell_size * 2 ** (grid.tree.depth - depth)
+        np.testing.assert_allclose(cells[:, 7] - cells[:, 0], edge, rtol=1e-9)
+        nodes = grid.tree.level(depth)
+        for cell, node in zip(cells, nodes):
+            items = grid._order[grid.tree.item_start[node]:grid.tree.item_start[node] + grid.tree.item_count[node]]
+            centroids = (vertices + 50.0)[triangles[items]].mean(axis=1)
+            assert np.all(centroids >= cell[0] - 1e-9 * edge) and np.all(centroids <= cell[7] + 1e-9 * edge)

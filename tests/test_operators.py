@@ -127,13 +127,14 @@ def test_snap_moves_the_active_shape_key_only(bpy, scene):
     np.testing.assert_array_equal(world_positions(source, basis), basis_before)
 
 
-def test_snap_reports_modifiers_on_the_source(bpy, scene):
+def test_snap_reports_modifiers_on_the_source(bpy, scene, capfd):
     add_target(bpy)
     source = add_source(bpy)
     source.modifiers.new("Smooth", 'SMOOTH')
     select_only(bpy, source)
     assert snap(bpy, target="Target") == {'FINISHED'}
-    # The warning is the operator's second report; the last_report keeps the summary.
+    # Reports of operators run from Python are printed: the warning names the object.
+    assert "Modifiers of Source were not applied; their base vertices moved" in capfd.readouterr().out
     assert "Snapped" in bpy.context.scene.closest_surface.last_report
 
 

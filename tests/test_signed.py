@@ -59,6 +59,8 @@ def test_torus_signs(method):
     points, inside = points[inside | outside], inside[inside | outside]
     result = core.CovarianceTree(vertices, triangles).signed_distances(points, method=method)
     np.testing.assert_array_equal(result.distances < 0, inside)
+    _, distances, _ = closest_on_mesh(points, vertices, triangles)
+    np.testing.assert_allclose(np.abs(result.distances), distances, rtol=1e-12, atol=1e-12)
 
 
 def test_open_half_sphere_needs_the_winding_number():
