@@ -5,6 +5,11 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-$(shell cksum < requirements.txt | cut -d' ' -f1)
+# The core must also run on numpy 2.x (outside Blender): a second, small environment.
+VENV2 := .venv-numpy2
+STAMP2 := $(VENV2)/.installed-$(shell cksum < requirements-numpy2.txt | cut -d' ' -f1)
+CORE_TESTS := tests/test_core_consistency.py tests/test_core_parts.py tests/test_core_validation.py \
+	tests/test_align.py tests/test_signed.py
 
 .PHONY: test demo dist bench system-packages clean
 
@@ -15,11 +20,18 @@ $(STAMP): requirements.txt
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check -r requirements.txt
 	touch $@
 
+$(STAMP2): requirements-numpy2.txt
+	rm -rf $(VENV2)
+	$(PYTHON) -m venv $(VENV2)
+	$(VENV2)/bin/pip install --quiet --disable-pip-version-check -r requirements-numpy2.txt
+	touch $@
+
 system-packages:
 	@sh tools/system_packages.sh
 
-test: $(STAMP) system-packages
+test: $(STAMP) $(STAMP2) system-packages
 	$(PY) -m pytest tests $(PYTEST_ARGS)
+	$(VENV2)/bin/python -m pytest $(CORE_TESTS) $(PYTEST_ARGS)
 
 demo: $(STAMP) system-packages
 	$(PY) tools/demo.py --output demo_output

@@ -68,7 +68,7 @@ def as_max_distance(max_distance, n):
     bad = np.flatnonzero(np.isnan(array) | (array < 0))
     if bad.size:
         raise ValueError(
-            f"max_distance must be >= 0 (inf allowed); entry {int(bad[0])} is {array[bad[0]]!r}"
+            f"max_distance must be >= 0 (inf allowed); entry {int(bad[0])} is {float(array[bad[0]])!r}"
         )
     return array * array
 
