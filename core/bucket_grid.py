@@ -95,12 +95,9 @@ class BucketGrid(SearchStructure):
         return best
 
     def _fit_bounds(self):
-        low = np.empty((self.tree.node_count, 3))
-        high = np.empty((self.tree.node_count, 3))
-        for depth in range(self.tree.depth + 1):
-            nodes, low_d, high_d = self._level_corner_extents(depth)
-            low[nodes], high[nodes] = low_d, high_d
-        self._boxes = box_table(low, high)
+        corners = self._items.corners
+        self._boxes = box_table(self.tree.merge_up(np.minimum.reduce(corners), np.minimum),
+                                self.tree.merge_up(np.maximum.reduce(corners), np.maximum))
 
     def _lower_bound(self, px, py, pz, nodes, slack):
         return squared_box_distance(px, py, pz, self._boxes, nodes, slack)

@@ -54,21 +54,8 @@ class SphereOctree(SphereAccess, SearchStructure):
 
     def _fit_bounds(self):
         centres, radii = item_spheres(self._items)
-        tree = self.tree
-        low = np.empty((tree.node_count, 3))
-        high = np.empty((tree.node_count, 3))
-        seg = tree.item_start
-        # Every node's items are contiguous, so one reduceat per quantity covers all nodes;
-        # reduceat needs increasing starts, hence the per-level passes.
-        self._max_radius = np.empty(tree.node_count)
-        for depth in range(tree.depth + 1):
-            nodes = tree.level(depth)
-            positions = segment_positions(seg[nodes], tree.item_count[nodes])
-            starts = np.cumsum(tree.item_count[nodes]) - tree.item_count[nodes]
-            low[nodes] = np.minimum.reduceat(centres[positions], starts, axis=0)
-            high[nodes] = np.maximum.reduceat(centres[positions], starts, axis=0)
-            self._max_radius[nodes] = np.maximum.reduceat(radii[positions], starts)
-        self._boxes = box_table(low, high)
+        self._max_radius = self.tree.merge_up(radii, np.maximum)
+        self._boxes = box_table(self.tree.merge_up(centres, np.minimum), self.tree.merge_up(centres, np.maximum))
         self._max_radius32 = outward_float32(self._max_radius, self._max_radius)[1]
 
     def _lower_bound(self, px, py, pz, nodes, slack):

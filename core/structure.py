@@ -325,33 +325,20 @@ class SearchStructure:
                 barycentric[found] = weights
         return ClosestPoints(points=points, distances=distances, indices=best_id, barycentric=barycentric)
 
-    def _level_corner_extents(self, depth, axes=None):
-        """Per node of ``depth``: min and max of every item corner along ``axes``.
+    def _level_corner_extents(self, depth):
+        """Per node of ``depth``: the axis-aligned box of its items' corners.
 
-        ``axes`` is None for the coordinate axes, else (k, 3, 3) rows of unit axes per
-        node. Returns ``(nodes, low (k, 3), high (k, 3))``.
+        Returns ``(nodes, low (k, 3), high (k, 3))``.
         """
-        node_of_item, nodes = self.tree.level_items(depth)
+        nodes = self.tree.level(depth)
         if len(nodes) == 0:
             return nodes, np.empty((0, 3)), np.empty((0, 3))
-        starts = self.tree.item_start[nodes]
         counts = self.tree.item_count[nodes]
-        positions = segment_positions(starts, counts)
+        positions = segment_positions(self.tree.item_start[nodes], counts)
         seg = np.cumsum(counts) - counts
-        low = np.empty((len(nodes), 3))
-        high = np.empty((len(nodes), 3))
-        coords = [corner[positions] for corner in self._items.corners]
-        for k in range(3):
-            if axes is None:
-                values = [c[:, k] for c in coords]
-            else:
-                axis = axes[node_of_item, k]
-                values = [np.einsum("ij,ij->i", c, axis) for c in coords]
-            lo, hi = values[0], values[0]
-            for v in values[1:]:
-                lo, hi = np.minimum(lo, v), np.maximum(hi, v)
-            low[:, k] = np.minimum.reduceat(lo, seg)
-            high[:, k] = np.maximum.reduceat(hi, seg)
+        corners = [corner[positions] for corner in self._items.corners]
+        low = np.minimum.reduceat(np.minimum.reduce(corners), seg, axis=0)
+        high = np.maximum.reduceat(np.maximum.reduce(corners), seg, axis=0)
         return nodes, low, high
 
 

@@ -62,10 +62,28 @@ class FlatTree:
             return np.empty(0, dtype=np.int64)
         return np.arange(self.level_start[depth], self.level_start[depth + 1])
 
-    def level_items(self, depth):
-        """Per item of the nodes at ``depth``: the node's position in that level."""
-        nodes = self.level(depth)
-        return np.repeat(np.arange(len(nodes)), self.item_count[nodes]), nodes
+    def merge_up(self, per_item, reduce):
+        """Per node, ``reduce`` (a ufunc like ``np.minimum``) over its items' values.
+
+        ``per_item`` is (m,) or (m, c) in leaf order. Leaves reduce their items; inner
+        nodes reduce their children's results, level by level upwards: O(m + nodes).
+        """
+        out = np.empty((self.node_count,) + per_item.shape[1:], dtype=per_item.dtype)
+        leaves = np.flatnonzero(self.child_count == 0)
+        # reduceat wants increasing starts: visit the leaves in item order.
+        leaves = leaves[np.argsort(self.item_start[leaves], kind="stable")]
+        ranges = segment_positions(self.item_start[leaves], self.item_count[leaves])
+        out[leaves] = reduce.reduceat(per_item[ranges], np.cumsum(self.item_count[leaves]) - self.item_count[leaves], axis=0)
+        for depth in range(self.depth - 1, -1, -1):
+            nodes = self.level(depth)
+            inner = nodes[self.child_count[nodes] > 0]
+            if inner.size:
+                # The children of a level's inner nodes are the next level's nodes, in order.
+                first = self.first_child[inner]
+                block = out[first[0]:first[-1] + self.child_count[inner[-1]]]
+                out[inner] = reduce.reduceat(block, first - first[0], axis=0)
+        return out
+
 
 
 def segment_positions(starts, counts):
@@ -77,7 +95,7 @@ def segment_positions(starts, counts):
     return np.repeat(starts - offsets, counts) + np.arange(total)
 
 
-def build_tree(count, split, max_depth=48, halve_stuck=True):
+def build_tree(count, split, max_depth=48):
     """Build a :class:`FlatTree` over ``count`` items, level by level.
 
     Parameters
@@ -89,8 +107,8 @@ def build_tree(count, split, max_depth=48, halve_stuck=True):
         per level with the current item permutation and the item ranges of that level's
         nodes. ``splits`` (k,) bool says which nodes divide; ``labels`` gives, for every
         item of the dividing nodes in node order, a group in ``0..n_groups-1``. Empty
-        groups are dropped. With ``halve_stuck`` a division that leaves everything in one
-        group falls back to halving the range, so that the build always terminates.
+        groups are dropped; a division that leaves everything in one group falls back to
+        halving the range, so that the build always terminates.
     max_depth : int
         Nodes at this depth become leaves.
 
@@ -115,9 +133,8 @@ def build_tree(count, split, max_depth=48, halve_stuck=True):
         if splits.any():
             positions = segment_positions(starts[splits], counts[splits])
             node = np.repeat(np.arange(int(splits.sum())), counts[splits])
-            if halve_stuck:
-                labels = _halve_single_groups(labels, node, counts[splits])
-                n_groups = max(n_groups, 2)
+            labels = _halve_single_groups(labels, node, counts[splits])
+            n_groups = max(n_groups, 2)
             perm, sizes = _group_within_nodes(labels, n_groups, node, int(splits.sum()))
             order[positions] = order[positions[perm]]
             sizes_nonempty = sizes > 0
