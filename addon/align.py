@@ -46,7 +46,7 @@ class CLOSEST_SURFACE_OT_align(ReportingOperator, TargetProperties, LimitPropert
         targets = resolve_single_target(self, context)
         source = self._source(context, targets[0])
         check_editable(source)
-        _, surfaces = self._surfaces(context)
+        _, surfaces = self._surfaces(context, targets)
         points = _world_points(source, context.evaluated_depsgraph_get())
         return targets[0], source, surfaces[0].structure, points
 

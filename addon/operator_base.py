@@ -33,7 +33,9 @@ class ReportingOperator:
         redraw_all(context)
         return {'FINISHED'}
 
-    def _surfaces(self, context):
-        targets = resolve_targets(context, self.target, self.target_collection)
+    def _surfaces(self, context, targets=None):
+        """The target objects (resolved unless given) and their cached surfaces."""
+        if targets is None:
+            targets = resolve_targets(context, self.target, self.target_collection)
         structure, leaf_size = self.structure_choice()
         return targets, target_surfaces(context, targets, structure, leaf_size)

@@ -47,7 +47,7 @@ class CLOSEST_SURFACE_OT_snap(ReportingOperator, TargetProperties, LimitProperti
         sources = resolve_sources(context, targets, self.source, self.vertex_group)
         for source in sources:
             source.check_writable()
-        _, surfaces = self._surfaces(context)
+        _, surfaces = self._surfaces(context, targets)
         moved = far = 0
         with_modifiers = []
         with Progress(context, "Snapping") as progress:
@@ -119,7 +119,7 @@ class CLOSEST_SURFACE_OT_snap_origins(ReportingOperator, TargetProperties, Limit
             raise UserError("Nothing selected: select the objects to move (other than the target)")
         for obj in objects:
             check_editable(obj)
-        _, surfaces = self._surfaces(context)
+        _, surfaces = self._surfaces(context, targets)
         origins = np.array([o.matrix_world.translation[:] for o in objects])
         matches = closest_on_surfaces(surfaces, origins, self.limit())
         goal = matches.points + self.offset * matches.normals
