@@ -1,0 +1,81 @@
+"""The sidebar panels' draw code, run against a recording layout (no screen in background
+mode): every property and operator it names must exist."""
+
+import sys
+import types
+
+import pytest
+
+import blender_env
+
+
+class OperatorProperties:
+    """What ``layout.operator`` returns: only the operator's own properties may be set."""
+
+    def __init__(self, bpy, idname):
+        module, name = idname.split(".")
+        self._rna = getattr(getattr(bpy.ops, module), name).get_rna_type()
+
+    def __setattr__(self, key, value):
+        if not key.startswith("_"):
+            assert key in self._rna.properties, f"{key} is not a property of {self._rna.identifier}"
+        object.__setattr__(self, key, value)
+
+
+class Layout:
+    """Records what a panel draws and checks each name against Blender's RNA."""
+
+    def __init__(self, bpy, calls):
+        self.bpy, self.calls = bpy, calls
+        self.use_property_split = self.use_property_decorate = False
+        self.active = True
+
+    def _child(self, *args, **kwargs):
+        return Layout(self.bpy, self.calls)
+
+    column = row = box = grid_flow = split = _child
+
+    def prop(self, data, name, **kwargs):
+        assert name in data.bl_rna.properties, f"{type(data).__name__} has no property {name}"
+        self.calls.append(("prop", name))
+
+    def operator(self, idname, **kwargs):
+        self.calls.append(("operator", idname))
+        return OperatorProperties(self.bpy, idname)
+
+    def label(self, **kwargs):
+        self.calls.append(("label", kwargs.get("text", "")))
+
+    def template_color_ramp(self, data, name, **kwargs):
+        assert name in data.bl_rna.properties
+        self.calls.append(("ramp", name))
+
+
+@pytest.fixture
+def panels(bpy):
+    return sys.modules[blender_env.MODULE].addon.panel.classes
+
+
+def test_every_panel_draws_with_real_names(bpy, scene, panels):
+    bpy.ops.mesh.primitive_monkey_add()
+    bpy.context.scene.closest_surface.target = bpy.context.object
+    bpy.ops.closest_surface.build_tree()
+    bpy.ops.mesh.primitive_cube_add(location=(3, 0, 0))
+    bpy.ops.closest_surface.measure(target="Suzanne", use_heatmap=True, use_hausdorff=True)
+    drawn = {}
+    for cls in panels:
+        calls = []
+        panel = types.SimpleNamespace(layout=Layout(bpy, calls))
+        if hasattr(cls, "draw_header"):
+            cls.draw_header(panel, bpy.context)
+        cls.draw(panel, bpy.context)
+        drawn[cls.__name__] = calls
+    operators = {name for calls in drawn.values() for kind, name in calls if kind == "operator"}
+    assert {"closest_surface.build_tree", "closest_surface.snap", "closest_surface.snap_cursor",
+            "closest_surface.snap_origins", "closest_surface.measure", "closest_surface.align",
+            "closest_surface.export_measurement"} <= operators
+    assert ("prop", "show_overlay") in drawn["CLOSEST_SURFACE_PT_overlay"]
+    assert ("ramp", "color_ramp") in drawn["CLOSEST_SURFACE_PT_deviation"]
+    labels = [text for kind, text in drawn["CLOSEST_SURFACE_PT_results"] if kind == "label"]
+    assert any(text.startswith("Hausdorff") for text in labels)
+    assert any("CovarianceTree" in text for kind, text in drawn["CLOSEST_SURFACE_PT_main"] if kind == "label")
