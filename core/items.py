@@ -25,8 +25,12 @@ class TriangleItems:
 
     @cached_property
     def frames(self):
-        """Per-triangle frames, built on first query (builders need only the corners)."""
+        """Per-triangle frames (builders need only the corners; structures prepare them)."""
         return TriangleFrames(*self.corners)
+
+    def prepare(self):
+        """Compute what queries need, so that build and refit times include it."""
+        self.frames
 
     @property
     def sort_points(self):
@@ -61,6 +65,9 @@ class PointItems:
     @property
     def sort_points(self):
         return self.corners[0]
+
+    def prepare(self):
+        pass
 
     def squared_distances(self, px, py, pz, items):
         dx = px - np.take(self._xyz[0], items)

@@ -83,6 +83,7 @@ class SearchStructure:
         self.tree, self._order = self._build(self._make_items(local, None))
         self._inverse = np.argsort(self._order)
         self._items = self._make_items(local, self._order)
+        self._items.prepare()
         self._fit_bounds()
 
     @property
@@ -228,6 +229,7 @@ class SearchStructure:
         local = vertices - self.origin
         self._extent = float(np.abs(local).max())
         self._items = self._make_items(local, self._order)
+        self._items.prepare()
         if self._cloud is not None:
             self._cloud = vertices
         self._fit_bounds()

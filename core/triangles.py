@@ -22,6 +22,7 @@ from ._checks import as_points
 # Below this height relative to the longest edge a triangle is treated as a segment:
 # the third corner moves by at most a few units in the last place.
 _DEGENERATE_HEIGHT = 4.0 * np.finfo(np.float64).eps
+_CHUNK = 1 << 15
 
 
 class TrianglePoints(NamedTuple):
@@ -52,42 +53,55 @@ class TriangleFrames:
     """
 
     def __init__(self, a, b, c):
-        corners = np.stack([a, b, c], axis=1)  # (m, 3 corners, 3)
-        edge_sq = np.stack(
-            [_sq(corners[:, 1] - corners[:, 0]), _sq(corners[:, 2] - corners[:, 1]), _sq(corners[:, 0] - corners[:, 2])],
-            axis=1,
-        )
-        # Rotate the corners cyclically (orientation kept) so that A->B is the longest edge.
-        first = np.argmax(edge_sq, axis=1)
-        self.corner_of = (first[:, None] + np.arange(3)) % 3  # frame corner k is input corner corner_of[:, k]
-        rows = np.arange(len(first))[:, None]
-        A, B, C = np.moveaxis(corners[rows, self.corner_of], 1, 0)
-        ab = B - A
-        length = np.sqrt(_sq(ab))
-        ex = _unit_or(ab, length, _fallback_axis(ab))
-        ac = C - A
-        cx = _dot(ac, ex)
-        h = ac - cx[:, None] * ex
-        h -= _dot(h, ex)[:, None] * ex
-        cy = np.sqrt(_sq(h))
+        # In cache-sized chunks: large temporaries cost more in page faults than in arithmetic.
+        m = len(a)
+        self.count = m
+        self.corner_of = np.empty((m, 3), dtype=np.int64)
+        self.table = np.empty((22, m))
+        for start in range(0, m, _CHUNK):
+            part = slice(start, start + _CHUNK)
+            self.corner_of[part], self.table[:, part] = self._frames(a[part], b[part], c[part])
+
+    @staticmethod
+    def _frames(a, b, c):
+        """Corner order and table columns for a chunk of triangles."""
+        # Component lists of 1D arrays: several times faster than (m, 3) rows.
+        a, b, c = ([np.ascontiguousarray(p[:, k]) for k in range(3)] for p in (a, b, c))
+        edge_sq = [_dot3(_sub3(b, a), _sub3(b, a)), _dot3(_sub3(c, b), _sub3(c, b)), _dot3(_sub3(a, c), _sub3(a, c))]
+        # Rotate the corners cyclically (orientation kept) so that A->B is the longest edge
+        # (the first longest, as argmax would pick).
+        first = np.where((edge_sq[0] >= edge_sq[1]) & (edge_sq[0] >= edge_sq[2]), 0, np.where(edge_sq[1] >= edge_sq[2], 1, 2))
+        corner_of = (first[:, None] + np.arange(3)) % 3  # frame corner k is input corner corner_of[:, k]
+        pick = lambda p0, p1, p2: [np.where(first == 0, x, np.where(first == 1, y, z)) for x, y, z in zip(p0, p1, p2)]
+        A, B, C = pick(a, b, c), pick(b, c, a), pick(c, a, b)
+        ab = _sub3(B, A)
+        length = np.sqrt(_dot3(ab, ab))
+        ex = _unit3(ab, length, [np.ones_like(length), np.zeros_like(length), np.zeros_like(length)])
+        ac = _sub3(C, A)
+        cx = _dot3(ac, ex)
+        h = [u - cx * e for u, e in zip(ac, ex)]
+        along = _dot3(h, ex)
+        h = [u - along * e for u, e in zip(h, ex)]
+        cy = np.sqrt(_dot3(h, h))
         degenerate = cy <= _DEGENERATE_HEIGHT * length
         cy[degenerate] = 0.0
-        ey = _unit_or(h, np.where(degenerate, 0.0, cy), np.cross(ex, _fallback_axis(ex)))
-        ey -= _dot(ey, ex)[:, None] * ex  # the fallback is only near-orthogonal
-        ey /= np.sqrt(_sq(ey))[:, None]
-        ez = np.cross(ex, ey)
+        ey = _unit3(h, cy, _cross3(ex, _least_aligned_axis(ex)))
+        along = _dot3(ey, ex)  # the fallback is only near-orthogonal
+        ey = [u - along * e for u, e in zip(ey, ex)]
+        norm = np.sqrt(_dot3(ey, ey))
+        ey = [u / norm for u in ey]
+        ez = _cross3(ex, ey)
         ac_len = np.hypot(cx, cy)
         bc_len = np.hypot(cx - length, cy)
-        self.count = len(length)
         # One (row, triangle) table: a single gather along axis 1 fetches every field a
         # kernel needs, each row contiguous (faster than one gather per field).
-        self.table = np.ascontiguousarray(np.stack([
-            A[:, 0], A[:, 1], A[:, 2], *ex.T, *ey.T, *ez.T, length,
+        return corner_of, np.stack([
+            *A, *ex, *ey, *ez, length,
             _safe_div(cx, ac_len), _safe_div(cy, ac_len), ac_len,
             _safe_div(cx - length, bc_len), _safe_div(cy, bc_len), bc_len,
             # The interior test needs y >= y_floor: +inf removes the interior of degenerate triangles.
             np.where(degenerate, np.inf, 0.0), cx, cy,
-        ]))
+        ])
 
     @property
     def normals(self):
@@ -218,28 +232,32 @@ def closest_points_on_triangles(points, a, b, c):
     return TrianglePoints(closest + shift, frames.barycentric_in_input_order(weights, t), np.sqrt(sq))
 
 
-def _sq(v):
-    return np.einsum("ij,ij->i", v, v)
+def _sub3(u, v):
+    return [x - y for x, y in zip(u, v)]
 
 
-def _dot(u, v):
-    return np.einsum("ij,ij->i", u, v)
+def _dot3(u, v):
+    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+
+def _cross3(u, v):
+    return [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
+
+
+def _unit3(v, length, fallback):
+    """``v / length`` where ``length > 0``, else ``fallback`` (component lists)."""
+    ok = length > 0
+    safe = np.where(ok, length, 1.0)
+    return [np.where(ok, x / safe, f) for x, f in zip(v, fallback)]
+
+
+def _least_aligned_axis(v):
+    """Per row, the coordinate axis least aligned with ``v`` (for completing frames)."""
+    ax, ay, az = (np.abs(x) for x in v)
+    use_x = (ax <= ay) & (ax <= az)
+    use_y = ~use_x & (ay <= az)
+    return [use_x.astype(np.float64), use_y.astype(np.float64), (~use_x & ~use_y).astype(np.float64)]
 
 
 def _safe_div(numerator, denominator):
     return np.divide(numerator, denominator, out=np.zeros_like(numerator), where=denominator > 0)
-
-
-def _unit_or(v, length, fallback):
-    """``v / length`` where ``length > 0``, else the unit vector ``fallback``."""
-    out = np.array(fallback, dtype=np.float64)
-    ok = length > 0
-    out[ok] = v[ok] / length[ok, None]
-    return out
-
-
-def _fallback_axis(v):
-    """A unit coordinate axis far from each row of ``v`` (for completing frames)."""
-    axis = np.zeros_like(v)
-    axis[np.arange(len(v)), np.argmin(np.abs(v), axis=1)] = 1.0
-    return axis
