@@ -65,7 +65,7 @@ class CLOSEST_SURFACE_OT_snap(ReportingOperator, TargetProperties, LimitProperti
                 moved += int(found.sum())
                 far += int((~found).sum())
                 if source.edit_mode and not found.all():
-                    source.select_only(~found)
+                    source.select(~found)
                 if any(m.show_viewport for m in source.obj.modifiers):
                     with_modifiers.append(source.obj.name)
         names = ", ".join(f"'{t.name}'" for t in targets)

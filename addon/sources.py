@@ -87,10 +87,6 @@ class SourceVertices:
         else:
             write_vertices(mesh, local)
 
-    def select_only(self, mask):
-        """Edit mode: make the vertices under ``mask`` (over ``indices``) the selection."""
-        self._edit.select_only(self.indices[mask])
-
     def store_attribute(self, name, values, fill=np.nan):
         """Write a float point attribute: ``values`` for the chosen vertices, ``fill`` elsewhere."""
         full = np.full(self.vertex_count, fill, dtype=np.float32)
