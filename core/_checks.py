@@ -50,7 +50,8 @@ def as_triangles(triangles, n_vertices):
             f"triangles row {row} {array[row].tolist()} indexes a vertex outside 0..{n_vertices - 1} "
             f"({bad.size} bad row(s) in all)"
         )
-    return np.ascontiguousarray(array)
+    # Half the memory where the indices fit.
+    return np.ascontiguousarray(array, dtype=np.int32 if n_vertices < 2**31 else np.int64)
 
 
 def as_max_distance(max_distance, n):

@@ -60,6 +60,6 @@ def hausdorff(structure_a, structure_b, samples_a=None, samples_b=None):
 
 
 def _samples(structure):
-    corners = structure._items.corners
-    vertices = np.concatenate(corners) + structure.origin
-    return np.vstack([np.unique(vertices, axis=0), structure.surface_samples()[0]])
+    items = structure._items
+    vertices = items.vertices[np.unique(items.triangles)] + structure.origin  # the vertices triangles use
+    return np.vstack([vertices, structure.surface_samples()[0]])

@@ -20,8 +20,19 @@ class TriangleItems:
     is_mesh = True
 
     def __init__(self, vertices, triangles):
-        self.corners = [np.ascontiguousarray(vertices[triangles[:, k]]) for k in range(3)]
+        self.vertices = vertices
+        self.triangles = triangles
         self.count = len(triangles)
+
+    @property
+    def corners(self):
+        """The three corners, each (m, 3): gathered on demand rather than held (memory)."""
+        return [self.vertices[self.triangles[:, k]] for k in range(3)]
+
+    def corners_of(self, items):
+        """The corners of the triangles at positions ``items`` only."""
+        rows = self.triangles[items]
+        return [self.vertices[rows[:, k]] for k in range(3)]
 
     @cached_property
     def frames(self):
@@ -35,7 +46,8 @@ class TriangleItems:
     @property
     def sort_points(self):
         """Triangle centroids, shape (m, 3)."""
-        return (self.corners[0] + self.corners[1] + self.corners[2]) / 3.0
+        a, b, c = self.corners
+        return (a + b + c) / 3.0
 
     def squared_distances(self, px, py, pz, items):
         return self.frames.squared_distances(px, py, pz, items)

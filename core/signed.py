@@ -77,7 +77,7 @@ def winding_numbers(structure, points):
 
 def _solid_angles(structure, local_points, items):
     """Signed solid angle of triangles (leaf-order ``items``) seen from each point."""
-    a, b, c = (corner[items] - local_points for corner in structure._items.corners)
+    a, b, c = (corner - local_points for corner in structure._items.corners_of(items))
     la, lb, lc = (np.linalg.norm(v, axis=1) for v in (a, b, c))
     numerator = np.einsum("ij,ij->i", a, np.cross(b, c))
     denominator = (la * lb * lc + np.einsum("ij,ij->i", a, b) * lc
