@@ -130,7 +130,7 @@ def _pseudonormals(structure, indices, features):
         normals[vertex] = topology["vertex"][ids]
     if edge.any():
         ends = np.sort(np.stack([triangles[rows[edge], features[edge, 0]], triangles[rows[edge], features[edge, 1]]], axis=1), axis=1)
-        keys = ends[:, 0] * structure.vertex_count + ends[:, 1]
+        keys = _edge_keys(ends, structure.vertex_count)
         normals[edge] = topology["edge"][np.searchsorted(topology["edge_keys"], keys)]
     return normals
 
@@ -156,9 +156,15 @@ def _topology(structure):
         for j in range(3):
             vertex[:, j] += np.bincount(triangles[:, k], weights=angle * face[:, j], minlength=n)
     ends = np.sort(np.stack([triangles, np.roll(triangles, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)
-    keys, inverse = np.unique(ends[:, 0] * n + ends[:, 1], return_inverse=True)
+    keys, inverse = np.unique(_edge_keys(ends, n), return_inverse=True)
     edge_face = np.repeat(face, 3, axis=0)
     edge = np.stack([np.bincount(inverse, weights=edge_face[:, j], minlength=len(keys)) for j in range(3)], axis=1)
     cache = {"face": face, "vertex": vertex, "edge": edge, "edge_keys": keys}
     structure._topology_cache = cache
     return cache
+
+
+def _edge_keys(ends, vertex_count):
+    """One int64 per edge from its sorted end vertices (int64: the product overflows int32)."""
+    ends = ends.astype(np.int64)
+    return ends[:, 0] * vertex_count + ends[:, 1]

@@ -127,3 +127,4 @@ def test_two_way_hausdorff_against_brute_force():
     assert closest_on_mesh(result.forward_point[None], vb, tb)[1][0] == pytest.approx(forward, rel=1e-12)
     with pytest.raises(TypeError, match="structure_b must be a mesh search structure"):
         core.hausdorff(core.CovarianceTree(va, ta), core.CovarianceTree(vb))
+
