@@ -116,7 +116,7 @@ class SearchStructure:
             raise an exception to cancel the search.
         workers : int
             Threads searching blocks of queries at once. numpy releases the GIL in
-            its array loops only, so 2 threads ran 1.0-1.3 times as fast as one on a
+            its array loops only, so 2 threads ran 1.0-1.4 times as fast as one on a
             2-core machine (see the benchmarks); results are identical.
 
         Returns
