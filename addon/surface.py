@@ -12,6 +12,7 @@ import numpy as np
 
 from .. import core
 from .common import UserError, mesh_object
+from .mesh_data import read_vertices, to_world
 from .settings import scene_settings, structure_options
 
 _cache = {}
@@ -135,8 +136,7 @@ def read_surface(obj, depsgraph):
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.to_mesh()
     try:
-        co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
-        mesh.vertices.foreach_get("co", co)
+        local = read_vertices(mesh)
         tri_count = len(mesh.loop_triangles)
         triangles = np.empty(tri_count * 3, dtype=np.int32)
         mesh.loop_triangles.foreach_get("vertices", triangles)
@@ -147,7 +147,7 @@ def read_surface(obj, depsgraph):
     finally:
         evaluated.to_mesh_clear()
     matrix = np.array(evaluated.matrix_world, dtype=np.float64)
-    vertices = co.reshape(-1, 3).astype(np.float64) @ matrix[:3, :3].T + matrix[:3, 3]
+    vertices = to_world(local, matrix)
     # Normals transform with the inverse transpose; it keeps them outward under mirroring.
     normal_matrix = np.linalg.inv(matrix[:3, :3]).T
     normals = corner.reshape(-1, 3).astype(np.float64) @ normal_matrix.T

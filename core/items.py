@@ -59,9 +59,9 @@ class TriangleItems:
         dot = nx * normal[0] + ny * normal[1] + nz * normal[2]
         return (dot > 0) | np.take(self.frames.degenerate, items)
 
-    def closest(self, px, py, pz, items):
-        points, weights, sq = self.frames.closest(px, py, pz, items)
-        return points, self.frames.barycentric_in_input_order(weights, items), sq
+    def closest(self, px, py, pz, items, features=False):
+        points, weights, sq, *feature = self.frames.closest(px, py, pz, items, features)
+        return (points, self.frames.barycentric_in_input_order(weights, items), sq, *feature)
 
 
 class PointItems:
@@ -87,6 +87,6 @@ class PointItems:
         dz = pz - np.take(self._xyz[2], items)
         return dx * dx + dy * dy + dz * dz
 
-    def closest(self, px, py, pz, items):
+    def closest(self, px, py, pz, items, features=False):
         points = np.take(self.corners[0], items, axis=0)
         return points, None, self.squared_distances(px, py, pz, items)

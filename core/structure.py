@@ -151,14 +151,7 @@ class SearchStructure:
     def _closest_with_features(self, points, max_distance):
         """Closest points plus the corner pair of the feature each lies on (see TriangleFrames.closest)."""
         best_sq, best_id, local = self._search(points, max_distance, None, None)
-        result = self._answer(best_sq, best_id, local)
-        features = np.full((len(best_id), 2), -1, dtype=np.int64)
-        found = np.flatnonzero(best_id >= 0)
-        if found.size:
-            pos = self._inverse[best_id[found]]
-            px, py, pz = (np.ascontiguousarray(local[found, k]) for k in range(3))
-            features[found] = self._items.frames.closest(px, py, pz, pos, features=True)[3]
-        return result, features
+        return self._answer(best_sq, best_id, local, features=True)
 
     def _search(self, points, max_distance, normals, progress, workers=1):
         """Squared distances and ids of the nearest items, and the local query points."""
@@ -311,21 +304,27 @@ class SearchStructure:
         triangles = self._triangles if order is None else self._triangles[order]
         return TriangleItems(local_vertices, triangles)
 
-    def _answer(self, best_sq, best_id, local):
+    def _answer(self, best_sq, best_id, local, features=False):
+        """The result object for the search's best items; with ``features`` (meshes) also
+        the corner pair of the feature each closest point lies on."""
         n = len(local)
         found = np.flatnonzero(best_id >= 0)
         points = np.full((n, 3), np.nan)
         distances = np.full(n, np.inf)
         barycentric = np.full((n, 3), np.nan) if self.is_mesh else None
+        pairs = np.full((n, 2), -1, dtype=np.int64)
         if found.size:
             pos = self._inverse[best_id[found]]
             px, py, pz = (np.ascontiguousarray(local[found, k]) for k in range(3))
-            closest, weights, _ = self._items.closest(px, py, pz, pos)
+            closest, weights, _, *feature = self._items.closest(px, py, pz, pos, features)
             points[found] = closest + self.origin if self._cloud is None else self._cloud[best_id[found]]
             distances[found] = np.sqrt(best_sq[found])
             if barycentric is not None:
                 barycentric[found] = weights
-        return ClosestPoints(points=points, distances=distances, indices=best_id, barycentric=barycentric)
+            if feature:
+                pairs[found] = feature[0]
+        result = ClosestPoints(points=points, distances=distances, indices=best_id, barycentric=barycentric)
+        return (result, pairs) if features else result
 
     def _level_corner_extents(self, depth):
         """Per node of ``depth``: the axis-aligned box of its items' corners.

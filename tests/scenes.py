@@ -111,3 +111,16 @@ def edit_with_selection(bpy, obj, indices):
     for v in obj.data.vertices:
         v.select = v.index in chosen
     bpy.ops.object.mode_set(mode='EDIT')
+
+
+def undo_redo_check(bpy, call, read):
+    """Run ``call`` as one undo step: undo restores ``read()`` exactly, redo re-applies it."""
+    bpy.ops.ed.undo_push(message="before")
+    original = read()
+    assert call() == {'FINISHED'}
+    changed = read()
+    assert changed != original
+    bpy.ops.ed.undo()
+    assert read() == original
+    bpy.ops.ed.redo()
+    assert read() == changed

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scenes import select_only
+from scenes import select_only, undo_redo_check
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,14 +46,8 @@ def test_align_coarse_start_for_large_rotations(bpy, scene):
 
 def test_align_undo_and_redo(bpy, scene):
     scan_scene(bpy)
-    bpy.ops.ed.undo_push(message="before align")
-    before = [tuple(r) for r in bpy.data.objects["Scan"].matrix_world]
-    assert bpy.ops.closest_surface.align('EXEC_DEFAULT', True, target="Model") == {'FINISHED'}
-    after = [tuple(r) for r in bpy.data.objects["Scan"].matrix_world]
-    bpy.ops.ed.undo()
-    assert [tuple(r) for r in bpy.data.objects["Scan"].matrix_world] == before
-    bpy.ops.ed.redo()
-    assert [tuple(r) for r in bpy.data.objects["Scan"].matrix_world] == after
+    undo_redo_check(bpy, lambda: bpy.ops.closest_surface.align('EXEC_DEFAULT', True, target="Model"),
+                    lambda: [tuple(r) for r in bpy.data.objects["Scan"].matrix_world])
 
 
 def test_align_that_cannot_converge_is_reported_and_changes_nothing(bpy, scene):

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from scenes import add_source, add_target, edit_with_selection, local_positions, select_only
+from scenes import add_source, add_target, edit_with_selection, local_positions, select_only, undo_redo_check
 
 
 def scene_state(bpy):
@@ -103,18 +103,6 @@ def test_poll_outside_object_and_edit_mode(bpy, scene):
     bpy.ops.object.mode_set(mode='SCULPT')
     with pytest.raises(RuntimeError, match="Works in Object Mode or mesh Edit Mode"):
         bpy.ops.closest_surface.snap(target="Source")
-
-
-def undo_redo_check(bpy, call, read):
-    bpy.ops.ed.undo_push(message="before")
-    original = read()
-    assert call() == {'FINISHED'}
-    changed = read()
-    assert changed != original
-    bpy.ops.ed.undo()
-    assert read() == original
-    bpy.ops.ed.redo()
-    assert read() == changed
 
 
 def test_undo_redo_cursor(bpy, scene):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from scenes import (add_source, add_target, edit_with_selection, expected_snap, float32_tolerance,
-                    local_positions, select_only, world_positions)
+                    local_positions, select_only, undo_redo_check, world_positions)
 
 
 def test_object_mode_snaps_every_vertex_onto_evaluated_world_surface(bpy, scene):
@@ -41,13 +41,6 @@ def test_snap_is_one_undo_step_and_redo_reapplies(bpy, scene, mode):
     if mode == "EDIT":
         bpy.ops.object.mode_set(mode='EDIT')
         bpy.ops.mesh.select_all(action='SELECT')
-    bpy.ops.ed.undo_push(message="before snap")
-    original = local_positions(bpy, "Source")
     # From Python, ('EXEC_DEFAULT', True) asks for the undo step a UI click makes.
-    assert bpy.ops.closest_surface.snap('EXEC_DEFAULT', True, target="Target") == {'FINISHED'}
-    snapped = local_positions(bpy, "Source")
-    assert not np.array_equal(snapped, original)
-    bpy.ops.ed.undo()
-    np.testing.assert_array_equal(local_positions(bpy, "Source"), original)
-    bpy.ops.ed.redo()
-    np.testing.assert_array_equal(local_positions(bpy, "Source"), snapped)
+    undo_redo_check(bpy, lambda: bpy.ops.closest_surface.snap('EXEC_DEFAULT', True, target="Target"),
+                    lambda: local_positions(bpy, "Source").tobytes())
