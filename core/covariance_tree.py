@@ -4,7 +4,8 @@ import numpy as np
 
 from ._checks import check_count, check_length
 from .structure import SearchStructure, outward_float32
-from .tree import build_tree, segment_positions
+from .frames import moment_sums, principal_frames
+from .tree import BUILD_CHUNK, build_tree, segment_chunks, segment_positions
 
 
 class CovarianceTree(SearchStructure):
@@ -33,55 +34,45 @@ class CovarianceTree(SearchStructure):
 
     def _build(self, items):
         # Structure-of-arrays: long 1D arrays are several times faster than (m, 3) rows.
-        sort = [np.ascontiguousarray(items.sort_points[:, k]) for k in range(3)]
         corners = items.corners
+        sort = [np.ascontiguousarray(c) for c in (sum(corners) / len(corners)).T]
         leaf_size = self.options["leaf_size"]
         min_diagonal = self.options["min_diagonal"]
         frames, split_offsets = [], []
 
-        def level_frames(order, starts, counts):
-            ids = order[segment_positions(starts, counts)]
-            seg = np.cumsum(counts) - counts
-            node = np.repeat(np.arange(len(counts)), counts)
-            coords = [np.take(c, ids) for c in sort]
-            mean, rotation = _covariance_frames(coords, seg, counts, node)
-            return ids, seg, node, coords, mean, rotation
-
-        def split(order, starts, counts, depth):
-            ids, seg, node, coords, mean, rotation = level_frames(order, starts, counts)
+        def split(values, seg, counts, depth):
+            ids, coords = values[0], values[1:]
+            mean, rotation = principal_frames(moment_sums(coords, seg, counts), counts)
             frames.append(rotation)
-            split_offsets.append(np.einsum("ij,ij->i", mean, rotation[:, 0]))
+            offset = mean[0] * rotation[:, 0, 0] + mean[1] * rotation[:, 0, 1] + mean[2] * rotation[:, 0, 2]
+            split_offsets.append(offset)
             splits = counts > leaf_size
             if min_diagonal > 0:
-                low = np.minimum.reduceat(np.minimum.reduce([c[ids] for c in corners]), seg, axis=0)
-                high = np.maximum.reduceat(np.maximum.reduce([c[ids] for c in corners]), seg, axis=0)
+                own = [c[ids] for c in corners]
+                low = np.minimum.reduceat(np.minimum.reduce(own), seg, axis=0)
+                high = np.maximum.reduceat(np.maximum.reduce(own), seg, axis=0)
                 splits &= np.linalg.norm(high - low, axis=1) > min_diagonal
-            keep = np.flatnonzero(splits[node])
-            owner = node[keep]
-            # Local x of each sort point: its offset from the node centroid along the x axis,
-            # i.e. the sign of p . x_axis - centroid . x_axis.
-            axis = [np.take(np.ascontiguousarray(rotation[:, 0, k]), owner) for k in range(3)]
-            x = np.take(coords[0], keep) * axis[0] + np.take(coords[1], keep) * axis[1] + np.take(coords[2], keep) * axis[2]
-            return (x >= np.take(split_offsets[-1], owner)).astype(np.int64), 2, splits
+            keep = np.repeat(splits, counts)
+            owned = counts[splits]
+            # Which side of the plane through the centroid, normal to the x axis.
+            x = sum(c[keep] * np.repeat(rotation[splits, 0, k], owned) for k, c in enumerate(coords))
+            return (x >= np.repeat(offset[splits], owned)).astype(np.int64), 2, splits
 
-        tree, order = build_tree(items.count, split)
-        # Levels the builder did not split (the last one) still need frames.
-        for depth in range(len(frames), tree.depth + 1):
-            nodes = tree.level(depth)
-            frames.append(level_frames(order, tree.item_start[nodes], tree.item_count[nodes])[5])
-        self._rotation = np.concatenate(frames[: tree.depth + 1])
+        tree, order = build_tree(sort, split)
+        self._rotation = np.concatenate(frames)
         self._set_split_planes(tree, np.concatenate(split_offsets))
         # Leaves bound only a few triangles, whose centroids alone leave the frame
         # arbitrary (two coplanar triangles give a line): use all their corners.
         leaves = np.flatnonzero(tree.child_count == 0)
+        leaves = leaves[np.argsort(tree.item_start[leaves], kind="stable")]
         counts = tree.item_count[leaves]
-        ids = order[segment_positions(tree.item_start[leaves], counts)]
-        node = np.repeat(np.arange(len(leaves)), counts)
-        per = len(corners)  # 3 for triangles, 1 for cloud points
-        grouping = np.argsort(np.tile(node, per), kind="stable")
-        grouped = [np.concatenate([np.take(corner[:, k], ids) for corner in corners])[grouping] for k in range(3)]
-        self._rotation[leaves] = _covariance_frames(grouped, per * (np.cumsum(counts) - counts), per * counts,
-                                                    np.repeat(np.arange(len(leaves)), per * counts))[1]
+        # Each leaf's corners as one segment of points, triangle after triangle.
+        per = len(corners)
+        in_order = [corner[order] for corner in corners]
+        grouped = np.stack(in_order, axis=1).reshape(-1, 3)
+        self._rotation[leaves] = principal_frames(
+            moment_sums([np.ascontiguousarray(grouped[:, k]) for k in range(3)], per * (np.cumsum(counts) - counts), per * counts),
+            per * counts)[1]
         return tree, order
 
     def _set_split_planes(self, tree, offsets):
@@ -104,49 +95,55 @@ class CovarianceTree(SearchStructure):
         k = tree.node_count
         low = np.empty((k, 3))
         high = np.empty((k, 3))
+        # Leaves in item order: their items are then 0..m-1, in the corners' own order.
         leaves = np.flatnonzero(tree.child_count == 0)
+        leaves = leaves[np.argsort(tree.item_start[leaves], kind="stable")]
         counts = tree.item_count[leaves]
-        positions = segment_positions(tree.item_start[leaves], counts)
-        owner = np.repeat(leaves, counts)
-        seg = np.cumsum(counts) - counts
-        coords = [[np.take(corner[:, j], positions) for j in range(3)] for corner in self._items.corners]
-        for i in range(3):
-            axis = [np.take(self._rotation[:, i, j], owner) for j in range(3)]
-            values = [c[0] * axis[0] + c[1] * axis[1] + c[2] * axis[2] for c in coords]
-            low[leaves, i] = np.minimum.reduceat(np.minimum.reduce(values), seg)
-            high[leaves, i] = np.maximum.reduceat(np.maximum.reduce(values), seg)
-        # Every inner node: the union of the leaf boxes beneath it, each projected into
-        # the node's frame (tight: no box of boxes compounding up the levels).
-        leaf_order = np.argsort(tree.item_start[leaves], kind="stable")
-        leaves, starts = leaves[leaf_order], tree.item_start[leaves][leaf_order]
-        centre = [(low[leaves, k] + high[leaves, k]) / 2 for k in range(3)]
-        half = [(high[leaves, k] - low[leaves, k]) / 2 for k in range(3)]
-        leaf_axes = [[np.ascontiguousarray(self._rotation[leaves, i, j]) for j in range(3)] for i in range(3)]
-        node_axes = [[np.ascontiguousarray(self._rotation[:, i, j]) for j in range(3)] for i in range(3)]
-        inner = np.flatnonzero(tree.child_count > 0)
-        first = np.searchsorted(starts, tree.item_start[inner])
-        last = np.searchsorted(starts, tree.item_start[inner] + tree.item_count[inner])
-        for chunk in np.array_split(np.arange(len(inner)), max(1, int((last - first).sum()) // 500_000)):
-            nodes, fan = inner[chunk], last[chunk] - first[chunk]
-            below = segment_positions(first[chunk], fan)
-            owner = np.repeat(nodes, fan)
-            lc = [np.take(c, below) for c in centre]
-            lh = [np.take(h, below) for h in half]
-            la = [[np.take(leaf_axes[k][j], below) for j in range(3)] for k in range(3)]
+        corners = [[np.ascontiguousarray(corner[:, j]) for j in range(3)] for corner in self._items.corners]
+        axes = [[np.ascontiguousarray(self._rotation[leaves, i, j]) for j in range(3)] for i in range(3)]
+        for first, last in segment_chunks(counts, BUILD_CHUNK):
+            part = leaves[first:last]
+            fan = counts[first:last]
+            lo, hi = tree.item_start[part[0]], tree.item_start[part[-1]] + fan[-1]
             seg = np.cumsum(fan) - fan
             for i in range(3):
-                # Row i of M = R_node R_leaf^T; the leaf box spans M_i . c -+ |M_i| . h along axis i.
-                ni = [np.take(node_axes[i][j], owner) for j in range(3)]
-                row = [ni[0] * la[k][0] + ni[1] * la[k][1] + ni[2] * la[k][2] for k in range(3)]
-                c = row[0] * lc[0] + row[1] * lc[1] + row[2] * lc[2]
-                h = np.abs(row[0]) * lh[0] + np.abs(row[1]) * lh[1] + np.abs(row[2]) * lh[2]
+                axis = [np.repeat(a[first:last], fan) for a in axes[i]]
+                values = [c[0][lo:hi] * axis[0] + c[1][lo:hi] * axis[1] + c[2][lo:hi] * axis[2] for c in corners]
+                low[part, i] = np.minimum.reduceat(np.minimum.reduce(values), seg)
+                high[part, i] = np.maximum.reduceat(np.maximum.reduce(values), seg)
+        # Every inner node: the union of the leaf boxes beneath it, each projected into
+        # the node's frame (tight: no box of boxes compounding up the levels). A leaf box
+        # is its world centre and three half-axis vectors (the leaf axes times the half
+        # sizes); along a node axis n it spans n . centre -+ sum_k |n . half_axis_k|.
+        half = (high[leaves] - low[leaves]) / 2
+        centre = np.einsum("kij,ki->kj", self._rotation[leaves], (high[leaves] + low[leaves]) / 2)
+        centre = [np.ascontiguousarray(centre[:, j]) for j in range(3)]
+        half_axes = [[np.ascontiguousarray(self._rotation[leaves, i, j] * half[:, i]) for j in range(3)] for i in range(3)]
+        node_axes = [[np.ascontiguousarray(self._rotation[:, i, j]) for j in range(3)] for i in range(3)]
+        starts = tree.item_start[leaves]
+        inner = np.flatnonzero(tree.child_count > 0)
+        first_leaf = np.searchsorted(starts, tree.item_start[inner])
+        leaf_count = np.searchsorted(starts, tree.item_start[inner] + tree.item_count[inner]) - first_leaf
+        for first, last in segment_chunks(leaf_count, BUILD_CHUNK):
+            nodes, fan = inner[first:last], leaf_count[first:last]
+            below = segment_positions(first_leaf[first:last], fan)
+            seg = np.cumsum(fan) - fan
+            lc = [np.take(c, below) for c in centre]
+            la = [[np.take(a, below) for a in axis] for axis in half_axes]
+            for i in range(3):
+                n = [np.repeat(a[nodes], fan) for a in node_axes[i]]
+                c = n[0] * lc[0] + n[1] * lc[1] + n[2] * lc[2]
+                h = sum(np.abs(n[0] * a[0] + n[1] * a[1] + n[2] * a[2]) for a in la)
                 low[nodes, i] = np.minimum.reduceat(c - h, seg)
                 high[nodes, i] = np.maximum.reduceat(c + h, seg)
         # float32 rows: the frame's 9 entries (x, y, z axes), then low x, y, z, high x, y, z
         # rounded outwards; the query's slack covers the rotation's rounding.
         self._low, self._high = low, high
         low32, high32 = outward_float32(low, high)
-        self._boxes = np.ascontiguousarray(np.concatenate([self._rotation.reshape(-1, 9).T.astype(np.float32), low32.T, high32.T]))
+        rows = [self._rotation[:, i, j] for i in range(3) for j in range(3)] + list(low32.T) + list(high32.T)
+        self._boxes = np.empty((len(rows), k), dtype=np.float32)
+        for row, values in zip(self._boxes, rows):
+            row[:] = values
 
     def _lower_bound(self, px, py, pz, nodes, slack):
         g = np.take(self._boxes, nodes, axis=1)
@@ -161,20 +158,3 @@ class CovarianceTree(SearchStructure):
     def _node_box_frames(self, depth):
         nodes = self.tree.level(depth)
         return self._rotation[nodes], self._low[nodes], self._high[nodes]
-
-
-def _covariance_frames(coords, seg, counts, node):
-    """Centroid (k, 3) and rotation (k, 3, 3) per segment: rows x, y, z, x of largest variance.
-
-    ``coords`` are the points' x, y, z as three 1D arrays, grouped by segment.
-    """
-    means = [np.add.reduceat(c, seg) / counts for c in coords]
-    mean = np.stack(means, axis=1)
-    u = [c - np.take(m, node) for m, c in zip(means, coords)]
-    cov = np.empty((len(counts), 3, 3))
-    for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)):
-        cov[:, i, j] = cov[:, j, i] = np.add.reduceat(u[i] * u[j], seg)
-    _, vectors = np.linalg.eigh(cov)  # ascending eigenvalues, vectors in columns
-    x = vectors[:, :, 2]
-    y = vectors[:, :, 1]
-    return mean, np.stack([x, y, np.cross(x, y)], axis=1)

@@ -7,6 +7,7 @@ loop and ``closest`` for the final answer. Items are stored in the order given
 (the structures pass them in leaf order).
 """
 
+from contextlib import contextmanager, nullcontext
 from functools import cached_property
 
 import numpy as np
@@ -23,11 +24,23 @@ class TriangleItems:
         self.vertices = vertices
         self.triangles = triangles
         self.count = len(triangles)
+        self._held = None
 
     @property
     def corners(self):
         """The three corners, each (m, 3): gathered on demand rather than held (memory)."""
+        if self._held is not None:
+            return self._held
         return [self.vertices[self.triangles[:, k]] for k in range(3)]
+
+    @contextmanager
+    def holding_corners(self):
+        """Gather ``corners`` once for the block's several uses, then let them go."""
+        self._held = self.corners
+        try:
+            yield
+        finally:
+            self._held = None
 
     def corners_of(self, items):
         """The corners of the triangles at positions ``items`` only."""
@@ -80,6 +93,9 @@ class PointItems:
 
     def prepare(self):
         pass
+
+    def holding_corners(self):
+        return nullcontext()
 
     def squared_distances(self, px, py, pz, items):
         dx = px - np.take(self._xyz[0], items)

@@ -5,7 +5,7 @@ import numpy as np
 from ._checks import check_count, check_length
 from .spheres import SphereAccess, item_spheres
 from .structure import SearchStructure, box_table, outward_float32, squared_box_distance
-from .tree import build_tree, segment_positions
+from .tree import build_tree
 
 
 class SphereOctree(SphereAccess, SearchStructure):
@@ -35,22 +35,18 @@ class SphereOctree(SphereAccess, SearchStructure):
         min_count = self.options["min_count"]
         min_diagonal = self.options["min_diagonal"]
 
-        def split(order, starts, counts, depth):
-            positions = segment_positions(starts, counts)
-            seg = np.cumsum(counts) - counts
-            points = centres[order[positions]]
-            mean = np.add.reduceat(points, seg, axis=0) / counts[:, None]
-            diagonal = np.linalg.norm(
-                np.maximum.reduceat(points, seg, axis=0) - np.minimum.reduceat(points, seg, axis=0), axis=1
-            )
-            splits = (counts > min_count) & (diagonal > min_diagonal)
-            node = np.repeat(np.arange(len(counts)), counts)
-            keep = splits[node]
-            above = points[keep] > mean[node[keep]]
-            labels = above[:, 0] * 1 + above[:, 1] * 2 + above[:, 2] * 4
+        def split(values, seg, counts, depth):
+            coords = values[1:]
+            extent = [np.maximum.reduceat(c, seg) - np.minimum.reduceat(c, seg) for c in coords]
+            splits = (counts > min_count) & (np.sqrt(sum(e * e for e in extent)) > min_diagonal)
+            keep = np.repeat(splits, counts)
+            owned = counts[splits]
+            # Octant of each centre around its node's centroid: bit k set above it along axis k.
+            labels = sum((c[keep] > np.repeat(np.add.reduceat(c, seg)[splits] / owned, owned)) << k
+                         for k, c in enumerate(coords))
             return labels, 8, splits
 
-        return build_tree(items.count, split)
+        return build_tree([np.ascontiguousarray(c) for c in centres.T], split)
 
     def _fit_bounds(self):
         centres, radii = item_spheres(self._items)

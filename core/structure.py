@@ -83,8 +83,7 @@ class SearchStructure:
         self.tree, self._order = self._build(self._make_items(local, None))
         self._inverse = np.argsort(self._order)
         self._items = self._make_items(local, self._order)
-        self._items.prepare()
-        self._fit_bounds()
+        self._prepare_items()
 
     @property
     def is_mesh(self):
@@ -222,10 +221,9 @@ class SearchStructure:
         local = vertices - self.origin
         self._extent = float(np.abs(local).max())
         self._items = self._make_items(local, self._order)
-        self._items.prepare()
         if self._cloud is not None:
             self._cloud = vertices
-        self._fit_bounds()
+        self._prepare_items()
 
     def face_normals(self, indices):
         """Unit normals of triangles ``indices`` (mesh only), shape (k, 3).
@@ -298,6 +296,12 @@ class SearchStructure:
         return None, low, high
 
     # Shared machinery.
+    def _prepare_items(self):
+        """What queries need from the items (leaf order): their kernels' tables and the bounds."""
+        with self._items.holding_corners():
+            self._items.prepare()
+            self._fit_bounds()
+
     def _make_items(self, local_vertices, order):
         if self._triangles is None:
             return PointItems(local_vertices if order is None else local_vertices[order])

@@ -16,6 +16,8 @@ _NO_ITEM = np.iinfo(np.int64).max
 # blocks and memory bounded for structures with large leaves.
 _ITEM_BATCH = 1 << 16
 QUERY_BLOCK = 4096
+# Items a build handles at once: the per-level temporaries stay in cache.
+BUILD_CHUNK = 1 << 15
 
 
 @dataclass
@@ -95,67 +97,97 @@ def segment_positions(starts, counts):
     return np.repeat(starts - offsets, counts) + np.arange(total)
 
 
-def build_tree(count, split, max_depth=48):
-    """Build a :class:`FlatTree` over ``count`` items, level by level.
+def segment_chunks(counts, size):
+    """Split consecutive segments of ``counts`` into runs of about ``size`` elements.
+
+    Returns ``(first, last)`` index pairs: segments ``first:last`` hold at most ``size``
+    elements together, unless a single segment is larger on its own.
+    """
+    ends = np.cumsum(counts)
+    chunks, first = [], 0
+    while first < len(counts):
+        begin = ends[first - 1] if first else 0
+        last = max(first + 1, int(np.searchsorted(ends, begin + size, side="right")))
+        chunks.append((first, last))
+        first = last
+    return chunks
+
+
+def build_tree(fields, split, max_depth=48):
+    """Build a :class:`FlatTree` over items, level by level.
 
     Parameters
     ----------
-    count : int
-        Number of items.
+    fields : list of ndarray, each shape (m,)
+        Per-item values the split needs (say, sort point coordinates), in item order.
+        The builder keeps them permuted with the items so that every node's values are
+        a contiguous slice, and processes each level in chunks of whole nodes of about
+        ``BUILD_CHUNK`` items: the temporaries stay in cache.
     split : callable
-        ``split(order, starts, counts, depth) -> (labels, n_groups, splits)``, called once
-        per level with the current item permutation and the item ranges of that level's
-        nodes. ``splits`` (k,) bool says which nodes divide; ``labels`` gives, for every
-        item of the dividing nodes in node order, a group in ``0..n_groups-1``. Empty
-        groups are dropped; a division that leaves everything in one group falls back to
-        halving the range, so that the build always terminates.
+        ``split(values, seg, counts, depth) -> (labels, n_groups, splits)``, called
+        with consecutive nodes of one level: ``values`` are the item ids followed by
+        ``fields``, each sliced to those nodes' items; node ``i`` owns
+        ``values[:, seg[i]:seg[i] + counts[i]]``. ``splits`` (k,) bool says which nodes
+        divide; ``labels`` gives, for every item of the dividing nodes in node order, a
+        group in ``0..n_groups-1``. Empty groups are dropped; a division that leaves
+        everything in one group falls back to halving the range, so that the build
+        always terminates. Calls come in breadth-first node order.
     max_depth : int
         Nodes at this depth become leaves.
 
     Returns
     -------
     tree : FlatTree
-    order : ndarray, shape (count,), int64
+    order : ndarray, shape (m,), int64
         Item ids in leaf order.
     """
-    order = np.arange(count, dtype=np.int64)
-    starts = np.zeros(1, dtype=np.int64)
+    count = len(fields[0]) if fields else 0
+    order = np.empty(count, dtype=np.int64)
+    # Items of nodes still dividing, node after node; leaves leave these arrays.
+    active = [np.arange(count, dtype=np.int64)] + [np.asarray(f) for f in fields]
+    starts = np.zeros(1, dtype=np.int64)  # each node's first position in the final order
     counts = np.array([count], dtype=np.int64)
-    levels_start, levels_count, levels_children = [], [], []
-    next_id = 1
+    levels = []  # per level: item starts, item counts, child counts
     for depth in range(max_depth + 1):
-        if depth == max_depth:
-            splits = np.zeros(len(starts), dtype=bool)
-        else:
-            labels, n_groups, splits = split(order, starts, counts, depth)
-        child_counts = np.zeros(len(starts), dtype=np.int64)
-        child_starts, child_sizes = [], []
-        if splits.any():
-            positions = segment_positions(starts[splits], counts[splits])
-            node = np.repeat(np.arange(int(splits.sum())), counts[splits])
-            labels = _halve_single_groups(labels, node, counts[splits])
-            n_groups = max(n_groups, 2)
-            perm, sizes = _group_within_nodes(labels, n_groups, node, int(splits.sum()))
-            order[positions] = order[positions[perm]]
-            sizes_nonempty = sizes > 0
-            child_counts[splits] = sizes_nonempty.sum(axis=1)
-            offsets = starts[splits, None] + np.cumsum(sizes, axis=1) - sizes
-            child_starts = offsets[sizes_nonempty]
-            child_sizes = sizes[sizes_nonempty]
-        first_child = next_id + np.cumsum(child_counts) - child_counts
-        levels_start.append(starts)
-        levels_count.append(counts)
-        levels_children.append((np.where(child_counts > 0, first_child, -1), child_counts))
-        next_id += int(child_counts.sum())
-        if len(child_sizes) == 0:
+        seg = np.cumsum(counts) - counts
+        ends = seg + counts
+        child_counts = np.zeros(len(counts), dtype=np.int64)
+        parts, child_starts, child_sizes = [], [], []
+        for first, last in segment_chunks(counts, BUILD_CHUNK):
+            lo, hi = seg[first], ends[last - 1]
+            values = [a[lo:hi] for a in active]
+            c_counts, c_seg = counts[first:last], seg[first:last] - lo
+            if depth == max_depth:
+                splits = np.zeros(last - first, dtype=bool)
+            else:
+                labels, n_groups, splits = split(values, c_seg, c_counts, depth)
+            if not splits.all():
+                done = ~splits
+                order[segment_positions(starts[first:last][done], c_counts[done])] = values[0][np.repeat(done, c_counts)]
+            if splits.any():
+                keep = np.repeat(splits, c_counts)
+                node = np.repeat(np.arange(int(splits.sum())), c_counts[splits])
+                labels = _halve_single_groups(labels, node, c_counts[splits])
+                perm, sizes = _group_within_nodes(labels, max(n_groups, 2), node, int(splits.sum()))
+                parts.append([np.take(a[keep], perm) for a in values])
+                nonempty = sizes > 0
+                child_counts[first + np.flatnonzero(splits)] = nonempty.sum(axis=1)
+                offsets = starts[first:last][splits, None] + np.cumsum(sizes, axis=1) - sizes
+                child_starts.append(offsets[nonempty])
+                child_sizes.append(sizes[nonempty])
+        levels.append((starts, counts, child_counts))
+        if not parts:
             break
-        starts, counts = np.asarray(child_starts, dtype=np.int64), np.asarray(child_sizes, dtype=np.int64)
-    sizes = [len(s) for s in levels_start]
+        active = [np.concatenate(column) for column in zip(*parts)]
+        starts, counts = np.concatenate(child_starts), np.concatenate(child_sizes)
+    sizes = [len(level[0]) for level in levels]
+    child_count = np.concatenate([level[2] for level in levels])
+    first_child = 1 + np.cumsum(child_count) - child_count
     tree = FlatTree(
-        first_child=np.concatenate([c[0] for c in levels_children]).astype(np.int64),
-        child_count=np.concatenate([c[1] for c in levels_children]).astype(np.int64),
-        item_start=np.concatenate(levels_start),
-        item_count=np.concatenate(levels_count),
+        first_child=np.where(child_count > 0, first_child, -1),
+        child_count=child_count,
+        item_start=np.concatenate([level[0] for level in levels]),
+        item_count=np.concatenate([level[1] for level in levels]),
         level_start=np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
     )
     return tree, order

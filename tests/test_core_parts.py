@@ -168,3 +168,32 @@ def test_bucket_grid_cells_are_the_cubes_holding_the_centroids():
             items = grid._order[grid.tree.item_start[node]:grid.tree.item_start[node] + grid.tree.item_count[node]]
             centroids = (vertices + 50.0)[triangles[items]].mean(axis=1)
             assert np.all(centroids >= cell[0] - 1e-9 * edge) and np.all(centroids <= cell[7] + 1e-9 * edge)
+
+
+def test_principal_frames_agree_with_eigh_and_survive_degenerate_sets():
+    from core.frames import moment_sums, principal_frames
+
+    rng = np.random.default_rng(3)
+    k, n = 500, 7
+    points = rng.normal(size=(k, n, 3)) * rng.random((k, 1, 3)) * 10.0 ** rng.integers(-6, 4, (k, 1, 1))
+    rotation = np.linalg.qr(rng.normal(size=(k, 3, 3)))[0]
+    points = np.einsum("kij,knj->kni", rotation, points) + rng.normal(size=(k, 1, 3))
+    points[0] = 2.0  # one point repeated
+    points[1, :, 1:] = 0.0  # a line along x
+    points[2, :, 2] = 0.0  # a plane
+    points[3, :6] = np.vstack([np.eye(3), -np.eye(3)])  # isotropic: every frame is principal
+    points[3, 6] = 0.0
+    flat = points.reshape(-1, 3)
+    mean, frames = principal_frames(moment_sums([flat[:, j].copy() for j in range(3)], np.arange(k) * n, np.full(k, n)), np.full(k, n))
+    np.testing.assert_allclose(np.stack(mean, axis=1), points.mean(axis=1), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.einsum("kij,klj->kil", frames, frames), np.broadcast_to(np.eye(3), (k, 3, 3)), atol=1e-13)
+    np.testing.assert_allclose(np.linalg.det(frames), 1.0, atol=1e-13)
+    centred = points - points.mean(axis=1, keepdims=True)
+    cov = np.einsum("kni,knj->kij", centred, centred) / n
+    values = np.linalg.eigh(cov)[0]
+    variance = np.einsum("kai,kij,kaj->ka", frames, cov, frames)  # along x, y, z
+    scale = values[:, 2:] + 1e-300
+    np.testing.assert_allclose(variance[:, 0] / scale[:, 0], values[:, 2] / scale[:, 0], atol=1e-8)
+    np.testing.assert_allclose(variance[:, 2] / scale[:, 0], values[:, 0] / scale[:, 0], atol=1e-8)
+    np.testing.assert_allclose(frames[1, 0], [1.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(np.abs(frames[2, 2]), [0.0, 0.0, 1.0], atol=1e-12)

@@ -1,0 +1,109 @@
+"""Principal frames of many small point sets at once, from their summed moments.
+
+The covariance tree needs one frame per node, hundreds of thousands of them;
+``np.linalg.eigh`` on (k, 3, 3) stacks costs about a microsecond each. The closed form
+for symmetric 3x3 matrices (eigenvalues by the trigonometric formula, eigenvectors as
+cross products of rows of ``A - lambda I``) runs on long 1D arrays instead. A frame only
+has to be orthonormal for the bounds to hold; how well it follows the point set only
+changes how tight they are, so near-repeated eigenvalues fall back to any valid frame.
+"""
+
+import numpy as np
+
+# Second moments in the order the sums are given: xx, xy, xz, yy, yz, zz.
+PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+
+def moment_sums(coords, seg, counts):
+    """Moments of segments of points for :func:`principal_frames`.
+
+    ``coords`` are three 1D arrays; segment ``i`` is ``seg[i]:seg[i] + counts[i]``.
+    Returns each segment's first point (three arrays) and, relative to it, the sums of
+    x, y, z and of the six products in ``PAIRS`` (nine arrays). Moments about a point of
+    the set itself keep their digits for small sets far from the origin.
+    """
+    reference = [c[seg] for c in coords]
+    local = [c - np.repeat(r, counts) for c, r in zip(coords, reference)]
+    first = [np.add.reduceat(c, seg) for c in local]
+    second = [np.add.reduceat(local[i] * local[j], seg) for i, j in PAIRS]
+    return reference, first + second
+
+
+def principal_frames(moments, counts):
+    """Centroids and frames of point sets from :func:`moment_sums` and point counts.
+
+    Returns
+    -------
+    mean : list of three ndarrays, shape (k,)
+    rotation : ndarray, shape (k, 3, 3), float64
+        Rows are orthonormal axes, right-handed: x of largest variance, z of smallest.
+    """
+    reference, sums = moments
+    mean = [s / counts for s in sums[:3]]
+    cov = {pair: s / counts - mean[pair[0]] * mean[pair[1]] for pair, s in zip(PAIRS, sums[3:])}
+    mean = [m + r for m, r in zip(mean, reference)]
+    a00, a01, a02, a11, a12, a22 = (cov[pair] for pair in PAIRS)
+    q = (a00 + a11 + a22) / 3.0
+    off = a01 * a01 + a02 * a02 + a12 * a12
+    d0, d1, d2 = a00 - q, a11 - q, a22 - q
+    p = np.sqrt((d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * off) / 6.0)
+    safe = np.where(p > 0, p, 1.0)
+    b00, b11, b22, b01, b02, b12 = d0 / safe, d1 / safe, d2 / safe, a01 / safe, a02 / safe, a12 / safe
+    half_det = 0.5 * (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02) + b02 * (b01 * b12 - b11 * b02))
+    phi = np.arccos(np.clip(half_det, -1.0, 1.0)) / 3.0
+    largest = q + 2.0 * p * np.cos(phi)
+    smallest = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    rows = [[a00, a01, a02], [a01, a11, a12], [a02, a12, a22]]
+    # An eigenvector counts when its cross product is well above rounding of p**2.
+    tiny = 1e-10 * p * p
+    x, x_ok = _null_vector(rows, largest, tiny)
+    z, z_ok = _null_vector(rows, smallest, tiny)
+    z_ok &= ~x_ok | (np.abs(_dot(x, z)) < 0.5)
+    x = _choose(x_ok, x, _choose(z_ok, _perpendicular(z), [np.ones_like(p), np.zeros_like(p), np.zeros_like(p)]))
+    x = _normalised(x)
+    # z: the smallest-variance axis made orthogonal to x, else any perpendicular.
+    along = _dot(z, x)
+    z = [zi - along * xi for zi, xi in zip(z, x)]
+    z_ok &= _dot(z, z) > 0.25
+    z = _normalised(_choose(z_ok, z, _perpendicular(x)))
+    y = _cross(z, x)
+    return mean, np.stack([np.stack(x, axis=1), np.stack(y, axis=1), np.stack(z, axis=1)], axis=1)
+
+
+def _null_vector(rows, value, tiny):
+    """Unit vector spanning the null space of ``A - value I`` where it is one-dimensional."""
+    r = [[rows[i][j] - value if i == j else rows[i][j] for j in range(3)] for i in range(3)]
+    candidates = [_cross(r[0], r[1]), _cross(r[0], r[2]), _cross(r[1], r[2])]
+    norms = [_dot(c, c) for c in candidates]
+    best = np.argmax(np.stack(norms), axis=0)
+    vector = [np.choose(best, [c[k] for c in candidates]) for k in range(3)]
+    norm_sq = np.choose(best, norms)
+    ok = norm_sq > tiny * tiny
+    return _normalised(vector), ok
+
+
+def _perpendicular(v):
+    """A unit vector perpendicular to each unit ``v``: crossed with its least aligned axis."""
+    ax, ay, az = (np.abs(c) for c in v)
+    use_x = (ax <= ay) & (ax <= az)
+    use_y = ~use_x & (ay <= az)
+    axis = [use_x.astype(np.float64), use_y.astype(np.float64), (~use_x & ~use_y).astype(np.float64)]
+    return _normalised(_cross(v, axis))
+
+
+def _choose(condition, a, b):
+    return [np.where(condition, u, v) for u, v in zip(a, b)]
+
+
+def _normalised(v):
+    norm = np.sqrt(_dot(v, v))
+    norm = np.where(norm > 0, norm, 1.0)
+    return [c / norm for c in v]
+
+
+def _dot(u, v):
+    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+
+def _cross(u, v):
+    return [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
