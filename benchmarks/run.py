@@ -18,6 +18,7 @@ import gc
 import json
 import platform
 import resource
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -187,6 +188,37 @@ def overlay_row(repeat):
             "settings": {"depth": scene.closest_surface.overlay_depth, "node_limit": scene.closest_surface.overlay_max_nodes}}
 
 
+def memory_row(level, queries):
+    """Peak memory of a fresh process that makes the mesh, builds the default structure,
+    answers both query sets and refits: what one user job at this size costs."""
+    child = subprocess.run([sys.executable, __file__, "--memory-child", str(level), "--queries", str(queries)],
+                           check=True, capture_output=True, text=True)
+    return json.loads(child.stdout.strip().splitlines()[-1])
+
+
+def high_water_mb():
+    """This process's peak resident memory. Not ru_maxrss: across fork and exec that
+    keeps the parent's peak, /proc's VmHWM belongs to the new program alone."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def memory_child(level, queries):
+    before = high_water_mb()
+    vertices, triangles = blender_env.suzanne(level)
+    bpy.ops.wm.read_homefile(use_empty=True)  # Blender's copy of the mesh is not ours to count
+    sets, _ = query_sets(vertices, triangles, queries, np.random.default_rng(0))
+    structure = core.DEFAULT_STRUCTURE(vertices.astype(np.float64), triangles)
+    for points in sets.values():
+        structure.closest_points(points)
+    structure.refit(vertices.astype(np.float64))
+    peak = high_water_mb()
+    print(json.dumps({"level": level, "triangles": int(len(triangles)), "structure": core.DEFAULT_STRUCTURE.__name__,
+                      "peak_mb": peak, "after_import_mb": before}))
+
+
 def agreement(rows, size):
     """Largest distance difference between structures, relative to the mesh size."""
     worst = 0.0
@@ -251,7 +283,10 @@ def main():
     parser.add_argument("--pair-budget", type=float, default=2e8,
                         help="(point, triangle) pairs the linear searches may test per row; they run on fewer queries")
     parser.add_argument("--output", type=Path, default=HERE / "results")
+    parser.add_argument("--memory-child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.memory_child is not None:
+        return memory_child(args.memory_child, args.queries)
     if args.quick:
         args.levels, args.queries, args.repeat = [lv for lv in args.levels if lv <= 3], 20_000, 1
         args.pair_budget = min(args.pair_budget, 5e6)
@@ -281,6 +316,7 @@ def main():
     if args.overlay:
         results["overlay"] = overlay_row(args.repeat)
     results["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    results["job_memory"] = memory_row(max(args.levels), args.queries)
     print_table(results)
     for entry in results["levels"]:
         if "workers" in entry:
@@ -294,7 +330,10 @@ def main():
         ov = results["overlay"]
         print(f"overlay at 991k triangles, 1280x720 offscreen: first frame {ov['first_frame'] * 1000:.0f} ms "
               f"(builds the batches), then {ov['frame'] * 1000:.1f} ms per frame; {ov['note'] or 'all nodes shown'}")
-    print(f"peak process memory: {results['peak_memory_mb']:.0f} MB")
+    job = results["job_memory"]
+    print(f"peak process memory: {results['peak_memory_mb']:.0f} MB for the whole benchmark; "
+          f"{job['peak_mb']:.0f} MB for one job at {job['triangles']} triangles in its own process "
+          f"(mesh from Blender, {job['structure']} build, both query sets, refit; {job['after_import_mb']:.0f} MB of it is bpy and numpy)")
     args.output.mkdir(parents=True, exist_ok=True)
     stem = "quick" if args.quick else "full"
     (args.output / f"{stem}.json").write_text(json.dumps(results, indent=2))
