@@ -283,24 +283,26 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
     while q.size:
         bound = lower_bound(np.take(bx, q), np.take(by, q), np.take(bz, q), nodes)
         keep = bound <= np.take(best_sq, q)
-        q, nodes, bound = q[keep], nodes[keep], bound[keep]
-        if depth in reseed_at and q.size:
+        if depth in reseed_at and keep.any():
             # Re-seed part-way down: from each query's most promising node, descend
             # again; far from the surface this tightens the bound a lot.
-            first = _first_minimum(q, bound)
+            kq, kn = q[keep], nodes[keep]
+            first = _first_minimum(kq, bound[keep])
             # Only where that node does not already hold the leaf the query tested.
-            start, held = tree.item_start[nodes[first]], tree.item_start[visited[q[first]]]
-            first = first[(held < start) | (held >= start + tree.item_count[nodes[first]])]
-            uq = q[first]
-            leaves = _descend(tree, is_leaf, uq, nodes[first], guide, bx, by, bz)
+            start, held = tree.item_start[kn[first]], tree.item_start[visited[kq[first]]]
+            first = first[(held < start) | (held >= start + tree.item_count[kn[first]])]
+            uq = kq[first]
+            leaves = _descend(tree, is_leaf, uq, kn[first], guide, bx, by, bz)
             new = leaves != visited[uq]
             _visit_leaves(tree, items, item_ids, uq[new], leaves[new], px, py, pz, normals, state)
             visited[uq[new]] = leaves[new]  # an earlier seed leaf may be tested twice: harmless
+        # One mask per use instead of compressing everything first: fewer passes.
         leaf = is_leaf[nodes]
-        fresh = leaf & (nodes != np.take(visited, q))
-        if fresh.any():
+        fresh = np.flatnonzero(keep & leaf)
+        fresh = fresh[nodes[fresh] != np.take(visited, q[fresh])]
+        if fresh.size:
             _visit_leaves(tree, items, item_ids, q[fresh], nodes[fresh], px, py, pz, normals, state)
-        inner = ~leaf
+        inner = keep & ~leaf
         q, nodes = _expand(q[inner], nodes[inner], tree)
         depth += 1
     return best_sq, np.where(best_id == _NO_ITEM, -1, best_id)
