@@ -10,6 +10,8 @@ changes how tight they are, so near-repeated eigenvalues fall back to any valid 
 
 import numpy as np
 
+# Below this many sets, one LAPACK call beats the closed form's per-call overhead.
+_FEW = 256
 # Second moments in the order the sums are given: xx, xy, xz, yy, yz, zz.
 PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
@@ -42,6 +44,8 @@ def principal_frames(moments, counts):
     mean = [s / counts for s in sums[:3]]
     cov = {pair: s / counts - mean[pair[0]] * mean[pair[1]] for pair, s in zip(PAIRS, sums[3:])}
     mean = [m + r for m, r in zip(mean, reference)]
+    if len(counts) < _FEW:
+        return mean, _frames_by_eigh(cov)
     a00, a01, a02, a11, a12, a22 = (cov[pair] for pair in PAIRS)
     q = (a00 + a11 + a22) / 3.0
     off = a01 * a01 + a02 * a02 + a12 * a12
@@ -68,6 +72,17 @@ def principal_frames(moments, counts):
     z = _normalised(_choose(z_ok, z, _perpendicular(x)))
     y = _cross(z, x)
     return mean, np.stack([np.stack(x, axis=1), np.stack(y, axis=1), np.stack(z, axis=1)], axis=1)
+
+
+def _frames_by_eigh(cov):
+    """The same frames through LAPACK: cheaper than the closed form's many array
+    operations when there are only a few sets."""
+    matrix = np.empty((len(cov[PAIRS[0]]), 3, 3))
+    for (i, j), values in cov.items():
+        matrix[:, i, j] = matrix[:, j, i] = values
+    vectors = np.linalg.eigh(matrix)[1]  # ascending eigenvalues, vectors in columns
+    x, z = vectors[:, :, 2], vectors[:, :, 0]
+    return np.stack([x, np.cross(z, x), z], axis=1)
 
 
 def _null_vector(rows, value, tiny):

@@ -170,11 +170,12 @@ def test_bucket_grid_cells_are_the_cubes_holding_the_centroids():
             assert np.all(centroids >= cell[0] - 1e-9 * edge) and np.all(centroids <= cell[7] + 1e-9 * edge)
 
 
-def test_principal_frames_agree_with_eigh_and_survive_degenerate_sets():
+@pytest.mark.parametrize("k", [500, 20])  # the closed form, and LAPACK for few sets
+def test_principal_frames_agree_with_eigh_and_survive_degenerate_sets(k):
     from core.frames import moment_sums, principal_frames
 
     rng = np.random.default_rng(3)
-    k, n = 500, 7
+    n = 7
     points = rng.normal(size=(k, n, 3)) * rng.random((k, 1, 3)) * 10.0 ** rng.integers(-6, 4, (k, 1, 1))
     rotation = np.linalg.qr(rng.normal(size=(k, 3, 3)))[0]
     points = np.einsum("kij,knj->kni", rotation, points) + rng.normal(size=(k, 1, 3))
@@ -195,5 +196,5 @@ def test_principal_frames_agree_with_eigh_and_survive_degenerate_sets():
     scale = values[:, 2:] + 1e-300
     np.testing.assert_allclose(variance[:, 0] / scale[:, 0], values[:, 2] / scale[:, 0], atol=1e-8)
     np.testing.assert_allclose(variance[:, 2] / scale[:, 0], values[:, 0] / scale[:, 0], atol=1e-8)
-    np.testing.assert_allclose(frames[1, 0], [1.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(np.abs(frames[1, 0]), [1.0, 0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(np.abs(frames[2, 2]), [0.0, 0.0, 1.0], atol=1e-12)
