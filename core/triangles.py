@@ -22,7 +22,9 @@ from ._checks import as_points
 # Below this height relative to the longest edge a triangle is treated as a segment:
 # the third corner moves by at most a few units in the last place.
 _DEGENERATE_HEIGHT = 4.0 * np.finfo(np.float64).eps
-_CHUNK = 1 << 15
+_CHUNK = 1 << 13
+# Cyclic turns of the corners (0, 1, 2), by the input corner that comes first.
+_CYCLES = np.array([[0, 1, 2], [1, 2, 0], [2, 0, 1]])
 
 
 class TrianglePoints(NamedTuple):
@@ -56,11 +58,11 @@ class TriangleFrames:
         # In cache-sized chunks: large temporaries cost more in page faults than in arithmetic.
         m = len(a)
         self.count = m
-        self.corner_of = np.empty((m, 3), dtype=np.int64)
+        self.first_corner = np.empty(m, dtype=np.int8)
         self.table = np.empty((22, m))
         for start in range(0, m, _CHUNK):
             part = slice(start, start + _CHUNK)
-            self.corner_of[part], self.table[:, part] = self._frames(a[part], b[part], c[part])
+            self.first_corner[part], self.table[:, part] = self._frames(a[part], b[part], c[part])
 
     @staticmethod
     def _frames(a, b, c):
@@ -71,7 +73,6 @@ class TriangleFrames:
         # Rotate the corners cyclically (orientation kept) so that A->B is the longest edge
         # (the first longest, as argmax would pick).
         first = np.where((edge_sq[0] >= edge_sq[1]) & (edge_sq[0] >= edge_sq[2]), 0, np.where(edge_sq[1] >= edge_sq[2], 1, 2))
-        corner_of = (first[:, None] + np.arange(3)) % 3  # frame corner k is input corner corner_of[:, k]
         pick = lambda p0, p1, p2: [np.where(first == 0, x, np.where(first == 1, y, z)) for x, y, z in zip(p0, p1, p2)]
         A, B, C = pick(a, b, c), pick(b, c, a), pick(c, a, b)
         ab = _sub3(B, A)
@@ -95,7 +96,7 @@ class TriangleFrames:
         bc_len = np.hypot(cx - length, cy)
         # One (row, triangle) table: a single gather along axis 1 fetches every field a
         # kernel needs, each row contiguous (faster than one gather per field).
-        return corner_of, np.stack([
+        return first, np.stack([
             *A, *ex, *ey, *ez, length,
             _safe_div(cx, ac_len), _safe_div(cy, ac_len), ac_len,
             _safe_div(cx - length, bc_len), _safe_div(cy, bc_len), bc_len,
@@ -185,13 +186,18 @@ class TriangleFrames:
         end = np.where(use_bc, g[18], np.where(use_ac, g[15], g[12]))
         second = np.where(param <= 0, first, second)
         first = np.where(param >= end, second, first)
-        pair = self.corner_of[t[:, None], np.stack([first, second], axis=1)]
+        pair = np.take_along_axis(self.corner_of(t), np.stack([first, second], axis=1), axis=1)
         pair[inside] = -1
         return pair
+    def corner_of(self, t):
+        """(len(t), 3): frame corner k of triangle ``t`` is its input corner ``[:, k]``
+        (the corners turn cyclically so that the first edge is the longest)."""
+        return _CYCLES[self.first_corner[t]]
+
     def barycentric_in_input_order(self, weights, t):
         """Reorder frame-order weights (A, B, C) to the triangle's own corners (a, b, c)."""
         out = np.empty_like(weights)
-        np.put_along_axis(out, self.corner_of[t], weights, axis=1)
+        np.put_along_axis(out, self.corner_of(t), weights, axis=1)
         return out
 
 
