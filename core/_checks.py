@@ -96,6 +96,21 @@ def _check_finite(name, array):
         )
 
 
+# Bounds are screened in float32, whose squares overflow past about 1.8e19.
+COORDINATE_LIMIT = 1e18
+
+
+def check_range(name, array):
+    """Search structures take coordinates up to COORDINATE_LIMIT in magnitude."""
+    if array.size and np.abs(array).max() > COORDINATE_LIMIT:
+        row = int(np.flatnonzero(np.abs(array).max(axis=1) > COORDINATE_LIMIT)[0])
+        raise ValueError(
+            f"{name} row {row} is {array[row].tolist()}: coordinates beyond +-{COORDINATE_LIMIT:g} are not "
+            f"supported (bounds are screened in float32); scale the input down"
+        )
+    return array
+
+
 def check_count(name, value):
     """Options that count items: whole numbers >= 1."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:

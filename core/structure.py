@@ -7,7 +7,7 @@ from typing import Optional
 
 import numpy as np
 
-from ._checks import as_max_distance, as_points, as_triangles
+from ._checks import as_max_distance, as_points, as_triangles, check_range
 from .items import PointItems, TriangleItems
 from .tree import QUERY_BLOCK, nearest, segment_positions
 
@@ -72,7 +72,7 @@ class SearchStructure:
             )
         self.options = {**self.defaults, **options}
         self._check_options()
-        vertices = as_points("vertices", vertices, allow_empty=False)
+        vertices = check_range("vertices", as_points("vertices", vertices, allow_empty=False))
         self._triangles = None if triangles is None else as_triangles(triangles, len(vertices))
         self.vertex_count = len(vertices)
         # Cloud answers are input points, returned exactly as given.
@@ -156,7 +156,7 @@ class SearchStructure:
         """Squared distances and ids of the nearest items, and the local query points."""
         if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
             raise ValueError(f"workers must be a whole number >= 1; got {workers!r}")
-        points = as_points("points", points)
+        points = check_range("points", as_points("points", points))
         limit_sq = as_max_distance(max_distance, len(points))
         if normals is not None:
             if not self.is_mesh:
@@ -212,7 +212,7 @@ class SearchStructure:
         vertices : array_like, shape (v, 3)
             New vertex positions, in the same order as at build time.
         """
-        vertices = as_points("vertices", vertices, allow_empty=False)
+        vertices = check_range("vertices", as_points("vertices", vertices, allow_empty=False))
         if len(vertices) != self.vertex_count:
             raise ValueError(
                 f"refit needs the same number of vertices as the build ({self.vertex_count}); "

@@ -127,13 +127,13 @@ def build_tree(fields, split, max_depth=48):
         ``split(values, seg, counts, depth) -> (labels, n_groups, splits)``, called
         with consecutive nodes of one level: ``values`` are the item ids followed by
         ``fields``, each sliced to those nodes' items; node ``i`` owns
-        ``values[:, seg[i]:seg[i] + counts[i]]``. ``splits`` (k,) bool says which nodes
+        ``values[k][seg[i]:seg[i] + counts[i]]``. ``splits`` (k,) bool says which nodes
         divide; ``labels`` gives, for every item of the dividing nodes in node order, a
         group in ``0..n_groups-1``. Empty groups are dropped; a division that leaves
         everything in one group falls back to halving the range, so that the build
-        always terminates. Calls come in breadth-first node order.
+        always terminates. Calls come in breadth-first node order, once for every node.
     max_depth : int
-        Nodes at this depth become leaves.
+        Nodes at this depth become leaves (whatever ``split`` says).
 
     Returns
     -------
@@ -157,10 +157,9 @@ def build_tree(fields, split, max_depth=48):
             lo, hi = seg[first], ends[last - 1]
             values = [a[lo:hi] for a in active]
             c_counts, c_seg = counts[first:last], seg[first:last] - lo
+            labels, n_groups, splits = split(values, c_seg, c_counts, depth)
             if depth == max_depth:
                 splits = np.zeros(last - first, dtype=bool)
-            else:
-                labels, n_groups, splits = split(values, c_seg, c_counts, depth)
             if not splits.all():
                 done = ~splits
                 order[segment_positions(starts[first:last][done], c_counts[done])] = values[0][np.repeat(done, c_counts)]

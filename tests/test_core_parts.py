@@ -198,3 +198,25 @@ def test_principal_frames_agree_with_eigh_and_survive_degenerate_sets(k):
     np.testing.assert_allclose(variance[:, 2] / scale[:, 0], values[:, 0] / scale[:, 0], atol=1e-8)
     np.testing.assert_allclose(np.abs(frames[1, 0]), [1.0, 0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(np.abs(frames[2, 2]), [0.0, 0.0, 1.0], atol=1e-12)
+
+
+def test_build_tree_calls_split_for_every_node_and_stops_at_max_depth():
+    from core.tree import build_tree
+
+    calls = []
+
+    def peel_one(values, seg, counts, depth):
+        # Every node gives its first item to one child and the rest to the other: a
+        # path as deep as there are items, unless max_depth stops it.
+        calls.append(len(counts))
+        splits = counts > 1
+        labels = np.ones(int(counts[splits].sum()), dtype=np.int64)
+        labels[np.cumsum(counts[splits]) - counts[splits]] = 0
+        return labels, 2, splits
+
+    tree, order = build_tree([np.arange(40.0)], peel_one, max_depth=6)
+    assert tree.depth == 6 and sum(calls) == tree.node_count
+    assert sorted(order.tolist()) == list(range(40))
+    leaves = np.flatnonzero(tree.child_count == 0)
+    spans = sorted(zip(tree.item_start[leaves], tree.item_count[leaves]))
+    assert spans == [(i, 1) for i in range(6)] + [(6, 34)]
