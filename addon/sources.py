@@ -5,6 +5,7 @@ import numpy as np
 
 from .common import UserError, check_editable, mesh_object
 from .mesh_data import EditMeshAccess, read_vertices, to_local, to_world, world_matrix, write_vertices
+from .surface import check_positions
 
 
 class SourceVertices:
@@ -48,6 +49,7 @@ class SourceVertices:
         self.indices = indices
         self.weights = weights[indices]
         self.world = to_world(local[indices], self.matrix)
+        check_positions(f"The source '{obj.name}'", self.world)
 
     @property
     def vertex_count(self):

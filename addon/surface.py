@@ -155,6 +155,14 @@ def read_surface(obj, depsgraph):
     return vertices, triangles.reshape(-1, 3).astype(np.int64), normals[loops.reshape(-1, 3)]
 
 
+def check_positions(owner, world):
+    """A :class:`UserError` unless every world-space position is one the core takes."""
+    if not np.all(np.isfinite(world)):
+        raise UserError(f"{owner} has non-finite vertex positions (NaN or inf)")
+    if world.size and np.abs(world).max() > core.COORDINATE_LIMIT:
+        raise UserError(f"{owner} has vertices beyond +-{core.COORDINATE_LIMIT:g} in world space: scale it down")
+
+
 def target_surface(obj, depsgraph, structure_name, options):
     """The cached :class:`TargetSurface` of ``obj``, rebuilt when anything changed."""
     if abs(np.linalg.det(np.array(obj.matrix_world)[:3, :3])) < 1e-30:
@@ -162,8 +170,7 @@ def target_surface(obj, depsgraph, structure_name, options):
     vertices, triangles, corner_normals = read_surface(obj, depsgraph)
     if len(triangles) == 0:
         raise UserError(f"The target '{obj.name}' has no faces: pick a mesh with faces")
-    if not np.all(np.isfinite(vertices)):
-        raise UserError(f"The target '{obj.name}' has non-finite vertex positions (NaN or inf)")
+    check_positions(f"The target '{obj.name}'", vertices)
     key = (structure_name, tuple(sorted(options.items())))
     cached = _cache.get(obj.name_full)
     if (

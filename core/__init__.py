@@ -8,6 +8,7 @@ many times through the same interface::
     result.points, result.distances, result.indices, result.barycentric
 """
 
+from ._checks import COORDINATE_LIMIT
 from .align import AlignResult, align
 from .bucket_grid import BucketGrid
 from . import heatmap
@@ -30,7 +31,7 @@ STRUCTURES = {
 DEFAULT_STRUCTURE = CovarianceTree
 
 __all__ = [
-    "AlignResult", "BucketGrid", "HausdorffResult", "hausdorff", "heatmap", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "LinearSearch",
+    "AlignResult", "BucketGrid", "COORDINATE_LIMIT", "HausdorffResult", "hausdorff", "heatmap", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "LinearSearch",
     "STRUCTURES", "SearchStructure", "overlay_geometry", "SphereOctree", "SphereSearch", "TrianglePoints",
     "align", "bounding_spheres", "closest_points_on_triangles", "distance_statistics",
 ]

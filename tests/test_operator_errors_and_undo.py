@@ -56,6 +56,18 @@ def test_target_without_faces(bpy, scene):
     assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Wire"), "'Wire' has no faces")
 
 
+@pytest.mark.parametrize("position, message", [
+    ((float("nan"), 0.0, 0.0), r"has non-finite vertex positions \(NaN or inf\)"),
+    ((2e19, 0.0, 0.0), r"has vertices beyond \+-1e\+18 in world space: scale it down"),
+])
+@pytest.mark.parametrize("role", ["target", "source"])
+def test_positions_the_core_cannot_take(bpy, scene, role, position, message):
+    target, source = add_target(bpy), add_source(bpy)
+    select_only(bpy, source)
+    (target if role == "target" else source).data.vertices[0].co = position
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target"), f"The {role} '{role.title()}' {message}")
+
+
 def test_source_equal_to_target(bpy, scene):
     target = add_target(bpy)
     assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target", source="Target"), "is the target itself")
