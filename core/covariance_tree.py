@@ -3,7 +3,7 @@
 import numpy as np
 
 from ._checks import check_count, check_length
-from .structure import SearchStructure, outward_float32
+from .structure import SearchStructure, half_diagonals, outward_float32
 from .frames import moment_sums, principal_frames
 from .tree import BUILD_CHUNK, build_tree, segment_chunks, segment_positions
 
@@ -144,6 +144,7 @@ class CovarianceTree(SearchStructure):
         self._boxes = np.empty((len(rows), k), dtype=np.float32)
         for row, values in zip(self._boxes, rows):
             row[:] = values
+        self._node_radius = half_diagonals(self._boxes[9:15])
 
     def _lower_bound(self, px, py, pz, nodes, slack):
         g = np.take(self._boxes, nodes, axis=1)

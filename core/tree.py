@@ -228,7 +228,13 @@ def _group_within_nodes(labels, n_groups, node, n_nodes):
     return perm, sizes
 
 
-def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=None, seed_child=None, bound_coords=None):
+# Re-seeding skips queries already nearer than this many half-diagonals of the node
+# it would start from (see nearest).
+RESEED_RADII = 0.5
+
+
+def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=None, seed_child=None, bound_coords=None,
+            node_radius=None):
     """Nearest item to every query point, exact, by batched best-first pruning.
 
     Parameters
@@ -253,6 +259,10 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
         ``seed_child(px, py, pz, nodes) -> child`` picks the child the seeding descent
         follows (the query's own side of a split); by default the child with the
         smallest lower bound.
+    node_radius : ndarray, shape (k,), optional
+        Half the diagonal of each node's box. Re-seeding part-way down then skips the
+        queries already nearer than ``RESEED_RADII`` of them to the surface: there the
+        first seed is good already, and the second descent costs more than it saves.
 
     Returns
     -------
@@ -290,6 +300,8 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
             # Only where that node does not already hold the leaf the query tested.
             start, held = tree.item_start[kn[first]], tree.item_start[visited[kq[first]]]
             first = first[(held < start) | (held >= start + tree.item_count[kn[first]])]
+            if node_radius is not None:
+                first = first[best_sq[kq[first]] > (RESEED_RADII * node_radius[kn[first]]) ** 2]
             uq = kq[first]
             leaves = _descend(tree, is_leaf, uq, kn[first], guide, bx, by, bz)
             new = leaves != visited[uq]
