@@ -10,6 +10,8 @@ changes how tight they are, so near-repeated eigenvalues fall back to any valid 
 
 import numpy as np
 
+from .vectors import cross3, dot3, least_aligned_axis
+
 # Below this many sets, one LAPACK call beats the closed form's per-call overhead.
 _FEW = 256
 # Second moments in the order the sums are given: xx, xy, xz, yy, yz, zz.
@@ -62,15 +64,15 @@ def principal_frames(moments, counts):
     tiny = 1e-10 * p * p
     x, x_ok = _null_vector(rows, largest, tiny)
     z, z_ok = _null_vector(rows, smallest, tiny)
-    z_ok &= ~x_ok | (np.abs(_dot(x, z)) < 0.5)
+    z_ok &= ~x_ok | (np.abs(dot3(x, z)) < 0.5)
     x = _choose(x_ok, x, _choose(z_ok, _perpendicular(z), [np.ones_like(p), np.zeros_like(p), np.zeros_like(p)]))
     x = _normalised(x)
     # z: the smallest-variance axis made orthogonal to x, else any perpendicular.
-    along = _dot(z, x)
+    along = dot3(z, x)
     z = [zi - along * xi for zi, xi in zip(z, x)]
-    z_ok &= _dot(z, z) > 0.25
+    z_ok &= dot3(z, z) > 0.25
     z = _normalised(_choose(z_ok, z, _perpendicular(x)))
-    y = _cross(z, x)
+    y = cross3(z, x)
     return mean, np.stack([np.stack(x, axis=1), np.stack(y, axis=1), np.stack(z, axis=1)], axis=1)
 
 
@@ -88,8 +90,8 @@ def _frames_by_eigh(cov):
 def _null_vector(rows, value, tiny):
     """Unit vector spanning the null space of ``A - value I`` where it is one-dimensional."""
     r = [[rows[i][j] - value if i == j else rows[i][j] for j in range(3)] for i in range(3)]
-    candidates = [_cross(r[0], r[1]), _cross(r[0], r[2]), _cross(r[1], r[2])]
-    norms = [_dot(c, c) for c in candidates]
+    candidates = [cross3(r[0], r[1]), cross3(r[0], r[2]), cross3(r[1], r[2])]
+    norms = [dot3(c, c) for c in candidates]
     best = np.argmax(np.stack(norms), axis=0)
     vector = [np.choose(best, [c[k] for c in candidates]) for k in range(3)]
     norm_sq = np.choose(best, norms)
@@ -99,11 +101,7 @@ def _null_vector(rows, value, tiny):
 
 def _perpendicular(v):
     """A unit vector perpendicular to each unit ``v``: crossed with its least aligned axis."""
-    ax, ay, az = (np.abs(c) for c in v)
-    use_x = (ax <= ay) & (ax <= az)
-    use_y = ~use_x & (ay <= az)
-    axis = [use_x.astype(np.float64), use_y.astype(np.float64), (~use_x & ~use_y).astype(np.float64)]
-    return _normalised(_cross(v, axis))
+    return _normalised(cross3(v, least_aligned_axis(v)))
 
 
 def _choose(condition, a, b):
@@ -111,14 +109,6 @@ def _choose(condition, a, b):
 
 
 def _normalised(v):
-    norm = np.sqrt(_dot(v, v))
+    norm = np.sqrt(dot3(v, v))
     norm = np.where(norm > 0, norm, 1.0)
     return [c / norm for c in v]
-
-
-def _dot(u, v):
-    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
-
-
-def _cross(u, v):
-    return [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]

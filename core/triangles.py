@@ -18,6 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._checks import as_points
+from .vectors import cross3, dot3, least_aligned_axis, sub3
 
 # Below this height relative to the longest edge a triangle is treated as a segment:
 # the third corner moves by at most a few units in the last place.
@@ -69,29 +70,29 @@ class TriangleFrames:
         """Corner order and table columns for a chunk of triangles."""
         # Component lists of 1D arrays: several times faster than (m, 3) rows.
         a, b, c = ([np.ascontiguousarray(p[:, k]) for k in range(3)] for p in (a, b, c))
-        edge_sq = [_dot3(_sub3(b, a), _sub3(b, a)), _dot3(_sub3(c, b), _sub3(c, b)), _dot3(_sub3(a, c), _sub3(a, c))]
+        edge_sq = [dot3(sub3(b, a), sub3(b, a)), dot3(sub3(c, b), sub3(c, b)), dot3(sub3(a, c), sub3(a, c))]
         # Rotate the corners cyclically (orientation kept) so that A->B is the longest edge
         # (the first longest, as argmax would pick).
         first = np.where((edge_sq[0] >= edge_sq[1]) & (edge_sq[0] >= edge_sq[2]), 0, np.where(edge_sq[1] >= edge_sq[2], 1, 2))
         pick = lambda p0, p1, p2: [np.where(first == 0, x, np.where(first == 1, y, z)) for x, y, z in zip(p0, p1, p2)]
         A, B, C = pick(a, b, c), pick(b, c, a), pick(c, a, b)
-        ab = _sub3(B, A)
-        length = np.sqrt(_dot3(ab, ab))
+        ab = sub3(B, A)
+        length = np.sqrt(dot3(ab, ab))
         ex = _unit3(ab, length, [np.ones_like(length), np.zeros_like(length), np.zeros_like(length)])
-        ac = _sub3(C, A)
-        cx = _dot3(ac, ex)
+        ac = sub3(C, A)
+        cx = dot3(ac, ex)
         h = [u - cx * e for u, e in zip(ac, ex)]
-        along = _dot3(h, ex)
+        along = dot3(h, ex)
         h = [u - along * e for u, e in zip(h, ex)]
-        cy = np.sqrt(_dot3(h, h))
+        cy = np.sqrt(dot3(h, h))
         degenerate = cy <= _DEGENERATE_HEIGHT * length
         cy[degenerate] = 0.0
-        ey = _unit3(h, cy, _cross3(ex, _least_aligned_axis(ex)))
-        along = _dot3(ey, ex)  # the fallback is only near-orthogonal
+        ey = _unit3(h, cy, cross3(ex, least_aligned_axis(ex)))
+        along = dot3(ey, ex)  # the fallback is only near-orthogonal
         ey = [u - along * e for u, e in zip(ey, ex)]
-        norm = np.sqrt(_dot3(ey, ey))
+        norm = np.sqrt(dot3(ey, ey))
         ey = [u / norm for u in ey]
-        ez = _cross3(ex, ey)
+        ez = cross3(ex, ey)
         ac_len = np.hypot(cx, cy)
         bc_len = np.hypot(cx - length, cy)
         # One (row, triangle) table: a single gather along axis 1 fetches every field a
@@ -238,31 +239,11 @@ def closest_points_on_triangles(points, a, b, c):
     return TrianglePoints(closest + shift, frames.barycentric_in_input_order(weights, t), np.sqrt(sq))
 
 
-def _sub3(u, v):
-    return [x - y for x, y in zip(u, v)]
-
-
-def _dot3(u, v):
-    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
-
-
-def _cross3(u, v):
-    return [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
-
-
 def _unit3(v, length, fallback):
     """``v / length`` where ``length > 0``, else ``fallback`` (component lists)."""
     ok = length > 0
     safe = np.where(ok, length, 1.0)
     return [np.where(ok, x / safe, f) for x, f in zip(v, fallback)]
-
-
-def _least_aligned_axis(v):
-    """Per row, the coordinate axis least aligned with ``v`` (for completing frames)."""
-    ax, ay, az = (np.abs(x) for x in v)
-    use_x = (ax <= ay) & (ax <= az)
-    use_y = ~use_x & (ay <= az)
-    return [use_x.astype(np.float64), use_y.astype(np.float64), (~use_x & ~use_y).astype(np.float64)]
 
 
 def _safe_div(numerator, denominator):

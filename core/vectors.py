@@ -1,0 +1,24 @@
+"""Vector helpers on component lists: three 1D arrays ``[x, y, z]`` instead of (n, 3)
+rows, which numpy processes several times faster."""
+
+import numpy as np
+
+
+def sub3(u, v):
+    return [x - y for x, y in zip(u, v)]
+
+
+def dot3(u, v):
+    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+
+def cross3(u, v):
+    return [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
+
+
+def least_aligned_axis(v):
+    """Per row, the coordinate axis least aligned with ``v`` (for completing frames)."""
+    ax, ay, az = (np.abs(x) for x in v)
+    use_x = (ax <= ay) & (ax <= az)
+    use_y = ~use_x & (ay <= az)
+    return [use_x.astype(np.float64), use_y.astype(np.float64), (~use_x & ~use_y).astype(np.float64)]
