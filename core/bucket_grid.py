@@ -42,7 +42,8 @@ class BucketGrid(SearchStructure):
         high = np.maximum.reduce([c.max(axis=0) for c in corners])
         extent = float((high - low).max()) or 1.0  # all items at one point: one cell
         fine = 1 << _MAX_LEVEL
-        cells = np.minimum(((items.sort_points - low) * (fine / extent)).astype(np.int64), fine - 1)
+        # Divide first: fine / extent overflows for extents below about 1e-302.
+        cells = np.minimum(((items.sort_points - low) / extent * fine).astype(np.int64), fine - 1)
         cells = cells.astype(np.uint64)
         code = spread_bits(cells[:, 0]) | (spread_bits(cells[:, 1]) << np.uint64(1)) | (spread_bits(cells[:, 2]) << np.uint64(2))
         order = np.argsort(code, kind="stable")

@@ -159,6 +159,19 @@ def test_scales_and_far_from_origin(structure_cls, scale, offset):
     check_exact(structure_cls, vertices, triangles, points, **small_leaves(structure_cls))
 
 
+@pytest.mark.filterwarnings("error")
+def test_subnormal_scale_builds_without_overflow(structure_cls):
+    # Extents near 1e-310: the reciprocal of the extent overflows, so no scale factor may
+    # use it. (Squared distances underflow to 0 there, so only sanity can be asserted.)
+    rng = np.random.default_rng(12)
+    vertices, triangles = sphere_mesh(6)
+    vertices = vertices * 1e-310
+    points = rng.normal(size=(15, 3)) * 1.3e-310
+    result = structure_cls(vertices, triangles, **small_leaves(structure_cls)).closest_points(points)
+    assert result.found.all() and np.all(result.indices < len(triangles))
+    assert np.all(result.points >= vertices.min(axis=0)) and np.all(result.points <= vertices.max(axis=0))
+
+
 def small_leaves(structure_cls):
     """Options that make every structure split small meshes into several levels."""
     return {
