@@ -295,8 +295,9 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
         if depth in reseed_at and keep.any():
             # Re-seed part-way down: from each query's most promising node, descend
             # again; far from the surface this tightens the bound a lot.
-            kq, kn = q[keep], nodes[keep]
-            first = _first_minimum(kq, bound[keep])
+            kept = np.flatnonzero(keep)
+            kq, kn = np.take(q, kept), np.take(nodes, kept)
+            first = _first_minimum(kq, np.take(bound, kept))
             # Only where that node does not already hold the leaf the query tested.
             start, held = tree.item_start[kn[first]], tree.item_start[visited[kq[first]]]
             first = first[(held < start) | (held >= start + tree.item_count[kn[first]])]
@@ -308,13 +309,15 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
             _visit_leaves(tree, items, item_ids, uq[new], leaves[new], px, py, pz, normals, state)
             visited[uq[new]] = leaves[new]  # an earlier seed leaf may be tested twice: harmless
         # One mask per use instead of compressing everything first: fewer passes.
-        leaf = is_leaf[nodes]
+        # (Index arrays and np.take throughout: boolean indexing costs several times more.)
+        leaf = np.take(is_leaf, nodes)
         fresh = np.flatnonzero(keep & leaf)
-        fresh = fresh[nodes[fresh] != np.take(visited, q[fresh])]
+        fq, fn = np.take(q, fresh), np.take(nodes, fresh)
+        fresh = np.flatnonzero(fn != np.take(visited, fq))
         if fresh.size:
-            _visit_leaves(tree, items, item_ids, q[fresh], nodes[fresh], px, py, pz, normals, state)
-        inner = keep & ~leaf
-        q, nodes = _expand(q[inner], nodes[inner], tree)
+            _visit_leaves(tree, items, item_ids, np.take(fq, fresh), np.take(fn, fresh), px, py, pz, normals, state)
+        inner = np.flatnonzero(keep & ~leaf)
+        q, nodes = _expand(np.take(q, inner), np.take(nodes, inner), tree)
         depth += 1
     return best_sq, np.where(best_id == _NO_ITEM, -1, best_id)
 
@@ -364,8 +367,9 @@ def _expand(q, nodes, tree):
     fanout = tree.fanout
     if fanout:
         # Every inner node has the same number of children: no per-pair counts needed.
-        children = (tree.first_child[nodes][:, None] + np.arange(fanout)).ravel()
-        return np.repeat(q, fanout), children
+        # (Stacking 1D arrays is several times faster than broadcasting to (n, fanout).)
+        first = np.take(tree.first_child, nodes)
+        return np.repeat(q, fanout), np.stack([first + k for k in range(fanout)], axis=1).ravel()
     counts = tree.child_count[nodes]
     return np.repeat(q, counts), segment_positions(tree.first_child[nodes], counts)
 
