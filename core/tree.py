@@ -375,34 +375,37 @@ def _expand(q, nodes, tree):
 
 
 def _visit_leaves(tree, items, item_ids, q, leaves, px, py, pz, normals, state):
-    """Test every item of the given (query, leaf) pairs and keep each query's best."""
+    """Test every item of the given (query, leaf) pairs, sorted by query, and keep each query's best."""
     counts = tree.item_count[leaves]
+    if not counts.all():  # empty leaves would give zero-length segments below
+        q, leaves, counts = q[counts > 0], leaves[counts > 0], counts[counts > 0]
     ends = np.cumsum(counts)
     cut = 0
     while cut < len(q):
         stop = int(np.searchsorted(ends, ends[cut - 1] + _ITEM_BATCH if cut else _ITEM_BATCH, side="right"))
         stop = max(stop, cut + 1)
-        qs, ls = q[cut:stop], leaves[cut:stop]
-        iq = np.repeat(qs, counts[cut:stop])
-        pos = segment_positions(tree.item_start[ls], counts[cut:stop])
+        qs, ls, cs = q[cut:stop], leaves[cut:stop], counts[cut:stop]
+        iq = np.repeat(qs, cs)
+        pos = segment_positions(tree.item_start[ls], cs)
         sq = items.squared_distances(np.take(px, iq), np.take(py, iq), np.take(pz, iq), pos)
         if normals is not None:
             sq[~items.facing(pos, *(np.take(n, iq) for n in normals))] = np.inf
-        _keep_best(iq, pos, sq, item_ids, state)
+        _keep_best(qs, cs, pos, sq, item_ids, state)
         cut = stop
 
 
-def _keep_best(iq, pos, sq, item_ids, state):
-    """Fold candidate (query, item, squared distance) triples, sorted by query, into the best."""
+def _keep_best(qs, counts, pos, sq, item_ids, state):
+    """Fold the distances ``sq`` to items ``pos`` into the best, for (query, leaf) pairs
+    sorted by query: pair ``i`` has query ``qs[i]`` and the next ``counts[i]`` items."""
     best_sq, best_id = state
-    boundary = run_starts(iq)
-    starts = np.flatnonzero(boundary)
-    uq = iq[starts]
+    # Each query's run of items starts where its first pair's items do.
+    first_pair = np.flatnonzero(run_starts(qs))
+    uq = qs[first_pair]
+    starts = (np.cumsum(counts) - counts)[first_pair]
     smallest = np.minimum.reduceat(sq, starts)
-    segment = np.cumsum(boundary) - 1
-    winners = np.flatnonzero(sq == smallest[segment])
+    winners = np.flatnonzero(sq == np.repeat(smallest, np.diff(starts, append=len(sq))))
     candidate = np.full(len(starts), _NO_ITEM, dtype=np.int64)
-    np.minimum.at(candidate, segment[winners], item_ids[pos[winners]])
+    np.minimum.at(candidate, np.searchsorted(starts, winners, side="right") - 1, item_ids[pos[winners]])
     current = best_sq[uq]
     # Ties with the limit count (it is inclusive); an infinite distance never does.
     better = (smallest < current) | ((smallest == current) & (candidate < best_id[uq]) & (smallest < np.inf))
