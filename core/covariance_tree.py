@@ -42,7 +42,7 @@ class CovarianceTree(SearchStructure):
 
         def split(values, seg, counts, depth):
             ids, coords = values[0], values[1:]
-            mean, rotation = principal_frames(moment_sums(coords, seg, counts), counts)
+            mean, rotation = principal_frames(moment_sums([coords], seg, counts), counts)
             frames.append(rotation)
             offset = mean[0] * rotation[:, 0, 0] + mean[1] * rotation[:, 0, 1] + mean[2] * rotation[:, 0, 2]
             split_offsets.append(offset)
@@ -66,13 +66,16 @@ class CovarianceTree(SearchStructure):
         leaves = np.flatnonzero(tree.child_count == 0)
         leaves = leaves[np.argsort(tree.item_start[leaves], kind="stable")]
         counts = tree.item_count[leaves]
-        # Each leaf's corners as one segment of points, triangle after triangle.
-        per = len(corners)
-        in_order = [corner[order] for corner in corners]
-        grouped = np.stack(in_order, axis=1).reshape(-1, 3)
-        self._rotation[leaves] = principal_frames(
-            moment_sums([np.ascontiguousarray(grouped[:, k]) for k in range(3)], per * (np.cumsum(counts) - counts), per * counts),
-            per * counts)[1]
+        # Each leaf's corners (all three of every triangle) as one point set, in
+        # cache-sized chunks of leaves.
+        columns = [[np.ascontiguousarray(corner[:, k]) for k in range(3)] for corner in corners]
+        ends = np.cumsum(counts)
+        for first, last in segment_chunks(counts, BUILD_CHUNK):
+            lo = ends[first - 1] if first else 0
+            items = order[lo:ends[last - 1]]
+            own = [[np.take(column, items) for column in corner] for corner in columns]
+            fan = counts[first:last]
+            self._rotation[leaves[first:last]] = principal_frames(moment_sums(own, np.cumsum(fan) - fan, fan), len(corners) * fan)[1]
         return tree, order
 
     def _set_split_planes(self, tree, offsets):

@@ -18,19 +18,24 @@ _FEW = 256
 PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
 
-def moment_sums(coords, seg, counts):
+def moment_sums(point_sets, seg, counts):
     """Moments of segments of points for :func:`principal_frames`.
 
-    ``coords`` are three 1D arrays; segment ``i`` is ``seg[i]:seg[i] + counts[i]``.
-    Returns each segment's first point (three arrays) and, relative to it, the sums of
-    x, y, z and of the six products in ``PAIRS`` (nine arrays). Moments about a point of
-    the set itself keep their digits for small sets far from the origin.
+    ``point_sets`` is a list of point sets, each three 1D arrays (x, y, z) cut into the
+    same segments: segment ``i`` is ``seg[i]:seg[i] + counts[i]`` of every set (say,
+    the three corners of a run of triangles). Returns each segment's first point of
+    the first set (three arrays) and, relative to it, the sums over all sets of x, y, z
+    and of the six products in ``PAIRS`` (nine arrays). Moments about a point of the
+    set itself keep their digits for small sets far from the origin.
     """
-    reference = [c[seg] for c in coords]
-    local = [c - np.repeat(r, counts) for c, r in zip(coords, reference)]
-    first = [np.add.reduceat(c, seg) for c in local]
-    second = [np.add.reduceat(local[i] * local[j], seg) for i, j in PAIRS]
-    return reference, first + second
+    reference = [c[seg] for c in point_sets[0]]
+    spread = [np.repeat(r, counts) for r in reference]
+    first, second = [0.0] * 3, [0.0] * len(PAIRS)
+    for coords in point_sets:
+        local = [c - r for c, r in zip(coords, spread)]
+        first = [f + c for f, c in zip(first, local)]
+        second = [s + local[i] * local[j] for s, (i, j) in zip(second, PAIRS)]
+    return reference, [np.add.reduceat(f, seg) for f in first + second]
 
 
 def principal_frames(moments, counts):

@@ -170,6 +170,23 @@ def test_bucket_grid_cells_are_the_cubes_holding_the_centroids():
             assert np.all(centroids >= cell[0] - 1e-9 * edge) and np.all(centroids <= cell[7] + 1e-9 * edge)
 
 
+def test_moment_sums_of_several_point_sets_are_those_of_their_union():
+    from core.frames import moment_sums
+
+    rng = np.random.default_rng(4)
+    counts = np.array([1, 5, 3])
+    seg = np.cumsum(counts) - counts
+    sets = [rng.normal(size=(counts.sum(), 3)) + 1e3 for _ in range(3)]
+    reference, sums = moment_sums([[p[:, j].copy() for j in range(3)] for p in sets], seg, counts)
+    for i, (start, count) in enumerate(zip(seg, counts)):
+        union = np.concatenate([p[start:start + count] for p in sets])
+        origin = sets[0][start]
+        np.testing.assert_array_equal([r[i] for r in reference], origin)
+        local = union - origin
+        expected = list(local.sum(axis=0)) + [(local[:, a] * local[:, b]).sum() for a, b in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))]
+        np.testing.assert_allclose([s[i] for s in sums], expected, rtol=1e-12, atol=1e-9)
+
+
 @pytest.mark.parametrize("k", [500, 20])  # the closed form, and LAPACK for few sets
 def test_principal_frames_agree_with_eigh_and_survive_degenerate_sets(k):
     from core.frames import moment_sums, principal_frames
@@ -185,7 +202,7 @@ def test_principal_frames_agree_with_eigh_and_survive_degenerate_sets(k):
     points[3, :6] = np.vstack([np.eye(3), -np.eye(3)])  # isotropic: every frame is principal
     points[3, 6] = 0.0
     flat = points.reshape(-1, 3)
-    mean, frames = principal_frames(moment_sums([flat[:, j].copy() for j in range(3)], np.arange(k) * n, np.full(k, n)), np.full(k, n))
+    mean, frames = principal_frames(moment_sums([[flat[:, j].copy() for j in range(3)]], np.arange(k) * n, np.full(k, n)), np.full(k, n))
     np.testing.assert_allclose(np.stack(mean, axis=1), points.mean(axis=1), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(np.einsum("kij,klj->kil", frames, frames), np.broadcast_to(np.eye(3), (k, 3, 3)), atol=1e-13)
     np.testing.assert_allclose(np.linalg.det(frames), 1.0, atol=1e-13)
