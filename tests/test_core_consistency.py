@@ -32,7 +32,8 @@ def check_exact(structure_cls, vertices, triangles, points, **options):
         assert result.indices[i] in w or _within(result, i, points, vertices, triangles, distances[i], tol[i])
     # The returned point lies on the returned triangle and is at the returned distance,
     # up to the rounding of world coordinates themselves (a few ulps of their magnitude).
-    point_tol = tol * 4 + 8 * np.finfo(float).eps * np.abs(vertices).max()
+    # (+1e-300: at subnormal scales both sides round to 0 and must still pass.)
+    point_tol = tol * 4 + 8 * np.finfo(float).eps * np.abs(vertices).max() + 1e-300
     tri = vertices[triangles[result.indices]]
     rebuilt = np.einsum("nc,ncj->nj", result.barycentric, tri)
     np.testing.assert_array_less(np.linalg.norm(rebuilt - result.points, axis=1), point_tol)
