@@ -228,6 +228,9 @@ def _group_within_nodes(labels, n_groups, node, n_nodes):
     return perm, sizes
 
 
+# Fanouts up to this expand by stacking one array per child (binary trees, octrees).
+_STACKED_FANOUT = 8
+
 # Re-seeding skips queries already nearer than this many half-diagonals of the node
 # it would start from (see nearest).
 RESEED_RADII = 0.5
@@ -367,9 +370,13 @@ def _expand(q, nodes, tree):
     fanout = tree.fanout
     if fanout:
         # Every inner node has the same number of children: no per-pair counts needed.
-        # (Stacking 1D arrays is several times faster than broadcasting to (n, fanout).)
         first = np.take(tree.first_child, nodes)
-        return np.repeat(q, fanout), np.stack([first + k for k in range(fanout)], axis=1).ravel()
+        if fanout <= _STACKED_FANOUT:
+            # Stacking a few 1D arrays is several times faster than broadcasting to (n, fanout).
+            children = np.stack([first + k for k in range(fanout)], axis=1).ravel()
+        else:  # one node over every item (the sphere search)
+            children = (first[:, None] + np.arange(fanout)).ravel()
+        return np.repeat(q, fanout), children
     counts = tree.child_count[nodes]
     return np.repeat(q, counts), segment_positions(tree.first_child[nodes], counts)
 

@@ -237,3 +237,29 @@ def test_build_tree_calls_split_for_every_node_and_stops_at_max_depth():
     leaves = np.flatnonzero(tree.child_count == 0)
     spans = sorted(zip(tree.item_start[leaves], tree.item_count[leaves]))
     assert spans == [(i, 1) for i in range(6)] + [(6, 34)]
+
+
+def test_traversal_skips_empty_leaves():
+    # No builder makes empty leaves, but the FlatTree format allows them: here the
+    # root's first child is one, so it is every query's seed leaf and its only leaf
+    # at depth 1. With the zero lower bound every node is visited.
+    from core.items import PointItems
+    from core.tree import FlatTree, nearest
+
+    tree = FlatTree(
+        first_child=np.array([1, -1, 3, -1, -1]),
+        child_count=np.array([2, 0, 2, 0, 0]),
+        item_start=np.array([0, 0, 0, 0, 2]),
+        item_count=np.array([5, 0, 5, 2, 3]),
+        level_start=np.array([0, 1, 3, 5]),
+    )
+    rng = np.random.default_rng(5)
+    cloud = rng.normal(size=(5, 3))
+    queries = rng.normal(size=(20, 3))
+    best_sq, best_id = nearest(
+        tree, PointItems(cloud), np.arange(5), lambda px, py, pz, nodes: np.zeros(len(nodes)),
+        *queries.T.copy(), np.full(20, np.inf),
+    )
+    squared = ((queries[:, None] - cloud[None]) ** 2).sum(axis=2)
+    np.testing.assert_array_equal(best_id, squared.argmin(axis=1))
+    np.testing.assert_allclose(best_sq, squared.min(axis=1), rtol=1e-15)
