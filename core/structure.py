@@ -115,7 +115,7 @@ class SearchStructure:
             raise an exception to cancel the search.
         workers : int
             Threads searching blocks of queries at once. numpy releases the GIL in
-            its array loops only, so 2 threads ran 1.0-1.4 times as fast as one on a
+            its array loops only, so 2 threads ran 1.0-1.4 times as fast as one (more on larger meshes) on a
             2-core machine (see the benchmarks); results are identical.
 
         Returns
@@ -170,6 +170,9 @@ class SearchStructure:
         best_id = np.empty(n, dtype=np.int64)
         order = _morton_order(local)
         step = self._query_block()
+        if workers > 1:
+            # Threads gain from longer arrays: more of the time is in numpy's loops, outside the GIL.
+            step *= 2
         blocks = [order[start:start + step] for start in range(0, n, step)]
 
         def search(block):
