@@ -114,9 +114,10 @@ class SearchStructure:
             Called as ``progress(done, total)`` after each block of queries; it may
             raise an exception to cancel the search.
         workers : int
-            Threads searching blocks of queries at once. numpy releases the GIL in
-            its array loops only, so 2 threads ran 1.0-1.4 times as fast as one (more on larger meshes) on a
-            2-core machine (see the benchmarks); results are identical.
+            Threads searching blocks of queries at once (twice as long as with one
+            thread). numpy releases the GIL in its array loops only, so 2 threads ran
+            1.0-1.4 times as fast as one on a 2-core machine, more on larger meshes
+            (see the benchmarks); results are identical.
 
         Returns
         -------

@@ -374,7 +374,7 @@ def _expand(q, nodes, tree):
         if fanout <= _STACKED_FANOUT:
             # Stacking a few 1D arrays is several times faster than broadcasting to (n, fanout).
             children = np.stack([first + k for k in range(fanout)], axis=1).ravel()
-        else:  # one node over every item (the sphere search)
+        else:  # a root over every item or leaf (the linear searches)
             children = (first[:, None] + np.arange(fanout)).ravel()
         return np.repeat(q, fanout), children
     counts = tree.child_count[nodes]
