@@ -30,12 +30,12 @@ def moment_sums(point_sets, seg, counts):
     """
     reference = [c[seg] for c in point_sets[0]]
     spread = [np.repeat(r, counts) for r in reference]
-    first, second = [0.0] * 3, [0.0] * len(PAIRS)
+    sums = None
     for coords in point_sets:
         local = [c - r for c, r in zip(coords, spread)]
-        first = [f + c for f, c in zip(first, local)]
-        second = [s + local[i] * local[j] for s, (i, j) in zip(second, PAIRS)]
-    return reference, [np.add.reduceat(f, seg) for f in first + second]
+        terms = local + [local[i] * local[j] for i, j in PAIRS]
+        sums = terms if sums is None else [s + t for s, t in zip(sums, terms)]
+    return reference, [np.add.reduceat(s, seg) for s in sums]
 
 
 def principal_frames(moments, counts):
