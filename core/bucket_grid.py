@@ -95,7 +95,7 @@ class BucketGrid(SearchStructure):
             best = level
         return best
 
-    def _fit_bounds(self):
+    def _fit_bounds(self, refit=False):
         corners = self._items.corners
         self._boxes = box_table(self.tree.merge_up(np.minimum.reduce(corners), np.minimum),
                                 self.tree.merge_up(np.maximum.reduce(corners), np.maximum))

@@ -5,7 +5,39 @@ import numpy as np
 from ._checks import check_count, check_length
 from .structure import SearchStructure, half_diagonals, outward_float32
 from .frames import moment_sums, principal_frames
-from .tree import BUILD_CHUNK, build_tree, segment_chunks, segment_positions
+from .tree import BUILD_CHUNK, build_tree, run_starts, segment_chunks, segment_positions
+
+
+# A refit takes each inner node's box around the boxes this many levels down rather
+# than around every leaf box beneath it; below this many leaves the levels' call
+# overhead costs more than the pairs it saves, and a refit fits like a build.
+REFIT_LEVELS = 4
+_REFIT_MIN_LEAVES = 1 << 12
+
+
+class _BoxVectors:
+    """Oriented boxes as world centres and half-axis vectors (each node's axes times
+    its half sizes), one row per component: along a unit vector n a box spans
+    n . centre -+ sum_k |n . half_axis_k|."""
+
+    def __init__(self, rotation, low, high):
+        self._rotation, self._low, self._high = rotation, low, high
+        k = len(rotation)
+        self.centre = np.empty((3, k))
+        self.half_axes = np.empty((3, 3, k))
+
+    def store(self, nodes):
+        """Take the current boxes of the nodes in the slice ``nodes``."""
+        low, high = self._low[nodes], self._high[nodes]
+        for i in range(3):
+            mid, half = (high[:, i] + low[:, i]) / 2, (high[:, i] - low[:, i]) / 2
+            for j in range(3):
+                axis = self._rotation[nodes, i, j]
+                np.multiply(axis, half, out=self.half_axes[i, j, nodes])
+                if i == 0:
+                    np.multiply(axis, mid, out=self.centre[j, nodes])
+                else:
+                    self.centre[j, nodes] += axis * mid
 
 
 class CovarianceTree(SearchStructure):
@@ -91,13 +123,16 @@ class CovarianceTree(SearchStructure):
         right = px * g[0] + py * g[1] + pz * g[2] >= g[3]
         return self.tree.first_child[nodes] + (right & (self.tree.child_count[nodes] > 1))
 
-    def _fit_bounds(self):
+    def _fit_bounds(self, refit=False):
         """Exact boxes for the leaves from their triangles' corners, then each inner node's
-        box around the leaf boxes beneath it (what refit runs too)."""
+        box around the leaf boxes beneath it; a refit of a large tree takes the boxes
+        ``REFIT_LEVELS`` levels down instead (still enclosing, about 15% more bound tests
+        after it, the inner boxes several times cheaper)."""
         tree = self.tree
         k = tree.node_count
-        low = np.empty((k, 3))
-        high = np.empty((k, 3))
+        # Zeros, not garbage, in the inner nodes until their boxes are set.
+        low = np.zeros((k, 3))
+        high = np.zeros((k, 3))
         # Leaves in item order: their items are then 0..m-1, in the corners' own order.
         leaves = np.flatnonzero(tree.child_count == 0)
         leaves = leaves[np.argsort(tree.item_start[leaves], kind="stable")]
@@ -115,30 +150,31 @@ class CovarianceTree(SearchStructure):
                 low[part, i] = np.minimum.reduceat(np.minimum.reduce(values), seg)
                 high[part, i] = np.maximum.reduceat(np.maximum.reduce(values), seg)
         # Every inner node: the union of the leaf boxes beneath it, each projected into
-        # the node's frame (tight: no box of boxes compounding up the levels). A leaf box
-        # is its world centre and three half-axis vectors (the leaf axes times the half
-        # sizes); along a node axis n it spans n . centre -+ sum_k |n . half_axis_k|.
-        half = (high[leaves] - low[leaves]) / 2
-        centre = np.einsum("kij,ki->kj", self._rotation[leaves], (high[leaves] + low[leaves]) / 2)
-        centre = [np.ascontiguousarray(centre[:, j]) for j in range(3)]
-        half_axes = [[np.ascontiguousarray(self._rotation[leaves, i, j] * half[:, i]) for j in range(3)] for i in range(3)]
-        node_axes = [[np.ascontiguousarray(self._rotation[:, i, j]) for j in range(3)] for i in range(3)]
-        starts = tree.item_start[leaves]
+        # the node's frame (tight: no box of boxes compounding up the levels).
+        vectors = _BoxVectors(self._rotation, low, high)
+        vectors.store(slice(None))  # the leaves' boxes are final (inner nodes' come below)
         inner = np.flatnonzero(tree.child_count > 0)
-        first_leaf = np.searchsorted(starts, tree.item_start[inner])
-        leaf_count = np.searchsorted(starts, tree.item_start[inner] + tree.item_count[inner]) - first_leaf
-        for first, last in segment_chunks(leaf_count, BUILD_CHUNK):
-            nodes, fan = inner[first:last], leaf_count[first:last]
-            below = segment_positions(first_leaf[first:last], fan)
-            seg = np.cumsum(fan) - fan
-            lc = [np.take(c, below) for c in centre]
-            la = [[np.take(a, below) for a in axis] for axis in half_axes]
-            for i in range(3):
-                n = [np.repeat(a[nodes], fan) for a in node_axes[i]]
-                c = n[0] * lc[0] + n[1] * lc[1] + n[2] * lc[2]
-                h = sum(np.abs(n[0] * a[0] + n[1] * a[1] + n[2] * a[2]) for a in la)
-                low[nodes, i] = np.minimum.reduceat(c - h, seg)
-                high[nodes, i] = np.maximum.reduceat(c + h, seg)
+        # Small trees: the levels' call overhead would cost more than the pairs saved.
+        levels = REFIT_LEVELS if refit and len(leaves) >= _REFIT_MIN_LEAVES else tree.depth + 1
+        # Nodes less than ``levels`` above the deepest level take the leaves beneath them.
+        top = max(tree.depth + 1 - levels, 0)
+        self._union_of_boxes(low, high, vectors, leaves, inner[inner >= tree.level_start[top]])
+        if top:
+            vectors.store(slice(tree.level_start[top], None))
+            # Above, bottom-up, nodes of depth d take the boxes of the cut at depth
+            # d + levels: its nodes and the leaves above it, in item order.
+            depth_of = np.repeat(np.arange(tree.depth + 1), np.diff(tree.level_start))
+            parent = np.empty(k, dtype=np.int64)
+            parent[segment_positions(tree.first_child[inner], tree.child_count[inner])] = np.repeat(inner, tree.child_count[inner])
+            cut, cut_depth = leaves, tree.depth + 1
+            for depth in range(top - 1, -1, -1):
+                while cut_depth > depth + levels:
+                    cut_depth -= 1
+                    cut = np.where(depth_of[cut] > cut_depth, parent[cut], cut)
+                    cut = cut[run_starts(cut)]
+                nodes = tree.level(depth)
+                self._union_of_boxes(low, high, vectors, cut, nodes[tree.child_count[nodes] > 0])
+                vectors.store(slice(tree.level_start[depth], tree.level_start[depth + 1]))
         # float32 rows: the frame's 9 entries (x, y, z axes), then low x, y, z, high x, y, z
         # rounded outwards; the query's slack covers the rotation's rounding.
         self._low, self._high = low, high
@@ -148,6 +184,26 @@ class CovarianceTree(SearchStructure):
         for row, values in zip(self._boxes, rows):
             row[:] = values
         self._node_radius = half_diagonals(self._boxes[9:15])
+
+    def _union_of_boxes(self, low, high, vectors, members, nodes):
+        """Set the boxes of ``nodes`` (in their own frames) around the boxes of those
+        ``members`` beneath them; ``members`` are in item order and cover each node's items."""
+        tree = self.tree
+        starts = tree.item_start[members]
+        first_member = np.searchsorted(starts, tree.item_start[nodes])
+        member_count = np.searchsorted(starts, tree.item_start[nodes] + tree.item_count[nodes]) - first_member
+        for first, last in segment_chunks(member_count, BUILD_CHUNK):
+            part, fan = nodes[first:last], member_count[first:last]
+            below = np.take(members, segment_positions(first_member[first:last], fan))
+            seg = np.cumsum(fan) - fan
+            lc = [np.take(c, below) for c in vectors.centre]
+            la = [[np.take(a, below) for a in axis] for axis in vectors.half_axes]
+            for i in range(3):
+                n = [np.repeat(self._rotation[part, i, j], fan) for j in range(3)]
+                c = n[0] * lc[0] + n[1] * lc[1] + n[2] * lc[2]
+                h = sum(np.abs(n[0] * a[0] + n[1] * a[1] + n[2] * a[2]) for a in la)
+                low[part, i] = np.minimum.reduceat(c - h, seg)
+                high[part, i] = np.maximum.reduceat(c + h, seg)
 
     def _lower_bound(self, px, py, pz, nodes, slack):
         g = np.take(self._boxes, nodes, axis=1)

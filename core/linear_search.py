@@ -36,7 +36,7 @@ class LinearSearch(SearchStructure):
             )
         return tree, np.arange(m, dtype=np.int64)
 
-    def _fit_bounds(self):
+    def _fit_bounds(self, refit=False):
         pass
 
     def _lower_bound(self, px, py, pz, nodes, slack):

@@ -48,7 +48,7 @@ class SphereOctree(SphereAccess, SearchStructure):
 
         return build_tree([np.ascontiguousarray(c) for c in centres.T], split)
 
-    def _fit_bounds(self):
+    def _fit_bounds(self, refit=False):
         centres, radii = item_spheres(self._items)
         self._max_radius = self.tree.merge_up(radii, np.maximum)
         self._boxes = box_table(self.tree.merge_up(centres, np.minimum), self.tree.merge_up(centres, np.maximum))

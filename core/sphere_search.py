@@ -30,7 +30,7 @@ class SphereSearch(SphereAccess, SearchStructure):
         )
         return tree, np.arange(m, dtype=np.int64)
 
-    def _fit_bounds(self):
+    def _fit_bounds(self, refit=False):
         centres, radii = item_spheres(self._items)
         # Node 0 is the root, which bounds nothing (radius inf gives a bound of 0).
         self._centre = [np.concatenate([[0.0], centres[:, k]]).astype(np.float32) for k in range(3)]

@@ -74,7 +74,9 @@ class TriangleFrames:
         # Rotate the corners cyclically (orientation kept) so that A->B is the longest edge
         # (the first longest, as argmax would pick).
         first = np.where((edge_sq[0] >= edge_sq[1]) & (edge_sq[0] >= edge_sq[2]), 0, np.where(edge_sq[1] >= edge_sq[2], 1, 2))
-        pick = lambda p0, p1, p2: [np.where(first == 0, x, np.where(first == 1, y, z)) for x, y, z in zip(p0, p1, p2)]
+        # Picking by 0/1 weights is exact for finite coordinates and faster than nested wheres.
+        weight = [(first == k).astype(np.float64) for k in range(3)]
+        pick = lambda p0, p1, p2: [x * weight[0] + y * weight[1] + z * weight[2] for x, y, z in zip(p0, p1, p2)]
         A, B, C = pick(a, b, c), pick(b, c, a), pick(c, a, b)
         ab = sub3(B, A)
         length = np.sqrt(dot3(ab, ab))

@@ -83,18 +83,51 @@ def test_bounding_sphere_right_and_equilateral_by_hand():
 def test_refit_stays_exact_after_deformation(structure_cls, deformation):
     rng = np.random.default_rng(9)
     vertices, triangles = sphere_mesh(20)
-    if deformation == "random":
-        moved = vertices + rng.normal(scale=0.15, size=vertices.shape)
-    else:
-        angle = 2.0 * vertices[:, 2]
-        cos, sin = np.cos(angle), np.sin(angle)
-        moved = np.stack([cos * vertices[:, 0] - sin * vertices[:, 1], sin * vertices[:, 0] + cos * vertices[:, 1], vertices[:, 2] * 1.5], axis=1)
+    moved = _deformed(vertices, deformation, rng)
     structure = structure_cls(vertices, triangles)
     structure.refit(moved)
     points = rng.normal(size=(800, 3)) * 1.3
     result = structure.closest_points(points)
     _, distances, _ = closest_on_mesh(points, moved, triangles)
     np.testing.assert_allclose(result.distances, distances, rtol=1e-12, atol=1e-12)
+
+
+def _deformed(vertices, kind, rng):
+    if kind == "random":
+        return vertices + rng.normal(scale=0.15, size=vertices.shape)
+    angle = 2.0 * vertices[:, 2]
+    cos, sin = np.cos(angle), np.sin(angle)
+    return np.stack([cos * vertices[:, 0] - sin * vertices[:, 1], sin * vertices[:, 0] + cos * vertices[:, 1], vertices[:, 2] * 1.5], axis=1)
+
+
+@pytest.mark.parametrize("deformation", ["random", "twist"])
+def test_covariance_tree_refit_boxes_from_levels_down_hold_their_triangles(monkeypatch, deformation):
+    from core import covariance_tree
+
+    # Large trees refit inner boxes from the boxes REFIT_LEVELS down: force it on a small one.
+    monkeypatch.setattr(covariance_tree, "_REFIT_MIN_LEAVES", 0)
+    rng = np.random.default_rng(19)
+    vertices, triangles = sphere_mesh(40)
+    moved = _deformed(vertices, deformation, rng)
+    structure = core.CovarianceTree(vertices, triangles)
+    tree = structure.tree
+    assert tree.depth > covariance_tree.REFIT_LEVELS + 2
+    structure.refit(moved)
+    local = moved - structure.origin
+    for node in range(tree.node_count):
+        items = structure._order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
+        corners = local[triangles[items].ravel()] @ structure._rotation[node].T
+        assert np.all(corners >= structure._low[node] - 1e-12) and np.all(corners <= structure._high[node] + 1e-12), node
+    # The boxes hold the tight ones (around every leaf box beneath), and some are looser.
+    refitted = structure._low.copy(), structure._high.copy()
+    with structure._items.holding_corners():
+        structure._fit_bounds()
+    assert np.all(refitted[0] <= structure._low + 1e-12) and np.all(refitted[1] >= structure._high - 1e-12)
+    assert np.any(refitted[0] < structure._low - 1e-9)
+    structure.refit(moved)
+    points = rng.normal(size=(800, 3)) * 1.3
+    _, distances, _ = closest_on_mesh(points, moved, triangles)
+    np.testing.assert_allclose(structure.closest_points(points).distances, distances, rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
@@ -263,3 +296,21 @@ def test_traversal_skips_empty_leaves():
     squared = ((queries[:, None] - cloud[None]) ** 2).sum(axis=2)
     np.testing.assert_array_equal(best_id, squared.argmin(axis=1))
     np.testing.assert_allclose(best_sq, squared.min(axis=1), rtol=1e-15)
+
+
+def test_outward_float32_bounds_enclose_their_float64_values():
+    from core.structure import outward_float32
+
+    rng = np.random.default_rng(23)
+    powers = 2.0 ** rng.integers(-149, 60, 5000)
+    values = np.concatenate([
+        rng.normal(size=20000) * 10.0 ** rng.integers(-45, 19, 20000),
+        rng.normal(size=5000).astype(np.float32),  # exactly representable
+        powers, np.nextafter(powers, 0), np.nextafter(powers, np.inf), -powers,
+        [0.0, -0.0, 1e-46, -1e-46, 1e18, -1e18],
+    ])
+    low, high = outward_float32(values, values)
+    assert low.dtype == high.dtype == np.float32
+    assert np.all(low.astype(np.float64) < values) and np.all(high.astype(np.float64) > values)
+    # At most a few float32 steps out.
+    assert np.all(np.abs(high.astype(np.float64) - values) <= 4 * np.spacing(np.abs(values).astype(np.float32)) + 3e-45)
