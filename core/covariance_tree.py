@@ -66,8 +66,8 @@ class CovarianceTree(SearchStructure):
 
     def _build(self, items):
         # Structure-of-arrays: long 1D arrays are several times faster than (m, 3) rows.
-        corners = items.corners
-        sort = [np.ascontiguousarray(c) for c in (sum(corners) / len(corners)).T]
+        corners = items.corner_columns
+        sort = list(sum(corners) / len(corners))
         leaf_size = self.options["leaf_size"]
         min_diagonal = self.options["min_diagonal"]
         frames, split_offsets = [], []
@@ -80,10 +80,10 @@ class CovarianceTree(SearchStructure):
             split_offsets.append(offset)
             splits = counts > leaf_size
             if min_diagonal > 0:
-                own = [c[ids] for c in corners]
-                low = np.minimum.reduceat(np.minimum.reduce(own), seg, axis=0)
-                high = np.maximum.reduceat(np.maximum.reduce(own), seg, axis=0)
-                splits &= np.linalg.norm(high - low, axis=1) > min_diagonal
+                own = [c[:, ids] for c in corners]
+                low = np.minimum.reduceat(np.minimum.reduce(own), seg, axis=1)
+                high = np.maximum.reduceat(np.maximum.reduce(own), seg, axis=1)
+                splits &= np.linalg.norm(high - low, axis=0) > min_diagonal
             keep = np.repeat(splits, counts)
             owned = counts[splits]
             # Which side of the plane through the centroid, normal to the x axis.
@@ -100,7 +100,7 @@ class CovarianceTree(SearchStructure):
         counts = tree.item_count[leaves]
         # Each leaf's corners (all three of every triangle) as one point set, in
         # cache-sized chunks of leaves.
-        columns = [[np.ascontiguousarray(corner[:, k]) for k in range(3)] for corner in corners]
+        columns = [list(corner) for corner in corners]
         ends = np.cumsum(counts)
         for first, last in segment_chunks(counts, BUILD_CHUNK):
             lo = ends[first - 1] if first else 0
@@ -137,7 +137,7 @@ class CovarianceTree(SearchStructure):
         leaves = np.flatnonzero(tree.child_count == 0)
         leaves = leaves[np.argsort(tree.item_start[leaves], kind="stable")]
         counts = tree.item_count[leaves]
-        corners = [[np.ascontiguousarray(corner[:, j]) for j in range(3)] for corner in self._items.corners]
+        corners = [list(corner) for corner in self._items.corner_columns]
         axes = [[np.ascontiguousarray(self._rotation[leaves, i, j]) for j in range(3)] for i in range(3)]
         for first, last in segment_chunks(counts, BUILD_CHUNK):
             part = leaves[first:last]

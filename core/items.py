@@ -29,14 +29,33 @@ class TriangleItems:
     @property
     def corners(self):
         """The three corners, each (m, 3): gathered on demand rather than held (memory)."""
-        if self._held is not None:
-            return self._held
-        return [self.vertices[self.triangles[:, k]] for k in range(3)]
+        return self._gathered("corners", lambda: [self.vertices[self.triangles[:, k]] for k in range(3)])
+
+    @property
+    def corner_columns(self):
+        """The three corners, each (3, m) with rows x, y, z: what kernels and fits read."""
+        def gather():
+            columns = [np.ascontiguousarray(self.vertices[:, j]) for j in range(3)]
+            out = [np.empty((3, self.count)) for _ in range(3)]
+            for corner, rows in enumerate(out):
+                index = np.ascontiguousarray(self.triangles[:, corner])
+                for column, row in zip(columns, rows):
+                    np.take(column, index, out=row)
+            return out
+        return self._gathered("corner_columns", gather)
+
+    def _gathered(self, name, gather):
+        if self._held is None:
+            return gather()
+        if name not in self._held:
+            self._held[name] = gather()
+        return self._held[name]
 
     @contextmanager
     def holding_corners(self):
-        """Gather ``corners`` once for the block's several uses, then let them go."""
-        self._held = self.corners
+        """Keep ``corners`` and ``corner_columns`` once gathered for the block's several
+        uses, then let them go."""
+        self._held = {}
         try:
             yield
         finally:
@@ -50,7 +69,7 @@ class TriangleItems:
     @cached_property
     def frames(self):
         """Per-triangle frames (builders need only the corners; structures prepare them)."""
-        return TriangleFrames(*self.corners)
+        return TriangleFrames(*self.corner_columns)
 
     def prepare(self):
         """Compute what queries need, so that build and refit times include it."""
@@ -84,8 +103,9 @@ class PointItems:
 
     def __init__(self, points):
         self.corners = [np.ascontiguousarray(points)]
+        self.corner_columns = [np.ascontiguousarray(points.T)]
         self.count = len(points)
-        self._xyz = [np.ascontiguousarray(points[:, k]) for k in range(3)]
+        self._xyz = list(self.corner_columns[0])
 
     @property
     def sort_points(self):

@@ -51,37 +51,40 @@ class TriangleFrames:
 
     Parameters
     ----------
-    a, b, c : ndarray, shape (m, 3), float64
-        Triangle corners.
+    a, b, c : ndarray, shape (3, m), float64
+        Triangle corners, rows x, y, z.
     """
 
     def __init__(self, a, b, c):
         # In cache-sized chunks: large temporaries cost more in page faults than in arithmetic.
-        m = len(a)
+        m = a.shape[1]
         self.count = m
         self.first_corner = np.empty(m, dtype=np.int8)
         self.table = np.empty((22, m))
         for start in range(0, m, _CHUNK):
             part = slice(start, start + _CHUNK)
-            self.first_corner[part], self.table[:, part] = self._frames(a[part], b[part], c[part])
+            self.first_corner[part], rows = self._frames(a[:, part], b[:, part], c[:, part])
+            for row, values in zip(self.table[:, part], rows):  # no (22, chunk) temporary
+                row[:] = values
 
     @staticmethod
     def _frames(a, b, c):
         """Corner order and table columns for a chunk of triangles."""
         # Component lists of 1D arrays: several times faster than (m, 3) rows.
-        a, b, c = ([np.ascontiguousarray(p[:, k]) for k in range(3)] for p in (a, b, c))
-        edge_sq = [dot3(sub3(b, a), sub3(b, a)), dot3(sub3(c, b), sub3(c, b)), dot3(sub3(a, c), sub3(a, c))]
+        a, b, c = (list(p) for p in (a, b, c))
+        edges = [sub3(b, a), sub3(c, b), sub3(a, c)]
+        edge_sq = [dot3(e, e) for e in edges]
         # Rotate the corners cyclically (orientation kept) so that A->B is the longest edge
         # (the first longest, as argmax would pick).
         first = np.where((edge_sq[0] >= edge_sq[1]) & (edge_sq[0] >= edge_sq[2]), 0, np.where(edge_sq[1] >= edge_sq[2], 1, 2))
-        # Picking by 0/1 weights is exact for finite coordinates and faster than nested wheres.
+        # Picking by 0/1 weights is exact for finite coordinates and faster than nested
+        # wheres; AB and AC are picked from the edges (C - A is minus the edge into A).
         weight = [(first == k).astype(np.float64) for k in range(3)]
         pick = lambda p0, p1, p2: [x * weight[0] + y * weight[1] + z * weight[2] for x, y, z in zip(p0, p1, p2)]
-        A, B, C = pick(a, b, c), pick(b, c, a), pick(c, a, b)
-        ab = sub3(B, A)
+        A, ab = pick(a, b, c), pick(*edges)
+        ac = [-u for u in pick(edges[2], edges[0], edges[1])]
         length = np.sqrt(dot3(ab, ab))
-        ex = _unit3(ab, length, [np.ones_like(length), np.zeros_like(length), np.zeros_like(length)])
-        ac = sub3(C, A)
+        ex = _unit3(ab, length, None)
         cx = dot3(ac, ex)
         h = [u - cx * e for u, e in zip(ac, ex)]
         along = dot3(h, ex)
@@ -89,23 +92,19 @@ class TriangleFrames:
         cy = np.sqrt(dot3(h, h))
         degenerate = cy <= _DEGENERATE_HEIGHT * length
         cy[degenerate] = 0.0
-        ey = _unit3(h, cy, cross3(ex, least_aligned_axis(ex)))
-        along = dot3(ey, ex)  # the fallback is only near-orthogonal
-        ey = [u - along * e for u, e in zip(ey, ex)]
-        norm = np.sqrt(dot3(ey, ey))
-        ey = [u / norm for u in ey]
+        ey = _unit3(h, cy, ex)
         ez = cross3(ex, ey)
         ac_len = np.hypot(cx, cy)
         bc_len = np.hypot(cx - length, cy)
         # One (row, triangle) table: a single gather along axis 1 fetches every field a
         # kernel needs, each row contiguous (faster than one gather per field).
-        return first, np.stack([
+        return first, [
             *A, *ex, *ey, *ez, length,
             _safe_div(cx, ac_len), _safe_div(cy, ac_len), ac_len,
             _safe_div(cx - length, bc_len), _safe_div(cy, bc_len), bc_len,
             # The interior test needs y >= y_floor: +inf removes the interior of degenerate triangles.
             np.where(degenerate, np.inf, 0.0), cx, cy,
-        ])
+        ]
 
     @property
     def normals(self):
@@ -234,18 +233,32 @@ def closest_points_on_triangles(points, a, b, c):
     corners = [np.broadcast_to(corner, (n, 3)) for corner in corners]
     # Work relative to each triangle's first corner so that far-from-origin input keeps its digits.
     shift = corners[0]
-    frames = TriangleFrames(*(corner - shift for corner in corners))
+    frames = TriangleFrames(*(np.ascontiguousarray((corner - shift).T) for corner in corners))
     local = points - shift
     t = np.arange(n)
     closest, weights, sq = frames.closest(local[:, 0], local[:, 1], local[:, 2], t)
     return TrianglePoints(closest + shift, frames.barycentric_in_input_order(weights, t), np.sqrt(sq))
 
 
-def _unit3(v, length, fallback):
-    """``v / length`` where ``length > 0``, else ``fallback`` (component lists)."""
-    ok = length > 0
-    safe = np.where(ok, length, 1.0)
-    return [np.where(ok, x / safe, f) for x, f in zip(v, fallback)]
+def _unit3(v, length, perpendicular_to):
+    """``v / length`` (component lists); where ``length`` is 0, a unit vector
+    perpendicular to ``perpendicular_to`` (its least aligned coordinate axis made
+    orthogonal to it), or the x axis when that is None. Those rows are few: done apart."""
+    unit = [x / np.where(length > 0, length, 1.0) for x in v]
+    rows = np.flatnonzero(length == 0)
+    if rows.size:
+        if perpendicular_to is None:
+            fallback = [np.ones(rows.size), np.zeros(rows.size), np.zeros(rows.size)]
+        else:
+            d = [u[rows] for u in perpendicular_to]
+            fallback = cross3(d, least_aligned_axis(d))
+            along = dot3(fallback, d)
+            fallback = [x - along * y for x, y in zip(fallback, d)]
+            norm = np.sqrt(dot3(fallback, fallback))
+            fallback = [x / norm for x in fallback]
+        for u, f in zip(unit, fallback):
+            u[rows] = f
+    return unit
 
 
 def _safe_div(numerator, denominator):

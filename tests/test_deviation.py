@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import blender_env
-from oracle import closest_on_mesh
+from oracle import closest_on_mesh, closest_on_triangles
 from scenes import evaluated_surface, select_only, world_positions
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -130,15 +130,15 @@ def test_legend_and_histogram_drawn_offscreen(bpy, scene):
 
 def test_export_csv_and_json_match_the_oracle(bpy, scene, tmp_path):
     ball, probe = ball_and_probe(bpy)
-    points, closest, distances, indices, _, _ = oracle(bpy, probe, ball)
+    points, closest, distances, _, co, tris = oracle(bpy, probe, ball)
     bpy.ops.closest_surface.measure(target="Ball")
     assert bpy.ops.closest_surface.export_measurement(filepath=str(tmp_path / "probe.csv")) == {'FINISHED'}
-    check_csv(tmp_path / "probe.csv", points, closest, distances, indices)
+    check_csv(tmp_path / "probe.csv", points, closest, distances, co, tris)
     summary = json.loads((tmp_path / "probe.json").read_text())
     assert summary["count"] == len(distances) and summary["max"] == pytest.approx(distances.max(), rel=1e-6)
 
 
-def check_csv(path, points, closest, distances, indices):
+def check_csv(path, points, closest, distances, co, tris):
     with open(path) as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == len(points)
@@ -147,8 +147,11 @@ def check_csv(path, points, closest, distances, indices):
     np.testing.assert_allclose(got[:, :3], points, atol=1e-6)
     np.testing.assert_allclose(got[:, 3:6], closest, atol=1e-5)
     np.testing.assert_allclose(got[:, 6], distances, rtol=1e-5, atol=1e-6)
+    # Each row's triangle lies at its distance (at ties any of the tied triangles will do).
     tri = np.array([int(r["triangle"]) for r in rows])
-    assert np.mean(tri == indices) > 0.9  # ties at shared edges may pick the neighbour
+    corners = co[tris[tri]]
+    _, own_sq = closest_on_triangles(points, corners[:, 0], corners[:, 1], corners[:, 2])
+    np.testing.assert_allclose(np.sqrt(own_sq), distances, rtol=1e-5, atol=1e-6)
 
 
 def test_command_line_writes_csv_json_and_legend(bpy, scene, tmp_path):
