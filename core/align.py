@@ -10,6 +10,8 @@ from ._checks import as_points
 from .structure import SearchStructure
 
 METHODS = ("point_to_plane", "point_to_point")
+# Iterations without a better RMS after which ICP counts as converged (see align).
+STALL_ITERATIONS = 10
 
 
 @dataclass
@@ -65,7 +67,10 @@ def align(source_points, structure, method="point_to_plane", scale=False, max_di
     max_iterations : int
     tolerance : float
         Stop when the RMS changes by less than this fraction of the source's size
-        (the diagonal of its bounding box).
+        (the diagonal of its bounding box), or when it has not bettered its best by
+        that much for ``STALL_ITERATIONS`` iterations: trimming and ties between
+        triangles can make it cycle between nearly equal fits at the noise floor. The
+        best fit seen is returned.
     initial : array_like, shape (4, 4), optional
         Starting transform.
     principal_axes : bool
@@ -119,6 +124,7 @@ def _icp(points, structure, method, scale, max_distance, overlap, max_iterations
     rms_before = rms = None
     converged = False
     iterations = 0
+    best_rms, best_transform, stalled = np.inf, transform, 0
     used = np.zeros(len(points), dtype=bool)
     for iterations in range(1, int(max_iterations) + 1):
         moved = points @ transform[:3, :3].T + transform[:3, 3]
@@ -137,9 +143,14 @@ def _icp(points, structure, method, scale, max_distance, overlap, max_iterations
         current = float(np.sqrt(np.mean(result.distances[used] ** 2)))
         if rms_before is None:
             rms_before = current
-        if rms is not None and abs(rms - current) <= tolerance * size:
-            rms = current
+        if current < best_rms - tolerance * size:
+            best_rms, best_transform, stalled = current, transform, 0
+        else:
+            stalled += 1
+        if (rms is not None and abs(rms - current) <= tolerance * size) or stalled >= STALL_ITERATIONS:
             converged = True
+            if current > best_rms:
+                transform = best_transform
             break
         rms = current
         p, q = moved[used], result.points[used]

@@ -159,3 +159,25 @@ def test_bad_structure_and_cloud_with_plane():
         core.align(np.zeros((5, 3)), object())
     with pytest.raises(ValueError, match="point_to_plane needs a mesh"):
         core.align(np.zeros((5, 3)), core.LinearSearch(np.eye(3)))
+
+
+def test_cycling_between_two_fits_stops_and_returns_the_better(suzanne, monkeypatch):
+    # A step that alternates between two transforms forever: the RMS change never falls
+    # below the tolerance, so only the stall rule ends it, with the better fit.
+    import importlib
+    from itertools import cycle
+
+    align_module = importlib.import_module("core.align")
+    vertices, _, tree = suzanne
+    signs = cycle([1.0, -1.0])
+
+    def alternating_step(p, q, normals):
+        step = np.eye(4)
+        step[0, 3] = 1e-3 * next(signs)
+        return step
+
+    monkeypatch.setattr(align_module, "_point_to_plane", alternating_step)
+    result = core.align(vertices[::4], tree, max_iterations=100)
+    assert result.converged and result.iterations == align_module.STALL_ITERATIONS + 1
+    np.testing.assert_array_equal(result.transform, np.eye(4))
+    assert result.rms_after < 1e-12
