@@ -5,7 +5,7 @@ import numpy as np
 from ._checks import check_count, check_length
 from .structure import SearchStructure, half_diagonals, outward_float32
 from .frames import moment_sums, principal_frames
-from .tree import BUILD_CHUNK, build_tree, run_starts, segment_chunks, segment_positions
+from .tree import BUILD_CHUNK, build_tree, padded_positions, run_starts, segment_chunks, segment_positions
 
 
 # A refit takes each inner node's box around the boxes this many levels down rather
@@ -138,17 +138,19 @@ class CovarianceTree(SearchStructure):
         leaves = leaves[np.argsort(tree.item_start[leaves], kind="stable")]
         counts = tree.item_count[leaves]
         corners = [list(corner) for corner in self._items.corner_columns]
-        axes = [[np.ascontiguousarray(self._rotation[leaves, i, j]) for j in range(3)] for i in range(3)]
-        for first, last in segment_chunks(counts, BUILD_CHUNK):
-            part = leaves[first:last]
-            fan = counts[first:last]
-            lo, hi = tree.item_start[part[0]], tree.item_start[part[-1]] + fan[-1]
-            seg = np.cumsum(fan) - fan
+        # Leaves are small: (width, leaves) tables of their items, each leaf padded with
+        # its last item, let the axes broadcast and the extremes reduce over rows, several
+        # times faster than repeats and reduceat.
+        width = max(int(counts.max(initial=1)), 1)
+        for first in range(0, len(leaves), max(BUILD_CHUNK // width, 1)):
+            part = leaves[first:first + max(BUILD_CHUNK // width, 1)]
+            rows = padded_positions(tree.item_start[part], tree.item_count[part], width)
+            own = [[np.take(c, rows) for c in corner] for corner in corners]
             for i in range(3):
-                axis = [np.repeat(a[first:last], fan) for a in axes[i]]
-                values = [c[0][lo:hi] * axis[0] + c[1][lo:hi] * axis[1] + c[2][lo:hi] * axis[2] for c in corners]
-                low[part, i] = np.minimum.reduceat(np.minimum.reduce(values), seg)
-                high[part, i] = np.maximum.reduceat(np.maximum.reduce(values), seg)
+                axis = [self._rotation[part, i, j] for j in range(3)]
+                values = [c[0] * axis[0] + c[1] * axis[1] + c[2] * axis[2] for c in own]
+                low[part, i] = np.minimum.reduce(values).min(axis=0)
+                high[part, i] = np.maximum.reduce(values).max(axis=0)
         # Every inner node: the union of the leaf boxes beneath it, each projected into
         # the node's frame (tight: no box of boxes compounding up the levels).
         vectors = _BoxVectors(self._rotation, low, high)

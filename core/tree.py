@@ -97,6 +97,12 @@ def segment_positions(starts, counts):
     return np.repeat(starts - offsets, counts) + np.arange(total)
 
 
+def padded_positions(starts, counts, width):
+    """(width, k) table of segment positions: column i holds ``starts[i]`` onwards,
+    the segment's last position repeated past its ``counts[i]`` (min and max are unchanged)."""
+    return starts + np.minimum(np.arange(width)[:, None], np.maximum(counts - 1, 0))
+
+
 def segment_chunks(counts, size):
     """Split consecutive segments of ``counts`` into runs of about ``size`` elements.
 
