@@ -12,7 +12,7 @@ from .tree import BUILD_CHUNK, build_tree, padded_positions, run_starts, segment
 # than around every leaf box beneath it; below this many leaves the levels' call
 # overhead costs more than the pairs it saves, and a refit fits like a build.
 REFIT_LEVELS = 4
-_REFIT_MIN_LEAVES = 1 << 12
+_REFIT_MIN_LEAVES = 1 << 10
 
 
 class _BoxVectors:
@@ -160,23 +160,27 @@ class CovarianceTree(SearchStructure):
         levels = REFIT_LEVELS if refit and len(leaves) >= _REFIT_MIN_LEAVES else tree.depth + 1
         # Nodes less than ``levels`` above the deepest level take the leaves beneath them.
         top = max(tree.depth + 1 - levels, 0)
-        self._union_of_boxes(low, high, vectors, leaves, inner[inner >= tree.level_start[top]])
+        self._union_of_boxes(low, high, vectors, [(leaves, inner[inner >= tree.level_start[top]])])
         if top:
             vectors.store(slice(tree.level_start[top], None))
             # Above, bottom-up, nodes of depth d take the boxes of the cut at depth
-            # d + levels: its nodes and the leaves above it, in item order.
+            # d + levels: its nodes and the leaves above it, in item order. Those are
+            # all deeper than d + 1 - levels, so ``levels`` depths go at once.
             depth_of = np.repeat(np.arange(tree.depth + 1), np.diff(tree.level_start))
             parent = np.empty(k, dtype=np.int64)
             parent[segment_positions(tree.first_child[inner], tree.child_count[inner])] = np.repeat(inner, tree.child_count[inner])
             cut, cut_depth = leaves, tree.depth + 1
-            for depth in range(top - 1, -1, -1):
-                while cut_depth > depth + levels:
-                    cut_depth -= 1
-                    cut = np.where(depth_of[cut] > cut_depth, parent[cut], cut)
-                    cut = cut[run_starts(cut)]
-                nodes = tree.level(depth)
-                self._union_of_boxes(low, high, vectors, cut, nodes[tree.child_count[nodes] > 0])
-                vectors.store(slice(tree.level_start[depth], tree.level_start[depth + 1]))
+            for deepest in range(top - 1, -1, -levels):
+                batch = []
+                for depth in range(deepest, max(deepest - levels, -1), -1):
+                    while cut_depth > depth + levels:
+                        cut_depth -= 1
+                        cut = np.where(depth_of[cut] > cut_depth, parent[cut], cut)
+                        cut = cut[run_starts(cut)]
+                    nodes = tree.level(depth)
+                    batch.append((cut, nodes[tree.child_count[nodes] > 0]))
+                self._union_of_boxes(low, high, vectors, batch)
+                vectors.store(slice(tree.level_start[depth], tree.level_start[deepest + 1]))
         # float32 rows: the frame's 9 entries (x, y, z axes), then low x, y, z, high x, y, z
         # rounded outwards; the query's slack covers the rotation's rounding.
         self._low, self._high = low, high
@@ -187,13 +191,21 @@ class CovarianceTree(SearchStructure):
             row[:] = values
         self._node_radius = half_diagonals(self._boxes[9:15])
 
-    def _union_of_boxes(self, low, high, vectors, members, nodes):
-        """Set the boxes of ``nodes`` (in their own frames) around the boxes of those
-        ``members`` beneath them; ``members`` are in item order and cover each node's items."""
+    def _union_of_boxes(self, low, high, vectors, problems):
+        """Set the boxes of nodes (in their own frames) around the boxes of the members
+        beneath them, for ``(members, nodes)`` pairs: ``members`` in item order, covering
+        the items of each of the ``nodes``."""
         tree = self.tree
-        starts = tree.item_start[members]
-        first_member = np.searchsorted(starts, tree.item_start[nodes])
-        member_count = np.searchsorted(starts, tree.item_start[nodes] + tree.item_count[nodes]) - first_member
+        firsts, counts, offset = [], [], 0
+        for members, nodes in problems:
+            starts = tree.item_start[members]
+            first_member = np.searchsorted(starts, tree.item_start[nodes])
+            counts.append(np.searchsorted(starts, tree.item_start[nodes] + tree.item_count[nodes]) - first_member)
+            firsts.append(first_member + offset)
+            offset += len(members)
+        members = np.concatenate([members for members, _ in problems])
+        nodes = np.concatenate([nodes for _, nodes in problems])
+        first_member, member_count = np.concatenate(firsts), np.concatenate(counts)
         for first, last in segment_chunks(member_count, BUILD_CHUNK):
             part, fan = nodes[first:last], member_count[first:last]
             below = np.take(members, segment_positions(first_member[first:last], fan))
