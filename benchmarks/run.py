@@ -5,7 +5,7 @@ Meshes are made by Blender (Suzanne with a Subdivision modifier, levels 0-5: abo
 the surface) and "spread" (uniform in the bounding box enlarged by 20%). For every core
 structure and for ``mathutils.bvhtree.BVHTree`` (``FromPolygons`` from the numpy
 arrays, list conversion counted; ``find_nearest`` in a Python loop) build and query are
-timed separately (best of ``--repeat`` runs), distances are checked against BVHTree to
+timed separately (best of ``--repeat`` runs, more for calls under 0.5 s), distances are checked against BVHTree to
 float32 precision and against each other, and a table with ratios to BVHTree is printed
 and written to ``benchmarks/results/`` as JSON and a log-log PNG.
 
@@ -58,9 +58,18 @@ def query_sets(vertices, triangles, n, rng):
     return {"near": near, "spread": spread}, size
 
 
+# With repeat > 1, short calls run until this much time is spent (at most MAX_RUNS
+# times), as timeit does: on this noisy machine one slow run of a few milliseconds
+# would otherwise decide a ratio. repeat=1 means exactly once (first-frame costs).
+MIN_SECONDS, MAX_RUNS = 0.5, 50
+
+
 def best_of(repeat, function):
+    """Fastest of the runs of ``function`` and its last result. Garbage is collected
+    before each run but the collector stays on while it is timed, as in a script:
+    building Python lists for BVHTree triggers collections, and that is part of its cost."""
     times, result = [], None
-    for _ in range(repeat):
+    while len(times) < repeat or (repeat > 1 and sum(times) < MIN_SECONDS and len(times) < MAX_RUNS):
         gc.collect()
         start = time.perf_counter()
         result = function()

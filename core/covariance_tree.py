@@ -20,9 +20,9 @@ class _BoxVectors:
     its half sizes), one row per component: along a unit vector n a box spans
     n . centre -+ sum_k |n . half_axis_k|."""
 
-    def __init__(self, rotation, low, high):
-        self._rotation, self._low, self._high = rotation, low, high
-        k = len(rotation)
+    def __init__(self, axes, low, high):
+        self._axes, self._low, self._high = axes, low, high
+        k = len(low)
         self.centre = np.empty((3, k))
         self.half_axes = np.empty((3, 3, k))
 
@@ -32,7 +32,7 @@ class _BoxVectors:
         for i in range(3):
             mid, half = (high[:, i] + low[:, i]) / 2, (high[:, i] - low[:, i]) / 2
             for j in range(3):
-                axis = self._rotation[nodes, i, j]
+                axis = self._axes[3 * i + j, nodes]
                 np.multiply(axis, half, out=self.half_axes[i, j, nodes])
                 if i == 0:
                     np.multiply(axis, mid, out=self.centre[j, nodes])
@@ -138,6 +138,8 @@ class CovarianceTree(SearchStructure):
         leaves = leaves[np.argsort(tree.item_start[leaves], kind="stable")]
         counts = tree.item_count[leaves]
         corners = [list(corner) for corner in self._items.corner_columns]
+        # Row 3 i + j: component j of every node's axis i (contiguous, unlike the rotations').
+        axes = np.ascontiguousarray(self._rotation.reshape(k, 9).T)
         # Leaves are small: (width, leaves) tables of their items, each leaf padded with
         # its last item, let the axes broadcast and the extremes reduce over rows, several
         # times faster than repeats and reduceat.
@@ -147,20 +149,20 @@ class CovarianceTree(SearchStructure):
             rows = padded_positions(tree.item_start[part], tree.item_count[part], width)
             own = [[np.take(c, rows) for c in corner] for corner in corners]
             for i in range(3):
-                axis = [self._rotation[part, i, j] for j in range(3)]
+                axis = [np.take(axes[3 * i + j], part) for j in range(3)]
                 values = [c[0] * axis[0] + c[1] * axis[1] + c[2] * axis[2] for c in own]
                 low[part, i] = np.minimum.reduce(values).min(axis=0)
                 high[part, i] = np.maximum.reduce(values).max(axis=0)
         # Every inner node: the union of the leaf boxes beneath it, each projected into
         # the node's frame (tight: no box of boxes compounding up the levels).
-        vectors = _BoxVectors(self._rotation, low, high)
+        vectors = _BoxVectors(axes, low, high)
         vectors.store(slice(None))  # the leaves' boxes are final (inner nodes' come below)
         inner = np.flatnonzero(tree.child_count > 0)
         # Small trees: the levels' call overhead would cost more than the pairs saved.
         levels = REFIT_LEVELS if refit and len(leaves) >= _REFIT_MIN_LEAVES else tree.depth + 1
         # Nodes less than ``levels`` above the deepest level take the leaves beneath them.
         top = max(tree.depth + 1 - levels, 0)
-        self._union_of_boxes(low, high, vectors, [(leaves, inner[inner >= tree.level_start[top]])])
+        self._union_of_boxes(low, high, axes, vectors, [(leaves, inner[inner >= tree.level_start[top]])])
         if top:
             vectors.store(slice(tree.level_start[top], None))
             # Above, bottom-up, nodes of depth d take the boxes of the cut at depth
@@ -179,22 +181,22 @@ class CovarianceTree(SearchStructure):
                         cut = cut[run_starts(cut)]
                     nodes = tree.level(depth)
                     batch.append((cut, nodes[tree.child_count[nodes] > 0]))
-                self._union_of_boxes(low, high, vectors, batch)
+                self._union_of_boxes(low, high, axes, vectors, batch)
                 vectors.store(slice(tree.level_start[depth], tree.level_start[deepest + 1]))
         # float32 rows: the frame's 9 entries (x, y, z axes), then low x, y, z, high x, y, z
         # rounded outwards; the query's slack covers the rotation's rounding.
         self._low, self._high = low, high
         low32, high32 = outward_float32(low, high)
-        rows = [self._rotation[:, i, j] for i in range(3) for j in range(3)] + list(low32.T) + list(high32.T)
+        rows = list(axes) + list(low32.T) + list(high32.T)
         self._boxes = np.empty((len(rows), k), dtype=np.float32)
         for row, values in zip(self._boxes, rows):
             row[:] = values
         self._node_radius = half_diagonals(self._boxes[9:15])
 
-    def _union_of_boxes(self, low, high, vectors, problems):
-        """Set the boxes of nodes (in their own frames) around the boxes of the members
-        beneath them, for ``(members, nodes)`` pairs: ``members`` in item order, covering
-        the items of each of the ``nodes``."""
+    def _union_of_boxes(self, low, high, axes, vectors, problems):
+        """Set the boxes of nodes (in their own frames, ``axes`` as in ``_fit_bounds``)
+        around the boxes of the members beneath them, for ``(members, nodes)`` pairs:
+        ``members`` in item order, covering the items of each of the ``nodes``."""
         tree = self.tree
         firsts, counts, offset = [], [], 0
         for members, nodes in problems:
@@ -213,7 +215,7 @@ class CovarianceTree(SearchStructure):
             lc = [np.take(c, below) for c in vectors.centre]
             la = [[np.take(a, below) for a in axis] for axis in vectors.half_axes]
             for i in range(3):
-                n = [np.repeat(self._rotation[part, i, j], fan) for j in range(3)]
+                n = [np.repeat(np.take(axes[3 * i + j], part), fan) for j in range(3)]
                 c = n[0] * lc[0] + n[1] * lc[1] + n[2] * lc[2]
                 h = sum(np.abs(n[0] * a[0] + n[1] * a[1] + n[2] * a[2]) for a in la)
                 low[part, i] = np.minimum.reduceat(c - h, seg)

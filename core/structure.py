@@ -204,7 +204,7 @@ class SearchStructure:
                 pool.shutdown(cancel_futures=True)
         return best_sq, best_id, local
 
-    def refit(self, vertices):
+    def refit(self, vertices, tight=False):
         """Move the vertices (same count, same triangles) and update the bounds.
 
         The tree keeps its topology and node frames; only the bounds are refitted, so
@@ -215,7 +215,14 @@ class SearchStructure:
         ----------
         vertices : array_like, shape (v, 3)
             New vertex positions, in the same order as at build time.
+        tight : bool, default False
+            Fit every bound as a build does. By default a structure may take looser
+            bounds that are cheaper to compute: a large covariance tree then fits each
+            inner box around the boxes a few levels down, which makes the refit about
+            a third faster and the queries after it 5-10% slower.
         """
+        if not isinstance(tight, (bool, np.bool_)):
+            raise TypeError(f"tight must be True or False; got {tight!r}")
         vertices = check_range("vertices", as_points("vertices", vertices, allow_empty=False))
         if len(vertices) != self.vertex_count:
             raise ValueError(
@@ -227,7 +234,7 @@ class SearchStructure:
         self._items = self._make_items(local, self._order, self._items)
         if self._cloud is not None:
             self._cloud = vertices
-        self._prepare_items(refit=True)
+        self._prepare_items(refit=not tight)
 
     def face_normals(self, indices):
         """Unit normals of triangles ``indices`` (mesh only), shape (k, 3).

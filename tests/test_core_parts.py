@@ -122,12 +122,19 @@ def test_covariance_tree_refit_boxes_from_levels_down_hold_their_triangles(monke
     refitted = structure._low.copy(), structure._high.copy()
     with structure._items.holding_corners():
         structure._fit_bounds()
-    assert np.all(refitted[0] <= structure._low + 1e-12) and np.all(refitted[1] >= structure._high - 1e-12)
-    assert np.any(refitted[0] < structure._low - 1e-9)
-    structure.refit(moved)
+    tight = structure._low.copy(), structure._high.copy()
+    assert np.all(refitted[0] <= tight[0] + 1e-12) and np.all(refitted[1] >= tight[1] - 1e-12)
+    assert np.any(refitted[0] < tight[0] - 1e-9)
     points = rng.normal(size=(800, 3)) * 1.3
     _, distances, _ = closest_on_mesh(points, moved, triangles)
-    np.testing.assert_allclose(structure.closest_points(points).distances, distances, rtol=1e-12, atol=1e-12)
+    for option in (False, True):
+        structure.refit(moved, tight=option)
+        np.testing.assert_allclose(structure.closest_points(points).distances, distances, rtol=1e-12, atol=1e-12)
+    # tight=True fits every box around all the leaf boxes beneath, as a build does.
+    np.testing.assert_array_equal(structure._low, tight[0])
+    np.testing.assert_array_equal(structure._high, tight[1])
+    with pytest.raises(TypeError, match="tight must be True or False"):
+        structure.refit(moved, tight="yes")
 
 
 @pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
