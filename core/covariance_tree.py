@@ -20,24 +20,23 @@ class _BoxVectors:
     its half sizes), one row per component: along a unit vector n a box spans
     n . centre -+ sum_k |n . half_axis_k|."""
 
-    def __init__(self, axes, low, high):
+    def __init__(self, axes, low, high, count):
         self._axes, self._low, self._high = axes, low, high
-        k = len(low)
-        self.centre = np.empty((3, k))
-        self.half_axes = np.empty((3, 3, k))
+        self.centre = np.empty((3, count))
+        self.half_axes = np.empty((3, 3, count))
 
-    def store(self, nodes):
-        """Take the current boxes of the nodes in the slice ``nodes``."""
+    def store(self, rows, nodes):
+        """Take the current boxes of ``nodes`` into ``rows`` (slices or index arrays)."""
         low, high = self._low[nodes], self._high[nodes]
         for i in range(3):
             mid, half = (high[:, i] + low[:, i]) / 2, (high[:, i] - low[:, i]) / 2
             for j in range(3):
                 axis = self._axes[3 * i + j, nodes]
-                np.multiply(axis, half, out=self.half_axes[i, j, nodes])
+                np.multiply(axis, half, out=self.half_axes[i, j, rows])
                 if i == 0:
-                    np.multiply(axis, mid, out=self.centre[j, nodes])
+                    np.multiply(axis, mid, out=self.centre[j, rows])
                 else:
-                    self.centre[j, nodes] += axis * mid
+                    self.centre[j, rows] += axis * mid
 
 
 class CovarianceTree(SearchStructure):
@@ -155,16 +154,20 @@ class CovarianceTree(SearchStructure):
                 high[part, i] = np.maximum.reduce(values).max(axis=0)
         # Every inner node: the union of the leaf boxes beneath it, each projected into
         # the node's frame (tight: no box of boxes compounding up the levels).
-        vectors = _BoxVectors(axes, low, high)
-        vectors.store(slice(None))  # the leaves' boxes are final (inner nodes' come below)
         inner = np.flatnonzero(tree.child_count > 0)
         # Small trees: the levels' call overhead would cost more than the pairs saved.
         levels = REFIT_LEVELS if refit and len(leaves) >= _REFIT_MIN_LEAVES else tree.depth + 1
         # Nodes less than ``levels`` above the deepest level take the leaves beneath them.
         top = max(tree.depth + 1 - levels, 0)
-        self._union_of_boxes(low, high, axes, vectors, [(leaves, inner[inner >= tree.level_start[top]])])
-        if top:
-            vectors.store(slice(tree.level_start[top], None))
+        if not top:  # every inner node from the leaves: their vectors in leaf order
+            vectors = _BoxVectors(axes, low, high, len(leaves))
+            vectors.store(slice(None), leaves)
+            self._union_of_boxes(low, high, axes, vectors, [(np.arange(len(leaves)), leaves, inner)])
+        else:  # vectors by node id, stored as each level's boxes are set
+            vectors = _BoxVectors(axes, low, high, k)
+            vectors.store(slice(None), slice(None))
+            self._union_of_boxes(low, high, axes, vectors, [(leaves, leaves, inner[inner >= tree.level_start[top]])])
+            vectors.store(slice(tree.level_start[top], None), slice(tree.level_start[top], None))
             # Above, bottom-up, nodes of depth d take the boxes of the cut at depth
             # d + levels: its nodes and the leaves above it, in item order. Those are
             # all deeper than d + 1 - levels, so ``levels`` depths go at once.
@@ -180,9 +183,10 @@ class CovarianceTree(SearchStructure):
                         cut = np.where(depth_of[cut] > cut_depth, parent[cut], cut)
                         cut = cut[run_starts(cut)]
                     nodes = tree.level(depth)
-                    batch.append((cut, nodes[tree.child_count[nodes] > 0]))
+                    batch.append((cut, cut, nodes[tree.child_count[nodes] > 0]))
                 self._union_of_boxes(low, high, axes, vectors, batch)
-                vectors.store(slice(tree.level_start[depth], tree.level_start[deepest + 1]))
+                done = slice(tree.level_start[depth], tree.level_start[deepest + 1])
+                vectors.store(done, done)
         # float32 rows: the frame's 9 entries (x, y, z axes), then low x, y, z, high x, y, z
         # rounded outwards; the query's slack covers the rotation's rounding.
         self._low, self._high = low, high
@@ -195,18 +199,19 @@ class CovarianceTree(SearchStructure):
 
     def _union_of_boxes(self, low, high, axes, vectors, problems):
         """Set the boxes of nodes (in their own frames, ``axes`` as in ``_fit_bounds``)
-        around the boxes of the members beneath them, for ``(members, nodes)`` pairs:
-        ``members`` in item order, covering the items of each of the ``nodes``."""
+        around the boxes of the members beneath them, for ``(rows, members, nodes)``
+        triples: ``members`` (their vectors at ``rows``) in item order, covering the
+        items of each of the ``nodes``."""
         tree = self.tree
         firsts, counts, offset = [], [], 0
-        for members, nodes in problems:
+        for _, members, nodes in problems:
             starts = tree.item_start[members]
             first_member = np.searchsorted(starts, tree.item_start[nodes])
             counts.append(np.searchsorted(starts, tree.item_start[nodes] + tree.item_count[nodes]) - first_member)
             firsts.append(first_member + offset)
             offset += len(members)
-        members = np.concatenate([members for members, _ in problems])
-        nodes = np.concatenate([nodes for _, nodes in problems])
+        members = np.concatenate([rows for rows, _, _ in problems])
+        nodes = np.concatenate([nodes for _, _, nodes in problems])
         first_member, member_count = np.concatenate(firsts), np.concatenate(counts)
         for first, last in segment_chunks(member_count, BUILD_CHUNK):
             part, fan = nodes[first:last], member_count[first:last]
