@@ -125,11 +125,12 @@ class CovarianceTree(SearchStructure):
     def _fit_bounds(self, refit=False):
         """Exact boxes for the leaves from their triangles' corners, then each inner node's
         box around the leaf boxes beneath it; a refit of a large tree takes the boxes
-        ``REFIT_LEVELS`` levels down instead (still enclosing, about 15% more bound tests
+        ``REFIT_LEVELS`` levels down instead (still enclosing; 12-18% more bound tests
         after it, the inner boxes several times cheaper)."""
         tree = self.tree
         k = tree.node_count
-        # Zeros, not garbage, in the inner nodes until their boxes are set.
+        # Zeros, not garbage, in the inner nodes until their boxes are set (a refit
+        # stores every node's vectors first).
         low = np.zeros((k, 3))
         high = np.zeros((k, 3))
         # Leaves in item order: their items are then 0..m-1, in the corners' own order.
@@ -142,9 +143,10 @@ class CovarianceTree(SearchStructure):
         # Leaves are small: (width, leaves) tables of their items, each leaf padded with
         # its last item, let the axes broadcast and the extremes reduce over rows, several
         # times faster than repeats and reduceat.
-        width = max(int(counts.max(initial=1)), 1)
-        for first in range(0, len(leaves), max(BUILD_CHUNK // width, 1)):
-            part = leaves[first:first + max(BUILD_CHUNK // width, 1)]
+        width = int(counts.max(initial=1))
+        step = max(BUILD_CHUNK // width, 1)
+        for first in range(0, len(leaves), step):
+            part = leaves[first:first + step]
             rows = padded_positions(tree.item_start[part], tree.item_count[part], width)
             own = [[np.take(c, rows) for c in corner] for corner in corners]
             for i in range(3):

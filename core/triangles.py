@@ -244,7 +244,8 @@ def _unit3(v, length, perpendicular_to):
     """``v / length`` (component lists); where ``length`` is 0, a unit vector
     perpendicular to ``perpendicular_to`` (its least aligned coordinate axis made
     orthogonal to it), or the x axis when that is None. Those rows are few: done apart."""
-    unit = [x / np.where(length > 0, length, 1.0) for x in v]
+    safe = np.where(length > 0, length, 1.0)
+    unit = [x / safe for x in v]
     rows = np.flatnonzero(length == 0)
     if rows.size:
         if perpendicular_to is None:
