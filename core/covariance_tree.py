@@ -126,7 +126,7 @@ class CovarianceTree(SearchStructure):
         """Exact boxes for the leaves from their triangles' corners, then each inner node's
         box around the leaf boxes beneath it; a refit of a large tree takes the boxes
         ``REFIT_LEVELS`` levels down instead (still enclosing; 12-18% more bound tests
-        after it, the inner boxes several times cheaper)."""
+        after it, the inner boxes about twice as cheap)."""
         tree = self.tree
         k = tree.node_count
         # Zeros, not garbage, in the inner nodes until their boxes are set (a refit
