@@ -5,9 +5,10 @@ Meshes are made by Blender (Suzanne with a Subdivision modifier, levels 0-5: abo
 the surface) and "spread" (uniform in the bounding box enlarged by 20%). For every core
 structure and for ``mathutils.bvhtree.BVHTree`` (``FromPolygons`` from the numpy
 arrays, list conversion counted; ``find_nearest`` in a Python loop) build and query are
-timed separately (best of ``--repeat`` runs, more for calls under 0.5 s), distances are checked against BVHTree to
-float32 precision and against each other, and a table with ratios to BVHTree is printed
-and written to ``benchmarks/results/`` as JSON and a log-log PNG.
+timed separately (best of ``--repeat`` runs, more for calls under 0.5 s), distances are
+checked against BVHTree to float32 precision and against each other, and a table with
+ratios to BVHTree is printed and written to ``benchmarks/results/`` as JSON and a
+log-log PNG.
 
 Usage: python benchmarks/run.py [--levels 0 1 2 3 4 5] [--structures CovarianceTree ...]
                                 [--queries 100000] [--quick] [--operator] [--workers]
