@@ -3,7 +3,7 @@
 import numpy as np
 
 from ._checks import check_count, check_length
-from .structure import SearchStructure, half_diagonals, outward_float32
+from .structure import SearchStructure, outward_float32
 from .frames import moment_sums, principal_frames
 from .tree import BUILD_CHUNK, build_tree, padded_positions, run_starts, segment_chunks, segment_positions
 
@@ -197,7 +197,6 @@ class CovarianceTree(SearchStructure):
         self._boxes = np.empty((len(rows), k), dtype=np.float32)
         for row, values in zip(self._boxes, rows):
             row[:] = values
-        self._node_radius = half_diagonals(self._boxes[9:15])
 
     def _union_of_boxes(self, low, high, axes, vectors, problems):
         """Set the boxes of nodes (in their own frames, ``axes`` as in ``_fit_bounds``)

@@ -84,6 +84,11 @@ class TriangleItems:
     def squared_distances(self, px, py, pz, items):
         return self.frames.squared_distances(px, py, pz, items)
 
+    def points_on(self, items):
+        """A point on each of the triangles ``items``: its first corner in the frame
+        table, shape (3, k)."""
+        return np.take(self.frames.table[0:3], items, axis=1)
+
     def facing(self, items, nx, ny, nz):
         """True where triangle ``items`` faces the direction ``n`` (positive dot product
         with its normal); degenerate triangles have no side and always count."""
@@ -122,6 +127,10 @@ class PointItems:
         dy = py - np.take(self._xyz[1], items)
         dz = pz - np.take(self._xyz[2], items)
         return dx * dx + dy * dy + dz * dz
+
+    def points_on(self, items):
+        """The points ``items``, shape (3, k)."""
+        return np.take(self.corner_columns[0], items, axis=1)
 
     def closest(self, px, py, pz, items, features=False):
         points = np.take(self.corners[0], items, axis=0)

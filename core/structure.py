@@ -9,7 +9,7 @@ import numpy as np
 
 from ._checks import as_max_distance, as_points, as_triangles, check_range
 from .items import PointItems, TriangleItems
-from .tree import QUERY_BLOCK, nearest, segment_positions
+from .tree import QUERY_BLOCK, nearest, node_anchors, segment_positions
 
 
 @dataclass
@@ -184,7 +184,7 @@ class SearchStructure:
             block_normals = None if normals is None else tuple(np.ascontiguousarray(normals[block, k]) for k in range(3))
             best_sq[block], best_id[block] = nearest(
                 self.tree, self._items, self._order, partial(self._lower_bound, slack=slack), px, py, pz,
-                limit_sq[block], block_normals, self._seed_child, coords32, self._node_radius,
+                limit_sq[block], block_normals, self._seed_child, coords32, self._anchors,
             )
             return len(block)
 
@@ -273,8 +273,6 @@ class SearchStructure:
 
     #: Optional ``(px, py, pz, nodes) -> child``: the seeding descent's choice of child.
     _seed_child = None
-    #: Optional (k,) half-diagonal of each node's box, set by ``_fit_bounds`` (see ``nearest``).
-    _node_radius = None
 
     def _query_block(self):
         """Queries traversed together; structures with very wide nodes use fewer."""
@@ -318,6 +316,7 @@ class SearchStructure:
         with self._items.holding_corners():
             self._items.prepare()
             self._fit_bounds(refit)
+        self._anchors = node_anchors(self.tree, self._items)
 
     def _make_items(self, local_vertices, order, previous=None):
         """Items in ``order`` (None: input order); a refit passes the ``previous`` items,
@@ -382,12 +381,6 @@ def box_table(low, high):
     """(6, k) float32 table of box bounds (rows low x, y, z, high x, y, z), rounded outwards."""
     low32, high32 = outward_float32(low, high)
     return np.ascontiguousarray(np.concatenate([low32.T, high32.T]))
-
-
-def half_diagonals(table):
-    """Half the diagonal of each box of a (6, k) table (rows low x, y, z, high x, y, z)."""
-    extent = table[3:6] - table[0:3]
-    return 0.5 * np.sqrt(extent[0] * extent[0] + extent[1] * extent[1] + extent[2] * extent[2])
 
 
 def squared_box_distance(px, py, pz, table, nodes, slack):

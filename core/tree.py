@@ -237,13 +237,15 @@ def _group_within_nodes(labels, n_groups, node, n_nodes):
 # Fanouts up to this expand by stacking one array per child (binary trees, octrees).
 _STACKED_FANOUT = 8
 
-# Re-seeding skips queries already nearer than this many half-diagonals of the node
-# it would start from (see nearest).
-RESEED_RADII = 0.5
+# Every this many levels, each query's upper bound is tightened from the anchor points
+# of the nodes it keeps. Every level costs more than it saves near the surface; every
+# third made 100k queries spread around a 1M-triangle mesh about 18% faster than two
+# re-seeding descents did, and changed little at 4k-62k triangles.
+ANCHOR_EVERY = 3
 
 
 def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=None, seed_child=None, bound_coords=None,
-            node_radius=None):
+            anchors=None):
     """Nearest item to every query point, exact, by batched best-first pruning.
 
     Parameters
@@ -268,10 +270,13 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
         ``seed_child(px, py, pz, nodes) -> child`` picks the child the seeding descent
         follows (the query's own side of a split); by default the child with the
         smallest lower bound.
-    node_radius : ndarray, shape (k,), optional
-        Half the diagonal of each node's box. Re-seeding part-way down then skips the
-        queries already nearer than ``RESEED_RADII`` of them to the surface: there the
-        first seed is good already, and the second descent costs more than it saves.
+    anchors : tuple ``(positions, points)``, optional
+        Per node, the leaf-order position of one item beneath it, shape (k,), int64,
+        and a point on that item, shape (3, k), float64 (see :func:`node_anchors`).
+        The distance to a point on any item bounds the nearest distance from above,
+        so every ``ANCHOR_EVERY`` levels the nodes a query keeps tighten its pruning
+        bound without testing their items: far from the surface that prunes much of
+        what a single seed leaf cannot.
 
     Returns
     -------
@@ -293,30 +298,15 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
     guide = ("child", seed_child) if seed_child is not None else ("key", lower_bound)
     visited = _descend(tree, is_leaf, queries, np.zeros(n, dtype=np.int64), guide, bx, by, bz)
     _visit_leaves(tree, items, item_ids, queries, visited, px, py, pz, normals, state)
-    reseed_at = {max(1, tree.depth // 3), max(1, 2 * tree.depth // 3)}
+    # What pairs are pruned against: the best found, or less where an anchor is nearer.
+    prune_sq = best_sq.copy()
 
     # Breadth-first over (query, node) pairs, pruned by the lower bound.
     q, nodes = queries, np.zeros(n, dtype=np.int64)
     depth = 0
     while q.size:
         bound = lower_bound(np.take(bx, q), np.take(by, q), np.take(bz, q), nodes)
-        keep = bound <= np.take(best_sq, q)
-        if depth in reseed_at and keep.any():
-            # Re-seed part-way down: from each query's most promising node, descend
-            # again; far from the surface this tightens the bound a lot.
-            kept = np.flatnonzero(keep)
-            kq, kn = np.take(q, kept), np.take(nodes, kept)
-            first = _first_minimum(kq, np.take(bound, kept))
-            # Only where that node does not already hold the leaf the query tested.
-            start, held = tree.item_start[kn[first]], tree.item_start[visited[kq[first]]]
-            first = first[(held < start) | (held >= start + tree.item_count[kn[first]])]
-            if node_radius is not None:
-                first = first[best_sq[kq[first]] > (RESEED_RADII * node_radius[kn[first]]) ** 2]
-            uq = kq[first]
-            leaves = _descend(tree, is_leaf, uq, kn[first], guide, bx, by, bz)
-            new = leaves != visited[uq]
-            _visit_leaves(tree, items, item_ids, uq[new], leaves[new], px, py, pz, normals, state)
-            visited[uq[new]] = leaves[new]  # an earlier seed leaf may be tested twice: harmless
+        keep = bound <= np.take(prune_sq, q)
         # One mask per use instead of compressing everything first: fewer passes.
         # (Index arrays and np.take throughout: boolean indexing costs several times more.)
         leaf = np.take(is_leaf, nodes)
@@ -325,10 +315,36 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
         fresh = np.flatnonzero(fn != np.take(visited, fq))
         if fresh.size:
             _visit_leaves(tree, items, item_ids, np.take(fq, fresh), np.take(fn, fresh), px, py, pz, normals, state)
+            np.minimum(prune_sq, best_sq, out=prune_sq)
         inner = np.flatnonzero(keep & ~leaf)
-        q, nodes = _expand(np.take(q, inner), np.take(nodes, inner), tree)
+        q, nodes = np.take(q, inner), np.take(nodes, inner)
+        if anchors is not None and depth % ANCHOR_EVERY == 0 and q.size:
+            _tighten_by_anchors(items, anchors, q, nodes, px, py, pz, normals, prune_sq)
+        q, nodes = _expand(q, nodes, tree)
         depth += 1
     return best_sq, np.where(best_id == _NO_ITEM, -1, best_id)
+
+
+def node_anchors(tree, items):
+    """Anchors for :func:`nearest`: each node's middle item and a point on it."""
+    positions = np.minimum(tree.item_start + tree.item_count // 2, max(items.count - 1, 0))
+    return positions, items.points_on(positions)
+
+
+def _tighten_by_anchors(items, anchors, q, nodes, px, py, pz, normals, prune_sq):
+    """Lower ``prune_sq`` to the squared distance from each query to its nearest anchor
+    among (query, node) pairs sorted by query."""
+    positions, points = anchors
+    a = np.take(points, nodes, axis=1)
+    dx, dy, dz = np.take(px, q) - a[0], np.take(py, q) - a[1], np.take(pz, q) - a[2]
+    sq = dx * dx + dy * dy + dz * dz
+    if normals is not None:  # only an item the query may match bounds its distance
+        sq[~items.facing(np.take(positions, nodes), *(np.take(c, q) for c in normals))] = np.inf
+    first = np.flatnonzero(run_starts(q))
+    uq = np.take(q, first)
+    # The margin covers the rounding of the squared distance (a few units in the last place).
+    nearer = np.minimum.reduceat(sq, first) * (1.0 + 1e-12)
+    prune_sq[uq] = np.minimum(np.take(prune_sq, uq), nearer)
 
 
 def run_starts(values):
