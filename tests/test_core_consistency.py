@@ -257,13 +257,16 @@ def test_float32_input_is_widened(structure_cls):
     np.testing.assert_array_equal(a.distances, b.distances)
 
 
-def test_normals_keep_only_facing_triangles(structure_cls):
-    # A thin shell: an outward-facing sphere and just inside it an inward-facing one.
-    # With outward normals only the outer sphere's triangles may match; the oracle
-    # applies the same rule to every (point, triangle) pair.
+@pytest.mark.parametrize("inner_scale", [0.98, 0.7])
+def test_normals_keep_only_facing_triangles(structure_cls, inner_scale):
+    # A shell: an outward-facing sphere and inside it an inward-facing one, thin or
+    # thick. With outward normals only the outer sphere's triangles may match; the
+    # oracle applies the same rule to every (point, triangle) pair. In the thick shell
+    # the points inside are nearer the inner sphere's items than any outer one: no
+    # bound taken from an item may come from a triangle that does not face the point.
     rng = np.random.default_rng(14)
     vertices, triangles = sphere_mesh(16)
-    inner = (vertices * 0.98, triangles[:, ::-1])  # faces point inwards
+    inner = (vertices * inner_scale, triangles[:, ::-1])  # faces point inwards
     shell_vertices = np.vstack([vertices, inner[0]])
     shell_triangles = np.vstack([triangles, inner[1] + len(vertices)])
     points = rng.normal(size=(300, 3))
