@@ -432,9 +432,9 @@ def _keep_best(qs, counts, pos, sq, item_ids, state):
     uq = qs[first_pair]
     starts = (np.cumsum(counts) - counts)[first_pair]
     smallest = np.minimum.reduceat(sq, starts)
-    winners = np.flatnonzero(sq == np.repeat(smallest, np.diff(starts, append=len(sq))))
-    candidate = np.full(len(starts), _NO_ITEM, dtype=np.int64)
-    np.minimum.at(candidate, np.searchsorted(starts, winners, side="right") - 1, item_ids[pos[winners]])
+    # The lowest id among each query's items at its smallest distance.
+    at_smallest = sq == np.repeat(smallest, np.diff(starts, append=len(sq)))
+    candidate = np.minimum.reduceat(np.where(at_smallest, np.take(item_ids, pos), _NO_ITEM), starts)
     current = best_sq[uq]
     # Ties with the limit count (it is inclusive); an infinite distance never does.
     better = (smallest < current) | ((smallest == current) & (candidate < best_id[uq]) & (smallest < np.inf))
