@@ -239,8 +239,8 @@ _STACKED_FANOUT = 8
 
 # Every this many levels, each query's upper bound is tightened from the anchor points
 # of the nodes it keeps. Every level costs more than it saves near the surface; every
-# third made 100k queries spread around a 1M-triangle mesh about 18% faster than two
-# re-seeding descents did, and changed little at 4k-62k triangles.
+# third made queries at 1M triangles 14% faster far from the surface and 9% near it
+# than two re-seeding descents did, and 0-5% at 4k-62k triangles.
 ANCHOR_EVERY = 3
 
 
