@@ -12,7 +12,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .triangles import TriangleFrames
+from .triangles import TriangleFrames, screen_error
 
 
 class TriangleItems:
@@ -84,6 +84,15 @@ class TriangleItems:
     def squared_distances(self, px, py, pz, items):
         return self.frames.squared_distances(px, py, pz, items)
 
+    def screen_distances(self, px, py, pz, items):
+        """float32 distances, for a first pass (see ``TriangleFrames.screen_distances``)."""
+        return self.frames.screen_distances(px, py, pz, items)
+
+    @staticmethod
+    def screen_error(point_bound, corner_bound):
+        """Bound on the error of ``screen_distances`` (see ``triangles.screen_error``)."""
+        return screen_error(point_bound, corner_bound)
+
     def points_on(self, items):
         """A point on each of the triangles ``items``: its first corner in the frame
         table, shape (3, k)."""
@@ -92,7 +101,7 @@ class TriangleItems:
     def facing(self, items, nx, ny, nz):
         """True where triangle ``items`` faces the direction ``n`` (positive dot product
         with its normal); degenerate triangles have no side and always count."""
-        normal = np.take(self.frames.normals, items, axis=1)
+        normal = self.frames.normals_of(items)
         dot = nx * normal[0] + ny * normal[1] + nz * normal[2]
         return (dot > 0) | np.take(self.frames.degenerate, items)
 
@@ -127,6 +136,11 @@ class PointItems:
         dy = py - np.take(self._xyz[1], items)
         dz = pz - np.take(self._xyz[2], items)
         return dx * dx + dy * dy + dz * dz
+
+    @staticmethod
+    def screen_error(point_bound, corner_bound):
+        """None: point distances are cheap and exact, no float32 first pass."""
+        return None
 
     def points_on(self, items):
         """The points ``items``, shape (3, k)."""

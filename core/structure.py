@@ -178,13 +178,16 @@ class SearchStructure:
 
         def search(block):
             px, py, pz = (np.ascontiguousarray(local[block, k]) for k in range(3))
-            # Bounds are screened in float32; the slack covers its rounding for these points.
-            slack = 4e-6 * (float(np.abs(local[block]).max(initial=0.0)) + self._extent)
+            # Bounds and distances are screened in float32; the slack and the screen's
+            # error cover its rounding for these points.
+            reach = float(np.abs(local[block]).max(initial=0.0))
+            slack = 4e-6 * (reach + self._extent)
             coords32 = tuple(c.astype(np.float32) for c in (px, py, pz))
             block_normals = None if normals is None else tuple(np.ascontiguousarray(normals[block, k]) for k in range(3))
             best_sq[block], best_id[block] = nearest(
                 self.tree, self._items, self._order, partial(self._lower_bound, slack=slack), px, py, pz,
                 limit_sq[block], block_normals, self._seed_child, coords32, self._anchors,
+                self._items.screen_error(reach, self._extent),
             )
             return len(block)
 
@@ -243,7 +246,7 @@ class SearchStructure:
         """
         if not self.is_mesh:
             raise TypeError("a point cloud has no face normals")
-        return np.take(self._items.frames.normals, self._inverse[np.asarray(indices)], axis=1).T
+        return self._items.frames.normals_of(self._inverse[np.asarray(indices)]).T
 
     def surface_samples(self):
         """Points spread over the surface with weights: triangle centroids and areas

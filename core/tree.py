@@ -245,7 +245,7 @@ ANCHOR_EVERY = 3
 
 
 def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=None, seed_child=None, bound_coords=None,
-            anchors=None):
+            anchors=None, screen_error=None):
     """Nearest item to every query point, exact, by batched best-first pruning.
 
     Parameters
@@ -277,6 +277,10 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
         so every ``ANCHOR_EVERY`` levels the nodes a query keeps tighten its pruning
         bound without testing their items: far from the surface that prunes much of
         what a single seed leaf cannot.
+    screen_error : float, optional
+        A bound on the error of ``items.screen_distances`` for ``bound_coords`` (float32);
+        then items are screened by those first and only the ones that may be nearest
+        are measured exactly.
 
     Returns
     -------
@@ -292,12 +296,13 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
     is_leaf = tree.child_count == 0
     queries = np.arange(n, dtype=np.int64)
     bx, by, bz = bound_coords if bound_coords is not None else (px, py, pz)
+    screen = None if screen_error is None else (bx, by, bz, screen_error)
 
     # Seed every query with a good upper bound: descend to the leaf whose key is
     # smallest at each step and test that leaf, so that pruning starts at the root.
     guide = ("child", seed_child) if seed_child is not None else ("key", lower_bound)
     visited = _descend(tree, is_leaf, queries, np.zeros(n, dtype=np.int64), guide, bx, by, bz)
-    _visit_leaves(tree, items, item_ids, queries, visited, px, py, pz, normals, state)
+    _visit_leaves(tree, items, item_ids, queries, visited, px, py, pz, normals, state, screen)
     # What pairs are pruned against: the best found, or less where an anchor is nearer.
     prune_sq = best_sq.copy()
 
@@ -314,7 +319,7 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
         fq, fn = np.take(q, fresh), np.take(nodes, fresh)
         fresh = np.flatnonzero(fn != np.take(visited, fq))
         if fresh.size:
-            _visit_leaves(tree, items, item_ids, np.take(fq, fresh), np.take(fn, fresh), px, py, pz, normals, state)
+            _visit_leaves(tree, items, item_ids, np.take(fq, fresh), np.take(fn, fresh), px, py, pz, normals, state, screen)
             np.minimum(prune_sq, best_sq, out=prune_sq)
         inner = np.flatnonzero(keep & ~leaf)
         q, nodes = np.take(q, inner), np.take(nodes, inner)
@@ -403,8 +408,13 @@ def _expand(q, nodes, tree):
     return np.repeat(q, counts), segment_positions(tree.first_child[nodes], counts)
 
 
-def _visit_leaves(tree, items, item_ids, q, leaves, px, py, pz, normals, state):
-    """Test every item of the given (query, leaf) pairs, sorted by query, and keep each query's best."""
+def _visit_leaves(tree, items, item_ids, q, leaves, px, py, pz, normals, state, screen=None):
+    """Test every item of the given (query, leaf) pairs, sorted by query, and keep each query's best.
+
+    With ``screen = (bx, by, bz, error)`` (float32 query coordinates and a bound on the
+    error of ``items.screen_distances`` for them) a float32 pass first drops the items
+    that cannot be nearest; only the rest are measured exactly.
+    """
     counts = tree.item_count[leaves]
     if not counts.all():  # empty leaves would give zero-length segments below
         q, leaves, counts = q[counts > 0], leaves[counts > 0], counts[counts > 0]
@@ -414,23 +424,37 @@ def _visit_leaves(tree, items, item_ids, q, leaves, px, py, pz, normals, state):
         stop = int(np.searchsorted(ends, ends[cut - 1] + _ITEM_BATCH if cut else _ITEM_BATCH, side="right"))
         stop = max(stop, cut + 1)
         qs, ls, cs = q[cut:stop], leaves[cut:stop], counts[cut:stop]
+        cut = stop
         iq = np.repeat(qs, cs)
         pos = segment_positions(tree.item_start[ls], cs)
-        sq = items.squared_distances(np.take(px, iq), np.take(py, iq), np.take(pz, iq), pos)
         if normals is not None:
-            sq[~items.facing(pos, *(np.take(n, iq) for n in normals))] = np.inf
-        _keep_best(qs, cs, pos, sq, item_ids, state)
-        cut = stop
+            facing = np.flatnonzero(items.facing(pos, *(np.take(n, iq) for n in normals)))
+            iq, pos = np.take(iq, facing), np.take(pos, facing)
+        if screen is not None and iq.size:
+            iq, pos = _screen(items, iq, pos, screen, state[0])
+        if iq.size:
+            sq = items.squared_distances(np.take(px, iq), np.take(py, iq), np.take(pz, iq), pos)
+            _keep_best(iq, pos, sq, item_ids, state)
 
 
-def _keep_best(qs, counts, pos, sq, item_ids, state):
-    """Fold the distances ``sq`` to items ``pos`` into the best, for (query, leaf) pairs
-    sorted by query: pair ``i`` has query ``qs[i]`` and the next ``counts[i]`` items."""
+def _screen(items, iq, pos, screen, best_sq):
+    """The (query, item) pairs, sorted by query, that may hold a query's nearest item."""
+    bx, by, bz, error = screen
+    distance = items.screen_distances(np.take(bx, iq), np.take(by, iq), np.take(bz, iq), pos)
+    first = np.flatnonzero(run_starts(iq))
+    # No item is nearer than its screened distance less the error, and some item is
+    # within the smallest screened distance plus the error (or the best so far).
+    reach = np.minimum(np.minimum.reduceat(distance, first) + error, np.sqrt(np.take(best_sq, np.take(iq, first))))
+    # 2 error: also covers the rounding of the square root and of the float64 sums.
+    may = np.flatnonzero(distance <= np.repeat(reach + 2 * error, np.diff(first, append=len(iq))))
+    return np.take(iq, may), np.take(pos, may)
+
+
+def _keep_best(iq, pos, sq, item_ids, state):
+    """Fold the distances ``sq`` from queries ``iq`` (sorted) to items ``pos`` into the best."""
     best_sq, best_id = state
-    # Each query's run of items starts where its first pair's items do.
-    first_pair = np.flatnonzero(run_starts(qs))
-    uq = qs[first_pair]
-    starts = (np.cumsum(counts) - counts)[first_pair]
+    starts = np.flatnonzero(run_starts(iq))
+    uq = iq[starts]
     smallest = np.minimum.reduceat(sq, starts)
     # The lowest id among each query's items at its smallest distance.
     at_smallest = sq == np.repeat(smallest, np.diff(starts, append=len(sq)))

@@ -49,6 +49,12 @@ class TrianglePoints(NamedTuple):
 class TriangleFrames:
     """Per-triangle frames stored structure-of-arrays for fast gathers.
 
+    Two tables, one column per triangle: ``table`` (float64) holds what the frame is
+    made of (``A``, ``ex``, ``ey``, ``L``, ``cx``, ``cy``; every other field follows
+    from these by the same arithmetic each time, so exact answers derive them), and
+    ``screen`` (float32) holds every field a distance needs, for the cheap first pass
+    of the search (see :meth:`screen_distances`).
+
     Parameters
     ----------
     a, b, c : ndarray, shape (3, m), float64
@@ -60,11 +66,14 @@ class TriangleFrames:
         m = a.shape[1]
         self.count = m
         self.first_corner = np.empty(m, dtype=np.int8)
-        self.table = np.empty((22, m))
+        self.table = np.empty((_STORED, m))
+        self.screen = np.empty((_SCREENED, m), dtype=np.float32)
         for start in range(0, m, _CHUNK):
             part = slice(start, start + _CHUNK)
-            self.first_corner[part], rows = self._frames(a[:, part], b[:, part], c[:, part])
-            for row, values in zip(self.table[:, part], rows):  # no (22, chunk) temporary
+            self.first_corner[part], stored = self._frames(a[:, part], b[:, part], c[:, part])
+            for row, values in zip(self.table[:, part], stored):  # no (rows, chunk) temporary
+                row[:] = values
+            for row, values in zip(self.screen[:, part], _fields(stored)[:_SCREENED]):
                 row[:] = values
 
     @staticmethod
@@ -93,36 +102,29 @@ class TriangleFrames:
         degenerate = cy <= _DEGENERATE_HEIGHT * length
         cy[degenerate] = 0.0
         ey = _unit3(h, cy, ex)
-        ez = cross3(ex, ey)
-        ac_len = np.hypot(cx, cy)
-        bc_len = np.hypot(cx - length, cy)
-        # One (row, triangle) table: a single gather along axis 1 fetches every field a
-        # kernel needs, each row contiguous (faster than one gather per field).
-        return first, [
-            *A, *ex, *ey, *ez, length,
-            _safe_div(cx, ac_len), _safe_div(cy, ac_len), ac_len,
-            _safe_div(cx - length, bc_len), _safe_div(cy, bc_len), bc_len,
-            # The interior test needs y >= y_floor: +inf removes the interior of degenerate triangles.
-            np.where(degenerate, np.inf, 0.0), cx, cy,
-        ]
+        return first, [*A, *ex, *ey, length, cx, cy]
 
-    @property
-    def normals(self):
-        """Unit normal of each triangle (arbitrary for degenerate ones), rows x, y, z."""
-        return self.table[9:12]
+    def normals_of(self, t):
+        """Unit normals of triangles ``t`` (arbitrary for degenerate ones), rows x, y, z."""
+        g = np.take(self.table[3:9], t, axis=1)
+        return np.array(cross3(g[0:3], g[3:6]))
 
     @property
     def degenerate(self):
-        return np.isinf(self.table[19])
+        return self.table[11] == 0.0
 
-    def _gather(self, px, py, pz, t, rows):
-        """Local (x, y, z) of the queries in the frames of triangles ``t`` and the fields."""
-        g = np.take(self.table[:rows], t, axis=1)
-        vx, vy, vz = px - g[0], py - g[1], pz - g[2]
-        x = vx * g[3] + vy * g[4] + vz * g[5]
-        y = vx * g[6] + vy * g[7] + vz * g[8]
-        z = vx * g[9] + vy * g[10] + vz * g[11]
-        return x, y, z, g
+    def _gather(self, px, py, pz, t):
+        """Local (x, y, z) of the queries in the frames of triangles ``t`` and every field."""
+        return _local(px, py, pz, _fields(np.take(self.table, t, axis=1)))
+
+    def screen_distances(self, px, py, pz, t):
+        """Distances from float32 points to triangles ``t`` in float32 arithmetic:
+        within :func:`screen_error` of the exact ones (1D arrays)."""
+        x, y, z, g = _local(px, py, pz, np.take(self.screen, t, axis=1))
+        inside, ab, ac, bc = self._planar(x, y, g)
+        planar = np.minimum(np.minimum(ab[1], ac[1]), bc[1])
+        planar[inside] = 0.0
+        return np.sqrt(z * z + planar)
 
     @staticmethod
     def _planar(x, y, g):
@@ -145,7 +147,7 @@ class TriangleFrames:
 
     def squared_distances(self, px, py, pz, t):
         """Squared distance from points ``(px, py, pz)`` to triangles ``t`` (1D arrays)."""
-        x, y, z, g = self._gather(px, py, pz, t, 20)
+        x, y, z, g = self._gather(px, py, pz, t)
         inside, ab, ac, bc = self._planar(x, y, g)
         planar = np.minimum(np.minimum(ab[1], ac[1]), bc[1])
         planar[inside] = 0.0
@@ -158,7 +160,7 @@ class TriangleFrames:
         triangle's own corner indices per row: (-1, -1) inside the face, (i, j) on the
         edge between corners i and j, (i, i) at corner i.
         """
-        x, y, z, g = self._gather(px, py, pz, t, 22)
+        x, y, z, g = self._gather(px, py, pz, t)
         inside, (ab_x, d_ab), (s_ac, d_ac), (s_bc, d_bc) = self._planar(x, y, g)
         length, u1, u2, w1, w2, cx, cy = g[12], g[13], g[14], g[16], g[17], g[20], g[21]
         # Closest 2D point and its barycentric weights (A, B, C), edge by edge.
@@ -238,6 +240,56 @@ def closest_points_on_triangles(points, a, b, c):
     t = np.arange(n)
     closest, weights, sq = frames.closest(local[:, 0], local[:, 1], local[:, 2], t)
     return TrianglePoints(closest + shift, frames.barycentric_in_input_order(weights, t), np.sqrt(sq))
+
+
+# Stored float64 rows: A (3), ex (3), ey (3), L, cx, cy.
+_STORED = 12
+# Rows of _fields: A, ex, ey, ez (3 each), L, AC's unit vector and length, BC's unit
+# vector and length, the interior's y floor, cx, cy; a distance needs all but the last two.
+_SCREENED = 20
+# See screen_error.
+_SCREEN_RELATIVE = 4e-6
+_SCREEN_FLOOR = 1e-21
+
+
+def screen_error(point_bound, corner_bound):
+    """Bound on |screened - exact| distance for points whose coordinates are at most
+    ``point_bound`` in magnitude and triangles whose corners are at most ``corner_bound``.
+
+    In units of float32's rounding (6e-8) of M = ``point_bound + corner_bound``: the
+    local x, y, z are off by at most about 12 each (21 as a vector), the stored fields,
+    rounded once each, move the triangle's edges by at most about 12 and its interior
+    test by 7, and the edge parameters, squares and square root add about 20: some 60
+    in all, under the 67 that 4e-6 M allows (the worst measured on random, needle and
+    sliver triangles was 2.4). Squares below float32's normal range lose their
+    relative precision; the floor covers the absolute error they leave (about 1e-22).
+    """
+    return _SCREEN_RELATIVE * (point_bound + corner_bound) + _SCREEN_FLOOR
+
+
+def _fields(stored):
+    """Every field a kernel reads, from the stored rows (float64 or float32 alike)."""
+    A, ex, ey = stored[0:3], stored[3:6], stored[6:9]
+    length, cx, cy = stored[9], stored[10], stored[11]
+    ac_len = np.hypot(cx, cy)
+    bc_len = np.hypot(cx - length, cy)
+    return [
+        *A, *ex, *ey, *cross3(ex, ey), length,
+        _safe_div(cx, ac_len), _safe_div(cy, ac_len), ac_len,
+        _safe_div(cx - length, bc_len), _safe_div(cy, bc_len), bc_len,
+        # The interior test needs y >= y_floor: +inf removes the interior of degenerate
+        # triangles (cy = 0 exactly when degenerate).
+        np.where(cy == 0.0, np.inf, 0.0), cx, cy,
+    ]
+
+
+def _local(px, py, pz, g):
+    """Local (x, y, z) of the queries in the frames of the gathered fields ``g``."""
+    vx, vy, vz = px - g[0], py - g[1], pz - g[2]
+    x = vx * g[3] + vy * g[4] + vz * g[5]
+    y = vx * g[6] + vy * g[7] + vz * g[8]
+    z = vx * g[9] + vy * g[10] + vz * g[11]
+    return x, y, z, g
 
 
 def _unit3(v, length, perpendicular_to):

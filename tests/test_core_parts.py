@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import core
-from oracle import closest_on_mesh, exact_squared_distance
+from oracle import closest_on_mesh, closest_on_triangles, exact_squared_distance
 from test_core_consistency import STRUCTURES, random_mesh, sphere_mesh
 
 
@@ -24,6 +24,30 @@ def test_closest_points_on_triangles_matches_exact_oracle():
     rebuilt = np.einsum("nc,ncj->nj", result.barycentric, np.stack([a, b, c], axis=1))
     np.testing.assert_allclose(rebuilt, result.points, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(result.points - points, axis=1), result.distances, atol=1e-12)
+
+
+@pytest.mark.parametrize("scale", [1e-30, 1e-3, 1.0, 1e4, 1e15])
+def test_float32_screen_stays_within_its_error_bound(scale):
+    # The search drops a triangle when its float32 distance, less the bound, exceeds
+    # another's plus the bound: the bound must hold for every kind of triangle.
+    from core.triangles import TriangleFrames, screen_error
+
+    rng = np.random.default_rng(29)
+    n = 4000
+    a = rng.normal(size=(n, 3))
+    b, c = a + 0.01 * rng.normal(size=(2, n, 3))  # small
+    b[1000:2000] = a[1000:2000] + rng.normal(size=(1000, 3))  # needles
+    c[1000:2000] = a[1000:2000] + 0.3 * (b[1000:2000] - a[1000:2000]) + 1e-7 * rng.normal(size=(1000, 3))
+    b[2000:3000], c[2000:3000] = rng.normal(size=(2, 1000, 3))  # large, obtuse
+    c[3000:3500] = a[3000:3500] - 40 * (b[3000:3500] - a[3000:3500]) + 1e-9 * rng.normal(size=(500, 3))  # slivers
+    b[3500:], c[3500:] = a[3500:], a[3500:] + rng.normal(size=(500, 3))  # degenerate: two corners shared
+    a, b, c = a * scale, b * scale, c * scale
+    points = rng.normal(size=(n, 3)) * scale * rng.choice([0.01, 1.0, 30.0], size=(n, 1))
+    frames = TriangleFrames(*(np.ascontiguousarray(x.T) for x in (a, b, c)))
+    screened = frames.screen_distances(*(np.ascontiguousarray(points.T, dtype=np.float32)), np.arange(n))
+    exact = np.sqrt(closest_on_triangles(points, a, b, c)[1])
+    bound = screen_error(np.abs(points).max(), max(np.abs(x).max() for x in (a, b, c)))
+    assert np.all(np.abs(screened.astype(np.float64) - exact) <= bound)
 
 
 def test_closest_points_on_triangles_regions_by_hand():
