@@ -234,8 +234,8 @@ def _group_within_nodes(labels, n_groups, node, n_nodes):
     return perm, sizes
 
 
-# Fanouts up to this expand by stacking one array per child (binary trees, octrees).
-_STACKED_FANOUT = 8
+# Fanouts up to this expand by one strided write per child (binary trees, octrees).
+_STRIDED_FANOUT = 8
 
 # Every this many levels, each query's upper bound is tightened from the anchor points
 # of the nodes it keeps. Every level costs more than it saves near the surface; every
@@ -398,12 +398,17 @@ def _expand(q, nodes, tree):
     if fanout:
         # Every inner node has the same number of children: no per-pair counts needed.
         first = np.take(tree.first_child, nodes)
-        if fanout <= _STACKED_FANOUT:
-            # Stacking a few 1D arrays is several times faster than broadcasting to (n, fanout).
-            children = np.stack([first + k for k in range(fanout)], axis=1).ravel()
-        else:  # a root over every item or leaf (the linear searches)
-            children = (first[:, None] + np.arange(fanout)).ravel()
-        return np.repeat(q, fanout), children
+        if fanout <= _STRIDED_FANOUT:
+            # One strided write per child: several times faster than stacking, broadcasting
+            # to (n, fanout) or np.repeat with a constant count.
+            queries = np.empty(len(q) * fanout, dtype=q.dtype)
+            children = np.empty(len(q) * fanout, dtype=first.dtype)
+            for k in range(fanout):
+                queries[k::fanout] = q
+                np.add(first, k, out=children[k::fanout])
+            return queries, children
+        # A root over every item or leaf (the linear searches).
+        return np.repeat(q, fanout), (first[:, None] + np.arange(fanout)).ravel()
     counts = tree.child_count[nodes]
     return np.repeat(q, counts), segment_positions(tree.first_child[nodes], counts)
 
