@@ -447,10 +447,11 @@ def _screen(items, iq, pos, screen, best_sq):
     bx, by, bz, error = screen
     distance = items.screen_distances(np.take(bx, iq), np.take(by, iq), np.take(bz, iq), pos)
     first = np.flatnonzero(run_starts(iq))
-    # No item is nearer than its screened distance less the error, and some item is
-    # within the smallest screened distance plus the error (or the best so far).
+    # Some item lies within ``reach``: the smallest screened distance plus the error, or
+    # the best so far. An item's screened distance exceeds its own by at most the error,
+    # so the nearest has one within reach + error; the second error is margin for the
+    # rounding of these float64 sums and of the square root.
     reach = np.minimum(np.minimum.reduceat(distance, first) + error, np.sqrt(np.take(best_sq, np.take(iq, first))))
-    # 2 error: also covers the rounding of the square root and of the float64 sums.
     may = np.flatnonzero(distance <= np.repeat(reach + 2 * error, np.diff(first, append=len(iq))))
     return np.take(iq, may), np.take(pos, may)
 

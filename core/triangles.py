@@ -269,7 +269,8 @@ def screen_error(point_bound, corner_bound):
 
 
 def _fields(stored):
-    """Every field a kernel reads, from the stored rows (float64 or float32 alike)."""
+    """Every field a kernel reads (rows as in ``_SCREENED``, then cx, cy), from the
+    stored float64 rows."""
     A, ex, ey = stored[0:3], stored[3:6], stored[6:9]
     length, cx, cy = stored[9], stored[10], stored[11]
     ac_len = np.hypot(cx, cy)
