@@ -90,8 +90,8 @@ class CovarianceTree(SearchStructure):
             return (x >= np.repeat(offset[splits], owned)).astype(np.int64), 2, splits
 
         tree, order = build_tree(sort, split)
-        self._rotation = np.concatenate(frames)
-        self._set_split_planes(tree, np.concatenate(split_offsets))
+        rotation = np.concatenate(frames)
+        self._set_split_planes(tree, rotation, np.concatenate(split_offsets))
         # Leaves bound only a few triangles, whose centroids alone leave the frame
         # arbitrary (two coplanar triangles give a line): use all their corners.
         leaves = np.flatnonzero(tree.child_count == 0)
@@ -106,16 +106,19 @@ class CovarianceTree(SearchStructure):
             items = order[lo:ends[last - 1]]
             own = [[np.take(column, items) for column in corner] for corner in columns]
             fan = counts[first:last]
-            self._rotation[leaves[first:last]] = principal_frames(moment_sums(own, np.cumsum(fan) - fan, fan), len(corners) * fan)[1]
+            rotation[leaves[first:last]] = principal_frames(moment_sums(own, np.cumsum(fan) - fan, fan), len(corners) * fan)[1]
+        # Row 3 i + j: component j of every node's axis i, contiguous for the fits and
+        # bounds (the frames stay fixed through refits).
+        self._axes = np.ascontiguousarray(rotation.reshape(len(rotation), 9).T)
         return tree, order
 
-    def _set_split_planes(self, tree, offsets):
+    def _set_split_planes(self, tree, rotation, offsets):
         """Each inner node's split plane: x axis and centroid offset along it.
 
         The seeding descent goes to the query's own side of each split (child boxes
         overlap, and near the surface a query is often inside both).
         """
-        self._split = np.ascontiguousarray(np.concatenate([self._rotation[:, 0].T, offsets[None]]), dtype=np.float32)
+        self._split = np.ascontiguousarray(np.concatenate([rotation[:, 0].T, offsets[None]]), dtype=np.float32)
 
     def _seed_child(self, px, py, pz, nodes):
         g = np.take(self._split, nodes, axis=1)
@@ -138,8 +141,7 @@ class CovarianceTree(SearchStructure):
         leaves = leaves[np.argsort(tree.item_start[leaves], kind="stable")]
         counts = tree.item_count[leaves]
         corners = [list(corner) for corner in self._items.corner_columns]
-        # Row 3 i + j: component j of every node's axis i (contiguous, unlike the rotations').
-        axes = np.ascontiguousarray(self._rotation.reshape(k, 9).T)
+        axes = self._axes
         # Leaves are small: (width, leaves) tables of their items, each leaf padded with
         # its last item, let the axes broadcast and the extremes reduce over rows, several
         # times faster than repeats and reduceat.
@@ -240,4 +242,4 @@ class CovarianceTree(SearchStructure):
 
     def _node_box_frames(self, depth):
         nodes = self.tree.level(depth)
-        return self._rotation[nodes], self._low[nodes], self._high[nodes]
+        return self._axes[:, nodes].T.reshape(-1, 3, 3), self._low[nodes], self._high[nodes]

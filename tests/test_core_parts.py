@@ -140,7 +140,7 @@ def test_covariance_tree_refit_boxes_from_levels_down_hold_their_triangles(monke
     local = moved - structure.origin
     for node in range(tree.node_count):
         items = structure._order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
-        corners = local[triangles[items].ravel()] @ structure._rotation[node].T
+        corners = local[triangles[items].ravel()] @ structure._axes[:, node].reshape(3, 3).T
         assert np.all(corners >= structure._low[node] - 1e-12) and np.all(corners <= structure._high[node] + 1e-12), node
     # The boxes hold the tight ones (around every leaf box beneath), and some are looser.
     refitted = structure._low.copy(), structure._high.copy()
