@@ -180,14 +180,14 @@ class SearchStructure:
             px, py, pz = (np.ascontiguousarray(local[block, k]) for k in range(3))
             # Bounds and distances are screened in float32; the slack and the screen's
             # error cover its rounding for these points.
-            reach = float(np.abs(local[block]).max(initial=0.0))
-            slack = 4e-6 * (reach + self._extent)
+            point_bound = float(np.abs(local[block]).max(initial=0.0))
+            slack = 4e-6 * (point_bound + self._extent)
             coords32 = tuple(c.astype(np.float32) for c in (px, py, pz))
             block_normals = None if normals is None else tuple(np.ascontiguousarray(normals[block, k]) for k in range(3))
             best_sq[block], best_id[block] = nearest(
                 self.tree, self._items, self._order, partial(self._lower_bound, slack=slack), px, py, pz,
                 limit_sq[block], block_normals, self._seed_child, coords32, self._anchors,
-                self._items.screen_error(reach, self._extent),
+                self._items.screen_error(point_bound, self._extent),
             )
             return len(block)
 

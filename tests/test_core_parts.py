@@ -26,7 +26,7 @@ def test_closest_points_on_triangles_matches_exact_oracle():
     np.testing.assert_allclose(np.linalg.norm(result.points - points, axis=1), result.distances, atol=1e-12)
 
 
-@pytest.mark.parametrize("scale", [1e-30, 1e-3, 1.0, 1e4, 1e15])
+@pytest.mark.parametrize("scale", [1e-30, 1e-3, 1.0, 1e4, 3e16])
 def test_float32_screen_stays_within_its_error_bound(scale):
     # The search drops a triangle when its float32 distance, less the bound, exceeds
     # another's plus the bound: the bound must hold for every kind of triangle.
