@@ -273,12 +273,16 @@ def _fields(stored):
     stored float64 rows."""
     A, ex, ey = stored[0:3], stored[3:6], stored[6:9]
     length, cx, cy = stored[9], stored[10], stored[11]
-    ac_len = np.hypot(cx, cy)
-    bc_len = np.hypot(cx - length, cy)
+    # sqrt of the sum of squares, not hypot (several times slower): the lengths
+    # already come from squares (as in _frames), and the range check keeps them finite.
+    bx = cx - length
+    cy_sq = cy * cy
+    ac_len = np.sqrt(cx * cx + cy_sq)
+    bc_len = np.sqrt(bx * bx + cy_sq)
     return [
         *A, *ex, *ey, *cross3(ex, ey), length,
         _safe_div(cx, ac_len), _safe_div(cy, ac_len), ac_len,
-        _safe_div(cx - length, bc_len), _safe_div(cy, bc_len), bc_len,
+        _safe_div(bx, bc_len), _safe_div(cy, bc_len), bc_len,
         # The interior test needs y >= y_floor: +inf removes the interior of degenerate
         # triangles (cy = 0 exactly when degenerate).
         np.where(cy == 0.0, np.inf, 0.0), cx, cy,
