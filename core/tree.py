@@ -338,18 +338,16 @@ def node_anchors(tree, items):
 
 def _tighten_by_anchors(items, anchors, q, nodes, px, py, pz, normals, prune_sq):
     """Lower ``prune_sq`` to the squared distance from each query to its nearest anchor
-    among (query, node) pairs sorted by query."""
+    among the (query, node) pairs."""
     positions, points = anchors
     a = np.take(points, nodes, axis=1)
     dx, dy, dz = np.take(px, q) - a[0], np.take(py, q) - a[1], np.take(pz, q) - a[2]
     sq = dx * dx + dy * dy + dz * dz
     if normals is not None:  # only an item the query may match bounds its distance
         sq[~items.facing(np.take(positions, nodes), *(np.take(c, q) for c in normals))] = np.inf
-    first = np.flatnonzero(run_starts(q))
-    uq = np.take(q, first)
     # The margin covers the rounding of the squared distance (a few units in the last place).
-    nearer = np.minimum.reduceat(sq, first) * (1.0 + 1e-12)
-    prune_sq[uq] = np.minimum(np.take(prune_sq, uq), nearer)
+    sq *= 1.0 + 1e-12
+    np.minimum.at(prune_sq, q, sq)
 
 
 def run_starts(values):
@@ -443,30 +441,31 @@ def _visit_leaves(tree, items, item_ids, q, leaves, px, py, pz, normals, state, 
 
 
 def _screen(items, iq, pos, screen, best_sq):
-    """The (query, item) pairs, sorted by query, that may hold a query's nearest item."""
+    """The (query, item) pairs that may hold a query's nearest item."""
     bx, by, bz, error = screen
     distance = items.screen_distances(np.take(bx, iq), np.take(by, iq), np.take(bz, iq), pos)
-    first = np.flatnonzero(run_starts(iq))
+    # ufunc.at folds pairs in any order into per-query values, faster than reduceat
+    # over the short runs of each query.
+    smallest = np.full(len(best_sq), np.inf, dtype=distance.dtype)
+    np.minimum.at(smallest, iq, distance)
     # Some item lies within ``reach``: the smallest screened distance plus the error, or
     # the best so far. An item's screened distance exceeds its own by at most the error,
     # so the nearest has one within reach + error; the second error is margin for the
     # rounding of these float64 sums and of the square root.
-    reach = np.minimum(np.minimum.reduceat(distance, first) + error, np.sqrt(np.take(best_sq, np.take(iq, first))))
-    may = np.flatnonzero(distance <= np.repeat(reach + 2 * error, np.diff(first, append=len(iq))))
+    reach = np.minimum(smallest + error, np.sqrt(best_sq)) + 2 * error
+    may = np.flatnonzero(distance <= np.take(reach, iq))
     return np.take(iq, may), np.take(pos, may)
 
 
 def _keep_best(iq, pos, sq, item_ids, state):
-    """Fold the distances ``sq`` from queries ``iq`` (sorted) to items ``pos`` into the best."""
+    """Fold the distances ``sq`` from queries ``iq`` to items ``pos`` into the best."""
     best_sq, best_id = state
-    starts = np.flatnonzero(run_starts(iq))
-    uq = iq[starts]
-    smallest = np.minimum.reduceat(sq, starts)
-    # The lowest id among each query's items at its smallest distance.
-    at_smallest = sq == np.repeat(smallest, np.diff(starts, append=len(sq)))
-    candidate = np.minimum.reduceat(np.where(at_smallest, np.take(item_ids, pos), _NO_ITEM), starts)
-    current = best_sq[uq]
-    # Ties with the limit count (it is inclusive); an infinite distance never does.
-    better = (smallest < current) | ((smallest == current) & (candidate < best_id[uq]) & (smallest < np.inf))
-    best_sq[uq[better]] = smallest[better]
-    best_id[uq[better]] = candidate[better]
+    before = np.take(best_sq, iq)
+    np.minimum.at(best_sq, iq, sq)
+    after = np.take(best_sq, iq)
+    # A query whose distance dropped forgets its item; then the lowest id among the
+    # items at its best distance wins (ties with the limit count: it is inclusive, but
+    # an infinite distance never does).
+    best_id[np.take(iq, np.flatnonzero(after < before))] = _NO_ITEM
+    at = np.flatnonzero((sq == after) & (sq < np.inf))
+    np.minimum.at(best_id, np.take(iq, at), np.take(item_ids, np.take(pos, at)))
