@@ -242,6 +242,9 @@ _STRIDED_FANOUT = 8
 # third made queries at 1M triangles 14% faster far from the surface and 9% near it
 # than two re-seeding descents did, and 0-5% at 4k-62k triangles.
 ANCHOR_EVERY = 3
+# Leaves kept by the traversal wait until there are this many (query, leaf) pairs per
+# query: fewer, longer batches; near the surface 3-7% faster than visiting every level's.
+LEAF_WAIT = 2
 
 
 def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=None, seed_child=None, bound_coords=None,
@@ -294,35 +297,45 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
     best_id = np.full(n, _NO_ITEM, dtype=np.int64)
     state = (best_sq, best_id)
     is_leaf = tree.child_count == 0
-    queries = np.arange(n, dtype=np.int64)
     bx, by, bz = bound_coords if bound_coords is not None else (px, py, pz)
     screen = None if screen_error is None else (bx, by, bz, screen_error)
 
     # Seed every query with a good upper bound: descend to the leaf whose key is
-    # smallest at each step and test that leaf, so that pruning starts at the root.
+    # smallest at each step and test that leaf, so that pruning starts at once.
     guide = ("child", seed_child) if seed_child is not None else ("key", lower_bound)
-    visited = _descend(tree, is_leaf, queries, np.zeros(n, dtype=np.int64), guide, bx, by, bz)
-    _visit_leaves(tree, items, item_ids, queries, visited, px, py, pz, normals, state, screen)
+    seed, passed = _descend(tree, is_leaf, n, guide, bx, by, bz)
+    _visit_leaves(tree, items, item_ids, np.arange(n, dtype=np.int64), seed, px, py, pz, normals, state, screen)
     # What pairs are pruned against: the best found, or less where an anchor is nearer.
     prune_sq = best_sq.copy()
 
-    # Breadth-first over (query, node) pairs, pruned by the lower bound.
-    q, nodes = queries, np.zeros(n, dtype=np.int64)
-    depth = 0
-    while q.size:
-        bound = lower_bound(np.take(bx, q), np.take(by, q), np.take(bz, q), nodes)
+    # Breadth-first over (query, node) pairs, level by level, pruned by the lower bound.
+    # The nodes on the way down to the seed are kept without a test: each level takes
+    # the children the descent passed by at that depth instead of their parent's children.
+    q = nodes = np.empty(0, dtype=np.int64)
+    leaves, waiting = [], 0
+    depth = 1
+    while q.size or depth <= len(passed):
+        bound = None
+        if depth <= len(passed):
+            joining, joining_nodes, joining_bound = passed[depth - 1]
+            if joining_bound is not None:  # the descent's keys are these lower bounds
+                bound = np.concatenate([lower_bound(np.take(bx, q), np.take(by, q), np.take(bz, q), nodes), joining_bound])
+            q, nodes = np.concatenate([q, joining]), np.concatenate([nodes, joining_nodes])
+        if bound is None:
+            bound = lower_bound(np.take(bx, q), np.take(by, q), np.take(bz, q), nodes)
         keep = bound <= np.take(prune_sq, q)
         # One mask per use instead of compressing everything first: fewer passes.
         # (Index arrays and np.take throughout: boolean indexing costs several times more.)
         leaf = np.take(is_leaf, nodes)
         fresh = np.flatnonzero(keep & leaf)
-        fq, fn = np.take(q, fresh), np.take(nodes, fresh)
-        fresh = np.flatnonzero(fn != np.take(visited, fq))
         if fresh.size:
-            _visit_leaves(tree, items, item_ids, np.take(fq, fresh), np.take(fn, fresh), px, py, pz, normals, state, screen)
-            np.minimum(prune_sq, best_sq, out=prune_sq)
+            leaves.append((np.take(q, fresh), np.take(nodes, fresh), np.take(bound, fresh)))
+            waiting += fresh.size
         inner = np.flatnonzero(keep & ~leaf)
         q, nodes = np.take(q, inner), np.take(nodes, inner)
+        if leaves and (waiting >= LEAF_WAIT * n or not (q.size or depth < len(passed))):
+            _visit_waiting_leaves(tree, items, item_ids, leaves, prune_sq, px, py, pz, normals, state, screen)
+            leaves, waiting = [], 0
         if anchors is not None and depth % ANCHOR_EVERY == 0 and q.size:
             _tighten_by_anchors(items, anchors, q, nodes, px, py, pz, normals, prune_sq)
         q, nodes = _expand(q, nodes, tree)
@@ -368,26 +381,44 @@ def _first_minimum(q, values):
     return at_min[run_starts(q[at_min])]
 
 
-def _descend(tree, is_leaf, queries, start, guide, px, py, pz):
-    """Greedy descent from ``start`` nodes to leaves, one child per step.
+def _descend(tree, is_leaf, n, guide, px, py, pz):
+    """Greedy descent of every query from the root to a leaf, one child per step.
 
     ``guide`` is either ``("child", f)`` with ``f(px, py, pz, nodes) -> child`` choosing
     directly, or ``("key", f)`` with ``f`` scoring each child (the smallest wins).
+
+    Returns the leaf of every query and, per depth from 1 down, the ``(query, node,
+    score)`` of the children it passed by at that depth (``score`` None when the guide
+    chose directly): their subtrees and the leaf hold every item exactly once.
     """
     kind, function = guide
-    node = start.copy()
-    inner = np.flatnonzero(~is_leaf[node])
+    node = np.zeros(n, dtype=np.int64)
+    inner = np.arange(n) if not is_leaf[0] else np.empty(0, dtype=np.int64)
+    passed = []
     while inner.size:
-        if kind == "child":
-            qq = queries[inner]
-            node[inner] = function(np.take(px, qq), np.take(py, qq), np.take(pz, qq), node[inner])
+        parents = np.take(node, inner)
+        if kind == "child" and tree.fanout == 2:
+            chosen = function(np.take(px, inner), np.take(py, inner), np.take(pz, inner), parents)
+            first = np.take(tree.first_child, parents)
+            passed.append((inner, first + first + 1 - chosen, None))
         else:
-            q, children = _expand(inner, node[inner], tree)
-            qq = queries[q]
-            value = function(np.take(px, qq), np.take(py, qq), np.take(pz, qq), children)
-            node[inner] = children[_first_minimum(q, value)]
-        inner = inner[~is_leaf[node[inner]]]
-    return node
+            at, children = _expand(np.arange(len(inner)), parents, tree)
+            if kind == "child":
+                chosen = function(np.take(px, inner), np.take(py, inner), np.take(pz, inner), parents)
+                other = np.flatnonzero(children != np.take(chosen, at))
+            else:
+                qq = np.take(inner, at)
+                score = function(np.take(px, qq), np.take(py, qq), np.take(pz, qq), children)
+                picked = _first_minimum(at, score)
+                chosen = np.take(children, picked)
+                other = np.ones(len(children), dtype=bool)
+                other[picked] = False
+                other = np.flatnonzero(other)
+            passed.append((np.take(inner, np.take(at, other)), np.take(children, other),
+                           None if kind == "child" else np.take(score, other)))
+        node[inner] = chosen
+        inner = inner[~np.take(is_leaf, chosen)]
+    return node, passed
 
 
 def _expand(q, nodes, tree):
@@ -411,8 +442,19 @@ def _expand(q, nodes, tree):
     return np.repeat(q, counts), segment_positions(tree.first_child[nodes], counts)
 
 
+def _visit_waiting_leaves(tree, items, item_ids, leaves, prune_sq, px, py, pz, normals, state, screen):
+    """Visit the ``(query, leaf, lower bound)`` pairs the traversal kept, in one batch,
+    but the ones that the bounds found since have pruned; then tighten ``prune_sq``."""
+    q, nodes, bound = (np.concatenate(column) for column in zip(*leaves))
+    if len(leaves) > 1:
+        still = np.flatnonzero(bound <= np.take(prune_sq, q))
+        q, nodes = np.take(q, still), np.take(nodes, still)
+    _visit_leaves(tree, items, item_ids, q, nodes, px, py, pz, normals, state, screen)
+    np.minimum(prune_sq, state[0], out=prune_sq)
+
+
 def _visit_leaves(tree, items, item_ids, q, leaves, px, py, pz, normals, state, screen=None):
-    """Test every item of the given (query, leaf) pairs, sorted by query, and keep each query's best.
+    """Test every item of the given (query, leaf) pairs (in any order) and keep each query's best.
 
     With ``screen = (bx, by, bz, error)`` (float32 query coordinates and a bound on the
     error of ``items.screen_distances`` for them) a float32 pass first drops the items
