@@ -238,10 +238,10 @@ def _group_within_nodes(labels, n_groups, node, n_nodes):
 _STRIDED_FANOUT = 8
 
 # Every this many levels, each query's upper bound is tightened from the anchor points
-# of the nodes it keeps. Every level costs more than it saves near the surface; every
-# third made queries at 1M triangles 14% faster far from the surface and 9% near it
-# than two re-seeding descents did, and 0-5% at 4k-62k triangles.
-ANCHOR_EVERY = 3
+# of the nodes it keeps. Anchors made queries at 1M triangles 9-14% faster than two
+# re-seeding descents did; since the traversal starts below the seed path, every second
+# level is 1-6% faster far from the surface than every third, and within 2% near it.
+ANCHOR_EVERY = 2
 # Leaves kept by the traversal wait until there are this many (query, leaf) pairs per
 # query: fewer, longer batches; near the surface 3-7% faster than visiting every level's.
 LEAF_WAIT = 2
