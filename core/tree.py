@@ -372,13 +372,14 @@ def run_starts(values):
     return flags
 
 
-def _first_minimum(q, values):
-    """Index of the first smallest value in each run of equal ``q`` (``q`` sorted)."""
-    boundary = run_starts(q)
-    starts = np.flatnonzero(boundary)
-    smallest = np.minimum.reduceat(values, starts)[np.cumsum(boundary) - 1]
-    at_min = np.flatnonzero(values == smallest)
-    return at_min[run_starts(q[at_min])]
+def _first_minimum(q, values, count):
+    """Index of the first smallest value among the pairs of each ``q`` in ``0..count-1``."""
+    smallest = np.full(count, np.inf, dtype=values.dtype)
+    np.minimum.at(smallest, q, values)
+    at_min = np.flatnonzero(values == np.take(smallest, q))
+    first = np.full(count, len(values), dtype=np.int64)
+    np.minimum.at(first, np.take(q, at_min), at_min)
+    return first
 
 
 def _descend(tree, is_leaf, n, guide, px, py, pz):
@@ -409,7 +410,7 @@ def _descend(tree, is_leaf, n, guide, px, py, pz):
             else:
                 qq = np.take(inner, at)
                 score = function(np.take(px, qq), np.take(py, qq), np.take(pz, qq), children)
-                picked = _first_minimum(at, score)
+                picked = _first_minimum(at, score, len(inner))
                 chosen = np.take(children, picked)
                 other = np.ones(len(children), dtype=bool)
                 other[picked] = False
