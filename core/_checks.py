@@ -111,10 +111,10 @@ def check_range(name, array):
     return array
 
 
-def check_count(name, value):
-    """Options that count items: whole numbers >= 1."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a whole number >= 1; got {value!r}")
+def check_count(name, value, minimum=1):
+    """Options that count items: whole numbers >= ``minimum``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be a whole number >= {minimum}; got {value!r}")
 
 
 def check_length(name, value):

@@ -55,13 +55,19 @@ class CovarianceTree(SearchStructure):
     min_diagonal : float, default 0.0
         Nodes whose axis-aligned box of corners has at most this diagonal are leaves
         (the seed's ``minDiag``).
+    exact_box_items : int, default 0
+        Inner nodes with at most this many items also bound their corners exactly, as
+        leaves do; larger ones bound the leaf boxes beneath them, which overshoot. For
+        building once and querying many times: with 512, queries on 4k-1M triangles
+        ran 6-13% faster and builds took 10-30% longer.
     """
 
-    defaults = {"leaf_size": 8, "min_diagonal": 0.0}
+    defaults = {"leaf_size": 8, "min_diagonal": 0.0, "exact_box_items": 0}
 
     def _check_options(self):
         check_count("leaf_size", self.options["leaf_size"])
         check_length("min_diagonal", self.options["min_diagonal"])
+        check_count("exact_box_items", self.options["exact_box_items"], minimum=0)
 
     def _build(self, items):
         # Structure-of-arrays: long 1D arrays are several times faster than (m, 3) rows.
@@ -126,9 +132,10 @@ class CovarianceTree(SearchStructure):
         return self.tree.first_child[nodes] + (right & (self.tree.child_count[nodes] > 1))
 
     def _fit_bounds(self, refit=False):
-        """Exact boxes for the leaves from their triangles' corners, then each inner node's
-        box around the leaf boxes beneath it; a refit of a large tree takes the boxes
-        ``REFIT_LEVELS`` levels down instead (still enclosing; 12-18% more bound tests
+        """Exact boxes for the leaves (and inner nodes up to ``exact_box_items``) from
+        their triangles' corners, then each other inner node's box around the leaf boxes
+        beneath it; a refit of a large tree takes the boxes ``REFIT_LEVELS`` levels down
+        instead, and fits no inner node exactly (still enclosing; 12-18% more bound tests
         after it, the inner boxes about twice as cheap)."""
         tree = self.tree
         k = tree.node_count
@@ -139,26 +146,21 @@ class CovarianceTree(SearchStructure):
         # Leaves in item order: their items are then 0..m-1, in the corners' own order.
         leaves = np.flatnonzero(tree.child_count == 0)
         leaves = leaves[np.argsort(tree.item_start[leaves], kind="stable")]
-        counts = tree.item_count[leaves]
         corners = [list(corner) for corner in self._items.corner_columns]
         axes = self._axes
-        # Leaves are small: (width, leaves) tables of their items, each leaf padded with
-        # its last item, let the axes broadcast and the extremes reduce over rows, several
-        # times faster than repeats and reduceat.
-        width = int(counts.max(initial=1))
-        step = max(BUILD_CHUNK // width, 1)
-        for first in range(0, len(leaves), step):
-            part = leaves[first:first + step]
-            rows = padded_positions(tree.item_start[part], tree.item_count[part], width)
-            own = [[np.take(c, rows) for c in corner] for corner in corners]
-            for i in range(3):
-                axis = [np.take(axes[3 * i + j], part) for j in range(3)]
-                values = [c[0] * axis[0] + c[1] * axis[1] + c[2] * axis[2] for c in own]
-                low[part, i] = np.minimum.reduce(values).min(axis=0)
-                high[part, i] = np.maximum.reduce(values).max(axis=0)
-        # Every inner node: the union of the leaf boxes beneath it, each projected into
-        # the node's frame (tight: no box of boxes compounding up the levels).
+        self._corner_extents(leaves, corners, low, high)
         inner = np.flatnonzero(tree.child_count > 0)
+        exact_items = 0 if refit else self.options["exact_box_items"]
+        if exact_items:
+            # Small inner nodes from their corners too, in classes of similar size (the
+            # tables pad every node to the largest of its class).
+            small = inner[tree.item_count[inner] <= exact_items]
+            width_class = np.ceil(np.log2(tree.item_count[small])).astype(np.int64)
+            for size_class in np.unique(width_class):
+                self._corner_extents(small[width_class == size_class], corners, low, high)
+        unioned = inner[tree.item_count[inner] > exact_items] if exact_items else inner
+        # Every other inner node: the union of the leaf boxes beneath it, each projected
+        # into the node's frame (no box of boxes compounding up the levels).
         # Small trees: the levels' call overhead would cost more than the pairs saved.
         levels = REFIT_LEVELS if refit and len(leaves) >= _REFIT_MIN_LEAVES else tree.depth + 1
         # Nodes less than ``levels`` above the deepest level take the leaves beneath them.
@@ -166,7 +168,7 @@ class CovarianceTree(SearchStructure):
         if not top:  # every inner node from the leaves: their vectors in leaf order
             vectors = _BoxVectors(axes, low, high, len(leaves))
             vectors.store(slice(None), leaves)
-            self._union_of_boxes(low, high, axes, vectors, [(np.arange(len(leaves)), leaves, inner)])
+            self._union_of_boxes(low, high, axes, vectors, [(np.arange(len(leaves)), leaves, unioned)])
         else:  # vectors by node id, stored as each level's boxes are set
             vectors = _BoxVectors(axes, low, high, k)
             vectors.store(slice(None), slice(None))
@@ -199,6 +201,25 @@ class CovarianceTree(SearchStructure):
         self._boxes = np.empty((len(rows), k), dtype=np.float32)
         for row, values in zip(self._boxes, rows):
             row[:] = values
+
+    def _corner_extents(self, nodes, corners, low, high):
+        """Set ``low``, ``high`` of ``nodes`` to the extremes of their triangles' corners
+        in their own frames (exact)."""
+        tree = self.tree
+        # Small nodes: (width, nodes) tables of their items, each node padded with its
+        # last item, let the axes broadcast and the extremes reduce over rows, several
+        # times faster than repeats and reduceat.
+        width = int(tree.item_count[nodes].max(initial=1))
+        step = max(BUILD_CHUNK // width, 1)
+        for first in range(0, len(nodes), step):
+            part = nodes[first:first + step]
+            rows = padded_positions(tree.item_start[part], tree.item_count[part], width)
+            own = [[np.take(c, rows) for c in corner] for corner in corners]
+            for i in range(3):
+                axis = [np.take(self._axes[3 * i + j], part) for j in range(3)]
+                values = [c[0] * axis[0] + c[1] * axis[1] + c[2] * axis[2] for c in own]
+                low[part, i] = np.minimum.reduce(values).min(axis=0)
+                high[part, i] = np.maximum.reduce(values).max(axis=0)
 
     def _union_of_boxes(self, low, high, axes, vectors, problems):
         """Set the boxes of nodes (in their own frames, ``axes`` as in ``_fit_bounds``)

@@ -181,6 +181,44 @@ def test_refit_rejects_other_vertex_count():
         structure.refit(np.eye(4)[:, :3])
 
 
+def test_covariance_tree_exact_box_items_fits_small_nodes_to_their_corners():
+    rng = np.random.default_rng(31)
+    vertices, triangles = sphere_mesh(40)
+    vertices = vertices + rng.normal(scale=0.05, size=vertices.shape)
+    structure = core.CovarianceTree(vertices, triangles, exact_box_items=64)
+    default = core.CovarianceTree(vertices, triangles)
+    tree = structure.tree
+    local = vertices - structure.origin
+    exact = 0
+    for node in range(tree.node_count):
+        items = structure._order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
+        corners = local[triangles[items].ravel()] @ structure._axes[:, node].reshape(3, 3).T
+        if tree.item_count[node] <= 64:  # leaves and small inner nodes touch their corners
+            np.testing.assert_allclose(structure._low[node], corners.min(axis=0), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(structure._high[node], corners.max(axis=0), rtol=0, atol=1e-12)
+            exact += tree.child_count[node] > 0
+        else:
+            assert np.all(corners >= structure._low[node] - 1e-12) and np.all(corners <= structure._high[node] + 1e-12)
+    assert exact > 10
+    # Without the option those inner boxes hold the leaf boxes, and some overshoot.
+    assert np.all(default._low <= structure._low + 1e-12) and np.all(default._high >= structure._high - 1e-12)
+    assert np.any(default._low < structure._low - 1e-6)
+    points = rng.normal(size=(800, 3)) * 1.3
+    _, distances, _ = closest_on_mesh(points, vertices, triangles)
+    np.testing.assert_allclose(structure.closest_points(points).distances, distances, rtol=1e-12, atol=1e-12)
+    # A refit takes looser boxes; a tight one fits as the build did.
+    built = structure._low.copy(), structure._high.copy()
+    structure.refit(vertices)
+    assert np.any(structure._low < built[0] - 1e-6)
+    structure.refit(vertices, tight=True)
+    np.testing.assert_array_equal(structure._low, built[0])
+    np.testing.assert_array_equal(structure._high, built[1])
+    # Every inner node exact: no union left.
+    every = core.CovarianceTree(vertices, triangles, exact_box_items=len(triangles))
+    assert np.all(every._low >= built[0] - 1e-12) and np.all(every._high <= built[1] + 1e-12)
+    np.testing.assert_allclose(every.closest_points(points).distances, distances, rtol=1e-12, atol=1e-12)
+
+
 @pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
 def test_node_boxes_hold_their_items(structure_cls):
     rng = np.random.default_rng(12)

@@ -66,6 +66,8 @@ def test_single_point_row_is_accepted(structure_cls):
     [
         (core.CovarianceTree, {"leaf_size": 0}, "leaf_size must be a whole number >= 1"),
         (core.CovarianceTree, {"leaf_size": 2.5}, "leaf_size must be a whole number"),
+        (core.CovarianceTree, {"exact_box_items": -1}, "exact_box_items must be a whole number >= 0"),
+        (core.CovarianceTree, {"exact_box_items": True}, "exact_box_items must be a whole number >= 0"),
         (core.CovarianceTree, {"min_diagonal": -1}, "min_diagonal must be a number >= 0"),
         (core.SphereOctree, {"min_count": True}, "min_count must be a whole number"),
         (core.BucketGrid, {"bucket_size": 0}, "bucket_size must be a number > 0"),
