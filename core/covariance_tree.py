@@ -146,7 +146,7 @@ class CovarianceTree(SearchStructure):
         # Leaves in item order: their items are then 0..m-1, in the corners' own order.
         leaves = np.flatnonzero(tree.child_count == 0)
         leaves = leaves[np.argsort(tree.item_start[leaves], kind="stable")]
-        corners = [list(corner) for corner in self._items.corner_columns]
+        corners = self._items.corner_columns
         axes = self._axes
         self._corner_extents(leaves, corners, low, high)
         inner = np.flatnonzero(tree.child_count > 0)
@@ -214,9 +214,10 @@ class CovarianceTree(SearchStructure):
         for first in range(0, len(nodes), step):
             part = nodes[first:first + step]
             rows = padded_positions(tree.item_start[part], tree.item_count[part], width)
-            own = [[np.take(c, rows) for c in corner] for corner in corners]
+            # One take per table rather than per row: small trees pay per call.
+            own = [np.take(corner, rows, axis=1) for corner in corners]
             for i in range(3):
-                axis = [np.take(self._axes[3 * i + j], part) for j in range(3)]
+                axis = np.take(self._axes[3 * i:3 * i + 3], part, axis=1)
                 values = [c[0] * axis[0] + c[1] * axis[1] + c[2] * axis[2] for c in own]
                 low[part, i] = np.minimum.reduce(values).min(axis=0)
                 high[part, i] = np.maximum.reduce(values).max(axis=0)
@@ -241,10 +242,10 @@ class CovarianceTree(SearchStructure):
             part, fan = nodes[first:last], member_count[first:last]
             below = np.take(members, segment_positions(first_member[first:last], fan))
             seg = np.cumsum(fan) - fan
-            lc = [np.take(c, below) for c in vectors.centre]
-            la = [[np.take(a, below) for a in axis] for axis in vectors.half_axes]
+            lc = np.take(vectors.centre, below, axis=1)
+            la = np.take(vectors.half_axes, below, axis=2)
             for i in range(3):
-                n = [np.repeat(np.take(axes[3 * i + j], part), fan) for j in range(3)]
+                n = np.repeat(np.take(axes[3 * i:3 * i + 3], part, axis=1), fan, axis=1)
                 c = n[0] * lc[0] + n[1] * lc[1] + n[2] * lc[2]
                 h = sum(np.abs(n[0] * a[0] + n[1] * a[1] + n[2] * a[2]) for a in la)
                 low[part, i] = np.minimum.reduceat(c - h, seg)
