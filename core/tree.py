@@ -271,8 +271,8 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
         example float32 copies); default ``(px, py, pz)``.
     seed_child : callable, optional
         ``seed_child(px, py, pz, nodes) -> child`` picks the child the seeding descent
-        follows (the query's own side of a split); by default the child with the
-        smallest lower bound.
+        follows (the query's own side of a split; binary trees only); by default the
+        child with the smallest lower bound.
     anchors : tuple ``(positions, points)``, optional
         Per node, the leaf-order position of one item beneath it, shape (k,), int64,
         and a point on that item, shape (3, k), float64 (see :func:`node_anchors`).
@@ -292,6 +292,8 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
     best_id : ndarray, shape (n,), int64
         Original id of the nearest item (lowest id among exact ties), -1 where none.
     """
+    if seed_child is not None and tree.depth > 0 and tree.fanout != 2:
+        raise ValueError("seed_child needs a binary tree (every inner node with two children)")
     n = len(px)
     best_sq = limit_sq.astype(np.float64, copy=True)
     best_id = np.full(n, _NO_ITEM, dtype=np.int64)
@@ -386,7 +388,8 @@ def _descend(tree, is_leaf, n, guide, px, py, pz):
     """Greedy descent of every query from the root to a leaf, one child per step.
 
     ``guide`` is either ``("child", f)`` with ``f(px, py, pz, nodes) -> child`` choosing
-    directly, or ``("key", f)`` with ``f`` scoring each child (the smallest wins).
+    directly (binary trees), or ``("key", f)`` with ``f`` scoring each child (the
+    smallest wins).
 
     Returns the leaf of every query and, per depth from 1 down, the ``(query, node,
     score)`` of the children it passed by at that depth (``score`` None when the guide
@@ -398,25 +401,20 @@ def _descend(tree, is_leaf, n, guide, px, py, pz):
     passed = []
     while inner.size:
         parents = np.take(node, inner)
-        if kind == "child" and tree.fanout == 2:
+        if kind == "child":  # binary trees: the child passed by is the other one
             chosen = function(np.take(px, inner), np.take(py, inner), np.take(pz, inner), parents)
             first = np.take(tree.first_child, parents)
             passed.append((inner, first + first + 1 - chosen, None))
         else:
             at, children = _expand(np.arange(len(inner)), parents, tree)
-            if kind == "child":
-                chosen = function(np.take(px, inner), np.take(py, inner), np.take(pz, inner), parents)
-                other = np.flatnonzero(children != np.take(chosen, at))
-            else:
-                qq = np.take(inner, at)
-                score = function(np.take(px, qq), np.take(py, qq), np.take(pz, qq), children)
-                picked = _first_minimum(at, score, len(inner))
-                chosen = np.take(children, picked)
-                other = np.ones(len(children), dtype=bool)
-                other[picked] = False
-                other = np.flatnonzero(other)
-            passed.append((np.take(inner, np.take(at, other)), np.take(children, other),
-                           None if kind == "child" else np.take(score, other)))
+            qq = np.take(inner, at)
+            score = function(np.take(px, qq), np.take(py, qq), np.take(pz, qq), children)
+            picked = _first_minimum(at, score, len(inner))
+            chosen = np.take(children, picked)
+            other = np.ones(len(children), dtype=bool)
+            other[picked] = False
+            other = np.flatnonzero(other)
+            passed.append((np.take(qq, other), np.take(children, other), np.take(score, other)))
         node[inner] = chosen
         inner = inner[~np.take(is_leaf, chosen)]
     return node, passed

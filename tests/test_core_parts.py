@@ -383,3 +383,16 @@ def test_outward_float32_bounds_enclose_their_float64_values():
     assert np.all(low.astype(np.float64) < values) and np.all(high.astype(np.float64) > values)
     # At most a few float32 steps out.
     assert np.all(np.abs(high.astype(np.float64) - values) <= 4 * np.spacing(np.abs(values).astype(np.float32)) + 3e-45)
+
+
+def test_seed_child_descent_needs_a_binary_tree():
+    # The descent takes the child it passed by as the other of two: an octree would lose subtrees.
+    from core import tree as tree_module
+
+    vertices, triangles = sphere_mesh(12)
+    octree = core.SphereOctree(vertices, triangles, min_count=2)
+    assert octree.tree.depth > 0 and octree.tree.fanout != 2
+    points = np.zeros(4)
+    with pytest.raises(ValueError, match="seed_child needs a binary tree"):
+        tree_module.nearest(octree.tree, octree._items, octree._order, None, points, points, points, points,
+                            seed_child=lambda *args: None)
