@@ -158,7 +158,7 @@ class CovarianceTree(SearchStructure):
             width_class = np.ceil(np.log2(tree.item_count[small])).astype(np.int64)
             for size_class in np.unique(width_class):
                 self._corner_extents(small[width_class == size_class], corners, low, high)
-        unioned = inner[tree.item_count[inner] > exact_items] if exact_items else inner
+        unioned = inner[tree.item_count[inner] > exact_items]
         # Every other inner node: the union of the leaf boxes beneath it, each projected
         # into the node's frame (no box of boxes compounding up the levels).
         # Small trees: the levels' call overhead would cost more than the pairs saved.
