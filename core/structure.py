@@ -221,8 +221,8 @@ class SearchStructure:
         tight : bool, default False
             Fit every bound as a build does. By default a structure may take looser
             bounds that are cheaper to compute: a large covariance tree then fits each
-            inner box around the boxes a few levels down, which makes the refit 12-18%
-            faster and the queries after it 5-10% slower.
+            inner box around the boxes a few levels down, which makes the refit 14-22%
+            faster and the queries after it 5-12% slower (62k-1M triangles).
         """
         if not isinstance(tight, (bool, np.bool_)):
             raise TypeError(f"tight must be True or False; got {tight!r}")
