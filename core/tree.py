@@ -444,8 +444,10 @@ def _expand(q, nodes, tree):
 def _visit_waiting_leaves(tree, items, item_ids, leaves, prune_sq, px, py, pz, normals, state, screen):
     """Visit the ``(query, leaf, lower bound)`` pairs the traversal kept, in one batch,
     but the ones that the bounds found since have pruned; then tighten ``prune_sq``."""
-    q, nodes, bound = (np.concatenate(column) for column in zip(*leaves))
-    if len(leaves) > 1:
+    if len(leaves) == 1:  # kept against the current bounds: nothing to drop or join
+        q, nodes, _ = leaves[0]
+    else:
+        q, nodes, bound = (np.concatenate(column) for column in zip(*leaves))
         still = np.flatnonzero(bound <= np.take(prune_sq, q))
         q, nodes = np.take(q, still), np.take(nodes, still)
     _visit_leaves(tree, items, item_ids, q, nodes, px, py, pz, normals, state, screen)
