@@ -158,7 +158,7 @@ def build_tree(fields, split, max_depth=48):
         seg = np.cumsum(counts) - counts
         ends = seg + counts
         child_counts = np.zeros(len(counts), dtype=np.int64)
-        parts, child_starts, child_sizes = [], [], []
+        moved, child_starts, child_sizes = [], [], []  # positions in ``active`` of the next level's items
         for first, last in segment_chunks(counts, BUILD_CHUNK):
             lo, hi = seg[first], ends[last - 1]
             values = [a[lo:hi] for a in active]
@@ -170,20 +170,21 @@ def build_tree(fields, split, max_depth=48):
                 done = ~splits
                 order[segment_positions(starts[first:last][done], c_counts[done])] = values[0][np.repeat(done, c_counts)]
             if splits.any():
-                keep = np.repeat(splits, c_counts)
                 node = np.repeat(np.arange(int(splits.sum())), c_counts[splits])
                 labels = _halve_single_groups(labels, node, c_counts[splits])
                 perm, sizes = _group_within_nodes(labels, max(n_groups, 2), node, int(splits.sum()))
-                parts.append([np.take(a[keep], perm) for a in values])
+                # Index arrays composed, one take per field and level: no masked copies.
+                moved.append(lo + (perm if splits.all() else np.take(np.flatnonzero(np.repeat(splits, c_counts)), perm)))
                 nonempty = sizes > 0
                 child_counts[first + np.flatnonzero(splits)] = nonempty.sum(axis=1)
                 offsets = starts[first:last][splits, None] + np.cumsum(sizes, axis=1) - sizes
                 child_starts.append(offsets[nonempty])
                 child_sizes.append(sizes[nonempty])
         levels.append((starts, counts, child_counts))
-        if not parts:
+        if not moved:
             break
-        active = [np.concatenate(column) for column in zip(*parts)]
+        moved = np.concatenate(moved)
+        active = [np.take(a, moved) for a in active]
         starts, counts = np.concatenate(child_starts), np.concatenate(child_sizes)
     sizes = [len(level[0]) for level in levels]
     child_count = np.concatenate([level[2] for level in levels])
