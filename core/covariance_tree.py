@@ -55,14 +55,15 @@ class CovarianceTree(SearchStructure):
     min_diagonal : float, default 0.0
         Nodes whose axis-aligned box of corners has at most this diagonal are leaves
         (the seed's ``minDiag``).
-    exact_box_items : int, default 0
+    exact_box_items : int, default 32
         Inner nodes with at most this many items also bound their corners exactly, as
-        leaves do; larger ones bound the leaf boxes beneath them, which overshoot. For
-        building once and querying many times: with 512, queries on 4k-1M triangles
-        ran 6-13% faster and builds took 10-30% longer.
+        leaves do; larger ones bound the leaf boxes beneath them, which overshoot. With
+        32 (against 0) queries on 4k-1M triangles ran 3-7% faster and builds took about
+        4% longer; for building once and querying many times, 512 made queries 6-13%
+        faster than 0 and builds 10-30% longer.
     """
 
-    defaults = {"leaf_size": 8, "min_diagonal": 0.0, "exact_box_items": 0}
+    defaults = {"leaf_size": 8, "min_diagonal": 0.0, "exact_box_items": 32}
 
     def _check_options(self):
         check_count("leaf_size", self.options["leaf_size"])

@@ -309,7 +309,7 @@ def test_workers_give_identical_results(structure_cls):
     "structure_cls, options",
     [
         (core.CovarianceTree, {"leaf_size": 1}), (core.CovarianceTree, {"leaf_size": 64}),
-        (core.CovarianceTree, {"min_diagonal": 8.0}), (core.CovarianceTree, {"exact_box_items": 40}),
+        (core.CovarianceTree, {"min_diagonal": 8.0}), (core.CovarianceTree, {"exact_box_items": 0}),
         (core.SphereOctree, {"min_count": 1}),
         (core.SphereOctree, {"min_diagonal": 2.0}), (core.BucketGrid, {"resolution": 1}),
         (core.BucketGrid, {"resolution": 1000}), (core.BucketGrid, {"bucket_size": 0.5}),

@@ -186,7 +186,7 @@ def test_covariance_tree_exact_box_items_fits_small_nodes_to_their_corners():
     vertices, triangles = sphere_mesh(40)
     vertices = vertices + rng.normal(scale=0.05, size=vertices.shape)
     structure = core.CovarianceTree(vertices, triangles, exact_box_items=64)
-    default = core.CovarianceTree(vertices, triangles)
+    unions = core.CovarianceTree(vertices, triangles, exact_box_items=0)
     tree = structure.tree
     local = vertices - structure.origin
     exact = 0
@@ -201,8 +201,8 @@ def test_covariance_tree_exact_box_items_fits_small_nodes_to_their_corners():
             assert np.all(corners >= structure._low[node] - 1e-12) and np.all(corners <= structure._high[node] + 1e-12)
     assert exact > 10
     # Without the option those inner boxes hold the leaf boxes, and some overshoot.
-    assert np.all(default._low <= structure._low + 1e-12) and np.all(default._high >= structure._high - 1e-12)
-    assert np.any(default._low < structure._low - 1e-6)
+    assert np.all(unions._low <= structure._low + 1e-12) and np.all(unions._high >= structure._high - 1e-12)
+    assert np.any(unions._low < structure._low - 1e-6)
     points = rng.normal(size=(800, 3)) * 1.3
     _, distances, _ = closest_on_mesh(points, vertices, triangles)
     np.testing.assert_allclose(structure.closest_points(points).distances, distances, rtol=1e-12, atol=1e-12)
