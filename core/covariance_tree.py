@@ -13,6 +13,11 @@ from .tree import BUILD_CHUNK, build_tree, padded_positions, run_starts, segment
 # overhead costs more than the pairs it saves, and a refit fits like a build.
 REFIT_LEVELS = 4
 _REFIT_MIN_LEAVES = 1 << 10
+# Nodes at depths divisible by this take a frame from their own covariance; the others
+# take their parent's frame turned a quarter about z, so they split along its y axis.
+# Every second level: builds 8-13% faster than every level, queries within noise (3 and
+# 4 made queries far from the surface 11-18% slower).
+FRAME_EVERY = 2
 
 
 class _BoxVectors:
@@ -42,11 +47,14 @@ class _BoxVectors:
 class CovarianceTree(SearchStructure):
     """Binary tree whose nodes are boxes aligned with their contents' principal axes.
 
-    Each node's frame comes from the eigenvectors of the covariance of its items'
-    sort points (triangle centroids, or the cloud points); items go left or right by
-    the sign of their sort point's local x coordinate (x is the axis of largest
-    variance, origin at the centroid). Each node bounds all corners of its triangles
-    in its own frame, so the lower bound is the exact distance to an oriented box.
+    A node's frame comes from the eigenvectors of the covariance of its items' sort
+    points (triangle centroids, or the cloud points); items go left or right by the
+    sign of their sort point's local x coordinate (x is the axis of largest variance,
+    origin at the centroid). Every second level saves the covariance: a node takes its
+    parent's frame turned a quarter turn about z (x becomes the parent's y), and so
+    splits across its parent's split (the halves of a patch are cut into quarters). Each node bounds all corners of its
+    triangles in its own frame, so the lower bound is the exact distance to an oriented
+    box.
 
     Parameters
     ----------
@@ -77,13 +85,12 @@ class CovarianceTree(SearchStructure):
         leaf_size = self.options["leaf_size"]
         min_diagonal = self.options["min_diagonal"]
         frames, split_offsets = [], []
+        # Per depth: the frames of the dividing nodes in node order, and how many nodes
+        # the calls so far have handled.
+        dividing, handled = {}, {}
 
         def split(values, seg, counts, depth):
             ids, coords = values[0], values[1:]
-            mean, rotation = principal_frames(moment_sums([coords], seg, counts), counts)
-            frames.append(rotation)
-            offset = mean[0] * rotation[:, 0, 0] + mean[1] * rotation[:, 0, 1] + mean[2] * rotation[:, 0, 2]
-            split_offsets.append(offset)
             splits = counts > leaf_size
             if min_diagonal > 0:
                 own = [c[:, ids] for c in corners]
@@ -92,8 +99,29 @@ class CovarianceTree(SearchStructure):
                 splits &= np.linalg.norm(high - low, axis=0) > min_diagonal
             keep = np.repeat(splits, counts)
             owned = counts[splits]
+            first = handled.get(depth, 0)
+            handled[depth] = first + len(counts)
+            own_frames = depth % FRAME_EVERY == 0
+            if own_frames:
+                mean, rotation = principal_frames(moment_sums([coords], seg, counts), counts)
+            else:
+                # A dividing node always has two children: node i of this level is a
+                # child of the (i // 2)-th dividing node of the level above.
+                if not first:
+                    dividing[depth - 1] = np.concatenate(dividing[depth - 1])
+                    dividing.pop(depth - 2, None)
+                parent = dividing[depth - 1][(first + np.arange(len(counts))) // 2]
+                rotation = np.stack([parent[:, 1], -parent[:, 0], parent[:, 2]], axis=1)
+            dividing.setdefault(depth, []).append(rotation[splits])
+            frames.append(rotation)
             # Which side of the plane through the centroid, normal to the x axis.
             x = sum(c[keep] * np.repeat(rotation[splits, 0, k], owned) for k, c in enumerate(coords))
+            if own_frames:
+                offset = mean[0] * rotation[:, 0, 0] + mean[1] * rotation[:, 0, 1] + mean[2] * rotation[:, 0, 2]
+            else:  # leaves have no split plane
+                offset = np.zeros(len(counts))
+                offset[splits] = np.add.reduceat(x, np.cumsum(owned) - owned) / owned if x.size else 0.0
+            split_offsets.append(offset)
             return (x >= np.repeat(offset[splits], owned)).astype(np.int64), 2, splits
 
         tree, order = build_tree(sort, split)

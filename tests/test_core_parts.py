@@ -257,6 +257,44 @@ def test_covariance_tree_boxes_are_oriented():
     assert sorted(edges)[1] < 0.3
 
 
+def test_covariance_tree_splits_along_principal_axes_through_centroids():
+    from core.covariance_tree import FRAME_EVERY
+
+    # Far from the origin and anisotropic, so that a frame or plane off by the origin shows.
+    rng = np.random.default_rng(23)
+    vertices, triangles = sphere_mesh(40)
+    vertices = (vertices + rng.normal(scale=0.03, size=vertices.shape)) * [4.0, 1.5, 0.5] + 1e4
+    structure = core.CovarianceTree(vertices, triangles, leaf_size=4)
+    tree = structure.tree
+    centroids = (vertices[triangles].mean(axis=1) - structure.origin)[structure._order]
+    depth_of = np.repeat(np.arange(tree.depth + 1), np.diff(tree.level_start))
+    principal = 0
+    for node in np.flatnonzero(tree.child_count > 0):
+        frame = structure._axes[:, node].reshape(3, 3)
+        np.testing.assert_allclose(frame @ frame.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(frame) == pytest.approx(1.0)
+        own = centroids[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
+        values, vectors = np.linalg.eigh(np.cov(own.T, bias=True))
+        if depth_of[node] % FRAME_EVERY == 0:  # a frame of its own: x along the largest variance
+            if values[2] > 1.01 * values[1]:
+                assert abs(frame[0] @ vectors[:, 2]) > 1 - 1e-9
+                principal += 1
+        else:  # its parent's frame, turned so that x is the parent's y axis
+            parent = np.flatnonzero((tree.first_child <= node) & (node < tree.first_child + tree.child_count))[0]
+            above = structure._axes[:, parent].reshape(3, 3)
+            np.testing.assert_allclose(frame, [above[1], -above[0], above[2]], atol=0)
+        # The split plane is normal to x through the centroid (float32 rows), and the
+        # children hold the centroids on either side of it.
+        axis, offset = structure._split[:3, node].astype(np.float64), float(structure._split[3, node])
+        np.testing.assert_allclose(axis, frame[0], atol=1e-7)
+        assert offset == pytest.approx(float(own.mean(axis=0) @ frame[0]), abs=1e-6 * np.abs(own).max())
+        sides = []
+        for child in tree.first_child[node] + np.arange(2):
+            x = centroids[tree.item_start[child]:tree.item_start[child] + tree.item_count[child]] @ frame[0]
+            sides.append((x.min(), x.max()))
+        assert sides[0][1] <= sides[1][0]
+    assert principal > 20
+
 def test_bucket_grid_cells_are_the_cubes_holding_the_centroids():
     rng = np.random.default_rng(17)
     vertices, triangles = random_mesh(rng, 200, 300)
