@@ -52,9 +52,9 @@ class CovarianceTree(SearchStructure):
     sign of their sort point's local x coordinate (x is the axis of largest variance,
     origin at the centroid). Every second level saves the covariance: a node takes its
     parent's frame turned a quarter turn about z (x becomes the parent's y), and so
-    splits across its parent's split (the halves of a patch are cut into quarters). Each node bounds all corners of its
-    triangles in its own frame, so the lower bound is the exact distance to an oriented
-    box.
+    splits across its parent's split (the halves of a patch are cut into quarters).
+    Each node bounds all corners of its triangles in its own frame, so the lower bound
+    is the exact distance to an oriented box.
 
     Parameters
     ----------
@@ -66,9 +66,9 @@ class CovarianceTree(SearchStructure):
     exact_box_items : int, default 32
         Inner nodes with at most this many items also bound their corners exactly, as
         leaves do; larger ones bound the leaf boxes beneath them, which overshoot. With
-        32 (against 0) queries on 4k-1M triangles ran 3-7% faster and builds took about
-        4% longer; for building once and querying many times, 512 made queries 6-13%
-        faster than 0 and builds 10-30% longer.
+        32 (against 0) queries on 1k-248k triangles ran 4-9% faster and builds took
+        1-9% longer; for building once and querying many times, 512 made queries on
+        4k-1M triangles 6-13% faster than 0 and builds 10-30% longer.
     """
 
     defaults = {"leaf_size": 8, "min_diagonal": 0.0, "exact_box_items": 32}
@@ -101,6 +101,8 @@ class CovarianceTree(SearchStructure):
             owned = counts[splits]
             first = handled.get(depth, 0)
             handled[depth] = first + len(counts)
+            if not first:  # a new level: the one above is complete, older ones are done
+                dividing.pop(depth - 2, None)
             own_frames = depth % FRAME_EVERY == 0
             if own_frames:
                 mean, rotation = principal_frames(moment_sums([coords], seg, counts), counts)
@@ -109,10 +111,10 @@ class CovarianceTree(SearchStructure):
                 # child of the (i // 2)-th dividing node of the level above.
                 if not first:
                     dividing[depth - 1] = np.concatenate(dividing[depth - 1])
-                    dividing.pop(depth - 2, None)
                 parent = dividing[depth - 1][(first + np.arange(len(counts))) // 2]
                 rotation = np.stack([parent[:, 1], -parent[:, 0], parent[:, 2]], axis=1)
-            dividing.setdefault(depth, []).append(rotation[splits])
+            if (depth + 1) % FRAME_EVERY:  # the next level turns these frames
+                dividing.setdefault(depth, []).append(rotation[splits])
             frames.append(rotation)
             # Which side of the plane through the centroid, normal to the x axis.
             x = sum(c[keep] * np.repeat(rotation[splits, 0, k], owned) for k, c in enumerate(coords))

@@ -295,6 +295,7 @@ def test_covariance_tree_splits_along_principal_axes_through_centroids():
         assert sides[0][1] <= sides[1][0]
     assert principal > 20
 
+
 def test_bucket_grid_cells_are_the_cubes_holding_the_centroids():
     rng = np.random.default_rng(17)
     vertices, triangles = random_mesh(rng, 200, 300)
