@@ -104,8 +104,12 @@ class CovarianceTree(SearchStructure):
             if not first:  # a new level: the one above is complete, older ones are done
                 dividing.pop(depth - 2, None)
             own_frames = depth % FRAME_EVERY == 0
+            # Only dividing nodes need a frame here (a leaf's comes from its corners).
+            kept = coords if splits.all() else [c[keep] for c in coords]
             if own_frames:
-                mean, rotation = principal_frames(moment_sums([coords], seg, counts), counts)
+                rotation = np.broadcast_to(np.eye(3), (len(counts), 3, 3)).copy()
+                if owned.size:
+                    mean, rotation[splits] = principal_frames(moment_sums([kept], np.cumsum(owned) - owned, owned), owned)
             else:
                 # A dividing node always has two children: node i of this level is a
                 # child of the (i // 2)-th dividing node of the level above.
@@ -117,12 +121,15 @@ class CovarianceTree(SearchStructure):
                 dividing.setdefault(depth, []).append(rotation[splits])
             frames.append(rotation)
             # Which side of the plane through the centroid, normal to the x axis.
-            x = sum(c[keep] * np.repeat(rotation[splits, 0, k], owned) for k, c in enumerate(coords))
-            if own_frames:
-                offset = mean[0] * rotation[:, 0, 0] + mean[1] * rotation[:, 0, 1] + mean[2] * rotation[:, 0, 2]
-            else:  # leaves have no split plane
-                offset = np.zeros(len(counts))
-                offset[splits] = np.add.reduceat(x, np.cumsum(owned) - owned) / owned if x.size else 0.0
+            axis = rotation[splits, 0]
+            x = sum(c * np.repeat(axis[:, k], owned) for k, c in enumerate(kept))
+            offset = np.zeros(len(counts))  # leaves have no split plane
+            if not owned.size:
+                pass
+            elif own_frames:
+                offset[splits] = mean[0] * axis[:, 0] + mean[1] * axis[:, 1] + mean[2] * axis[:, 2]
+            else:
+                offset[splits] = np.add.reduceat(x, np.cumsum(owned) - owned) / owned
             split_offsets.append(offset)
             return (x >= np.repeat(offset[splits], owned)).astype(np.int64), 2, splits
 
