@@ -31,7 +31,8 @@ class _BoxVectors:
         self.half_axes = np.empty((3, 3, count))
 
     def store(self, rows, nodes):
-        """Take the current boxes of ``nodes`` into ``rows`` (slices or index arrays)."""
+        """Take the current boxes of ``nodes`` into ``rows`` (a slice: the products are
+        written in place)."""
         low, high = self._low[nodes], self._high[nodes]
         for i in range(3):
             mid, half = (high[:, i] + low[:, i]) / 2, (high[:, i] - low[:, i]) / 2
