@@ -174,8 +174,8 @@ class CovarianceTree(SearchStructure):
         """Exact boxes for the leaves (and inner nodes up to ``exact_box_items``) from
         their triangles' corners, then each other inner node's box around the leaf boxes
         beneath it; a refit of a large tree takes the boxes ``REFIT_LEVELS`` levels down
-        instead, and fits no inner node exactly (still enclosing; 12-21% more bound tests
-        after it, the inner boxes about twice as cheap)."""
+        instead, and a refit fits no inner node exactly (still enclosing; 23-41% more
+        bound tests after it at 62k-1M triangles)."""
         tree = self.tree
         k = tree.node_count
         # Zeros, not garbage, in the inner nodes until their boxes are set (a refit

@@ -220,9 +220,11 @@ class SearchStructure:
             New vertex positions, in the same order as at build time.
         tight : bool, default False
             Fit every bound as a build does. By default a structure may take looser
-            bounds that are cheaper to compute: a large covariance tree then fits each
-            inner box around the boxes a few levels down, which makes the refit 14-22%
-            faster and the queries after it 5-12% slower (62k-1M triangles).
+            bounds that are cheaper to compute: a covariance tree then fits no inner box
+            to its corners, and a large one fits each inner box around the boxes a few
+            levels down. That made the refit 15-31% faster and the queries after it
+            11-19% slower (62k-1M triangles): when more than about 25k (62k triangles)
+            to 200k (1M) queries follow a refit, ``tight=True`` pays for itself.
         """
         if not isinstance(tight, (bool, np.bool_)):
             raise TypeError(f"tight must be True or False; got {tight!r}")
