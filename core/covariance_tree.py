@@ -107,7 +107,7 @@ class CovarianceTree(SearchStructure):
             own_frames = depth % FRAME_EVERY == 0
             # Only dividing nodes need a frame here (a leaf's comes from its corners).
             kept = coords if splits.all() else [c[keep] for c in coords]
-            if own_frames:
+            if own_frames:  # leaves keep the identity until their corners' frames replace it
                 rotation = np.broadcast_to(np.eye(3), (len(counts), 3, 3)).copy()
                 if owned.size:
                     mean, rotation[splits] = principal_frames(moment_sums([kept], np.cumsum(owned) - owned, owned), owned)
@@ -125,11 +125,9 @@ class CovarianceTree(SearchStructure):
             axis = rotation[splits, 0]
             x = sum(c * np.repeat(axis[:, k], owned) for k, c in enumerate(kept))
             offset = np.zeros(len(counts))  # leaves have no split plane
-            if not owned.size:
-                pass
-            elif own_frames:
+            if owned.size and own_frames:
                 offset[splits] = mean[0] * axis[:, 0] + mean[1] * axis[:, 1] + mean[2] * axis[:, 2]
-            else:
+            elif owned.size:
                 offset[splits] = np.add.reduceat(x, np.cumsum(owned) - owned) / owned
             split_offsets.append(offset)
             return (x >= np.repeat(offset[splits], owned)).astype(np.int64), 2, splits
