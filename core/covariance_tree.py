@@ -171,9 +171,10 @@ class CovarianceTree(SearchStructure):
     def _fit_bounds(self, refit=False):
         """Exact boxes for the leaves (and inner nodes up to ``exact_box_items``) from
         their triangles' corners, then each other inner node's box around the leaf boxes
-        beneath it; a refit of a large tree takes the boxes ``REFIT_LEVELS`` levels down
-        instead, and a refit fits no inner node exactly (still enclosing; 23-41% more
-        bound tests after it at 62k-1M triangles)."""
+        beneath it, or from its children's where they share its axes; a refit of a large
+        tree takes the boxes ``REFIT_LEVELS`` levels down instead, and a refit fits no
+        inner node exactly (still enclosing; 23-41% more bound tests after it at 62k-1M
+        triangles)."""
         tree = self.tree
         k = tree.node_count
         # Zeros, not garbage, in the inner nodes until their boxes are set (a refit
@@ -187,15 +188,21 @@ class CovarianceTree(SearchStructure):
         axes = self._axes
         self._corner_extents(leaves, corners, low, high)
         inner = np.flatnonzero(tree.child_count > 0)
+        # Nodes whose children both divide, in frames that are the node's turned, take
+        # their box from the children's (see _merge_turned); the others are fitted.
+        first = tree.first_child[inner]
+        depth_of = np.repeat(np.arange(tree.depth + 1), np.diff(tree.level_start))
+        turned = ((depth_of[inner] + 1) % FRAME_EVERY != 0) & (tree.child_count[first] > 0) & (tree.child_count[first + 1] > 0)
+        merged, fitted = inner[turned], inner[~turned]
         exact_items = 0 if refit else self.options["exact_box_items"]
         if exact_items:
             # Small inner nodes from their corners too, in classes of similar size (the
             # tables pad every node to the largest of its class).
-            small = inner[tree.item_count[inner] <= exact_items]
+            small = fitted[tree.item_count[fitted] <= exact_items]
             width_class = np.ceil(np.log2(tree.item_count[small])).astype(np.int64)
             for size_class in np.unique(width_class):
                 self._corner_extents(small[width_class == size_class], corners, low, high)
-        unioned = inner[tree.item_count[inner] > exact_items]
+        unioned = fitted[tree.item_count[fitted] > exact_items]
         # Every other inner node: the union of the leaf boxes beneath it, each projected
         # into the node's frame (no box of boxes compounding up the levels).
         # Small trees: the levels' call overhead would cost more than the pairs saved.
@@ -206,15 +213,16 @@ class CovarianceTree(SearchStructure):
             vectors = _BoxVectors(axes, low, high, len(leaves))
             vectors.store(slice(None), leaves)
             self._union_of_boxes(low, high, axes, vectors, [(np.arange(len(leaves)), leaves, unioned)])
+            self._merge_turned(low, high, merged)
         else:  # vectors by node id, stored as each level's boxes are set
             vectors = _BoxVectors(axes, low, high, k)
             vectors.store(slice(None), slice(None))
-            self._union_of_boxes(low, high, axes, vectors, [(leaves, leaves, inner[inner >= tree.level_start[top]])])
+            self._union_of_boxes(low, high, axes, vectors, [(leaves, leaves, fitted[fitted >= tree.level_start[top]])])
+            self._merge_turned(low, high, merged[merged >= tree.level_start[top]])
             vectors.store(slice(tree.level_start[top], None), slice(tree.level_start[top], None))
             # Above, bottom-up, nodes of depth d take the boxes of the cut at depth
             # d + levels: its nodes and the leaves above it, in item order. Those are
             # all deeper than d + 1 - levels, so ``levels`` depths go at once.
-            depth_of = np.repeat(np.arange(tree.depth + 1), np.diff(tree.level_start))
             parent = np.empty(k, dtype=np.int64)
             parent[segment_positions(tree.first_child[inner], tree.child_count[inner])] = np.repeat(inner, tree.child_count[inner])
             cut, cut_depth = leaves, tree.depth + 1
@@ -225,10 +233,11 @@ class CovarianceTree(SearchStructure):
                         cut_depth -= 1
                         cut = np.where(depth_of[cut] > cut_depth, parent[cut], cut)
                         cut = cut[run_starts(cut)]
-                    nodes = tree.level(depth)
-                    batch.append((cut, cut, nodes[tree.child_count[nodes] > 0]))
+                    at_depth = (fitted >= tree.level_start[depth]) & (fitted < tree.level_start[depth + 1])
+                    batch.append((cut, cut, fitted[at_depth]))
                 self._union_of_boxes(low, high, axes, vectors, batch)
                 done = slice(tree.level_start[depth], tree.level_start[deepest + 1])
+                self._merge_turned(low, high, merged[(merged >= done.start) & (merged < done.stop)])
                 vectors.store(done, done)
         # float32 rows: the frame's 9 entries (x, y, z axes), then low x, y, z, high x, y, z
         # rounded outwards; the query's slack covers the rotation's rounding.
@@ -238,6 +247,24 @@ class CovarianceTree(SearchStructure):
         self._boxes = np.empty((len(rows), k), dtype=np.float32)
         for row, values in zip(self._boxes, rows):
             row[:] = values
+
+    def _merge_turned(self, low, high, nodes):
+        """Set the boxes of ``nodes`` (ascending) from their two children's, deepest
+        first, where the children's frames are the node's turned a quarter about z.
+
+        The children's axes are the node's y, -x and z, so the node's extremes are
+        their extremes, without projecting anything: as tight as the children's boxes
+        (tighter than the leaf boxes' union where they fit their corners)."""
+        tree = self.tree
+        cuts = np.searchsorted(nodes, tree.level_start)
+        for depth in range(tree.depth, -1, -1):
+            part = nodes[cuts[depth]:cuts[depth + 1]]
+            if part.size:
+                left = tree.first_child[part]
+                lo = np.minimum(low[left], low[left + 1])
+                hi = np.maximum(high[left], high[left + 1])
+                low[part] = np.stack([-hi[:, 1], lo[:, 0], lo[:, 2]], axis=1)
+                high[part] = np.stack([-lo[:, 1], hi[:, 0], hi[:, 2]], axis=1)
 
     def _corner_extents(self, nodes, corners, low, high):
         """Set ``low``, ``high`` of ``nodes`` to the extremes of their triangles' corners

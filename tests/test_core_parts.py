@@ -219,6 +219,39 @@ def test_covariance_tree_exact_box_items_fits_small_nodes_to_their_corners():
     np.testing.assert_allclose(every.closest_points(points).distances, distances, rtol=1e-12, atol=1e-12)
 
 
+def test_covariance_tree_inner_boxes_are_the_union_of_the_leaf_boxes_beneath():
+    # Without exact small boxes every inner box is the smallest box in its frame around
+    # the leaf boxes beneath it, whether fitted to them or taken from children that
+    # share its axes: against the leaf boxes' own corners, and the leaves against theirs.
+    rng = np.random.default_rng(37)
+    vertices, triangles = sphere_mesh(30)
+    vertices = vertices * [3.0, 1.0, 0.4] + rng.normal(scale=0.03, size=vertices.shape) + 50.0
+    structure = core.CovarianceTree(vertices, triangles, exact_box_items=0)
+    tree = structure.tree
+    local = vertices - structure.origin
+    frames = structure._axes.T.reshape(-1, 3, 3)
+    bits = (np.arange(8)[:, None] >> np.arange(3)) & 1
+    leaves = np.flatnonzero(tree.child_count == 0)
+    leaf_corners = {}
+    for leaf in leaves:
+        items = structure._order[tree.item_start[leaf]:tree.item_start[leaf] + tree.item_count[leaf]]
+        corners = local[triangles[items].ravel()] @ frames[leaf].T
+        np.testing.assert_allclose(structure._low[leaf], corners.min(axis=0), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(structure._high[leaf], corners.max(axis=0), rtol=0, atol=1e-12)
+        box = np.where(bits, structure._high[leaf], structure._low[leaf])
+        leaf_corners[tree.item_start[leaf]] = box @ frames[leaf]
+    starts = np.array(sorted(leaf_corners))
+    shared = 0
+    for node in np.flatnonzero(tree.child_count > 0):
+        inside = (starts >= tree.item_start[node]) & (starts < tree.item_start[node] + tree.item_count[node])
+        corners = np.concatenate([leaf_corners[s] for s in starts[inside]]) @ frames[node].T
+        np.testing.assert_allclose(structure._low[node], corners.min(axis=0), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(structure._high[node], corners.max(axis=0), rtol=0, atol=1e-12)
+        children = tree.first_child[node] + np.arange(2)
+        shared += all(np.allclose(frames[c], frames[node][[1, 0, 2]] * [[1], [-1], [1]]) for c in children)
+    assert shared > 20  # the children's boxes were reused there
+
+
 @pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
 def test_node_boxes_hold_their_items(structure_cls):
     rng = np.random.default_rng(12)
