@@ -67,9 +67,10 @@ class CovarianceTree(SearchStructure):
     exact_box_items : int, default 32
         Inner nodes with at most this many items also bound their corners exactly, as
         leaves do; larger ones bound the leaf boxes beneath them, which overshoot. With
-        32 (against 0) queries on 1k-248k triangles ran 4-9% faster and builds took
-        1-9% longer; for building once and querying many times, 512 made queries on
-        4k-1M triangles 6-13% faster than 0 and builds 10-30% longer.
+        32 (against 0) queries on 1k-248k triangles ran 5-12% faster and builds took
+        at most 5% longer; for building once and querying many times, 512 made queries
+        on 4k-1M triangles 6-13% faster than 0 and builds 10-30% longer (measured before
+        nodes took their children's boxes where they share axes).
     """
 
     defaults = {"leaf_size": 8, "min_diagonal": 0.0, "exact_box_items": 32}
@@ -173,7 +174,7 @@ class CovarianceTree(SearchStructure):
         their triangles' corners, then each other inner node's box around the leaf boxes
         beneath it, or from its children's where they share its axes; a refit of a large
         tree takes the boxes ``REFIT_LEVELS`` levels down instead, and a refit fits no
-        inner node exactly (still enclosing; 23-41% more bound tests after it at 62k-1M
+        inner node exactly (still enclosing; 24-41% more bound tests after it at 62k-1M
         triangles)."""
         tree = self.tree
         k = tree.node_count

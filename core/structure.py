@@ -222,8 +222,8 @@ class SearchStructure:
             Fit every bound as a build does. By default a structure may take looser
             bounds that are cheaper to compute: a covariance tree then fits no inner box
             to its corners, and a large one fits each inner box around the boxes a few
-            levels down. That made the refit 15-31% faster and the queries after it
-            11-19% slower (62k-1M triangles): when more than about 25k (62k triangles)
+            levels down. That made the refit 14-23% faster and the queries after it
+            8-28% slower (62k-1M triangles): when more than about 15k (62k triangles)
             to 200k (1M) queries follow a refit, ``tight=True`` pays for itself.
         """
         if not isinstance(tight, (bool, np.bool_)):
