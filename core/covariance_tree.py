@@ -250,22 +250,26 @@ class CovarianceTree(SearchStructure):
             row[:] = values
 
     def _merge_turned(self, low, high, nodes):
-        """Set the boxes of ``nodes`` (ascending) from their two children's, deepest
-        first, where the children's frames are the node's turned a quarter about z.
+        """Set the boxes of ``nodes`` from their two children's, where the children's
+        frames are the node's turned a quarter about z (a node after any of its
+        children that is among ``nodes``).
 
         The children's axes are the node's y, -x and z, so the node's extremes are
         their extremes, without projecting anything: as tight as the children's boxes
         (tighter than the leaf boxes' union where they fit their corners)."""
         tree = self.tree
-        cuts = np.searchsorted(nodes, tree.level_start)
-        for depth in range(tree.depth, -1, -1):
-            part = nodes[cuts[depth]:cuts[depth + 1]]
-            if part.size:
-                left = tree.first_child[part]
-                lo = np.minimum(low[left], low[left + 1])
-                hi = np.maximum(high[left], high[left + 1])
-                low[part] = np.stack([-hi[:, 1], lo[:, 0], lo[:, 2]], axis=1)
-                high[part] = np.stack([-lo[:, 1], hi[:, 0], hi[:, 2]], axis=1)
+        pending = np.zeros(tree.node_count, dtype=bool)
+        pending[nodes] = True
+        while nodes.size:  # once when FRAME_EVERY is 2: no such child is among them
+            left = tree.first_child[nodes]
+            ready = ~(pending[left] | pending[left + 1])
+            part, nodes = nodes[ready], nodes[~ready]
+            pending[part] = False
+            left = left[ready]
+            lo = np.minimum(low[left], low[left + 1])
+            hi = np.maximum(high[left], high[left + 1])
+            low[part] = np.stack([-hi[:, 1], lo[:, 0], lo[:, 2]], axis=1)
+            high[part] = np.stack([-lo[:, 1], hi[:, 0], hi[:, 2]], axis=1)
 
     def _corner_extents(self, nodes, corners, low, high):
         """Set ``low``, ``high`` of ``nodes`` to the extremes of their triangles' corners
