@@ -31,7 +31,7 @@ class SphereOctree(SphereAccess, SearchStructure):
         check_length("min_diagonal", self.options["min_diagonal"])
 
     def _build(self, items):
-        centres, _ = item_spheres(items)
+        centres, radii = item_spheres(items)
         min_count = self.options["min_count"]
         min_diagonal = self.options["min_diagonal"]
 
@@ -46,12 +46,17 @@ class SphereOctree(SphereAccess, SearchStructure):
                          for k, c in enumerate(coords))
             return labels, 8, splits
 
-        return build_tree([np.ascontiguousarray(c) for c in centres.T], split)
+        tree, order = build_tree(list(centres), split)
+        # The first fit takes these in leaf order instead of computing them again.
+        self._built_spheres = np.take(centres, order, axis=1), np.take(radii, order)
+        return tree, order
 
     def _fit_bounds(self, refit=False):
-        centres, radii = item_spheres(self._items)
+        built = self.__dict__.pop("_built_spheres", None)
+        centres, radii = built if built is not None else item_spheres(self._items)
         self._max_radius = self.tree.merge_up(radii, np.maximum)
-        self._boxes = box_table(self.tree.merge_up(centres, np.minimum), self.tree.merge_up(centres, np.maximum))
+        low, high = ([self.tree.merge_up(c, reduce) for c in centres] for reduce in (np.minimum, np.maximum))
+        self._boxes = box_table(np.stack(low, axis=1), np.stack(high, axis=1))
         self._max_radius32 = outward_float32(self._max_radius, self._max_radius)[1]
 
     def _lower_bound(self, px, py, pz, nodes, slack):

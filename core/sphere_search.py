@@ -33,7 +33,7 @@ class SphereSearch(SphereAccess, SearchStructure):
     def _fit_bounds(self, refit=False):
         centres, radii = item_spheres(self._items)
         # Node 0 is the root, which bounds nothing (radius inf gives a bound of 0).
-        self._centre = [np.concatenate([[0.0], centres[:, k]]).astype(np.float32) for k in range(3)]
+        self._centre = [np.concatenate([[0.0], centres[k]]).astype(np.float32) for k in range(3)]
         self._radius = outward_float32(np.zeros(1), np.concatenate([[np.inf], radii]))[1]
 
     def _lower_bound(self, px, py, pz, nodes, slack):

@@ -11,6 +11,11 @@ computed centre to a corner, so the sphere encloses every corner despite roundin
 
 import numpy as np
 
+from .vectors import cross3, dot3, sub3
+
+# Triangles per chunk: large temporaries cost more in page faults than in arithmetic.
+_CHUNK = 1 << 13
+
 
 def bounding_spheres(a, b, c):
     """Smallest enclosing sphere of each triangle.
@@ -25,40 +30,52 @@ def bounding_spheres(a, b, c):
     centres : ndarray, shape (m, 3), float64
     radii : ndarray, shape (m,), float64
     """
-    corners = np.stack([a, b, c], axis=1)
-    edge_sq = np.stack([_sq(b - a), _sq(c - b), _sq(a - c)], axis=1)
-    first = np.argmax(edge_sq, axis=1)
-    rows = np.arange(len(first))[:, None]
-    p, q, r = np.moveaxis(corners[rows, (first[:, None] + np.arange(3)) % 3], 1, 0)
-    f = (p + q) / 2.0
-    u = p - f
-    v = r - f
-    centres = f.copy()
-    outside = _sq(v) > _sq(u)
-    if outside.any():
-        uo, vo = u[outside], v[outside]
-        d = np.cross(np.cross(uo, vo), uo)
-        denominator = 2.0 * np.einsum("ij,ij->i", d, vo - uo)
-        # Only a clearly non-degenerate triangle can have its third corner outside the
-        # diametral sphere; a vanishing denominator means collinear up to rounding.
-        scale = np.sqrt(_sq(d) * _sq(vo - uo))
-        solvable = denominator > 1e-12 * scale
-        lam = np.zeros(len(uo))
-        lam[solvable] = (_sq(vo) - _sq(uo))[solvable] / denominator[solvable]
-        centres[outside] = f[outside] + np.maximum(lam, 0.0)[:, None] * d
-    radii = np.sqrt(np.maximum(np.maximum(_sq(a - centres), _sq(b - centres)), _sq(c - centres)))
+    centres, radii = sphere_columns(*(list(np.asarray(p, dtype=np.float64).T) for p in (a, b, c)))
+    return centres.T.copy(), radii
+
+
+def sphere_columns(a, b, c):
+    """:func:`bounding_spheres` on component lists (each corner three 1D arrays x, y,
+    z, several times faster than (m, 3) rows): centres (3, m) and radii (m,)."""
+    m = len(a[0])
+    centres, radii = np.empty((3, m)), np.empty(m)
+    for start in range(0, m, _CHUNK):
+        part = slice(start, start + _CHUNK)
+        centres[:, part], radii[part] = _spheres(*([x[part] for x in corner] for corner in (a, b, c)))
     return centres, radii
 
 
-def _sq(v):
-    return np.einsum("ij,ij->i", v, v)
+def _spheres(a, b, c):
+    edge_sq = [dot3(e, e) for e in (sub3(b, a), sub3(c, b), sub3(a, c))]
+    # The corners rotated so that p -> q is the first longest edge.
+    first = (edge_sq[0] >= edge_sq[1]) & (edge_sq[0] >= edge_sq[2])
+    second = ~first & (edge_sq[1] >= edge_sq[2])
+    third = ~first & ~second
+    pick = lambda x, y, z: [np.where(third, w3, np.where(second, w2, w1)) for w1, w2, w3 in zip(x, y, z)]
+    p, q, r = pick(a, b, c), pick(b, c, a), pick(c, a, b)
+    f = [(x + y) / 2.0 for x, y in zip(p, q)]
+    u, v = sub3(p, f), sub3(r, f)
+    u_sq, v_sq = dot3(u, u), dot3(v, v)
+    d = cross3(cross3(u, v), u)
+    w = sub3(v, u)
+    denominator = 2.0 * dot3(d, w)
+    # Only a clearly non-degenerate triangle can have its third corner outside the
+    # diametral sphere; a vanishing denominator means collinear up to rounding.
+    circum = (v_sq > u_sq) & (denominator > 1e-12 * np.sqrt(dot3(d, d) * dot3(w, w)))
+    lam = np.maximum((v_sq - u_sq) / np.where(circum, denominator, 1.0), 0.0) * circum
+    centres = [x + lam * y for x, y in zip(f, d)]
+    # The largest distance to a corner: the sphere holds all three despite rounding.
+    reach = [dot3(e, e) for e in (sub3(corner, centres) for corner in (a, b, c))]
+    radii = np.sqrt(np.maximum(np.maximum(reach[0], reach[1]), reach[2]))
+    return centres, radii
 
 
 def item_spheres(items):
-    """Bounding spheres of search items in their stored order (radius 0 for points)."""
+    """Bounding spheres of search items in their stored order (radius 0 for points):
+    centres (3, m), rows x, y, z, and radii (m,)."""
     if not items.is_mesh:
-        return items.corners[0].copy(), np.zeros(items.count)
-    return bounding_spheres(*items.corners)
+        return items.corner_columns[0].copy(), np.zeros(items.count)
+    return sphere_columns(*(list(corner) for corner in items.corner_columns))
 
 
 class SphereAccess:
@@ -73,4 +90,4 @@ class SphereAccess:
         radii : ndarray, shape (m,), float64
         """
         centres, radii = item_spheres(self._items)
-        return centres[self._inverse] + self.origin, radii[self._inverse]
+        return centres.T[self._inverse] + self.origin, radii[self._inverse]
