@@ -37,15 +37,18 @@ class BucketGrid(SearchStructure):
             raise ValueError(f"resolution must be a whole number from 1 to 1024, or None; got {res!r}")
 
     def _build(self, items):
-        corners = items.corners
-        low = np.minimum.reduce([c.min(axis=0) for c in corners])
-        high = np.maximum.reduce([c.max(axis=0) for c in corners])
+        # Rows x, y, z of every corner: long 1D arrays, several times faster than (m, 3).
+        corners = items.corner_columns
+        low = np.minimum.reduce([c.min(axis=1) for c in corners])
+        high = np.maximum.reduce([c.max(axis=1) for c in corners])
         extent = float((high - low).max()) or 1.0  # all items at one point: one cell
         fine = 1 << _MAX_LEVEL
-        # Divide first: fine / extent overflows for extents below about 1e-302.
-        cells = np.minimum(((items.sort_points - low) / extent * fine).astype(np.int64), fine - 1)
-        cells = cells.astype(np.uint64)
-        code = spread_bits(cells[:, 0]) | (spread_bits(cells[:, 1]) << np.uint64(1)) | (spread_bits(cells[:, 2]) << np.uint64(2))
+        sort = sum(corners) / len(corners)
+        code = np.zeros(items.count, dtype=np.uint64)
+        for k in range(3):
+            # Divide first: fine / extent overflows for extents below about 1e-302.
+            cells = np.minimum(((sort[k] - low[k]) / extent * fine).astype(np.int64), fine - 1)
+            code |= spread_bits(cells.astype(np.uint64)) << np.uint64(k)
         order = np.argsort(code, kind="stable")
         code = code[order]
         levels = self._choose_levels(code, items.count)
@@ -96,9 +99,10 @@ class BucketGrid(SearchStructure):
         return best
 
     def _fit_bounds(self, refit=False):
-        corners = self._items.corners
-        self._boxes = box_table(self.tree.merge_up(np.minimum.reduce(corners), np.minimum),
-                                self.tree.merge_up(np.maximum.reduce(corners), np.maximum))
+        corners = self._items.corner_columns
+        low, high = ([self.tree.merge_up(reduce.reduce([c[k] for c in corners]), reduce) for k in range(3)]
+                     for reduce in (np.minimum, np.maximum))
+        self._boxes = box_table(np.stack(low, axis=1), np.stack(high, axis=1))
 
     def _lower_bound(self, px, py, pz, nodes, slack):
         return squared_box_distance(px, py, pz, self._boxes, nodes, slack)
