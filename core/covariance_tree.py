@@ -138,8 +138,7 @@ class CovarianceTree(SearchStructure):
         self._set_split_planes(tree, rotation, np.concatenate(split_offsets))
         # Leaves bound only a few triangles, whose centroids alone leave the frame
         # arbitrary (two coplanar triangles give a line): use all their corners.
-        leaves = np.flatnonzero(tree.child_count == 0)
-        leaves = leaves[np.argsort(tree.item_start[leaves], kind="stable")]
+        leaves = tree.leaves_in_item_order
         counts = tree.item_count[leaves]
         # Each leaf's corners (all three of every triangle) as one point set, in
         # cache-sized chunks of leaves.
@@ -183,8 +182,7 @@ class CovarianceTree(SearchStructure):
         low = np.zeros((k, 3))
         high = np.zeros((k, 3))
         # Leaves in item order: their items are then 0..m-1, in the corners' own order.
-        leaves = np.flatnonzero(tree.child_count == 0)
-        leaves = leaves[np.argsort(tree.item_start[leaves], kind="stable")]
+        leaves = tree.leaves_in_item_order
         corners = self._items.corner_columns
         axes = self._axes
         self._corner_extents(leaves, corners, low, high)

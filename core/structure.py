@@ -81,7 +81,8 @@ class SearchStructure:
         local = vertices - self.origin
         self._extent = float(np.abs(local).max())
         self.tree, self._order = self._build(self._make_items(local, None))
-        self._inverse = np.argsort(self._order)
+        self._inverse = np.empty_like(self._order)  # the permutation inverted, in O(m)
+        self._inverse[self._order] = np.arange(len(self._order))
         self._items = self._make_items(local, self._order)
         self._prepare_items()
 

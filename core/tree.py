@@ -50,6 +50,16 @@ class FlatTree:
         return self._fanout
 
     @property
+    def leaves_in_item_order(self):
+        """Leaf ids by their first item (ties in node order): their items are then
+        0..m-1 in turn. Read-only, computed once."""
+        if not hasattr(self, "_leaves_in_item_order"):
+            leaves = np.flatnonzero(self.child_count == 0)
+            self._leaves_in_item_order = leaves[np.argsort(self.item_start[leaves], kind="stable")]
+            self._leaves_in_item_order.flags.writeable = False
+        return self._leaves_in_item_order
+
+    @property
     def node_count(self):
         return len(self.child_count)
 
@@ -71,9 +81,8 @@ class FlatTree:
         nodes reduce their children's results, level by level upwards: O(m + nodes).
         """
         out = np.empty((self.node_count,) + per_item.shape[1:], dtype=per_item.dtype)
-        leaves = np.flatnonzero(self.child_count == 0)
         # reduceat wants increasing starts: visit the leaves in item order.
-        leaves = leaves[np.argsort(self.item_start[leaves], kind="stable")]
+        leaves = self.leaves_in_item_order
         ranges = segment_positions(self.item_start[leaves], self.item_count[leaves])
         out[leaves] = reduce.reduceat(per_item[ranges], np.cumsum(self.item_count[leaves]) - self.item_count[leaves], axis=0)
         for depth in range(self.depth - 1, -1, -1):
