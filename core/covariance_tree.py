@@ -1,5 +1,7 @@
 """The seed's covariance tree: a binary tree of oriented boxes."""
 
+from functools import reduce
+
 import numpy as np
 
 from ._checks import check_count, check_length
@@ -194,13 +196,8 @@ class CovarianceTree(SearchStructure):
         turned = ((depth_of[inner] + 1) % FRAME_EVERY != 0) & (tree.child_count[first] > 0) & (tree.child_count[first + 1] > 0)
         merged, fitted = inner[turned], inner[~turned]
         exact_items = 0 if refit else self.options["exact_box_items"]
-        if exact_items:
-            # Small inner nodes from their corners too, in classes of similar size (the
-            # tables pad every node to the largest of its class).
-            small = fitted[tree.item_count[fitted] <= exact_items]
-            width_class = np.ceil(np.log2(tree.item_count[small])).astype(np.int64)
-            for size_class in np.unique(width_class):
-                self._corner_extents(small[width_class == size_class], corners, low, high)
+        if exact_items:  # small inner nodes from their corners too
+            self._corner_extents(fitted[tree.item_count[fitted] <= exact_items], corners, low, high)
         unioned = fitted[tree.item_count[fitted] > exact_items]
         # Every other inner node: the union of the leaf boxes beneath it, each projected
         # into the node's frame (no box of boxes compounding up the levels).
@@ -275,19 +272,28 @@ class CovarianceTree(SearchStructure):
         tree = self.tree
         # Small nodes: (width, nodes) tables of their items, each node padded with its
         # last item, let the axes broadcast and the extremes reduce over rows, several
-        # times faster than repeats and reduceat.
-        width = int(tree.item_count[nodes].max(initial=1))
-        step = max(BUILD_CHUNK // width, 1)
-        for first in range(0, len(nodes), step):
-            part = nodes[first:first + step]
-            rows = padded_positions(tree.item_start[part], tree.item_count[part], width)
-            # One take per table rather than per row: small trees pay per call.
-            own = [np.take(corner, rows, axis=1) for corner in corners]
-            for i in range(3):
-                axis = np.take(self._axes[3 * i:3 * i + 3], part, axis=1)
-                values = [c[0] * axis[0] + c[1] * axis[1] + c[2] * axis[2] for c in own]
-                low[part, i] = np.minimum.reduce(values).min(axis=0)
-                high[part, i] = np.maximum.reduce(values).max(axis=0)
+        # times faster than repeats and reduceat. Nodes go in classes of similar size
+        # (see _table_widths): half the time of padding every leaf to the largest.
+        counts = tree.item_count[nodes]
+        widest = int(counts.max(initial=1))
+        if len(nodes) * widest <= BUILD_CHUNK:  # one table: classes would only add calls
+            widths = np.full(len(nodes), widest)
+        else:
+            widths = _table_widths(counts, BUILD_CHUNK // 4)
+        for width in np.unique(widths).tolist():
+            of_width = nodes[widths == width]
+            step = max(BUILD_CHUNK // width, 1)
+            for first in range(0, len(of_width), step):
+                part = of_width[first:first + step]
+                rows = padded_positions(tree.item_start[part], tree.item_count[part], width)
+                # One take per table rather than per row: small trees pay per call.
+                own = [np.take(corner, rows, axis=1) for corner in corners]
+                for i in range(3):
+                    axis = np.take(self._axes[3 * i:3 * i + 3], part, axis=1)
+                    values = [c[0] * axis[0] + c[1] * axis[1] + c[2] * axis[2] for c in own]
+                    # Pairwise, not ufunc.reduce over the list (which stacks a copy first).
+                    low[part, i] = reduce(np.minimum, values).min(axis=0)
+                    high[part, i] = reduce(np.maximum, values).max(axis=0)
 
     def _union_of_boxes(self, low, high, axes, vectors, problems):
         """Set the boxes of nodes (in their own frames, ``axes`` as in ``_fit_bounds``)
@@ -332,3 +338,20 @@ class CovarianceTree(SearchStructure):
     def _node_box_frames(self, depth):
         nodes = self.tree.level(depth)
         return self._axes[:, nodes].T.reshape(-1, 3, 3), self._low[nodes], self._high[nodes]
+
+
+def _table_widths(counts, fewest):
+    """Padded width for nodes of ``counts`` items: the smallest of 4, 6, 8, 12, 16,
+    24, ... that holds them (above 4 items padding wastes under a third of a table),
+    but a class whose table would have fewer than ``fewest`` entries joins the next
+    wider one: its calls would cost more than the padding saved."""
+    counts = np.maximum(counts, 4)
+    power = np.left_shift(1, np.ceil(np.log2(counts)).astype(np.int64))
+    three_quarters = 3 * (power // 4)
+    widths = np.where(counts <= three_quarters, three_quarters, power)
+    classes, sizes = np.unique(widths, return_counts=True)
+    for narrow, wide, size in zip(classes[:-1], classes[1:], sizes[:-1]):
+        if size * narrow < fewest:
+            widths[widths == narrow] = wide
+            sizes[classes == wide] += size
+    return widths

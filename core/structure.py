@@ -7,7 +7,7 @@ from typing import Optional
 
 import numpy as np
 
-from ._checks import as_max_distance, as_points, as_triangles, check_range
+from ._checks import as_max_distance, as_points, as_triangles, check_range, largest_magnitude
 from .items import PointItems, TriangleItems
 from .tree import QUERY_BLOCK, nearest, node_anchors, segment_positions
 
@@ -79,7 +79,7 @@ class SearchStructure:
         self._cloud = None if self._triangles is not None else vertices
         self.origin = (vertices.min(axis=0) + vertices.max(axis=0)) / 2.0
         local = vertices - self.origin
-        self._extent = float(np.abs(local).max())
+        self._extent = largest_magnitude(local)
         self.tree, self._order = self._build(self._make_items(local, None))
         self._inverse = np.empty_like(self._order)  # the permutation inverted, in O(m)
         self._inverse[self._order] = np.arange(len(self._order))
@@ -236,7 +236,7 @@ class SearchStructure:
                 f"got {len(vertices)}. Build a new structure when the topology changes."
             )
         local = vertices - self.origin
-        self._extent = float(np.abs(local).max())
+        self._extent = largest_magnitude(local)
         self._items = self._make_items(local, self._order, self._items)
         if self._cloud is not None:
             self._cloud = vertices

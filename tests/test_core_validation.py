@@ -42,6 +42,8 @@ def test_bad_build_input(structure_cls, vertices, triangles, error, message):
         (np.zeros((2, 4)), None, ValueError, r"points must have shape \(n, 3\)"),
         ([[0, 0, np.nan]], None, ValueError, r"points row 0 .* finite"),
         ([[0, 0, 0], [1, 1, np.inf]], None, ValueError, r"points row 1"),
+        ([[0, 0, 0], [1, 1, 1], [-np.inf, 0, 0]], None, ValueError, r"points row 2 .* finite"),
+        ([[0, 0, 0], [3e18, 0, 0]], None, ValueError, r"points row 1 .* beyond \+-1e\+18"),
         ([[0, 0, 0], [0, -2e18, 0]], None, ValueError, r"points row 1 .* beyond \+-1e\+18"),
         ([[True, False, True]], None, TypeError, "points must hold real numbers"),
         ([[0, 0, 0]], -1.0, ValueError, r"max_distance must be >= 0.*entry 0 is -1.0"),
