@@ -2,10 +2,10 @@
 
 import numpy as np
 
-from .structure import SearchStructure, box_table, spread_bits, squared_box_distance
+from .structure import MORTON_BITS, SearchStructure, box_table, morton_codes, squared_box_distance
 from .tree import FlatTree, run_starts
 
-_MAX_LEVEL = 10  # finest grid: 1024 cells along the longest side
+_MAX_LEVEL = MORTON_BITS  # finest grid: 1024 cells along the longest side, as the codes
 
 
 class BucketGrid(SearchStructure):
@@ -42,13 +42,7 @@ class BucketGrid(SearchStructure):
         low = np.minimum.reduce([c.min(axis=1) for c in corners])
         high = np.maximum.reduce([c.max(axis=1) for c in corners])
         extent = float((high - low).max()) or 1.0  # all items at one point: one cell
-        fine = 1 << _MAX_LEVEL
-        sort = sum(corners) / len(corners)
-        code = np.zeros(items.count, dtype=np.uint64)
-        for k in range(3):
-            # Divide first: fine / extent overflows for extents below about 1e-302.
-            cells = np.minimum(((sort[k] - low[k]) / extent * fine).astype(np.int64), fine - 1)
-            code |= spread_bits(cells.astype(np.uint64)) << np.uint64(k)
+        code = morton_codes(list(sum(corners) / len(corners)), low, extent)
         order = np.argsort(code, kind="stable")
         code = code[order]
         levels = self._choose_levels(code, items.count)

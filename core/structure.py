@@ -124,8 +124,7 @@ class SearchStructure:
         -------
         ClosestPoints
         """
-        best_sq, best_id, local = self._search(points, max_distance, normals, progress, workers)
-        return self._answer(best_sq, best_id, local)
+        return self._search(points, max_distance, normals, progress, workers)
 
     def signed_distances(self, points, method="pseudonormal", max_distance=None):
         """Like :meth:`closest_points`, with ``distances`` signed: positive outside,
@@ -151,11 +150,11 @@ class SearchStructure:
 
     def _closest_with_features(self, points, max_distance):
         """Closest points plus the corner pair of the feature each lies on (see TriangleFrames.closest)."""
-        best_sq, best_id, local = self._search(points, max_distance, None, None)
-        return self._answer(best_sq, best_id, local, features=True)
+        return self._search(points, max_distance, None, None, features=True)
 
-    def _search(self, points, max_distance, normals, progress, workers=1):
-        """Squared distances and ids of the nearest items, and the local query points."""
+    def _search(self, points, max_distance, normals, progress, workers=1, features=False):
+        """The :class:`ClosestPoints` of the nearest items, and with ``features`` (meshes)
+        the corner pair of the feature each closest point lies on (see TriangleFrames.closest)."""
         if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
             raise ValueError(f"workers must be a whole number >= 1; got {workers!r}")
         points = check_range("points", as_points("points", points))
@@ -168,8 +167,10 @@ class SearchStructure:
                 raise ValueError(f"normals must have one row per point ({len(points)}); got {len(normals)}")
         local = points - self.origin
         n = len(points)
-        best_sq = np.empty(n)
-        best_id = np.empty(n, dtype=np.int64)
+        result = ClosestPoints(points=np.full((n, 3), np.nan), distances=np.full(n, np.inf),
+                               indices=np.empty(n, dtype=np.int64),
+                               barycentric=np.full((n, 3), np.nan) if self.is_mesh else None)
+        pairs = np.full((n, 2), -1, dtype=np.int64) if features else None
         order = _morton_order(local)
         step = self._query_block()
         if workers > 1:
@@ -185,11 +186,14 @@ class SearchStructure:
             slack = 4e-6 * (point_bound + self._extent)
             coords32 = tuple(c.astype(np.float32) for c in (px, py, pz))
             block_normals = None if normals is None else tuple(np.ascontiguousarray(normals[block, k]) for k in range(3))
-            best_sq[block], best_id[block] = nearest(
+            best_sq, best_id = nearest(
                 self.tree, self._items, self._order, partial(self._lower_bound, slack=slack), px, py, pz,
                 limit_sq[block], block_normals, self._seed_child, coords32, self._anchors,
                 self._items.screen_error(point_bound, self._extent),
             )
+            # Answered while the block is in cache (a fifth of the time at 4k triangles
+            # when done for all points at the end).
+            self._answer_block(result, pairs, block, best_sq, best_id, px, py, pz)
             return len(block)
 
         done = 0
@@ -206,7 +210,7 @@ class SearchStructure:
         finally:
             if workers > 1 and len(blocks) >= 2:
                 pool.shutdown(cancel_futures=True)
-        return best_sq, best_id, local
+        return (result, pairs) if features else result
 
     def refit(self, vertices, tight=False):
         """Move the vertices (same count, same triangles) and update the bounds.
@@ -334,27 +338,22 @@ class SearchStructure:
         triangles = self._triangles if order is None else self._triangles[order]
         return TriangleItems(local_vertices, triangles)
 
-    def _answer(self, best_sq, best_id, local, features=False):
-        """The result object for the search's best items; with ``features`` (meshes) also
-        the corner pair of the feature each closest point lies on."""
-        n = len(local)
+    def _answer_block(self, result, pairs, block, best_sq, best_id, px, py, pz):
+        """Write the answers for the queries ``block`` (local coordinates ``px, py, pz``)
+        from their nearest items into ``result`` (and the features into ``pairs``)."""
+        result.indices[block] = best_id
         found = np.flatnonzero(best_id >= 0)
-        points = np.full((n, 3), np.nan)
-        distances = np.full(n, np.inf)
-        barycentric = np.full((n, 3), np.nan) if self.is_mesh else None
-        pairs = np.full((n, 2), -1, dtype=np.int64)
-        if found.size:
-            pos = self._inverse[best_id[found]]
-            px, py, pz = (np.ascontiguousarray(local[found, k]) for k in range(3))
-            closest, weights, _, *feature = self._items.closest(px, py, pz, pos, features)
-            points[found] = closest + self.origin if self._cloud is None else self._cloud[best_id[found]]
-            distances[found] = np.sqrt(best_sq[found])
-            if barycentric is not None:
-                barycentric[found] = weights
-            if feature:
-                pairs[found] = feature[0]
-        result = ClosestPoints(points=points, distances=distances, indices=best_id, barycentric=barycentric)
-        return (result, pairs) if features else result
+        if found.size < len(block):  # the rest keep NaN, inf and -1
+            block, best_sq, best_id, px, py, pz = (np.take(a, found) for a in (block, best_sq, best_id, px, py, pz))
+        if not found.size:
+            return
+        closest, weights, _, *feature = self._items.closest(px, py, pz, self._inverse[best_id], pairs is not None)
+        result.points[block] = closest + self.origin if self._cloud is None else self._cloud[best_id]
+        result.distances[block] = np.sqrt(best_sq)
+        if result.barycentric is not None:
+            result.barycentric[block] = weights
+        if feature:
+            pairs[block] = feature[0]
 
     def _level_corner_extents(self, depth):
         """Per node of ``depth``: the axis-aligned box of its items' corners.
@@ -404,16 +403,28 @@ def _morton_order(points):
     """Permutation that sorts points along a Morton (Z-order) curve."""
     if len(points) < 2:
         return np.arange(len(points))
-    low = points.min(axis=0)
-    extent = max(float((points.max(axis=0) - low).max()), 1e-300)
-    cells = np.minimum((points - low) * (1023.0 / extent), 1023).astype(np.uint64)
-    code = np.zeros(len(points), dtype=np.uint64)
-    for k in range(3):
-        code |= spread_bits(cells[:, k]) << np.uint64(k)
-    return np.argsort(code, kind="stable")
+    # Per column (strided views): reductions along axis 0 of (n, 3) rows cost several
+    # times more.
+    columns = list(points.T)
+    low = [float(c.min()) for c in columns]
+    extent = max(float(c.max()) - lo for c, lo in zip(columns, low))
+    return np.argsort(morton_codes(columns, low, extent), kind="stable")
 
 
-def spread_bits(v):
+def morton_codes(columns, low, extent):
+    """Morton (Z-order) codes, uint64, of points (three 1D arrays, x, y, z) in the cube
+    of side ``extent`` from ``low``, ``2**MORTON_BITS`` cells a side (the last closed)."""
+    code = np.zeros(len(columns[0]), dtype=np.uint64)
+    extent = extent or 1.0  # every point in one cell
+    for k, (column, lo) in enumerate(zip(columns, low)):
+        # Divide first: 1024 / extent overflows for extents below about 1e-302.
+        cell = ((column - lo) / extent * float(1 << MORTON_BITS)).astype(np.intp)
+        np.minimum(cell, (1 << MORTON_BITS) - 1, out=cell)
+        code |= np.take(_SPREAD_10_BITS, cell) << np.uint64(k)
+    return code
+
+
+def _spread_bits(v):
     """Insert two zero bits between each of the low 10 bits."""
     v = v & np.uint64(0x3FF)
     v = (v | (v << np.uint64(16))) & np.uint64(0x030000FF)
@@ -421,3 +432,9 @@ def spread_bits(v):
     v = (v | (v << np.uint64(4))) & np.uint64(0x030C30C3)
     v = (v | (v << np.uint64(2))) & np.uint64(0x09249249)
     return v
+
+
+# Bits of a Morton code per axis, and every such value spread: one take per axis
+# instead of the shifts.
+MORTON_BITS = 10
+_SPREAD_10_BITS = _spread_bits(np.arange(1 << MORTON_BITS, dtype=np.uint64))
