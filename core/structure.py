@@ -182,7 +182,7 @@ class SearchStructure:
             px, py, pz = (np.ascontiguousarray(local[block, k]) for k in range(3))
             # Bounds and distances are screened in float32; the slack and the screen's
             # error cover its rounding for these points.
-            point_bound = float(np.abs(local[block]).max(initial=0.0))
+            point_bound = max(largest_magnitude(c) for c in (px, py, pz))
             slack = 4e-6 * (point_bound + self._extent)
             coords32 = tuple(c.astype(np.float32) for c in (px, py, pz))
             block_normals = None if normals is None else tuple(np.ascontiguousarray(normals[block, k]) for k in range(3))
@@ -191,8 +191,8 @@ class SearchStructure:
                 limit_sq[block], block_normals, self._seed_child, coords32, self._anchors,
                 self._items.screen_error(point_bound, self._extent),
             )
-            # Answered while the block is in cache (a fifth of the time at 4k triangles
-            # when done for all points at the end).
+            # Answered while the block is in cache: 12-22% less time than answering all
+            # points at the end.
             self._answer_block(result, pairs, block, best_sq, best_id, px, py, pz)
             return len(block)
 
