@@ -274,12 +274,7 @@ class CovarianceTree(SearchStructure):
         # last item, let the axes broadcast and the extremes reduce over rows, several
         # times faster than repeats and reduceat. Nodes go in classes of similar size
         # (see _table_widths): half the time of padding every leaf to the largest.
-        counts = tree.item_count[nodes]
-        widest = int(counts.max(initial=1))
-        if len(nodes) * widest <= BUILD_CHUNK:  # one table: classes would only add calls
-            widths = np.full(len(nodes), widest)
-        else:
-            widths = _table_widths(counts, BUILD_CHUNK // 4)
+        widths = _table_widths(tree.item_count[nodes], BUILD_CHUNK)
         for width in np.unique(widths).tolist():
             of_width = nodes[widths == width]
             step = max(BUILD_CHUNK // width, 1)
@@ -340,18 +335,22 @@ class CovarianceTree(SearchStructure):
         return self._axes[:, nodes].T.reshape(-1, 3, 3), self._low[nodes], self._high[nodes]
 
 
-def _table_widths(counts, fewest):
-    """Padded width for nodes of ``counts`` items: the smallest of 4, 6, 8, 12, 16,
-    24, ... that holds them (above 4 items padding wastes under a third of a table),
-    but a class whose table would have fewer than ``fewest`` entries joins the next
-    wider one: its calls would cost more than the padding saved."""
+def _table_widths(counts, chunk):
+    """Padded table width for nodes of ``counts`` items: the smallest of 4, 6, 8, 12,
+    16, 24, ... that holds them (above 4 items padding wastes under a third), but a
+    class whose table would have fewer than ``chunk / 4`` entries joins the next wider
+    one, and nodes that fit one ``chunk`` at the widest share one table: there the
+    calls would cost more than the padding saved."""
+    widest = int(counts.max(initial=1))
+    if len(counts) * widest <= chunk:
+        return np.full(len(counts), widest)
     counts = np.maximum(counts, 4)
     power = np.left_shift(1, np.ceil(np.log2(counts)).astype(np.int64))
     three_quarters = 3 * (power // 4)
     widths = np.where(counts <= three_quarters, three_quarters, power)
     classes, sizes = np.unique(widths, return_counts=True)
     for narrow, wide, size in zip(classes[:-1], classes[1:], sizes[:-1]):
-        if size * narrow < fewest:
+        if size * narrow < chunk // 4:
             widths[widths == narrow] = wide
             sizes[classes == wide] += size
     return widths

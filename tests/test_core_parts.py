@@ -252,6 +252,31 @@ def test_covariance_tree_inner_boxes_are_the_union_of_the_leaf_boxes_beneath():
     assert shared > 20  # the children's boxes were reused there
 
 
+def test_covariance_tree_small_boxes_are_exact_in_every_table_width():
+    # Nodes of up to exact_box_items triangles are fitted to their corners in padded
+    # tables of several widths (a mesh large enough for more than one): every such box
+    # must be the exact extremes of its corners in its frame, whichever table it was in.
+    from core.covariance_tree import _table_widths
+    from core.tree import BUILD_CHUNK
+
+    rng = np.random.default_rng(41)
+    vertices, triangles = sphere_mesh(90)
+    vertices = vertices * [2.0, 1.0, 0.5] + rng.normal(scale=0.004, size=vertices.shape) - 30.0
+    structure = core.CovarianceTree(vertices, triangles)
+    tree = structure.tree
+    small = np.flatnonzero(tree.item_count <= structure.options["exact_box_items"])
+    leaves = tree.leaves_in_item_order
+    assert len(np.unique(_table_widths(tree.item_count[leaves], BUILD_CHUNK))) >= 2
+    local = vertices - structure.origin
+    frames = structure._axes.T.reshape(-1, 3, 3)
+    for node in small:
+        items = structure._order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
+        corners = local[triangles[items].ravel()] @ frames[node].T
+        np.testing.assert_allclose(structure._low[node], corners.min(axis=0), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(structure._high[node], corners.max(axis=0), rtol=0, atol=1e-12)
+    assert len(small) > len(leaves)  # inner nodes were fitted exactly too
+
+
 @pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
 def test_node_boxes_hold_their_items(structure_cls):
     rng = np.random.default_rng(12)
