@@ -15,7 +15,10 @@ _NO_ITEM = np.iinfo(np.int64).max
 # Items evaluated per batch of (query, item) pairs: keeps temporaries in cache-sized
 # blocks and memory bounded for structures with large leaves.
 _ITEM_BATCH = 1 << 16
-QUERY_BLOCK = 4096
+# Queries traversed together: fewer, longer numpy calls. 8192 made queries near the
+# surface 5-10% faster than 4096 at 1k-1M triangles, and far from it -2% to +12% (noisy);
+# 12288 and 16384 gained no more.
+QUERY_BLOCK = 8192
 # Items a build handles at once: the per-level temporaries stay in cache.
 BUILD_CHUNK = 1 << 15
 

@@ -293,14 +293,22 @@ def test_normals_with_nothing_facing_find_nothing(structure_cls):
 
 
 def test_workers_give_identical_results(structure_cls):
+    from core.tree import QUERY_BLOCK
+
     rng = np.random.default_rng(15)
     vertices, triangles = random_mesh(rng, 300, 500)
-    points = rng.normal(size=(9000, 3))
+    # Enough points for several of the (doubled) blocks the threads take, and a short last one.
+    points = rng.normal(size=(4 * QUERY_BLOCK + 123, 3))
     structure = structure_cls(vertices, triangles)
     one = structure.closest_points(points)
     two = structure.closest_points(points, workers=2)
-    np.testing.assert_array_equal(one.distances, two.distances)
-    np.testing.assert_array_equal(one.indices, two.indices)
+    for field in ("distances", "indices", "points", "barycentric"):
+        np.testing.assert_array_equal(getattr(one, field), getattr(two, field))
+    # Each block's answers landed at its own points: against brute force, across blocks.
+    sample = rng.choice(len(points), 300, replace=False)
+    expected_points, distances, _ = closest_on_mesh(points[sample], vertices, triangles)
+    np.testing.assert_allclose(two.distances[sample], distances, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(two.points[sample], expected_points, rtol=0, atol=1e-9)
     with pytest.raises(ValueError, match="workers must be a whole number >= 1"):
         structure.closest_points(points[:3], workers=0)
 
