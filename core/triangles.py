@@ -173,8 +173,8 @@ class TriangleFrames:
         qy = np.where(use_bc, s_bc * w2, np.where(use_ac, s_ac * u2, 0.0))
         qx[inside], qy[inside], planar[inside] = x[inside], y[inside], 0.0
         # Degenerate triangles have cy = 0: their points are expressed along AB.
-        w_c = np.divide(qy, cy, out=np.zeros_like(qy), where=cy > 0)
-        w_b = _safe_div(qx - w_c * cx, length)
+        w_c = qy / _nonzero(cy)
+        w_b = (qx - w_c * cx) / _nonzero(length)
         w_a = 1.0 - w_b - w_c
         weights = np.stack([w_a, w_b, w_c], axis=1)
         points = np.stack([g[k] + qx * g[3 + k] + qy * g[6 + k] for k in range(3)], axis=1)
@@ -279,10 +279,11 @@ def _fields(stored):
     cy_sq = cy * cy
     ac_len = np.sqrt(cx * cx + cy_sq)
     bc_len = np.sqrt(bx * bx + cy_sq)
+    ac, bc = _nonzero(ac_len), _nonzero(bc_len)
     return [
         *A, *ex, *ey, *cross3(ex, ey), length,
-        _safe_div(cx, ac_len), _safe_div(cy, ac_len), ac_len,
-        _safe_div(bx, bc_len), _safe_div(cy, bc_len), bc_len,
+        cx / ac, cy / ac, ac_len,
+        bx / bc, cy / bc, bc_len,
         # The interior test needs y >= y_floor: +inf removes the interior of degenerate
         # triangles (cy = 0 exactly when degenerate).
         np.where(cy == 0.0, np.inf, 0.0), cx, cy,
@@ -320,5 +321,7 @@ def _unit3(v, length, perpendicular_to):
     return unit
 
 
-def _safe_div(numerator, denominator):
-    return np.divide(numerator, denominator, out=np.zeros_like(numerator), where=denominator > 0)
+def _nonzero(denominator):
+    """``denominator`` with its zeros made infinite: a finite value divided by it is
+    the plain quotient, or 0 where it was 0 (faster than ``np.divide(where=...)``)."""
+    return np.where(denominator > 0, denominator, np.inf)
