@@ -420,7 +420,7 @@ def morton_codes(columns, low, extent):
         # Divide first: 1024 / extent overflows for extents below about 1e-302.
         cell = ((column - lo) / extent * float(1 << MORTON_BITS)).astype(np.intp)
         np.minimum(cell, (1 << MORTON_BITS) - 1, out=cell)
-        code |= np.take(_SPREAD_10_BITS, cell) << np.uint64(k)
+        code |= np.take(_SPREAD_BITS, cell) << np.uint64(k)
     return code
 
 
@@ -437,4 +437,4 @@ def _spread_bits(v):
 # Bits of a Morton code per axis, and every such value spread: one take per axis
 # instead of the shifts.
 MORTON_BITS = 10
-_SPREAD_10_BITS = _spread_bits(np.arange(1 << MORTON_BITS, dtype=np.uint64))
+_SPREAD_BITS = _spread_bits(np.arange(1 << MORTON_BITS, dtype=np.uint64))
