@@ -72,7 +72,8 @@ class CovarianceTree(SearchStructure):
         32 (against 0) queries on 1k-248k triangles ran 5-12% faster and builds took
         at most 5% longer; for building once and querying many times, 512 made queries
         on 4k-1M triangles 6-13% faster than 0 and builds 10-30% longer (measured before
-        nodes took their children's boxes where they share axes).
+        nodes took their children's boxes where they share axes; now 512 against 32
+        costs about 3% more build time at 62k triangles for 8% fewer box tests).
     """
 
     defaults = {"leaf_size": 8, "min_diagonal": 0.0, "exact_box_items": 32}
