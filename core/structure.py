@@ -434,7 +434,7 @@ def _spread_bits(v):
     return v
 
 
-# Bits of a Morton code per axis, and every such value spread: one take per axis
-# instead of the shifts.
+# Bits of a Morton code per axis (_spread_bits's masks hold exactly 10), and every
+# such value spread: one take per axis instead of the shifts.
 MORTON_BITS = 10
 _SPREAD_BITS = _spread_bits(np.arange(1 << MORTON_BITS, dtype=np.uint64))
