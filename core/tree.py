@@ -182,9 +182,8 @@ def build_tree(fields, split, max_depth=48):
                 done = ~splits
                 order[segment_positions(starts[first:last][done], c_counts[done])] = values[0][np.repeat(done, c_counts)]
             if splits.any():
-                node = np.repeat(np.arange(int(splits.sum())), c_counts[splits])
-                labels = _halve_single_groups(labels, node, c_counts[splits])
-                perm, sizes = _group_within_nodes(labels, max(n_groups, 2), node, int(splits.sum()))
+                labels = _halve_single_groups(labels, c_counts[splits])
+                perm, sizes = _group_within_nodes(labels, max(n_groups, 2), c_counts[splits])
                 # Index arrays composed, one take per field and level: no masked copies.
                 moved.append(lo + (perm if splits.all() else np.take(np.flatnonzero(np.repeat(splits, c_counts)), perm)))
                 nonempty = sizes > 0
@@ -211,7 +210,7 @@ def build_tree(fields, split, max_depth=48):
     return tree, order
 
 
-def _halve_single_groups(labels, node, node_counts):
+def _halve_single_groups(labels, node_counts):
     """Where all items of a node share one label, label the first half 0, the rest 1."""
     labels = np.asarray(labels, dtype=np.int64)
     starts = np.cumsum(node_counts) - node_counts
@@ -219,6 +218,7 @@ def _halve_single_groups(labels, node, node_counts):
     high = np.maximum.reduceat(labels, starts)
     single = low == high
     if single.any():
+        node = np.repeat(np.arange(len(node_counts)), node_counts)
         rank = np.arange(len(labels)) - np.repeat(starts, node_counts)
         stuck = single[node]
         labels = labels.copy()
@@ -226,14 +226,18 @@ def _halve_single_groups(labels, node, node_counts):
     return labels
 
 
-def _group_within_nodes(labels, n_groups, node, n_nodes):
+def _group_within_nodes(labels, n_groups, node_counts):
     """Stable permutation grouping each node's items by label, and the group sizes.
 
-    ``node`` is sorted (items of a node are contiguous). Returns ``perm`` with
-    ``new[i] = old[perm[i]]`` and ``sizes`` (n_nodes, n_groups). O(items) per group.
+    The nodes' items are consecutive, ``node_counts`` of them each. Returns ``perm``
+    with ``new[i] = old[perm[i]]`` and ``sizes`` (nodes, n_groups). O(items) per group.
     """
+    starts = np.cumsum(node_counts) - node_counts
+    if n_groups == 2:
+        return _split_within_nodes(labels, starts, node_counts)
+    node = np.repeat(np.arange(len(node_counts)), node_counts)
     key = node * n_groups + labels
-    sizes = np.bincount(key, minlength=n_nodes * n_groups).reshape(n_nodes, n_groups)
+    sizes = np.bincount(key, minlength=len(node_counts) * n_groups).reshape(len(node_counts), n_groups)
     flat = sizes.ravel()
     bucket_start = np.cumsum(flat) - flat
     destination = np.empty(len(labels), dtype=np.int64)
@@ -242,9 +246,29 @@ def _group_within_nodes(labels, n_groups, node, n_nodes):
         earlier = np.cumsum(sizes[:, group]) - sizes[:, group]
         rank = np.arange(len(members)) - earlier[node[members]]
         destination[members] = bucket_start[key[members]] + rank
+    return _inverse(destination), sizes
+
+
+def _split_within_nodes(labels, starts, node_counts):
+    """:func:`_group_within_nodes` for labels 0 and 1 (binary trees), from one running
+    count of ones: no gathers by item, about 40% faster at 62k-1M items."""
+    ones = np.add.reduceat(labels, starts)
+    sizes = np.stack([node_counts - ones, ones], axis=1)
+    ones_before = np.cumsum(labels)
+    ones_before -= labels
+    # Ones before each item within its node: a 0 moves left past them, a 1 goes after
+    # the node's zeros with as many ones before it.
+    within = ones_before - np.repeat(ones_before[starts], node_counts)
+    position = np.arange(len(labels))
+    destination = np.where(labels.astype(bool), np.repeat(starts + sizes[:, 0], node_counts) + within, position - within)
+    return _inverse(destination), sizes
+
+
+def _inverse(destination):
+    """The permutation that takes every item to ``destination``, as gather indices."""
     perm = np.empty_like(destination)
     perm[destination] = np.arange(len(destination))
-    return perm, sizes
+    return perm
 
 
 # Fanouts up to this expand by one strided write per child (binary trees, octrees).

@@ -438,6 +438,20 @@ def test_build_tree_calls_split_for_every_node_and_stops_at_max_depth():
     assert spans == [(i, 1) for i in range(6)] + [(6, 34)]
 
 
+@pytest.mark.parametrize("n_groups", [2, 3, 8])
+def test_grouping_within_nodes_is_a_stable_sort_by_node_then_label(n_groups):
+    from core.tree import _group_within_nodes
+
+    rng = np.random.default_rng(n_groups)
+    node_counts = rng.integers(1, 30, 200)
+    labels = rng.integers(0, n_groups, int(node_counts.sum()))
+    labels[:node_counts[0]] = 1  # a node whose items all share one label
+    node = np.repeat(np.arange(len(node_counts)), node_counts)
+    perm, sizes = _group_within_nodes(labels, n_groups, node_counts)
+    assert np.array_equal(perm, np.lexsort((labels, node)))
+    assert np.array_equal(sizes, [np.bincount(labels[node == i], minlength=n_groups) for i in range(len(node_counts))])
+
+
 def test_traversal_skips_empty_leaves():
     # No builder makes empty leaves, but the FlatTree format allows them: here the
     # root's first child is one, so it is every query's seed leaf and its only leaf
