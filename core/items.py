@@ -29,7 +29,7 @@ class TriangleItems:
     @property
     def corners(self):
         """The three corners, each (m, 3): gathered on demand rather than held (memory)."""
-        return self._gathered("corners", lambda: [self.vertices[self.triangles[:, k]] for k in range(3)])
+        return self._gathered("corners", lambda: [np.take(self.vertices, self._corner_index(k), axis=0, mode="clip") for k in range(3)])
 
     @property
     def corner_columns(self):
@@ -38,11 +38,18 @@ class TriangleItems:
             columns = [np.ascontiguousarray(self.vertices[:, j]) for j in range(3)]
             out = [np.empty((3, self.count)) for _ in range(3)]
             for corner, rows in enumerate(out):
-                index = np.ascontiguousarray(self.triangles[:, corner])
+                index = self._corner_index(corner)
                 for column, row in zip(columns, rows):
-                    np.take(column, index, out=row)
+                    np.take(column, index, out=row, mode="clip")
             return out
         return self._gathered("corner_columns", gather)
+
+    def _corner_index(self, corner):
+        """Vertex index of every triangle's corner ``corner``, as intp: ``np.take``
+        converts int32 indices on every call (6 times as long), and the indices were
+        checked when the structure took them, so the gathers skip their bounds checks
+        ("clip", 2.5 times as fast with ``out``)."""
+        return self.triangles[:, corner].astype(np.intp)
 
     def _gathered(self, name, gather):
         if self._held is None:
