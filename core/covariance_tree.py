@@ -8,6 +8,7 @@ from ._checks import check_count, check_length
 from .structure import SearchStructure, outward_float32
 from .frames import moment_sums, principal_frames
 from .tree import BUILD_CHUNK, build_tree, padded_positions, run_starts, segment_chunks, segment_positions
+from .vectors import gather
 
 
 # A refit takes each inner node's box around the boxes this many levels down rather
@@ -151,7 +152,7 @@ class CovarianceTree(SearchStructure):
         for first, last in segment_chunks(counts, BUILD_CHUNK):
             lo = ends[first - 1] if first else 0
             items = order[lo:ends[last - 1]]
-            own = [[np.take(column, items) for column in corner] for corner in columns]
+            own = [[gather(column, items) for column in corner] for corner in columns]
             fan = counts[first:last]
             rotation[leaves[first:last]] = principal_frames(moment_sums(own, np.cumsum(fan) - fan, fan), len(corners) * fan)[1]
         # Row 3 i + j: component j of every node's axis i, contiguous for the fits and
@@ -168,9 +169,9 @@ class CovarianceTree(SearchStructure):
         self._split = np.ascontiguousarray(np.concatenate([rotation[:, 0].T, offsets[None]]), dtype=np.float32)
 
     def _seed_child(self, px, py, pz, nodes):
-        g = np.take(self._split, nodes, axis=1)
+        g = gather(self._split, nodes, axis=1)
         right = px * g[0] + py * g[1] + pz * g[2] >= g[3]
-        return self.tree.first_child[nodes] + (right & (self.tree.child_count[nodes] > 1))
+        return gather(self.tree.first_child, nodes) + (right & (gather(self.tree.child_count, nodes) > 1))
 
     def _fit_bounds(self, refit=False):
         """Exact boxes for the leaves (and inner nodes up to ``exact_box_items``) from
@@ -284,9 +285,9 @@ class CovarianceTree(SearchStructure):
                 part = of_width[first:first + step]
                 rows = padded_positions(tree.item_start[part], tree.item_count[part], width)
                 # One take per table rather than per row: small trees pay per call.
-                own = [np.take(corner, rows, axis=1) for corner in corners]
+                own = [gather(corner, rows, axis=1) for corner in corners]
                 for i in range(3):
-                    axis = np.take(self._axes[3 * i:3 * i + 3], part, axis=1)
+                    axis = gather(self._axes[3 * i:3 * i + 3], part, axis=1)
                     values = [c[0] * axis[0] + c[1] * axis[1] + c[2] * axis[2] for c in own]
                     # Pairwise, not ufunc.reduce over the list (which stacks a copy first).
                     low[part, i] = reduce(np.minimum, values).min(axis=0)
@@ -310,20 +311,19 @@ class CovarianceTree(SearchStructure):
         first_member, member_count = np.concatenate(firsts), np.concatenate(counts)
         for first, last in segment_chunks(member_count, BUILD_CHUNK):
             part, fan = nodes[first:last], member_count[first:last]
-            below = np.take(members, segment_positions(first_member[first:last], fan))
+            below = gather(members, segment_positions(first_member[first:last], fan))
             seg = np.cumsum(fan) - fan
-            lc = np.take(vectors.centre, below, axis=1)
-            la = np.take(vectors.half_axes, below, axis=2)
+            lc = gather(vectors.centre, below, axis=1)
+            la = gather(vectors.half_axes, below, axis=2)
             for i in range(3):
-                n = np.repeat(np.take(axes[3 * i:3 * i + 3], part, axis=1), fan, axis=1)
+                n = np.repeat(gather(axes[3 * i:3 * i + 3], part, axis=1), fan, axis=1)
                 c = n[0] * lc[0] + n[1] * lc[1] + n[2] * lc[2]
                 h = sum(np.abs(n[0] * a[0] + n[1] * a[1] + n[2] * a[2]) for a in la)
                 low[part, i] = np.minimum.reduceat(c - h, seg)
                 high[part, i] = np.maximum.reduceat(c + h, seg)
 
     def _lower_bound(self, px, py, pz, nodes, slack):
-        # Node ids are valid by construction; "clip" skips the checks (gathers ~15% faster).
-        g = np.take(self._boxes, nodes, axis=1, mode="clip")
+        g = gather(self._boxes, nodes, axis=1)
         total = None
         slack = np.float32(slack)
         for k in range(3):

@@ -13,6 +13,7 @@ from functools import cached_property
 import numpy as np
 
 from .triangles import TriangleFrames, screen_error
+from .vectors import gather
 
 
 class TriangleItems:
@@ -29,33 +30,33 @@ class TriangleItems:
     @property
     def corners(self):
         """The three corners, each (m, 3): gathered on demand rather than held (memory)."""
-        return self._gathered("corners", lambda: [np.take(self.vertices, self._corner_index(k), axis=0, mode="clip") for k in range(3)])
+        return self._gathered("corners", lambda: [gather(self.vertices, self._corner_index(k), axis=0) for k in range(3)])
 
     @property
     def corner_columns(self):
         """The three corners, each (3, m) with rows x, y, z: what kernels and fits read."""
-        def gather():
+        def compute():
             columns = [np.ascontiguousarray(self.vertices[:, j]) for j in range(3)]
             out = [np.empty((3, self.count)) for _ in range(3)]
             for corner, rows in enumerate(out):
                 index = self._corner_index(corner)
                 for column, row in zip(columns, rows):
-                    np.take(column, index, out=row, mode="clip")
+                    np.take(column, index, out=row, mode="wrap")
             return out
-        return self._gathered("corner_columns", gather)
+        return self._gathered("corner_columns", compute)
 
     def _corner_index(self, corner):
         """Vertex index of every triangle's corner ``corner``, as intp: ``np.take``
         converts int32 indices on every call (6 times as long), and the indices were
         checked when the structure took them, so the gathers skip their bounds checks
-        ("clip", 2.5 times as fast with ``out``)."""
+        (see :func:`gather`; with ``out``, mode "raise" buffers a copy)."""
         return self.triangles[:, corner].astype(np.intp)
 
-    def _gathered(self, name, gather):
+    def _gathered(self, name, compute):
         if self._held is None:
-            return gather()
+            return compute()
         if name not in self._held:
-            self._held[name] = gather()
+            self._held[name] = compute()
         return self._held[name]
 
     @contextmanager
@@ -103,14 +104,14 @@ class TriangleItems:
     def points_on(self, items):
         """A point on each of the triangles ``items``: its first corner in the frame
         table, shape (3, k)."""
-        return np.take(self.frames.table[0:3], items, axis=1)
+        return gather(self.frames.table[0:3], items, axis=1)
 
     def facing(self, items, nx, ny, nz):
         """True where triangle ``items`` faces the direction ``n`` (positive dot product
         with its normal); degenerate triangles have no side and always count."""
         normal = self.frames.normals_of(items)
         dot = nx * normal[0] + ny * normal[1] + nz * normal[2]
-        return (dot > 0) | np.take(self.frames.degenerate, items)
+        return (dot > 0) | gather(self.frames.degenerate, items)
 
     def closest(self, px, py, pz, items, features=False):
         points, weights, sq, *feature = self.frames.closest(px, py, pz, items, features)
@@ -139,9 +140,9 @@ class PointItems:
         return nullcontext()
 
     def squared_distances(self, px, py, pz, items):
-        dx = px - np.take(self._xyz[0], items)
-        dy = py - np.take(self._xyz[1], items)
-        dz = pz - np.take(self._xyz[2], items)
+        dx = px - gather(self._xyz[0], items)
+        dy = py - gather(self._xyz[1], items)
+        dz = pz - gather(self._xyz[2], items)
         return dx * dx + dy * dy + dz * dz
 
     @staticmethod
@@ -151,8 +152,8 @@ class PointItems:
 
     def points_on(self, items):
         """The points ``items``, shape (3, k)."""
-        return np.take(self.corner_columns[0], items, axis=1)
+        return gather(self.corner_columns[0], items, axis=1)
 
     def closest(self, px, py, pz, items, features=False):
-        points = np.take(self.corners[0], items, axis=0)
+        points = gather(self.corners[0], items, axis=0)
         return points, None, self.squared_distances(px, py, pz, items)

@@ -6,6 +6,7 @@ from ._checks import check_count, check_length
 from .spheres import SphereAccess, item_spheres
 from .structure import SearchStructure, box_table, outward_float32, squared_box_distance
 from .tree import build_tree
+from .vectors import gather
 
 
 class SphereOctree(SphereAccess, SearchStructure):
@@ -48,7 +49,7 @@ class SphereOctree(SphereAccess, SearchStructure):
 
         tree, order = build_tree(list(centres), split)
         # The first fit takes these in leaf order instead of computing them again.
-        self._built_spheres = np.take(centres, order, axis=1), np.take(radii, order)
+        self._built_spheres = gather(centres, order, axis=1), gather(radii, order)
         return tree, order
 
     def _fit_bounds(self, refit=False):
@@ -61,7 +62,7 @@ class SphereOctree(SphereAccess, SearchStructure):
 
     def _lower_bound(self, px, py, pz, nodes, slack):
         box = np.sqrt(squared_box_distance(px, py, pz, self._boxes, nodes, slack))
-        gap = np.maximum(box - np.take(self._max_radius32, nodes), np.float32(0.0))
+        gap = np.maximum(box - gather(self._max_radius32, nodes), np.float32(0.0))
         return gap * gap
 
     def _node_box_frames(self, depth):

@@ -5,6 +5,7 @@ import numpy as np
 from .spheres import SphereAccess, item_spheres
 from .structure import SearchStructure, outward_float32
 from .tree import FlatTree
+from .vectors import gather
 
 # (query, triangle) sphere tests held at once.
 _PAIR_BUDGET = 1 << 21
@@ -37,11 +38,11 @@ class SphereSearch(SphereAccess, SearchStructure):
         self._radius = outward_float32(np.zeros(1), np.concatenate([[np.inf], radii]))[1]
 
     def _lower_bound(self, px, py, pz, nodes, slack):
-        dx = px - np.take(self._centre[0], nodes)
-        dy = py - np.take(self._centre[1], nodes)
-        dz = pz - np.take(self._centre[2], nodes)
+        dx = px - gather(self._centre[0], nodes)
+        dy = py - gather(self._centre[1], nodes)
+        dz = pz - gather(self._centre[2], nodes)
         distance = np.sqrt(dx * dx + dy * dy + dz * dz)
-        gap = np.maximum(distance - np.take(self._radius, nodes) - np.float32(slack), np.float32(0.0))
+        gap = np.maximum(distance - gather(self._radius, nodes) - np.float32(slack), np.float32(0.0))
         return gap * gap
 
     def _query_block(self):

@@ -10,6 +10,7 @@ import numpy as np
 from ._checks import as_max_distance, as_points, as_triangles, check_range, largest_magnitude
 from .items import PointItems, TriangleItems
 from .tree import QUERY_BLOCK, nearest, node_anchors, segment_positions
+from .vectors import gather
 
 
 @dataclass
@@ -344,7 +345,7 @@ class SearchStructure:
         result.indices[block] = best_id
         found = np.flatnonzero(best_id >= 0)
         if found.size < len(block):  # the rest keep NaN, inf and -1
-            block, best_sq, best_id, px, py, pz = (np.take(a, found) for a in (block, best_sq, best_id, px, py, pz))
+            block, best_sq, best_id, px, py, pz = (gather(a, found) for a in (block, best_sq, best_id, px, py, pz))
         if not found.size:
             return
         closest, weights, _, *feature = self._items.closest(px, py, pz, self._inverse[best_id], pairs is not None)
@@ -390,7 +391,7 @@ def box_table(low, high):
 
 def squared_box_distance(px, py, pz, table, nodes, slack):
     """Squared distance from float32 points to the boxes ``table[:, nodes]``, less ``slack``."""
-    g = np.take(table, nodes, axis=1)
+    g = gather(table, nodes, axis=1)
     total = None
     slack = np.float32(slack)
     for k, p in enumerate((px, py, pz)):
@@ -420,7 +421,7 @@ def morton_codes(columns, low, extent):
         # Divide first: 1024 / extent overflows for extents below about 1e-302.
         cell = ((column - lo) / extent * float(1 << MORTON_BITS)).astype(np.intp)
         np.minimum(cell, (1 << MORTON_BITS) - 1, out=cell)
-        code |= np.take(_SPREAD_BITS, cell) << np.uint64(k)
+        code |= gather(_SPREAD_BITS, cell) << np.uint64(k)
     return code
 
 

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .vectors import gather
+
 _NO_ITEM = np.iinfo(np.int64).max
 # Items evaluated per batch of (query, item) pairs: keeps temporaries in cache-sized
 # blocks and memory bounded for structures with large leaves.
@@ -185,7 +187,7 @@ def build_tree(fields, split, max_depth=48):
                 labels = _halve_single_groups(labels, c_counts[splits])
                 perm, sizes = _group_within_nodes(labels, max(n_groups, 2), c_counts[splits])
                 # Index arrays composed, one take per field and level: no masked copies.
-                moved.append(lo + (perm if splits.all() else np.take(np.flatnonzero(np.repeat(splits, c_counts)), perm)))
+                moved.append(lo + (perm if splits.all() else gather(np.flatnonzero(np.repeat(splits, c_counts)), perm)))
                 nonempty = sizes > 0
                 child_counts[first + np.flatnonzero(splits)] = nonempty.sum(axis=1)
                 offsets = starts[first:last][splits, None] + np.cumsum(sizes, axis=1) - sizes
@@ -195,7 +197,7 @@ def build_tree(fields, split, max_depth=48):
         if not moved:
             break
         moved = np.concatenate(moved)
-        active = [np.take(a, moved) for a in active]
+        active = [gather(a, moved) for a in active]
         starts, counts = np.concatenate(child_starts), np.concatenate(child_sizes)
     sizes = [len(level[0]) for level in levels]
     child_count = np.concatenate([level[2] for level in levels])
@@ -358,20 +360,20 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
         if depth <= len(passed):
             joining, joining_nodes, joining_bound = passed[depth - 1]
             if joining_bound is not None:  # the descent's keys are these lower bounds
-                bound = np.concatenate([lower_bound(np.take(bx, q), np.take(by, q), np.take(bz, q), nodes), joining_bound])
+                bound = np.concatenate([lower_bound(gather(bx, q), gather(by, q), gather(bz, q), nodes), joining_bound])
             q, nodes = np.concatenate([q, joining]), np.concatenate([nodes, joining_nodes])
         if bound is None:
-            bound = lower_bound(np.take(bx, q), np.take(by, q), np.take(bz, q), nodes)
-        keep = bound <= np.take(prune_sq, q)
+            bound = lower_bound(gather(bx, q), gather(by, q), gather(bz, q), nodes)
+        keep = bound <= gather(prune_sq, q)
         # One mask per use instead of compressing everything first: fewer passes.
         # (Index arrays and np.take throughout: boolean indexing costs several times more.)
-        leaf = np.take(is_leaf, nodes)
+        leaf = gather(is_leaf, nodes)
         fresh = np.flatnonzero(keep & leaf)
         if fresh.size:
-            leaves.append((np.take(q, fresh), np.take(nodes, fresh), np.take(bound, fresh)))
+            leaves.append((gather(q, fresh), gather(nodes, fresh), gather(bound, fresh)))
             waiting += fresh.size
         inner = np.flatnonzero(keep & ~leaf)
-        q, nodes = np.take(q, inner), np.take(nodes, inner)
+        q, nodes = gather(q, inner), gather(nodes, inner)
         if leaves and (waiting >= LEAF_WAIT * n or not (q.size or depth < len(passed))):
             _visit_waiting_leaves(tree, items, item_ids, leaves, prune_sq, px, py, pz, normals, state, screen)
             leaves, waiting = [], 0
@@ -392,11 +394,11 @@ def _tighten_by_anchors(items, anchors, q, nodes, px, py, pz, normals, prune_sq)
     """Lower ``prune_sq`` to the squared distance from each query to its nearest anchor
     among the (query, node) pairs."""
     positions, points = anchors
-    a = np.take(points, nodes, axis=1)
-    dx, dy, dz = np.take(px, q) - a[0], np.take(py, q) - a[1], np.take(pz, q) - a[2]
+    a = gather(points, nodes, axis=1)
+    dx, dy, dz = gather(px, q) - a[0], gather(py, q) - a[1], gather(pz, q) - a[2]
     sq = dx * dx + dy * dy + dz * dz
     if normals is not None:  # only an item the query may match bounds its distance
-        sq[~items.facing(np.take(positions, nodes), *(np.take(c, q) for c in normals))] = np.inf
+        sq[~items.facing(gather(positions, nodes), *(gather(c, q) for c in normals))] = np.inf
     # The margin covers the rounding of the squared distance (a few units in the last place).
     sq *= 1.0 + 1e-12
     np.minimum.at(prune_sq, q, sq)
@@ -415,9 +417,9 @@ def _first_minimum(q, values, count):
     """Index of the first smallest value among the pairs of each ``q`` in ``0..count-1``."""
     smallest = np.full(count, np.inf, dtype=values.dtype)
     np.minimum.at(smallest, q, values)
-    at_min = np.flatnonzero(values == np.take(smallest, q))
+    at_min = np.flatnonzero(values == gather(smallest, q))
     first = np.full(count, len(values), dtype=np.int64)
-    np.minimum.at(first, np.take(q, at_min), at_min)
+    np.minimum.at(first, gather(q, at_min), at_min)
     return first
 
 
@@ -437,23 +439,23 @@ def _descend(tree, is_leaf, n, guide, px, py, pz):
     inner = np.arange(n) if not is_leaf[0] else np.empty(0, dtype=np.int64)
     passed = []
     while inner.size:
-        parents = np.take(node, inner)
+        parents = gather(node, inner)
         if kind == "child":  # binary trees: the child passed by is the other one
-            chosen = function(np.take(px, inner), np.take(py, inner), np.take(pz, inner), parents)
-            first = np.take(tree.first_child, parents)
+            chosen = function(gather(px, inner), gather(py, inner), gather(pz, inner), parents)
+            first = gather(tree.first_child, parents)
             passed.append((inner, first + first + 1 - chosen, None))
         else:
             at, children = _expand(np.arange(len(inner)), parents, tree)
-            qq = np.take(inner, at)
-            score = function(np.take(px, qq), np.take(py, qq), np.take(pz, qq), children)
+            qq = gather(inner, at)
+            score = function(gather(px, qq), gather(py, qq), gather(pz, qq), children)
             picked = _first_minimum(at, score, len(inner))
-            chosen = np.take(children, picked)
+            chosen = gather(children, picked)
             other = np.ones(len(children), dtype=bool)
             other[picked] = False
             other = np.flatnonzero(other)
-            passed.append((np.take(qq, other), np.take(children, other), np.take(score, other)))
+            passed.append((gather(qq, other), gather(children, other), gather(score, other)))
         node[inner] = chosen
-        inner = inner[~np.take(is_leaf, chosen)]
+        inner = inner[~gather(is_leaf, chosen)]
     return node, passed
 
 
@@ -462,7 +464,7 @@ def _expand(q, nodes, tree):
     fanout = tree.fanout
     if fanout:
         # Every inner node has the same number of children: no per-pair counts needed.
-        first = np.take(tree.first_child, nodes)
+        first = gather(tree.first_child, nodes)
         if fanout <= _STRIDED_FANOUT:
             # One strided write per child: several times faster than stacking, broadcasting
             # to (n, fanout) or np.repeat with a constant count.
@@ -474,8 +476,8 @@ def _expand(q, nodes, tree):
             return queries, children
         # A root over every item or leaf (the linear searches).
         return np.repeat(q, fanout), (first[:, None] + np.arange(fanout)).ravel()
-    counts = tree.child_count[nodes]
-    return np.repeat(q, counts), segment_positions(tree.first_child[nodes], counts)
+    counts = gather(tree.child_count, nodes)
+    return np.repeat(q, counts), segment_positions(gather(tree.first_child, nodes), counts)
 
 
 def _visit_waiting_leaves(tree, items, item_ids, leaves, prune_sq, px, py, pz, normals, state, screen):
@@ -485,8 +487,8 @@ def _visit_waiting_leaves(tree, items, item_ids, leaves, prune_sq, px, py, pz, n
         q, nodes, _ = leaves[0]
     else:
         q, nodes, bound = (np.concatenate(column) for column in zip(*leaves))
-        still = np.flatnonzero(bound <= np.take(prune_sq, q))
-        q, nodes = np.take(q, still), np.take(nodes, still)
+        still = np.flatnonzero(bound <= gather(prune_sq, q))
+        q, nodes = gather(q, still), gather(nodes, still)
     _visit_leaves(tree, items, item_ids, q, nodes, px, py, pz, normals, state, screen)
     np.minimum(prune_sq, state[0], out=prune_sq)
 
@@ -498,7 +500,7 @@ def _visit_leaves(tree, items, item_ids, q, leaves, px, py, pz, normals, state, 
     error of ``items.screen_distances`` for them) a float32 pass first drops the items
     that cannot be nearest; only the rest are measured exactly.
     """
-    counts = tree.item_count[leaves]
+    counts = gather(tree.item_count, leaves)
     if not counts.all():  # empty leaves would give zero-length segments below
         q, leaves, counts = q[counts > 0], leaves[counts > 0], counts[counts > 0]
     ends = np.cumsum(counts)
@@ -509,21 +511,21 @@ def _visit_leaves(tree, items, item_ids, q, leaves, px, py, pz, normals, state, 
         qs, ls, cs = q[cut:stop], leaves[cut:stop], counts[cut:stop]
         cut = stop
         iq = np.repeat(qs, cs)
-        pos = segment_positions(tree.item_start[ls], cs)
+        pos = segment_positions(gather(tree.item_start, ls), cs)
         if normals is not None:
-            facing = np.flatnonzero(items.facing(pos, *(np.take(n, iq) for n in normals)))
-            iq, pos = np.take(iq, facing), np.take(pos, facing)
+            facing = np.flatnonzero(items.facing(pos, *(gather(n, iq) for n in normals)))
+            iq, pos = gather(iq, facing), gather(pos, facing)
         if screen is not None and iq.size:
             iq, pos = _screen(items, iq, pos, screen, state[0])
         if iq.size:
-            sq = items.squared_distances(np.take(px, iq), np.take(py, iq), np.take(pz, iq), pos)
+            sq = items.squared_distances(gather(px, iq), gather(py, iq), gather(pz, iq), pos)
             _keep_best(iq, pos, sq, item_ids, state)
 
 
 def _screen(items, iq, pos, screen, best_sq):
     """The (query, item) pairs that may hold a query's nearest item."""
     bx, by, bz, error = screen
-    distance = items.screen_distances(np.take(bx, iq), np.take(by, iq), np.take(bz, iq), pos)
+    distance = items.screen_distances(gather(bx, iq), gather(by, iq), gather(bz, iq), pos)
     # ufunc.at folds pairs in any order into per-query values, faster than reduceat
     # over the short runs of each query.
     smallest = np.full(len(best_sq), np.inf, dtype=distance.dtype)
@@ -533,19 +535,19 @@ def _screen(items, iq, pos, screen, best_sq):
     # so the nearest has one within reach + error; the second error is margin for the
     # rounding of these float64 sums and of the square root.
     reach = np.minimum(smallest + error, np.sqrt(best_sq)) + 2 * error
-    may = np.flatnonzero(distance <= np.take(reach, iq))
-    return np.take(iq, may), np.take(pos, may)
+    may = np.flatnonzero(distance <= gather(reach, iq))
+    return gather(iq, may), gather(pos, may)
 
 
 def _keep_best(iq, pos, sq, item_ids, state):
     """Fold the distances ``sq`` from queries ``iq`` to items ``pos`` into the best."""
     best_sq, best_id = state
-    before = np.take(best_sq, iq)
+    before = gather(best_sq, iq)
     np.minimum.at(best_sq, iq, sq)
-    after = np.take(best_sq, iq)
+    after = gather(best_sq, iq)
     # A query whose distance dropped forgets its item; then the lowest id among the
     # items at its best distance wins (ties with the limit count: it is inclusive, but
     # an infinite distance never does).
-    best_id[np.take(iq, np.flatnonzero(after < before))] = _NO_ITEM
+    best_id[gather(iq, np.flatnonzero(after < before))] = _NO_ITEM
     at = np.flatnonzero((sq == after) & (sq < np.inf))
-    np.minimum.at(best_id, np.take(iq, at), np.take(item_ids, np.take(pos, at)))
+    np.minimum.at(best_id, gather(iq, at), gather(item_ids, gather(pos, at)))

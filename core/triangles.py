@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._checks import as_points
-from .vectors import cross3, dot3, least_aligned_axis, sub3
+from .vectors import cross3, dot3, gather, least_aligned_axis, sub3
 
 # Below this height relative to the longest edge a triangle is treated as a segment:
 # the third corner moves by at most a few units in the last place.
@@ -106,7 +106,7 @@ class TriangleFrames:
 
     def normals_of(self, t):
         """Unit normals of triangles ``t`` (arbitrary for degenerate ones), rows x, y, z."""
-        g = np.take(self.table[3:9], t, axis=1)
+        g = gather(self.table[3:9], t, axis=1)
         return np.array(cross3(g[0:3], g[3:6]))
 
     @property
@@ -115,13 +115,12 @@ class TriangleFrames:
 
     def _gather(self, px, py, pz, t):
         """Local (x, y, z) of the queries in the frames of triangles ``t`` and every field."""
-        return _local(px, py, pz, _fields(np.take(self.table, t, axis=1)))
+        return _local(px, py, pz, _fields(gather(self.table, t, axis=1)))
 
     def screen_distances(self, px, py, pz, t):
         """Distances from float32 points to triangles ``t`` in float32 arithmetic:
         within :func:`screen_error` of the exact ones (1D arrays)."""
-        # Positions are valid by construction; "clip" skips the checks (gathers ~15% faster).
-        x, y, z, g = _local(px, py, pz, np.take(self.screen, t, axis=1, mode="clip"))
+        x, y, z, g = _local(px, py, pz, gather(self.screen, t, axis=1))
         inside, ab, ac, bc = self._planar(x, y, g)
         planar = np.minimum(np.minimum(ab[1], ac[1]), bc[1])
         planar[inside] = 0.0

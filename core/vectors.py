@@ -1,5 +1,5 @@
 """Vector helpers on component lists: three 1D arrays ``[x, y, z]`` instead of (n, 3)
-rows, which numpy processes several times faster."""
+rows, which numpy processes several times faster; and the gather every hot loop uses."""
 
 import numpy as np
 
@@ -22,3 +22,10 @@ def least_aligned_axis(v):
     use_x = (ax <= ay) & (ax <= az)
     use_y = ~use_x & (ay <= az)
     return [use_x.astype(np.float64), use_y.astype(np.float64), (~use_x & ~use_y).astype(np.float64)]
+
+
+def gather(values, indices, axis=None):
+    """``np.take`` for indices that are valid by construction (0 <= i < n): mode
+    "wrap" then changes nothing and is numpy's fastest (on numpy 1.26, 1.3-1.8 times
+    as fast as the default "raise" and 1.2-1.4 times "clip")."""
+    return np.take(values, indices, axis=axis, mode="wrap")
