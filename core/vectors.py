@@ -27,5 +27,6 @@ def least_aligned_axis(v):
 def gather(values, indices, axis=None):
     """``np.take`` for indices that are valid by construction (0 <= i < n): mode
     "wrap" then changes nothing and is numpy's fastest (on numpy 1.26, 1.3-1.8 times
-    as fast as the default "raise" and 1.2-1.4 times "clip")."""
-    return np.take(values, indices, axis=axis, mode="wrap")
+    as fast as the default "raise" and 1.2-1.4 times "clip"). ``values`` is an array:
+    its own method skips ``np.take``'s dispatch, a microsecond a call."""
+    return values.take(indices, axis=axis, mode="wrap")
