@@ -65,6 +65,7 @@ class SearchStructure:
     defaults = {}
 
     def __init__(self, vertices, triangles=None, **options):
+        _settle_allocator()
         unknown = sorted(set(options) - set(self.defaults))
         if unknown:
             raise TypeError(
@@ -433,6 +434,26 @@ def _spread_bits(v):
     v = (v | (v << np.uint64(4))) & np.uint64(0x030C30C3)
     v = (v | (v << np.uint64(2))) & np.uint64(0x09249249)
     return v
+
+
+# glibc's malloc hands the free memory at the top of its heap back to the system once
+# more than twice its mmap threshold lies there, and raises that threshold (from 128 kB,
+# up to 32 MB) to the largest mmapped block freed. The build and search loops allocate
+# and free temporaries of some hundred kB by the thousand: with the starting threshold
+# their pages went back and forth, and faulting them in again took a fifth of the time
+# at 4k triangles (builds and near queries; 2-10% at 62k). Freeing one untouched 31 MB
+# block first, as any process that once held such an array has done, lets them reuse
+# the heap's pages. Elsewhere (other allocators, or thresholds set by mallopt) it is a
+# free allocation of untouched memory.
+_SETTLING_BYTES = 31 << 20
+_allocator_settled = False
+
+
+def _settle_allocator():
+    global _allocator_settled
+    if not _allocator_settled:
+        np.empty(_SETTLING_BYTES, dtype=np.uint8)  # freed at once
+        _allocator_settled = True
 
 
 # Bits of a Morton code per axis (_spread_bits's masks hold exactly 10), and every

@@ -1,12 +1,19 @@
 """The triangle kernel, bounding spheres, refit and node boxes, each against an
 independent reference."""
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 import core
 from oracle import closest_on_mesh, closest_on_triangles, exact_squared_distance
 from test_core_consistency import STRUCTURES, random_mesh, sphere_mesh
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_closest_points_on_triangles_matches_exact_oracle():
@@ -450,6 +457,40 @@ def test_grouping_within_nodes_is_a_stable_sort_by_node_then_label(n_groups):
     perm, sizes = _group_within_nodes(labels, n_groups, node_counts)
     assert np.array_equal(perm, np.lexsort((labels, node)))
     assert np.array_equal(sizes, [np.bincount(labels[node == i], minlength=n_groups) for i in range(len(node_counts))])
+
+
+_FAULTS_SCRIPT = """
+import resource, sys
+import numpy as np
+import core
+if sys.argv[1] == "unsettled":
+    core.structure._allocator_settled = True  # as if never settled
+theta, phi = np.meshgrid(np.linspace(0, np.pi, 40), np.linspace(0, 2 * np.pi, 50), indexing="ij")
+v = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], axis=-1).reshape(-1, 3)
+i = np.arange(39)[:, None] * 50 + np.arange(49)[None, :]
+t = np.concatenate([np.stack([i, i + 50, i + 1], -1).reshape(-1, 3), np.stack([i + 1, i + 50, i + 51], -1).reshape(-1, 3)])
+tree = core.CovarianceTree(v, t)
+points = np.random.default_rng(0).normal(size=(30000, 3))
+tree.closest_points(points)
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+tree.closest_points(points)
+core.CovarianceTree(v, t)
+print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="counts glibc's page faults")
+def test_searches_and_builds_reuse_heap_pages_instead_of_faulting_them_in():
+    # A fresh interpreter: the pytest process's allocator has long been settled by
+    # the arrays earlier tests freed. Unsettled, this search and build faulted in
+    # some 10k pages (40 MB); settled, a few dozen.
+    def faults(mode):
+        run = subprocess.run([sys.executable, "-c", _FAULTS_SCRIPT, mode], capture_output=True, text=True, check=True,
+                             env={**os.environ, "PYTHONPATH": str(ROOT)})
+        return int(run.stdout.split()[-1])
+
+    settled, unsettled = faults("settled"), faults("unsettled")
+    assert settled < 500 < 2000 < unsettled, (settled, unsettled)
 
 
 def test_traversal_skips_empty_leaves():
