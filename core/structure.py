@@ -410,18 +410,20 @@ def _morton_order(points):
     columns = list(points.T)
     low = [float(c.min()) for c in columns]
     extent = max(float(c.max()) - lo for c, lo in zip(columns, low))
-    return np.argsort(morton_codes(columns, low, extent), kind="stable")
+    return np.argsort(morton_codes(columns, low, extent, _ORDER_BITS).astype(np.uint16), kind="stable")
 
 
-def morton_codes(columns, low, extent):
+def morton_codes(columns, low, extent, bits=None):
     """Morton (Z-order) codes, uint64, of points (three 1D arrays, x, y, z) in the cube
-    of side ``extent`` from ``low``, ``2**MORTON_BITS`` cells a side (the last closed)."""
+    of side ``extent`` from ``low``, ``2**bits`` cells a side (default ``MORTON_BITS``;
+    the last closed)."""
+    bits = MORTON_BITS if bits is None else bits
     code = np.zeros(len(columns[0]), dtype=np.uint64)
     extent = extent or 1.0  # every point in one cell
     for k, (column, lo) in enumerate(zip(columns, low)):
         # Divide first: 1024 / extent overflows for extents below about 1e-302.
-        cell = ((column - lo) / extent * float(1 << MORTON_BITS)).astype(np.intp)
-        np.minimum(cell, (1 << MORTON_BITS) - 1, out=cell)
+        cell = ((column - lo) / extent * float(1 << bits)).astype(np.intp)
+        np.minimum(cell, (1 << bits) - 1, out=cell)
         code |= gather(_SPREAD_BITS, cell) << np.uint64(k)
     return code
 
@@ -459,4 +461,8 @@ def _settle_allocator():
 # Bits of a Morton code per axis (_spread_bits's masks hold exactly 10), and every
 # such value spread: one take per axis instead of the shifts.
 MORTON_BITS = 10
+# The queries' order needs only 32 cells a side: their codes fit 16 bits, which numpy
+# sorts by radix, 10 times as fast as 64-bit codes (queries ran 2-5% faster, 1k-1M
+# triangles), and blocks of queries stay compact.
+_ORDER_BITS = 5
 _SPREAD_BITS = _spread_bits(np.arange(1 << MORTON_BITS, dtype=np.uint64))

@@ -493,6 +493,18 @@ def test_searches_and_builds_reuse_heap_pages_instead_of_faulting_them_in():
     assert settled < 500 < 2000 < unsettled, (settled, unsettled)
 
 
+@pytest.mark.parametrize("bits", [5, 10])
+def test_morton_codes_interleave_the_cell_bits(bits):
+    from core.structure import morton_codes
+
+    rng = np.random.default_rng(bits)
+    points = rng.random((500, 3)) * 7.0 - 2.0
+    low, extent = points.min(axis=0), float(np.ptp(points, axis=0).max())
+    cells = np.minimum((points - low) / extent * 2**bits, 2**bits - 1).astype(np.int64)
+    expected = [sum(int(cell[axis] >> b & 1) << (3 * b + axis) for b in range(bits) for axis in range(3)) for cell in cells]
+    assert morton_codes(list(points.T), list(low), extent, bits).tolist() == expected
+
+
 def test_traversal_skips_empty_leaves():
     # No builder makes empty leaves, but the FlatTree format allows them: here the
     # root's first child is one, so it is every query's seed leaf and its only leaf
