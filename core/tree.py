@@ -366,7 +366,7 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
             bound = lower_bound(gather(bx, q), gather(by, q), gather(bz, q), nodes)
         keep = bound <= gather(prune_sq, q)
         # One mask per use instead of compressing everything first: fewer passes.
-        # (Index arrays and np.take throughout: boolean indexing costs several times more.)
+        # (Index arrays and gathers throughout: boolean indexing costs several times more.)
         leaf = gather(is_leaf, nodes)
         fresh = np.flatnonzero(keep & leaf)
         if fresh.size:
