@@ -5,7 +5,8 @@ Meshes are made by Blender (Suzanne with a Subdivision modifier, levels 0-5: abo
 the surface) and "spread" (uniform in the bounding box enlarged by 20%). For every core
 structure and for ``mathutils.bvhtree.BVHTree`` (``FromPolygons`` from the numpy
 arrays, list conversion counted; ``find_nearest`` in a Python loop) build and query are
-timed separately (best of ``--repeat`` runs, more for calls under 0.5 s), distances are
+timed separately (best of ``--repeat`` runs, more for calls under 0.5 s, every
+structure's runs taking turns with BVHTree's), distances are
 checked against BVHTree to float32 precision and against each other, and a table with
 ratios to BVHTree is printed and written to ``benchmarks/results/`` as JSON and a
 log-log PNG.
@@ -22,6 +23,7 @@ import resource
 import subprocess
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -66,16 +68,34 @@ MIN_SECONDS, MAX_RUNS = 0.5, 50
 
 
 def best_of(repeat, function):
-    """Fastest of the runs of ``function`` and its last result. Garbage is collected
-    before each run but the collector stays on while it is timed, as in a script:
-    building Python lists for BVHTree triggers collections, and that is part of its cost."""
-    times, result = [], None
-    while len(times) < repeat or (repeat > 1 and sum(times) < MIN_SECONDS and len(times) < MAX_RUNS):
-        gc.collect()
-        start = time.perf_counter()
-        result = function()
-        times.append(time.perf_counter() - start)
-    return min(times), result
+    """Fastest of the runs of ``function`` and its last result (see :func:`taking_turns`)."""
+    return taking_turns(repeat, {None: function})[None]
+
+
+def taking_turns(repeat, functions):
+    """Fastest run of each of ``functions`` (name -> callable) and its last result, the
+    functions taking turns (who goes first rotates), so that this machine's slow spells,
+    which last tens of seconds and slow everything by up to half, fall on all of them
+    alike and the ratios between them hold. Garbage is collected before each run but
+    the collector stays on while it is timed, as in a script: building Python lists for
+    BVHTree triggers collections, and that is part of its cost."""
+    times = {name: [] for name in functions}
+    results = {}
+
+    def wants_more(name):
+        done = times[name]
+        return len(done) < repeat or (repeat > 1 and sum(done) < MIN_SECONDS and len(done) < MAX_RUNS)
+
+    names = list(functions)
+    while any(wants_more(name) for name in names):
+        for name in names:
+            if wants_more(name):
+                gc.collect()
+                start = time.perf_counter()
+                results[name] = functions[name]()
+                times[name].append(time.perf_counter() - start)
+        names = names[1:] + names[:1]
+    return {name: (min(times[name]), results[name]) for name in functions}
 
 
 def held_bytes(obj, seen=None):
@@ -95,49 +115,63 @@ def held_bytes(obj, seen=None):
     return 0
 
 
-def bvh_rows(vertices, triangles, queries, repeat):
-    build, bvh = best_of(repeat, lambda: BVHTree.FromPolygons(vertices.tolist(), triangles.tolist()))
-    row = {"structure": "BVHTree", "build": build}
-    distances = {}
-    for name, points in queries.items():
-        listed = points.tolist()
-        find = bvh.find_nearest
-
-        def run():
-            return np.array([find(p)[3] for p in listed])
-
-        row[name], distances[name] = best_of(repeat, run)
-    return row, distances
+def bvh_distances(find_nearest, points):
+    """What a script does with BVHTree: one ``find_nearest`` call per point."""
+    return np.array([find_nearest(p)[3] for p in points])
 
 
-def structure_row(cls, vertices, triangles, queries, repeat, reference, size, pair_budget):
+def level_rows(classes, vertices, triangles, queries, repeat, size, pair_budget):
+    """BVHTree's row and one row per structure class for one mesh. Builds and refits
+    take turns with BVHTree's build, and each query set's searches with BVHTree's loop
+    (the linear searches, run once on a subset, apart). Returns the rows, BVHTree first."""
     v64 = vertices.astype(np.float64)
-    build, structure = best_of(repeat, lambda: cls(v64, triangles))
-    row = {"structure": cls.__name__, "build": build, "bytes_per_triangle": held_bytes(structure) / len(triangles)}
-    for name, points in queries.items():
+    moved = v64 + np.random.default_rng(1).normal(scale=1e-3 * size, size=v64.shape)
+    names = [cls.__name__ for cls in classes]
+    refitted = {cls.__name__: cls(v64, triangles) for cls in classes}  # the refits' own instances
+    jobs = {("build", "BVHTree"): lambda: BVHTree.FromPolygons(vertices.tolist(), triangles.tolist())}
+    for cls in classes:
+        jobs[("build", cls.__name__)] = partial(cls, v64, triangles)
+        jobs[("refit", cls.__name__)] = partial(refitted[cls.__name__].refit, moved)
+    timed = taking_turns(repeat, jobs)
+    del jobs, refitted
+    rows = {"BVHTree": {"structure": "BVHTree", "build": timed[("build", "BVHTree")][0]}}
+    for name in names:
+        structure = timed[("build", name)][1]
+        rows[name] = {"structure": name, "build": timed[("build", name)][0], "refit": timed[("refit", name)][0],
+                      "bytes_per_triangle": held_bytes(structure) / len(triangles), "instance": structure}
+    find = timed[("build", "BVHTree")][1].find_nearest
+    for query_set, points in queries.items():
         n = len(points)
-        subset = n
-        if cls.__name__ in QUADRATIC:
-            subset = int(min(n, max(100, pair_budget / len(triangles))))
-        part = points[:subset]
-        seconds, result = best_of(repeat if subset == n else 1, lambda: structure.closest_points(part))
-        row[name] = seconds * n / subset
-        row[f"{name}_subset"] = subset
-        # float32 precision: Blender's tree works on float32 coordinates.
-        error = np.abs(result.distances - reference[name][:subset]).max() / size
-        row[f"{name}_error_vs_bvh"] = float(error)
-        row[f"{name}_distances"] = result.distances
-    rng = np.random.default_rng(1)
-    moved = v64 + rng.normal(scale=1e-3 * size, size=v64.shape)
-    row["refit"], _ = best_of(repeat, lambda: structure.refit(moved))
-    return row
+        listed = points.tolist()  # a script's points, as BVHTree takes them
+        searches = {"BVHTree": partial(bvh_distances, find, listed)}
+        subsets = {name: (n if name not in QUADRATIC else int(min(n, max(100, pair_budget / len(triangles))))) for name in names}
+        for name in names:
+            if subsets[name] == n:
+                searches[name] = partial(rows[name]["instance"].closest_points, points)
+        found = taking_turns(repeat, searches)
+        for name in names:
+            if subsets[name] < n:
+                found[name] = best_of(1, partial(rows[name]["instance"].closest_points, points[:subsets[name]]))
+        reference = found["BVHTree"][1]
+        rows["BVHTree"][query_set] = found["BVHTree"][0]
+        for name in names:
+            seconds, result = found[name]
+            row, subset = rows[name], subsets[name]
+            row[query_set] = seconds * n / subset
+            row[f"{query_set}_subset"] = subset
+            # float32 precision: Blender's tree works on float32 coordinates.
+            row[f"{query_set}_error_vs_bvh"] = float(np.abs(result.distances - reference[:subset]).max() / size)
+            row[f"{query_set}_distances"] = result.distances
+    for name in names:
+        del rows[name]["instance"]
+    return [rows["BVHTree"]] + [rows[name] for name in names]
 
 
 def workers_rows(cls, vertices, triangles, points, repeat):
     """closest_points(workers=2) against one worker: how far numpy's released GIL lets threads overlap."""
     structure = cls(vertices.astype(np.float64), triangles)
-    one, _ = best_of(repeat, lambda: structure.closest_points(points))
-    two, _ = best_of(repeat, lambda: structure.closest_points(points, workers=2))
+    timed = taking_turns(repeat, {workers: partial(structure.closest_points, points, workers=workers) for workers in (1, 2)})
+    one, two = timed[1][0], timed[2][0]
     return {"one_thread": one, "two_threads": two, "speedup": one / two}
 
 
@@ -306,11 +340,9 @@ def main():
     for level in args.levels:
         vertices, triangles = blender_env.suzanne(level)
         queries, size = query_sets(vertices, triangles, args.queries, rng)
-        bvh, reference = bvh_rows(vertices, triangles, queries, args.repeat)
-        rows = [bvh]
-        for name in args.structures:
-            rows.append(structure_row(core.STRUCTURES[name], vertices, triangles, queries, args.repeat, reference, size, args.pair_budget))
-            print(f"  level {level} ({len(triangles)} triangles): {name} done", file=sys.stderr)
+        rows = level_rows([core.STRUCTURES[name] for name in args.structures], vertices, triangles, queries,
+                          args.repeat, size, args.pair_budget)
+        print(f"  level {level} ({len(triangles)} triangles) done", file=sys.stderr)
         entry = {"level": level, "triangles": int(len(triangles)), "mesh_size": size,
                  "agreement_between_structures": agreement(rows[1:], size), "rows": rows}
         if args.workers:
