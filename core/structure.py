@@ -119,7 +119,7 @@ class SearchStructure:
         workers : int
             Threads searching blocks of queries at once (twice as long as with one
             thread). numpy releases the GIL in its array loops only, so 2 threads ran
-            1.1-1.9 times as fast as one on a 2-core machine (near queries, 1k-1M
+            1.2-1.8 times as fast as one on a 2-core machine (near queries, 1k-1M
             triangles; see the benchmarks); results are identical.
 
         Returns
