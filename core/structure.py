@@ -413,11 +413,17 @@ def _morton_order(points):
     return np.argsort(morton_codes(columns, low, extent, _ORDER_BITS).astype(np.uint16), kind="stable")
 
 
-def morton_codes(columns, low, extent, bits=None):
+# Bits of a Morton code per axis (_spread_bits's masks hold exactly 10).
+MORTON_BITS = 10
+# The queries' order needs only 32 cells a side: their codes fit 16 bits, which numpy
+# sorts by radix, 10 times as fast as 64-bit codes (queries ran 2-5% faster, 1k-1M
+# triangles), and blocks of queries stay compact.
+_ORDER_BITS = 5
+
+
+def morton_codes(columns, low, extent, bits=MORTON_BITS):
     """Morton (Z-order) codes, uint64, of points (three 1D arrays, x, y, z) in the cube
-    of side ``extent`` from ``low``, ``2**bits`` cells a side (default ``MORTON_BITS``;
-    the last closed)."""
-    bits = MORTON_BITS if bits is None else bits
+    of side ``extent`` from ``low``, ``2**bits`` cells a side (the last closed)."""
     code = np.zeros(len(columns[0]), dtype=np.uint64)
     extent = extent or 1.0  # every point in one cell
     for k, (column, lo) in enumerate(zip(columns, low)):
@@ -458,11 +464,5 @@ def _settle_allocator():
         _allocator_settled = True
 
 
-# Bits of a Morton code per axis (_spread_bits's masks hold exactly 10), and every
-# such value spread: one take per axis instead of the shifts.
-MORTON_BITS = 10
-# The queries' order needs only 32 cells a side: their codes fit 16 bits, which numpy
-# sorts by radix, 10 times as fast as 64-bit codes (queries ran 2-5% faster, 1k-1M
-# triangles), and blocks of queries stay compact.
-_ORDER_BITS = 5
+# Every MORTON_BITS value spread: one take per axis instead of the shifts.
 _SPREAD_BITS = _spread_bits(np.arange(1 << MORTON_BITS, dtype=np.uint64))

@@ -463,12 +463,10 @@ _FAULTS_SCRIPT = """
 import resource, sys
 import numpy as np
 import core
+from test_core_consistency import sphere_mesh
 if sys.argv[1] == "unsettled":
     core.structure._allocator_settled = True  # as if never settled
-theta, phi = np.meshgrid(np.linspace(0, np.pi, 40), np.linspace(0, 2 * np.pi, 50), indexing="ij")
-v = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], axis=-1).reshape(-1, 3)
-i = np.arange(39)[:, None] * 50 + np.arange(49)[None, :]
-t = np.concatenate([np.stack([i, i + 50, i + 1], -1).reshape(-1, 3), np.stack([i + 1, i + 50, i + 51], -1).reshape(-1, 3)])
+v, t = sphere_mesh(32)  # about 4k triangles
 tree = core.CovarianceTree(v, t)
 points = np.random.default_rng(0).normal(size=(30000, 3))
 tree.closest_points(points)
@@ -486,7 +484,7 @@ def test_searches_and_builds_reuse_heap_pages_instead_of_faulting_them_in():
     # some 10k pages (40 MB); settled, a few dozen.
     def faults(mode):
         run = subprocess.run([sys.executable, "-c", _FAULTS_SCRIPT, mode], capture_output=True, text=True, check=True,
-                             env={**os.environ, "PYTHONPATH": str(ROOT)})
+                             env={**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")])})
         return int(run.stdout.split()[-1])
 
     settled, unsettled = faults("settled"), faults("unsettled")
