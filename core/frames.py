@@ -89,7 +89,8 @@ def _frames_by_eigh(cov):
         matrix[:, i, j] = matrix[:, j, i] = values
     vectors = np.linalg.eigh(matrix)[1]  # ascending eigenvalues, vectors in columns
     x, z = vectors[:, :, 2], vectors[:, :, 0]
-    return np.stack([x, np.cross(z, x), z], axis=1)
+    # cross3 on the columns: np.cross costs some 40 microseconds a call.
+    return np.stack([x, np.stack(cross3(list(z.T), list(x.T)), axis=1), z], axis=1)
 
 
 def _null_vector(rows, value, tiny):
