@@ -158,6 +158,7 @@ class CovarianceTree(SearchStructure):
         # Row 3 i + j: component j of every node's axis i, contiguous for the fits and
         # bounds (the frames stay fixed through refits).
         self._axes = np.ascontiguousarray(rotation.reshape(len(rotation), 9).T)
+        self._refit_plan = None
         return tree, order
 
     def _set_split_planes(self, tree, rotation, offsets):
@@ -180,17 +181,45 @@ class CovarianceTree(SearchStructure):
         tree takes the boxes ``REFIT_LEVELS`` levels down instead, and a refit fits no
         inner node exactly (still enclosing; 24-41% more bound tests after it at 62k-1M
         triangles)."""
-        tree = self.tree
-        k = tree.node_count
+        if not refit:
+            plan = self._fit_plan(False)
+        else:  # the tree never changes: the first refit's plan serves every later one
+            plan = self._refit_plan = self._refit_plan or self._fit_plan(True)
+        count, steps = plan
+        k = self.tree.node_count
         # Zeros, not garbage, in the inner nodes until their boxes are set (a refit
         # stores every node's vectors first).
         low = np.zeros((k, 3))
         high = np.zeros((k, 3))
+        corners = self._items.corner_columns
+        vectors = _BoxVectors(self._axes, low, high, count)
+        for step, arguments in steps:
+            if step == "extents":
+                self._corner_extents(arguments, corners, low, high)
+            elif step == "store":
+                vectors.store(*arguments)
+            elif step == "union":
+                self._union_of_boxes(arguments, vectors, low, high)
+            else:
+                self._merge_turned(arguments, low, high)
+        # float32 rows: the frame's 9 entries (x, y, z axes), then low x, y, z, high x, y, z
+        # rounded outwards; the query's slack covers the rotation's rounding.
+        self._low, self._high = low, high
+        low32, high32 = outward_float32(low, high)
+        rows = list(self._axes) + list(low32.T) + list(high32.T)
+        self._boxes = np.empty((len(rows), k), dtype=np.float32)
+        for row, values in zip(self._boxes, rows):
+            row[:] = values
+
+    def _fit_plan(self, refit):
+        """What :meth:`_fit_bounds` does, as index arrays that depend on the tree alone:
+        ``(vector count, steps)``, each step ``(kind, arguments)`` for the method of
+        that kind. At 1k-4k triangles finding these is a seventh of a refit."""
+        tree = self.tree
+        k = tree.node_count
         # Leaves in item order: their items are then 0..m-1, in the corners' own order.
         leaves = tree.leaves_in_item_order
-        corners = self._items.corner_columns
-        axes = self._axes
-        self._corner_extents(leaves, corners, low, high)
+        steps = [("extents", self._extent_tables(leaves))]
         inner = np.flatnonzero(tree.child_count > 0)
         # Nodes whose children both divide, in frames that are the node's turned, take
         # their box from the children's (see _merge_turned); the others are fitted.
@@ -200,7 +229,7 @@ class CovarianceTree(SearchStructure):
         merged, fitted = inner[turned], inner[~turned]
         exact_items = 0 if refit else self.options["exact_box_items"]
         if exact_items:  # small inner nodes from their corners too
-            self._corner_extents(fitted[tree.item_count[fitted] <= exact_items], corners, low, high)
+            steps.append(("extents", self._extent_tables(fitted[tree.item_count[fitted] <= exact_items])))
         unioned = fitted[tree.item_count[fitted] > exact_items]
         # Every other inner node: the union of the leaf boxes beneath it, each projected
         # into the node's frame (no box of boxes compounding up the levels).
@@ -209,95 +238,100 @@ class CovarianceTree(SearchStructure):
         # Nodes less than ``levels`` above the deepest level take the leaves beneath them.
         top = max(tree.depth + 1 - levels, 0)
         if not top:  # every inner node from the leaves: their vectors in leaf order
-            vectors = _BoxVectors(axes, low, high, len(leaves))
-            vectors.store(slice(None), leaves)
-            self._union_of_boxes(low, high, axes, vectors, [(np.arange(len(leaves)), leaves, unioned)])
-            self._merge_turned(low, high, merged)
-        else:  # vectors by node id, stored as each level's boxes are set
-            vectors = _BoxVectors(axes, low, high, k)
-            vectors.store(slice(None), slice(None))
-            self._union_of_boxes(low, high, axes, vectors, [(leaves, leaves, fitted[fitted >= tree.level_start[top]])])
-            self._merge_turned(low, high, merged[merged >= tree.level_start[top]])
-            vectors.store(slice(tree.level_start[top], None), slice(tree.level_start[top], None))
-            # Above, bottom-up, nodes of depth d take the boxes of the cut at depth
-            # d + levels: its nodes and the leaves above it, in item order. Those are
-            # all deeper than d + 1 - levels, so ``levels`` depths go at once.
-            parent = np.empty(k, dtype=np.int64)
-            parent[segment_positions(tree.first_child[inner], tree.child_count[inner])] = np.repeat(inner, tree.child_count[inner])
-            cut, cut_depth = leaves, tree.depth + 1
-            for deepest in range(top - 1, -1, -levels):
-                batch = []
-                for depth in range(deepest, max(deepest - levels, -1), -1):
-                    while cut_depth > depth + levels:
-                        cut_depth -= 1
-                        cut = np.where(depth_of[cut] > cut_depth, parent[cut], cut)
-                        cut = cut[run_starts(cut)]
-                    at_depth = (fitted >= tree.level_start[depth]) & (fitted < tree.level_start[depth + 1])
-                    batch.append((cut, cut, fitted[at_depth]))
-                self._union_of_boxes(low, high, axes, vectors, batch)
-                done = slice(tree.level_start[depth], tree.level_start[deepest + 1])
-                self._merge_turned(low, high, merged[(merged >= done.start) & (merged < done.stop)])
-                vectors.store(done, done)
-        # float32 rows: the frame's 9 entries (x, y, z axes), then low x, y, z, high x, y, z
-        # rounded outwards; the query's slack covers the rotation's rounding.
-        self._low, self._high = low, high
-        low32, high32 = outward_float32(low, high)
-        rows = list(axes) + list(low32.T) + list(high32.T)
-        self._boxes = np.empty((len(rows), k), dtype=np.float32)
-        for row, values in zip(self._boxes, rows):
-            row[:] = values
+            steps += [("store", (slice(None), leaves)),
+                      ("union", self._union_chunks([(np.arange(len(leaves)), leaves, unioned)])),
+                      ("merge", self._merge_batches(merged))]
+            return len(leaves), steps
+        # Vectors by node id, stored as each level's boxes are set.
+        bottom = slice(tree.level_start[top], None)
+        steps += [("store", (slice(None), slice(None))),
+                  ("union", self._union_chunks([(leaves, leaves, fitted[fitted >= bottom.start])])),
+                  ("merge", self._merge_batches(merged[merged >= bottom.start])),
+                  ("store", (bottom, bottom))]
+        # Above, bottom-up, nodes of depth d take the boxes of the cut at depth
+        # d + levels: its nodes and the leaves above it, in item order. Those are
+        # all deeper than d + 1 - levels, so ``levels`` depths go at once.
+        parent = np.empty(k, dtype=np.int64)
+        parent[segment_positions(tree.first_child[inner], tree.child_count[inner])] = np.repeat(inner, tree.child_count[inner])
+        cut, cut_depth = leaves, tree.depth + 1
+        for deepest in range(top - 1, -1, -levels):
+            batch = []
+            for depth in range(deepest, max(deepest - levels, -1), -1):
+                while cut_depth > depth + levels:
+                    cut_depth -= 1
+                    cut = np.where(depth_of[cut] > cut_depth, parent[cut], cut)
+                    cut = cut[run_starts(cut)]
+                at_depth = (fitted >= tree.level_start[depth]) & (fitted < tree.level_start[depth + 1])
+                batch.append((cut, cut, fitted[at_depth]))
+            done = slice(tree.level_start[depth], tree.level_start[deepest + 1])
+            steps += [("union", self._union_chunks(batch)),
+                      ("merge", self._merge_batches(merged[(merged >= done.start) & (merged < done.stop)])),
+                      ("store", (done, done))]
+        return k, steps
 
-    def _merge_turned(self, low, high, nodes):
-        """Set the boxes of ``nodes`` from their two children's, where the children's
-        frames are the node's turned a quarter about z (a node after any of its
-        children that is among ``nodes``).
-
-        The children's axes are the node's y, -x and z, so the node's extremes are
-        their extremes, without projecting anything: as tight as the children's boxes
-        (tighter than the leaf boxes' union where they fit their corners)."""
+    def _merge_batches(self, nodes):
+        """For :meth:`_merge_turned`: ``(nodes, left children)`` batches, each node after
+        any of its children that is among ``nodes``."""
         tree = self.tree
         pending = np.zeros(tree.node_count, dtype=bool)
         pending[nodes] = True
+        batches = []
         while nodes.size:  # once when FRAME_EVERY is 2: no such child is among them
             left = tree.first_child[nodes]
             ready = ~(pending[left] | pending[left + 1])
             part, nodes = nodes[ready], nodes[~ready]
             pending[part] = False
-            left = left[ready]
+            batches.append((part, left[ready]))
+        return batches
+
+    def _merge_turned(self, batches, low, high):
+        """Set the boxes of nodes from their two children's, where the children's frames
+        are the node's turned a quarter about z (``batches`` from :meth:`_merge_batches`).
+
+        The children's axes are the node's y, -x and z, so the node's extremes are
+        their extremes, without projecting anything: as tight as the children's boxes
+        (tighter than the leaf boxes' union where they fit their corners)."""
+        for part, left in batches:
             lo = np.minimum(low[left], low[left + 1])
             hi = np.maximum(high[left], high[left + 1])
             low[part] = np.stack([-hi[:, 1], lo[:, 0], lo[:, 2]], axis=1)
             high[part] = np.stack([-lo[:, 1], hi[:, 0], hi[:, 2]], axis=1)
 
-    def _corner_extents(self, nodes, corners, low, high):
-        """Set ``low``, ``high`` of ``nodes`` to the extremes of their triangles' corners
-        in their own frames (exact)."""
+    def _extent_tables(self, nodes):
+        """For :meth:`_corner_extents`: ``(nodes, positions)`` tables of small nodes,
+        (width, nodes) item positions, each node padded with its last item. Nodes go in
+        classes of similar size (see _table_widths): half the time of padding every
+        leaf to the largest."""
         tree = self.tree
-        # Small nodes: (width, nodes) tables of their items, each node padded with its
-        # last item, let the axes broadcast and the extremes reduce over rows, several
-        # times faster than repeats and reduceat. Nodes go in classes of similar size
-        # (see _table_widths): half the time of padding every leaf to the largest.
         widths = _table_widths(tree.item_count[nodes], BUILD_CHUNK)
+        tables = []
         for width in np.unique(widths).tolist():
             of_width = nodes[widths == width]
             step = max(BUILD_CHUNK // width, 1)
             for first in range(0, len(of_width), step):
                 part = of_width[first:first + step]
-                rows = padded_positions(tree.item_start[part], tree.item_count[part], width)
-                # One take per table rather than per row: small trees pay per call.
-                own = [gather(corner, rows, axis=1) for corner in corners]
-                for i in range(3):
-                    axis = gather(self._axes[3 * i:3 * i + 3], part, axis=1)
-                    values = [c[0] * axis[0] + c[1] * axis[1] + c[2] * axis[2] for c in own]
-                    # Pairwise, not ufunc.reduce over the list (which stacks a copy first).
-                    low[part, i] = reduce(np.minimum, values).min(axis=0)
-                    high[part, i] = reduce(np.maximum, values).max(axis=0)
+                tables.append((part, padded_positions(tree.item_start[part], tree.item_count[part], width)))
+        return tables
 
-    def _union_of_boxes(self, low, high, axes, vectors, problems):
-        """Set the boxes of nodes (in their own frames, ``axes`` as in ``_fit_bounds``)
-        around the boxes of the members beneath them, for ``(rows, members, nodes)``
-        triples: ``members`` (their vectors at ``rows``) in item order, covering the
-        items of each of the ``nodes``."""
+    def _corner_extents(self, tables, corners, low, high):
+        """Set ``low``, ``high`` of the nodes of ``tables`` (from :meth:`_extent_tables`)
+        to the extremes of their triangles' corners in their own frames (exact)."""
+        # The axes broadcast over each table and the extremes reduce over its rows,
+        # several times faster than repeats and reduceat.
+        for part, rows in tables:
+            # One take per table rather than per row: small trees pay per call.
+            own = [gather(corner, rows, axis=1) for corner in corners]
+            for i in range(3):
+                axis = gather(self._axes[3 * i:3 * i + 3], part, axis=1)
+                values = [c[0] * axis[0] + c[1] * axis[1] + c[2] * axis[2] for c in own]
+                # Pairwise, not ufunc.reduce over the list (which stacks a copy first).
+                low[part, i] = reduce(np.minimum, values).min(axis=0)
+                high[part, i] = reduce(np.maximum, values).max(axis=0)
+
+    def _union_chunks(self, problems):
+        """For :meth:`_union_of_boxes`: ``(nodes, members per node, member rows, segment
+        starts)`` chunks for ``(rows, members, nodes)`` triples: ``members`` (their
+        vectors at ``rows``) in item order, covering the items of each of the ``nodes``."""
         tree = self.tree
         firsts, counts, offset = [], [], 0
         for _, members, nodes in problems:
@@ -309,10 +343,18 @@ class CovarianceTree(SearchStructure):
         members = np.concatenate([rows for rows, _, _ in problems])
         nodes = np.concatenate([nodes for _, _, nodes in problems])
         first_member, member_count = np.concatenate(firsts), np.concatenate(counts)
+        chunks = []
         for first, last in segment_chunks(member_count, BUILD_CHUNK):
-            part, fan = nodes[first:last], member_count[first:last]
+            fan = member_count[first:last]
             below = gather(members, segment_positions(first_member[first:last], fan))
-            seg = np.cumsum(fan) - fan
+            chunks.append((nodes[first:last], fan, below, np.cumsum(fan) - fan))
+        return chunks
+
+    def _union_of_boxes(self, chunks, vectors, low, high):
+        """Set the boxes of nodes (in their own frames) around the boxes of the members
+        beneath them (``chunks`` from :meth:`_union_chunks`)."""
+        axes = self._axes
+        for part, fan, below, seg in chunks:
             lc = gather(vectors.centre, below, axis=1)
             la = gather(vectors.half_axes, below, axis=2)
             for i in range(3):

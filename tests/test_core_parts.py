@@ -114,13 +114,14 @@ def test_bounding_sphere_right_and_equilateral_by_hand():
 def test_refit_stays_exact_after_deformation(structure_cls, deformation):
     rng = np.random.default_rng(9)
     vertices, triangles = sphere_mesh(20)
-    moved = _deformed(vertices, deformation, rng)
     structure = structure_cls(vertices, triangles)
-    structure.refit(moved)
     points = rng.normal(size=(800, 3)) * 1.3
-    result = structure.closest_points(points)
-    _, distances, _ = closest_on_mesh(points, moved, triangles)
-    np.testing.assert_allclose(result.distances, distances, rtol=1e-12, atol=1e-12)
+    # The second refit reuses what the first found about the tree (the covariance tree's fit plan).
+    for moved in (_deformed(vertices, deformation, rng), _deformed(vertices[::-1], deformation, rng)[::-1]):
+        structure.refit(moved)
+        result = structure.closest_points(points)
+        _, distances, _ = closest_on_mesh(points, moved, triangles)
+        np.testing.assert_allclose(result.distances, distances, rtol=1e-12, atol=1e-12)
 
 
 def _deformed(vertices, kind, rng):
