@@ -70,13 +70,20 @@ def principal_frames(moments, counts):
     x, x_ok = _null_vector(rows, largest, tiny)
     z, z_ok = _null_vector(rows, smallest, tiny)
     z_ok &= ~x_ok | (np.abs(dot3(x, z)) < 0.5)
-    x = _choose(x_ok, x, _choose(z_ok, _perpendicular(z), [np.ones_like(p), np.zeros_like(p), np.zeros_like(p)]))
+    # The fallbacks are for the few sets without a clear axis: computed for those alone.
+    rows = np.flatnonzero(~x_ok)
+    if rows.size:
+        ones, zeros = np.ones(rows.size), np.zeros(rows.size)
+        _patch(x, rows, _choose(z_ok[rows], _perpendicular([c[rows] for c in z]), [ones, zeros, zeros]))
     x = _normalised(x)
     # z: the smallest-variance axis made orthogonal to x, else any perpendicular.
     along = dot3(z, x)
     z = [zi - along * xi for zi, xi in zip(z, x)]
     z_ok &= dot3(z, z) > 0.25
-    z = _normalised(_choose(z_ok, z, _perpendicular(x)))
+    rows = np.flatnonzero(~z_ok)
+    if rows.size:
+        _patch(z, rows, _perpendicular([c[rows] for c in x]))
+    z = _normalised(z)
     y = cross3(z, x)
     return mean, np.stack([np.stack(x, axis=1), np.stack(y, axis=1), np.stack(z, axis=1)], axis=1)
 
@@ -108,6 +115,12 @@ def _null_vector(rows, value, tiny):
 def _perpendicular(v):
     """A unit vector perpendicular to each unit ``v``: crossed with its least aligned axis."""
     return _normalised(cross3(v, least_aligned_axis(v)))
+
+
+def _patch(vector, rows, values):
+    """Set ``rows`` of the component arrays ``vector`` to ``values``."""
+    for component, value in zip(vector, values):
+        component[rows] = value
 
 
 def _choose(condition, a, b):
