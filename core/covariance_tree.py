@@ -1,7 +1,5 @@
 """The seed's covariance tree: a binary tree of oriented boxes."""
 
-from functools import reduce
-
 import numpy as np
 
 from ._checks import check_count, check_length
@@ -191,11 +189,10 @@ class CovarianceTree(SearchStructure):
         # stores every node's vectors first).
         low = np.zeros((k, 3))
         high = np.zeros((k, 3))
-        corners = self._items.corner_columns
         vectors = _BoxVectors(self._axes, low, high, count)
         for step, arguments in steps:
             if step == "extents":
-                self._corner_extents(arguments, corners, low, high)
+                self._corner_extents(arguments, low, high)
             elif step == "store":
                 vectors.store(*arguments)
             elif step == "union":
@@ -214,12 +211,13 @@ class CovarianceTree(SearchStructure):
     def _fit_plan(self, refit):
         """What :meth:`_fit_bounds` does, as index arrays that depend on the tree alone:
         ``(vector count, steps)``, each step ``(kind, arguments)`` for the method of
-        that kind. At 1k-4k triangles finding these is a seventh of a refit."""
+        that kind. A refit's plan, kept, made later refits 14-22% faster (1k-248k
+        triangles) and holds about 20 bytes per triangle."""
         tree = self.tree
         k = tree.node_count
         # Leaves in item order: their items are then 0..m-1, in the corners' own order.
         leaves = tree.leaves_in_item_order
-        steps = [("extents", self._extent_tables(leaves))]
+        steps = [("extents", self._extent_tables(leaves, refit))]
         inner = np.flatnonzero(tree.child_count > 0)
         # Nodes whose children both divide, in frames that are the node's turned, take
         # their box from the children's (see _merge_turned); the others are fitted.
@@ -229,7 +227,7 @@ class CovarianceTree(SearchStructure):
         merged, fitted = inner[turned], inner[~turned]
         exact_items = 0 if refit else self.options["exact_box_items"]
         if exact_items:  # small inner nodes from their corners too
-            steps.append(("extents", self._extent_tables(fitted[tree.item_count[fitted] <= exact_items])))
+            steps.append(("extents", self._extent_tables(fitted[tree.item_count[fitted] <= exact_items], False)))
         unioned = fitted[tree.item_count[fitted] > exact_items]
         # Every other inner node: the union of the leaf boxes beneath it, each projected
         # into the node's frame (no box of boxes compounding up the levels).
@@ -297,12 +295,16 @@ class CovarianceTree(SearchStructure):
             low[part] = np.stack([-hi[:, 1], lo[:, 0], lo[:, 2]], axis=1)
             high[part] = np.stack([-lo[:, 1], hi[:, 0], hi[:, 2]], axis=1)
 
-    def _extent_tables(self, nodes):
-        """For :meth:`_corner_extents`: ``(nodes, positions)`` tables of small nodes,
-        (width, nodes) item positions, each node padded with its last item. Nodes go in
-        classes of similar size (see _table_widths): half the time of padding every
-        leaf to the largest."""
+    def _extent_tables(self, nodes, distinct):
+        """For :meth:`_corner_extents`: ``(nodes, vertices)`` tables of small nodes,
+        (width, nodes) vertex indices of their items' corners, each node padded with its
+        last item. Nodes go in classes of similar size (see _table_widths): half the
+        time of padding every leaf to the largest. With ``distinct`` each vertex comes
+        once per node: triangles share corners (a leaf of 6 has about 9 distinct of 18),
+        which halves the fits but costs a sort, so refits, which keep the tables, take
+        those."""
         tree = self.tree
+        corner_vertices = self._items.corner_vertices
         widths = _table_widths(tree.item_count[nodes], BUILD_CHUNK)
         tables = []
         for width in np.unique(widths).tolist():
@@ -310,23 +312,37 @@ class CovarianceTree(SearchStructure):
             step = max(BUILD_CHUNK // width, 1)
             for first in range(0, len(of_width), step):
                 part = of_width[first:first + step]
-                tables.append((part, padded_positions(tree.item_start[part], tree.item_count[part], width)))
+                items = padded_positions(tree.item_start[part], tree.item_count[part], width)
+                own = gather(corner_vertices, items.T, axis=0).reshape(len(part), -1)  # (node, corner)
+                if not distinct:
+                    tables.append((part, np.ascontiguousarray(own.T)))
+                    continue
+                # Sorted rows: a vertex's repeats follow it.
+                own.sort(axis=1)
+                repeat = np.zeros(own.shape, dtype=bool)
+                np.equal(own[:, 1:], own[:, :-1], out=repeat[:, 1:])
+                # Distinct vertices first (stable: ascending), then each row's last
+                # distinct one in the places of its repeats.
+                own = np.take_along_axis(own, np.argsort(repeat, axis=1, kind="stable"), axis=1)
+                found = own.shape[1] - repeat.sum(axis=1)
+                last = np.minimum(np.arange(int(found.max())), found[:, None] - 1)
+                # int32 halves what a refit keeps; the gathers take it as fast as intp.
+                tables.append((part, np.ascontiguousarray(np.take_along_axis(own, last, axis=1).T, dtype=np.int32)))
         return tables
 
-    def _corner_extents(self, tables, corners, low, high):
+    def _corner_extents(self, tables, low, high):
         """Set ``low``, ``high`` of the nodes of ``tables`` (from :meth:`_extent_tables`)
         to the extremes of their triangles' corners in their own frames (exact)."""
+        vertices = self._items.vertex_columns
         # The axes broadcast over each table and the extremes reduce over its rows,
         # several times faster than repeats and reduceat.
         for part, rows in tables:
-            # One take per table rather than per row: small trees pay per call.
-            own = [gather(corner, rows, axis=1) for corner in corners]
+            own = gather(vertices, rows, axis=1)  # (3, width, nodes)
             for i in range(3):
                 axis = gather(self._axes[3 * i:3 * i + 3], part, axis=1)
-                values = [c[0] * axis[0] + c[1] * axis[1] + c[2] * axis[2] for c in own]
-                # Pairwise, not ufunc.reduce over the list (which stacks a copy first).
-                low[part, i] = reduce(np.minimum, values).min(axis=0)
-                high[part, i] = reduce(np.maximum, values).max(axis=0)
+                values = own[0] * axis[0] + own[1] * axis[1] + own[2] * axis[2]
+                low[part, i] = values.min(axis=0)
+                high[part, i] = values.max(axis=0)
 
     def _union_chunks(self, problems):
         """For :meth:`_union_of_boxes`: ``(nodes, members per node, member rows, segment

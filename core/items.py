@@ -45,6 +45,16 @@ class TriangleItems:
             return out
         return self._gathered("corner_columns", compute)
 
+    @property
+    def corner_vertices(self):
+        """Vertex index of every corner, shape (m, 3) (triangles share vertices)."""
+        return self.triangles
+
+    @property
+    def vertex_columns(self):
+        """The vertices, shape (3, v), rows x, y, z."""
+        return self._gathered("vertex_columns", lambda: np.ascontiguousarray(self.vertices.T))
+
     def _corner_index(self, corner):
         """Vertex index of every triangle's corner ``corner``, as intp: ``np.take``
         converts int32 indices on every call (6 times as long), and the indices were
@@ -61,8 +71,8 @@ class TriangleItems:
 
     @contextmanager
     def holding_corners(self):
-        """Keep ``corners`` and ``corner_columns`` once gathered for the block's several
-        uses, then let them go."""
+        """Keep ``corners``, ``corner_columns`` and ``vertex_columns`` once gathered for
+        the block's several uses, then let them go."""
         self._held = {}
         try:
             yield
@@ -128,6 +138,12 @@ class PointItems:
         self.corner_columns = [np.ascontiguousarray(points.T)]
         self.count = len(points)
         self._xyz = list(self.corner_columns[0])
+        self.vertex_columns = self.corner_columns[0]
+
+    @property
+    def corner_vertices(self):
+        """Each point is its own one corner, shape (m, 1)."""
+        return np.arange(self.count)[:, None]
 
     @property
     def sort_points(self):

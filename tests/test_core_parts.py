@@ -169,6 +169,28 @@ def test_covariance_tree_refit_boxes_from_levels_down_hold_their_triangles(monke
         structure.refit(moved, tight="yes")
 
 
+@pytest.mark.parametrize("mesh", ["shared vertices", "triangle soup"])
+def test_covariance_tree_refit_fits_every_leaf_to_its_corners(mesh):
+    # Refits fit each leaf over its distinct corner vertices, in tables of similar widths.
+    vertices, triangles = sphere_mesh(90)
+    if mesh == "triangle soup":
+        vertices, triangles = vertices[triangles].reshape(-1, 3), np.arange(3 * len(triangles)).reshape(-1, 3)
+    structure = core.CovarianceTree(vertices, triangles)
+    rng = np.random.default_rng(23)
+    for moved in (_deformed(vertices, "twist", rng), _deformed(vertices, "random", rng)):
+        structure.refit(moved)  # the second reuses the first's tables
+    tables = structure._refit_plan[1][0][1]
+    assert len(tables) > 1 and len({rows.shape[0] for _, rows in tables}) > 1
+    tree = structure.tree
+    leaves = tree.leaves_in_item_order
+    corners = (moved - structure.origin)[triangles[structure._order]]  # (item, corner, xyz), leaf order
+    owner = np.repeat(np.arange(len(leaves)), tree.item_count[leaves])
+    projected = np.einsum("mij,mcj->mci", structure._axes[:, leaves].T.reshape(-1, 3, 3)[owner], corners)
+    first = tree.item_start[leaves]
+    np.testing.assert_allclose(structure._low[leaves], np.minimum.reduceat(projected.min(axis=1), first), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(structure._high[leaves], np.maximum.reduceat(projected.max(axis=1), first), rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
 def test_refit_point_cloud(structure_cls):
     rng = np.random.default_rng(10)
