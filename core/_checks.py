@@ -42,9 +42,10 @@ def as_triangles(triangles, n_vertices):
     if np.issubdtype(array.dtype, np.floating):
         if not np.all(np.isfinite(array)) or np.any(array != np.round(array)):
             raise TypeError("triangles must hold whole-number vertex indices")
-    array = array.astype(np.int64)
-    bad = np.flatnonzero(np.any((array < 0) | (array >= n_vertices), axis=1))
-    if bad.size:
+    # Two reductions over the flat array first, several times faster than a test per row.
+    if array.min() < 0 or array.max() >= n_vertices:
+        array = array.astype(np.int64)
+        bad = np.flatnonzero(np.any((array < 0) | (array >= n_vertices), axis=1))
         row = int(bad[0])
         raise ValueError(
             f"triangles row {row} {array[row].tolist()} indexes a vertex outside 0..{n_vertices - 1} "
