@@ -133,12 +133,14 @@ def level_rows(classes, vertices, triangles, queries, repeat, size, pair_budget)
         jobs[("build", cls.__name__)] = partial(cls, v64, triangles)
         jobs[("refit", cls.__name__)] = partial(refitted[cls.__name__].refit, moved)
     timed = taking_turns(repeat, jobs)
-    del jobs, refitted
     rows = {"BVHTree": {"structure": "BVHTree", "build": timed[("build", "BVHTree")][0]}}
     for name in names:
         structure = timed[("build", name)][1]
         rows[name] = {"structure": name, "build": timed[("build", name)][0], "refit": timed[("refit", name)][0],
-                      "bytes_per_triangle": held_bytes(structure) / len(triangles), "instance": structure}
+                      "bytes_per_triangle": held_bytes(structure) / len(triangles),
+                      # What a structure keeps from a refit for the next (the covariance tree's fit plan).
+                      "bytes_per_triangle_after_refit": held_bytes(refitted[name]) / len(triangles), "instance": structure}
+    del jobs, refitted
     find = timed[("build", "BVHTree")][1].find_nearest
     for query_set, points in queries.items():
         n = len(points)
@@ -275,7 +277,8 @@ def agreement(rows, size):
 
 
 def print_table(results):
-    header = f"{'triangles':>9} {'structure':<15} {'build s':>8} {'x BVH':>6} {'near s':>7} {'x BVH':>6} {'spread s':>8} {'x BVH':>6} {'refit/build':>11} {'B/tri':>6}"
+    header = (f"{'triangles':>9} {'structure':<15} {'build s':>8} {'x BVH':>6} {'near s':>7} {'x BVH':>6} {'spread s':>8} "
+              f"{'x BVH':>6} {'refit/build':>11} {'B/tri (refit)':>13}")
     print(header)
     print("-" * len(header))
     for level in results["levels"]:
@@ -286,10 +289,12 @@ def print_table(results):
             subset = row.get("near_subset", results["queries"])
             note = "" if subset == results["queries"] else f"  (timed on {subset} queries, scaled to {results['queries']})"
             refit = f"{row['refit'] / row['build']:11.2f}" if "refit" in row else " " * 11
-            memory = f"{row['bytes_per_triangle']:6.0f}" if "bytes_per_triangle" in row else " " * 6
+            memory = (f"{row['bytes_per_triangle']:7.0f} ({row['bytes_per_triangle_after_refit']:3.0f})"
+                      if "bytes_per_triangle" in row else " " * 13)
             print(f"{level['triangles']:>9} {row['structure']:<15} {row['build']:8.3f} {ratio('build')} "
                   f"{row['near']:7.3f} {ratio('near')} {row['spread']:8.3f} {ratio('spread')} {refit} {memory}{note}")
-    print("x BVH: how many times faster than BVHTree (above 1 is faster).")
+    print("x BVH: how many times faster than BVHTree (above 1 is faster). B/tri: bytes per triangle held by the "
+          "structure, and (in brackets) after a refit.")
 
 
 def plot(results, path):
