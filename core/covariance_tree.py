@@ -102,19 +102,25 @@ class CovarianceTree(SearchStructure):
                 low = np.minimum.reduceat(np.minimum.reduce(own), seg, axis=1)
                 high = np.maximum.reduceat(np.maximum.reduce(own), seg, axis=1)
                 splits &= np.linalg.norm(high - low, axis=0) > min_diagonal
-            keep = np.repeat(splits, counts)
-            owned = counts[splits]
             first = handled.get(depth, 0)
             handled[depth] = first + len(counts)
             if not first:  # a new level: the one above is complete, older ones are done
                 dividing.pop(depth - 2, None)
             own_frames = depth % FRAME_EVERY == 0
-            # Only dividing nodes need a frame here (a leaf's comes from its corners).
-            kept = coords if splits.all() else [c[keep] for c in coords]
+            # Only dividing nodes need a frame here (a leaf's comes from its corners);
+            # small trees pay per call, so the common case, where all divide, masks nothing.
+            every = bool(splits.all())
+            divide = slice(None) if every else np.flatnonzero(splits)
+            owned = counts[divide]
+            kept = coords if every else [c[np.repeat(splits, counts)] for c in coords]
+            starts = np.cumsum(owned) - owned
             if own_frames:  # leaves keep the identity until their corners' frames replace it
-                rotation = np.broadcast_to(np.eye(3), (len(counts), 3, 3)).copy()
-                if owned.size:
-                    mean, rotation[splits] = principal_frames(moment_sums([kept], np.cumsum(owned) - owned, owned), owned)
+                mean, dividing_frames = principal_frames(moment_sums([kept], starts, owned), owned)
+                if every:
+                    rotation = dividing_frames
+                else:
+                    rotation = np.broadcast_to(np.eye(3), (len(counts), 3, 3)).copy()
+                    rotation[divide] = dividing_frames
             else:
                 # A dividing node always has two children: node i of this level is a
                 # child of the (i // 2)-th dividing node of the level above.
@@ -122,19 +128,25 @@ class CovarianceTree(SearchStructure):
                     dividing[depth - 1] = np.concatenate(dividing[depth - 1])
                 parent = dividing[depth - 1][(first + np.arange(len(counts))) // 2]
                 rotation = np.stack([parent[:, 1], -parent[:, 0], parent[:, 2]], axis=1)
+                dividing_frames = rotation if every else rotation[divide]
             if (depth + 1) % FRAME_EVERY:  # the next level turns these frames
-                dividing.setdefault(depth, []).append(rotation[splits])
+                dividing.setdefault(depth, []).append(dividing_frames)
             frames.append(rotation)
             # Which side of the plane through the centroid, normal to the x axis.
-            axis = rotation[splits, 0]
-            x = sum(c * np.repeat(axis[:, k], owned) for k, c in enumerate(kept))
-            offset = np.zeros(len(counts))  # leaves have no split plane
-            if owned.size and own_frames:
-                offset[splits] = mean[0] * axis[:, 0] + mean[1] * axis[:, 1] + mean[2] * axis[:, 2]
-            elif owned.size:
-                offset[splits] = np.add.reduceat(x, np.cumsum(owned) - owned) / owned
-            split_offsets.append(offset)
-            return (x >= np.repeat(offset[splits], owned)).astype(np.int64), 2, splits
+            axis = dividing_frames[:, 0]
+            x = kept[0] * np.repeat(axis[:, 0], owned)
+            x += kept[1] * np.repeat(axis[:, 1], owned)
+            x += kept[2] * np.repeat(axis[:, 2], owned)
+            if own_frames:
+                plane = mean[0] * axis[:, 0] + mean[1] * axis[:, 1] + mean[2] * axis[:, 2]
+            else:
+                plane = np.add.reduceat(x, starts) / owned if owned.size else np.zeros(0)
+            if every:
+                split_offsets.append(plane)
+            else:
+                split_offsets.append(np.zeros(len(counts)))  # leaves have no split plane
+                split_offsets[-1][divide] = plane
+            return (x >= np.repeat(plane, owned)).astype(np.int64), 2, splits
 
         tree, order = build_tree(sort, split)
         rotation = np.concatenate(frames)

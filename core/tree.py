@@ -124,6 +124,10 @@ def segment_chunks(counts, size):
     elements together, unless a single segment is larger on its own.
     """
     ends = np.cumsum(counts)
+    if not len(counts):
+        return []
+    if ends[-1] <= size:  # small trees: one chunk, no search
+        return [(0, len(counts))]
     chunks, first = [], 0
     while first < len(counts):
         begin = ends[first - 1] if first else 0
@@ -255,7 +259,9 @@ def _split_within_nodes(labels, starts, node_counts):
     """:func:`_group_within_nodes` for labels 0 and 1 (binary trees), from one running
     count of ones: no gathers by item, about 40% faster at 62k-1M items."""
     ones = np.add.reduceat(labels, starts)
-    sizes = np.stack([node_counts - ones, ones], axis=1)
+    sizes = np.empty((len(ones), 2), dtype=ones.dtype)  # np.stack costs 10 us a call
+    np.subtract(node_counts, ones, out=sizes[:, 0])
+    sizes[:, 1] = ones
     ones_before = np.cumsum(labels)
     ones_before -= labels
     # Ones before each item within its node: a 0 moves left past them, a 1 goes after
