@@ -146,7 +146,7 @@ class CovarianceTree(SearchStructure):
             else:
                 split_offsets.append(np.zeros(len(counts)))  # leaves have no split plane
                 split_offsets[-1][divide] = plane
-            return (x >= np.repeat(plane, owned)).astype(np.int64), 2, splits
+            return x >= np.repeat(plane, owned), 2, splits
 
         tree, order = build_tree(sort, split)
         rotation = np.concatenate(frames)

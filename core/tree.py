@@ -153,7 +153,7 @@ def build_tree(fields, split, max_depth=48):
         ``fields``, each sliced to those nodes' items; node ``i`` owns
         ``values[k][seg[i]:seg[i] + counts[i]]``. ``splits`` (k,) bool says which nodes
         divide; ``labels`` gives, for every item of the dividing nodes in node order, a
-        group in ``0..n_groups-1``. Empty groups are dropped; a division that leaves
+        group in ``0..n_groups-1`` (integers, or bool for two groups). Empty groups are dropped; a division that leaves
         everything in one group falls back to halving the range, so that the build
         always terminates. Calls come in breadth-first node order, once for every node.
     max_depth : int
@@ -188,8 +188,9 @@ def build_tree(fields, split, max_depth=48):
                 done = ~splits
                 order[segment_positions(starts[first:last][done], c_counts[done])] = values[0][np.repeat(done, c_counts)]
             if splits.any():
-                labels = _halve_single_groups(labels, c_counts[splits])
-                perm, sizes = _group_within_nodes(labels, max(n_groups, 2), c_counts[splits])
+                n_groups = max(n_groups, 2)
+                labels = _halve_single_groups(labels, c_counts[splits], n_groups)
+                perm, sizes = _group_within_nodes(labels, n_groups, c_counts[splits])
                 # Index arrays composed, one take per field and level: no masked copies.
                 moved.append(lo + (perm if splits.all() else gather(np.flatnonzero(np.repeat(splits, c_counts)), perm)))
                 nonempty = sizes > 0
@@ -216,19 +217,22 @@ def build_tree(fields, split, max_depth=48):
     return tree, order
 
 
-def _halve_single_groups(labels, node_counts):
-    """Where all items of a node share one label, label the first half 0, the rest 1."""
-    labels = np.asarray(labels, dtype=np.int64)
+def _halve_single_groups(labels, node_counts, n_groups):
+    """Where all items of a node share one label, label the first half 0, the rest 1.
+    Labels of two groups may be bool: one count of ones per node tells."""
+    labels = np.asarray(labels)
     starts = np.cumsum(node_counts) - node_counts
-    low = np.minimum.reduceat(labels, starts)
-    high = np.maximum.reduceat(labels, starts)
-    single = low == high
+    if n_groups == 2:
+        ones = np.add.reduceat(labels, starts, dtype=np.intp)
+        single = (ones == 0) | (ones == node_counts)
+    else:
+        single = np.minimum.reduceat(labels, starts) == np.maximum.reduceat(labels, starts)
     if single.any():
         node = np.repeat(np.arange(len(node_counts)), node_counts)
         rank = np.arange(len(labels)) - np.repeat(starts, node_counts)
         stuck = single[node]
         labels = labels.copy()
-        labels[stuck] = (rank[stuck] >= (node_counts[node[stuck]] // 2)).astype(np.int64)
+        labels[stuck] = rank[stuck] >= (node_counts[node[stuck]] // 2)
     return labels
 
 
@@ -258,17 +262,18 @@ def _group_within_nodes(labels, n_groups, node_counts):
 def _split_within_nodes(labels, starts, node_counts):
     """:func:`_group_within_nodes` for labels 0 and 1 (binary trees), from one running
     count of ones: no gathers by item, about 40% faster at 62k-1M items."""
-    ones = np.add.reduceat(labels, starts)
-    sizes = np.empty((len(ones), 2), dtype=ones.dtype)  # np.stack costs 10 us a call
+    # Bool labels (a byte each) or 0/1 integers; the counts in intp.
+    ones = np.add.reduceat(labels, starts, dtype=np.intp)
+    sizes = np.empty((len(ones), 2), dtype=np.intp)  # np.stack costs 10 us a call
     np.subtract(node_counts, ones, out=sizes[:, 0])
     sizes[:, 1] = ones
-    ones_before = np.cumsum(labels)
+    ones_before = np.cumsum(labels, dtype=np.intp)
     ones_before -= labels
     # Ones before each item within its node: a 0 moves left past them, a 1 goes after
     # the node's zeros with as many ones before it.
     within = ones_before - np.repeat(ones_before[starts], node_counts)
     position = np.arange(len(labels))
-    destination = np.where(labels.astype(bool), np.repeat(starts + sizes[:, 0], node_counts) + within, position - within)
+    destination = np.where(labels, np.repeat(starts + sizes[:, 0], node_counts) + within, position - within)
     return _inverse(destination), sizes
 
 
