@@ -151,25 +151,29 @@ class CovarianceTree(SearchStructure):
         tree, order = build_tree(sort, split)
         rotation = np.concatenate(frames)
         self._set_split_planes(tree, rotation, np.concatenate(split_offsets))
+        self._rotation = rotation  # until _finish_build gives the leaves theirs
+        self._refit_plan = None
+        return tree, order
+
+    def _finish_build(self):
         # Leaves bound only a few triangles, whose centroids alone leave the frame
-        # arbitrary (two coplanar triangles give a line): use all their corners.
+        # arbitrary (two coplanar triangles give a line): use all their corners, each
+        # leaf's as one point set, in cache-sized chunks of leaves. In leaf order the
+        # items' corner columns hold every leaf's corners as one slice.
+        tree, rotation = self.tree, self._rotation
+        del self._rotation
         leaves = tree.leaves_in_item_order
         counts = tree.item_count[leaves]
-        # Each leaf's corners (all three of every triangle) as one point set, in
-        # cache-sized chunks of leaves.
-        columns = [list(corner) for corner in corners]
+        corners = self._items.corner_columns
         ends = np.cumsum(counts)
         for first, last in segment_chunks(counts, BUILD_CHUNK):
-            lo = ends[first - 1] if first else 0
-            items = order[lo:ends[last - 1]]
-            own = [[gather(column, items) for column in corner] for corner in columns]
+            lo, hi = ends[first - 1] if first else 0, ends[last - 1]
+            own = [list(corner[:, lo:hi]) for corner in corners]
             fan = counts[first:last]
             rotation[leaves[first:last]] = principal_frames(moment_sums(own, np.cumsum(fan) - fan, fan), len(corners) * fan)[1]
         # Row 3 i + j: component j of every node's axis i, contiguous for the fits and
         # bounds (the frames stay fixed through refits).
         self._axes = np.ascontiguousarray(rotation.reshape(len(rotation), 9).T)
-        self._refit_plan = None
-        return tree, order
 
     def _set_split_planes(self, tree, rotation, offsets):
         """Each inner node's split plane: x axis and centroid offset along it.

@@ -86,7 +86,7 @@ class SearchStructure:
         self._inverse = np.empty_like(self._order)  # the permutation inverted, in O(m)
         self._inverse[self._order] = np.arange(len(self._order))
         self._items = self._make_items(local, self._order)
-        self._prepare_items()
+        self._prepare_items(built=True)
 
     @property
     def is_mesh(self):
@@ -298,6 +298,10 @@ class SearchStructure:
         """Return ``(FlatTree, order)`` for the items (input order)."""
         raise NotImplementedError
 
+    def _finish_build(self):
+        """Complete the build with the items in leaf order (``self._items``), before
+        the bounds are fitted: what is cheaper there than in input order."""
+
     def _fit_bounds(self, refit=False):
         """Compute node bounds from ``self._items`` (leaf order) and ``self.tree``.
 
@@ -323,9 +327,12 @@ class SearchStructure:
         return None, low, high
 
     # Shared machinery.
-    def _prepare_items(self, refit=False):
-        """What queries need from the items (leaf order): their kernels' tables and the bounds."""
+    def _prepare_items(self, refit=False, built=False):
+        """What queries need from the items (leaf order): their kernels' tables and the
+        bounds; ``built`` right after ``_build``, which ``_finish_build`` completes."""
         with self._items.holding_corners():
+            if built:
+                self._finish_build()
             self._items.prepare()
             self._fit_bounds(refit)
         self._anchors = node_anchors(self.tree, self._items)
