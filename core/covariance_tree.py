@@ -321,30 +321,31 @@ class CovarianceTree(SearchStructure):
         those."""
         tree = self.tree
         corner_vertices = self._items.corner_vertices
-        widths = _table_widths(tree.item_count[nodes], BUILD_CHUNK)
         tables = []
-        for width in np.unique(widths).tolist():
-            of_width = nodes[widths == width]
-            step = max(BUILD_CHUNK // width, 1)
-            for first in range(0, len(of_width), step):
-                part = of_width[first:first + step]
-                items = padded_positions(tree.item_start[part], tree.item_count[part], width)
-                own = gather(corner_vertices, items.T, axis=0).reshape(len(part), -1)  # (node, corner)
-                if not distinct:
-                    tables.append((part, np.ascontiguousarray(own.T)))
-                    continue
-                # Sorted rows: a vertex's repeats follow it.
-                own.sort(axis=1)
-                repeat = np.zeros(own.shape, dtype=bool)
-                np.equal(own[:, 1:], own[:, :-1], out=repeat[:, 1:])
-                # Distinct vertices first (stable: ascending), then each row's last
-                # distinct one in the places of its repeats.
-                own = np.take_along_axis(own, np.argsort(repeat, axis=1, kind="stable"), axis=1)
-                found = own.shape[1] - repeat.sum(axis=1)
-                last = np.minimum(np.arange(int(found.max())), found[:, None] - 1)
-                # int32 halves what a refit keeps; the gathers take it as fast as intp.
-                tables.append((part, np.ascontiguousarray(np.take_along_axis(own, last, axis=1).T, dtype=np.int32)))
-        return tables
+        for width, members in _table_classes(tree.item_count[nodes]):
+            part = nodes[members]
+            items = padded_positions(tree.item_start[part], tree.item_count[part], width)
+            tables.append((part, gather(corner_vertices, items.T, axis=0).reshape(len(part), -1)))  # (node, corner)
+        if not distinct:
+            return [(part, np.ascontiguousarray(own.T)) for part, own in tables]
+        rows, found = [], []
+        for _, own in tables:
+            # Sorted rows: a vertex's repeats follow it.
+            own.sort(axis=1)
+            repeat = np.zeros(own.shape, dtype=bool)
+            np.equal(own[:, 1:], own[:, :-1], out=repeat[:, 1:])
+            # Distinct vertices first (stable: ascending), then each row's last distinct
+            # one in the places of its repeats, out to the widest row of all.
+            rows.append(np.take_along_axis(own, np.argsort(repeat, axis=1, kind="stable"), axis=1))
+            found.append(own.shape[1] - repeat.sum(axis=1))
+        widest = max(int(f.max()) for f in found)
+        own = np.concatenate([np.take_along_axis(r, np.minimum(np.arange(widest), f[:, None] - 1), axis=1)
+                              for r, f in zip(rows, found)])
+        nodes = np.concatenate([part for part, _ in tables])
+        # Tables again, by the distinct counts: half the padding of the items' classes.
+        # int32 halves what a refit keeps; the gathers take it as fast as intp.
+        return [(nodes[members], np.ascontiguousarray(own[members, :width].T, dtype=np.int32))
+                for width, members in _table_classes(np.concatenate(found))]
 
     def _corner_extents(self, tables, low, high):
         """Set ``low``, ``high`` of the nodes of ``tables`` (from :meth:`_extent_tables`)
@@ -409,6 +410,18 @@ class CovarianceTree(SearchStructure):
     def _node_box_frames(self, depth):
         nodes = self.tree.level(depth)
         return self._axes[:, nodes].T.reshape(-1, 3, 3), self._low[nodes], self._high[nodes]
+
+
+def _table_classes(counts):
+    """``(width, members)`` per padded table of nodes with ``counts`` entries:
+    ``members`` index ``counts``, in classes of :func:`_table_widths`, each table of at
+    most ``BUILD_CHUNK`` entries where its width allows."""
+    widths = _table_widths(counts, BUILD_CHUNK)
+    for width in np.unique(widths).tolist():
+        of_width = np.flatnonzero(widths == width)
+        step = max(BUILD_CHUNK // width, 1)
+        for first in range(0, len(of_width), step):
+            yield width, of_width[first:first + step]
 
 
 def _table_widths(counts, chunk):
