@@ -282,6 +282,31 @@ def test_covariance_tree_inner_boxes_are_the_union_of_the_leaf_boxes_beneath():
     assert shared > 20  # the children's boxes were reused there
 
 
+def _reference_table_widths(counts, chunk):
+    """The table widths rule as its docstring says it, one class at a time."""
+    widest = int(counts.max(initial=1))
+    if len(counts) * widest <= chunk:
+        return np.full(len(counts), widest)
+    choices = sorted({w for p in range(2, 40) for w in (1 << p, 3 << (p - 2)) if w >= 4})
+    widths = np.array([next(w for w in choices if w >= c) for c in counts.tolist()])
+    classes = sorted(set(widths.tolist()))
+    for narrow, wide in zip(classes[:-1], classes[1:]):
+        if (widths == narrow).sum() * narrow < chunk // 4:
+            widths[widths == narrow] = wide
+    return widths
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_table_widths_follow_their_rule(seed):
+    from core.covariance_tree import _table_widths
+
+    rng = np.random.default_rng(seed)
+    counts = np.concatenate([rng.integers(1, int(rng.choice([5, 9, 40, 300, 5000])), int(rng.integers(1, 20000))),
+                             rng.integers(1, 3, int(rng.integers(0, 3000)))])
+    for chunk in (1024, 32768, 10**6):
+        np.testing.assert_array_equal(_table_widths(counts, chunk), _reference_table_widths(counts, chunk))
+
+
 def test_covariance_tree_small_boxes_are_exact_in_every_table_width():
     # Nodes of up to exact_box_items triangles are fitted to their corners in padded
     # tables of several widths (a mesh large enough for more than one): every such box
