@@ -119,7 +119,7 @@ class SearchStructure:
         workers : int
             Threads searching blocks of queries at once (twice as long as with one
             thread). numpy releases the GIL in its array loops only, so 2 threads ran
-            1.2-1.8 times as fast as one on a 2-core machine (near queries, 1k-1M
+            1.1-1.8 times as fast as one on a 2-core machine (near queries, 1k-1M
             triangles; see the benchmarks); results are identical.
 
         Returns
@@ -228,10 +228,12 @@ class SearchStructure:
         tight : bool, default False
             Fit every bound as a build does. By default a structure may take looser
             bounds that are cheaper to compute: a covariance tree then fits no inner box
-            to its corners, and a large one fits each inner box around the boxes a few
-            levels down. That made the refit 14-23% faster and the queries after it
-            8-28% slower (62k-1M triangles): when more than about 15k (62k triangles)
-            to 200k (1M) queries follow a refit, ``tight=True`` pays for itself.
+            to its corners, a large one fits each inner box around the boxes a few
+            levels down, and it keeps what the first such refit found about the tree
+            for the next. That made the refit 31-35% faster (62k-248k triangles) and
+            the queries after it 8-28% slower (62k-1M, an earlier release): when more
+            than some 10k (62k triangles) to 100k (248k) queries follow a refit,
+            ``tight=True`` pays for itself.
         """
         if not isinstance(tight, (bool, np.bool_)):
             raise TypeError(f"tight must be True or False; got {tight!r}")
