@@ -316,9 +316,9 @@ class CovarianceTree(SearchStructure):
         (width, nodes) vertex indices of their items' corners, each node padded with its
         last item. Nodes go in classes of similar size (see _table_widths): half the
         time of padding every leaf to the largest. With ``distinct`` each vertex comes
-        once per node: triangles share corners (a leaf of 6 has about 9 distinct of 18),
-        which halves the fits but costs a sort, so refits, which keep the tables, take
-        those."""
+        once per node, padded with its last one, in classes by those counts: triangles
+        share corners (a leaf of 6 has about 9 distinct of 18), which halves the fits
+        but costs a sort, so refits, which keep the tables, take those."""
         tree = self.tree
         corner_vertices = self._items.corner_vertices
         tables = []
@@ -434,7 +434,7 @@ def _table_widths(counts, chunk):
     if len(counts) * widest <= chunk:
         return np.full(len(counts), widest)
     # Class 2 p - 1 is 3 2**(p - 2) wide, class 2 p is 2**p: counted by bincount, not
-    # sorted by np.unique (a tenth of the time).
+    # sorted by np.unique (0.32 against 0.54 ms for 10k nodes).
     counts = np.maximum(counts, 4)
     power = np.ceil(np.log2(counts)).astype(np.int64)
     label = 2 * power - (counts <= 3 << (power - 2))

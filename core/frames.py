@@ -71,18 +71,18 @@ def principal_frames(moments, counts):
     z, z_ok = _null_vector(rows, smallest, tiny)
     z_ok &= ~x_ok | (np.abs(dot3(x, z)) < 0.5)
     # The fallbacks are for the few sets without a clear axis: computed for those alone.
-    rows = np.flatnonzero(~x_ok)
-    if rows.size:
-        ones, zeros = np.ones(rows.size), np.zeros(rows.size)
-        _patch(x, rows, _choose(z_ok[rows], _perpendicular([c[rows] for c in z]), [ones, zeros, zeros]))
+    unclear = np.flatnonzero(~x_ok)
+    if unclear.size:
+        ones, zeros = np.ones(unclear.size), np.zeros(unclear.size)
+        _patch(x, unclear, _choose(z_ok[unclear], _perpendicular([c[unclear] for c in z]), [ones, zeros, zeros]))
     x = _normalised(x)
     # z: the smallest-variance axis made orthogonal to x, else any perpendicular.
     along = dot3(z, x)
     z = [zi - along * xi for zi, xi in zip(z, x)]
     z_ok &= dot3(z, z) > 0.25
-    rows = np.flatnonzero(~z_ok)
-    if rows.size:
-        _patch(z, rows, _perpendicular([c[rows] for c in x]))
+    unclear = np.flatnonzero(~z_ok)
+    if unclear.size:
+        _patch(z, unclear, _perpendicular([c[unclear] for c in x]))
     z = _normalised(z)
     y = cross3(z, x)
     return mean, np.stack([np.stack(x, axis=1), np.stack(y, axis=1), np.stack(z, axis=1)], axis=1)
