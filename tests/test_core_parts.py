@@ -116,8 +116,10 @@ def test_refit_stays_exact_after_deformation(structure_cls, deformation):
     vertices, triangles = sphere_mesh(20)
     structure = structure_cls(vertices, triangles)
     points = rng.normal(size=(800, 3)) * 1.3
-    # The second refit reuses what the first found about the tree (the covariance tree's fit plan).
-    for moved in (_deformed(vertices, deformation, rng), _deformed(vertices[::-1], deformation, rng)[::-1]):
+    # The second refit, to other positions, reuses what the first found about the tree
+    # (the covariance tree's fit plan).
+    first = _deformed(vertices, deformation, rng)
+    for moved in (first, first * [1.3, 0.8, 1.0] + 0.2):
         structure.refit(moved)
         result = structure.closest_points(points)
         _, distances, _ = closest_on_mesh(points, moved, triangles)
