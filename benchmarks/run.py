@@ -72,13 +72,15 @@ def best_of(repeat, function):
     return taking_turns(repeat, {None: function})[None]
 
 
-def taking_turns(repeat, functions):
+def taking_turns(repeat, functions, prepare=None):
     """Fastest run of each of ``functions`` (name -> callable) and its last result, the
     functions taking turns (who goes first rotates), so that this machine's slow spells,
     which last tens of seconds and slow everything by up to half, fall on all of them
-    alike and the ratios between them hold. Garbage is collected before each run but
-    the collector stays on while it is timed, as in a script: building Python lists for
-    BVHTree triggers collections, and that is part of its cost."""
+    alike and the ratios between them hold. ``prepare`` (name -> callable) sets up a
+    function's run, untimed. Garbage is collected before each run but the collector
+    stays on while it is timed, as in a script: building Python lists for BVHTree
+    triggers collections, and that is part of its cost."""
+    prepare = prepare or {}
     times = {name: [] for name in functions}
     results = {}
 
@@ -90,6 +92,8 @@ def taking_turns(repeat, functions):
     while any(wants_more(name) for name in names):
         for name in names:
             if wants_more(name):
+                if name in prepare:
+                    prepare[name]()
                 gc.collect()
                 start = time.perf_counter()
                 results[name] = functions[name]()
@@ -193,19 +197,23 @@ def operator_row(repeat):
     bpy.ops.ed.undo_push(message="benchmark start")
     vertices, triangles = blender_env.evaluated_arrays(target)
     world = co.reshape(-1, 3).astype(np.float64)
-    core_build, tree = best_of(1, lambda: core.DEFAULT_STRUCTURE(vertices.astype(np.float64), triangles))
-    core_query, _ = best_of(1, lambda: tree.closest_points(world))
-    times = []
-    for _ in range(repeat):
+    tree = core.DEFAULT_STRUCTURE(vertices.astype(np.float64), triangles)
+
+    def fresh_source():
         source.data.vertices.foreach_set("co", co)
         source.data.update()
         sys.modules[blender_env.MODULE].addon.surface.clear_cache()
         bpy.ops.object.select_all(action='DESELECT')
         source.select_set(True)
-        start = time.perf_counter()
-        bpy.ops.closest_surface.snap('EXEC_DEFAULT', True, target="Target")
-        times.append(time.perf_counter() - start)
-    total = min(times)
+
+    # The same runs for both sides, taking turns: one slow spell would otherwise decide the ratio.
+    timed = taking_turns(repeat, {
+        "build": lambda: core.DEFAULT_STRUCTURE(vertices.astype(np.float64), triangles),
+        "query": lambda: tree.closest_points(world),
+        "operator": lambda: bpy.ops.closest_surface.snap('EXEC_DEFAULT', True, target="Target"),
+    }, prepare={"operator": fresh_source})
+    (core_build, _), (core_query, _), (total, finished) = timed["build"], timed["query"], timed["operator"]
+    assert finished == {'FINISHED'}, finished
     return {"source_vertices": len(world), "target_triangles": len(triangles), "operator_total": total,
             "core_build": core_build, "core_query": core_query, "ratio": total / (core_build + core_query)}
 
@@ -359,7 +367,7 @@ def main():
         assert entry["agreement_between_structures"] < 1e-12, "structures disagree with each other"
         results["levels"].append(entry)
     if args.operator:
-        results["operator"] = operator_row(max(1, min(args.repeat, 2)))
+        results["operator"] = operator_row(max(1, min(args.repeat, 3)))
     if args.overlay:
         results["overlay"] = overlay_row(args.repeat)
     results["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
