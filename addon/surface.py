@@ -39,7 +39,25 @@ class TargetSurface:
 
     def normals(self, indices, barycentric):
         """Unit surface normals at closest points, corner normals blended over each triangle."""
-        blended = np.einsum("kc,kcj->kj", barycentric, self.corner_normals[indices])
+        return self.corner_normals.blended(indices, barycentric)
+
+
+class CornerNormals:
+    """The corner normals of a surface's triangles, taken to world space only where a
+    match needs them: at 1M triangles that is 0.28 s less per read for 100k matches."""
+
+    def __init__(self, local, corners, matrix):
+        self.local = local  # (corners, 3) float32, object space
+        self.corners = corners  # (triangles, 3): each triangle's corners
+        # Normals transform with the inverse transpose; it keeps them outward under mirroring.
+        self.normal_matrix = np.linalg.inv(matrix[:3, :3]).T
+
+    def blended(self, indices, barycentric):
+        """Unit normals at points of triangles ``indices`` (k,) with weights
+        ``barycentric`` (k, 3): the world-space unit corner normals, blended."""
+        normals = self.local[self.corners[indices]].astype(np.float64) @ self.normal_matrix.T  # (k, 3, 3)
+        normals /= np.maximum(np.linalg.norm(normals, axis=2, keepdims=True), 1e-300)
+        blended = np.einsum("kc,kcj->kj", barycentric, normals)
         length = np.linalg.norm(blended, axis=1, keepdims=True)
         return np.divide(blended, length, out=np.zeros_like(blended), where=length > 0)
 
@@ -132,27 +150,26 @@ def target_surfaces(context, objects, structure="", leaf_size=0):
 
 
 def read_surface(obj, depsgraph):
-    """World-space vertices, triangles and per-corner unit normals of the evaluated mesh."""
+    """World-space vertices, triangles and :class:`CornerNormals` of the evaluated mesh."""
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.to_mesh()
     try:
         local = read_vertices(mesh)
-        tri_count = len(mesh.loop_triangles)
-        triangles = np.empty(tri_count * 3, dtype=np.int32)
-        mesh.loop_triangles.foreach_get("vertices", triangles)
-        loops = np.empty(tri_count * 3, dtype=np.int32)
-        mesh.loop_triangles.foreach_get("loops", loops)
+        corners = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+        mesh.loop_triangles.foreach_get("loops", corners)
+        # The corners' vertices as one attribute array: at 1M triangles 0.16 s less than
+        # the triangles' "vertices", which are looked up triangle by triangle.
+        corner_vertices = np.empty(len(mesh.loops), dtype=np.int32)
+        if len(corner_vertices):
+            mesh.attributes[".corner_vert"].data.foreach_get("value", corner_vertices)
         corner = np.empty(len(mesh.corner_normals) * 3, dtype=np.float32)
         mesh.corner_normals.foreach_get("vector", corner)
     finally:
         evaluated.to_mesh_clear()
     matrix = np.array(evaluated.matrix_world, dtype=np.float64)
-    vertices = to_world(local, matrix)
-    # Normals transform with the inverse transpose; it keeps them outward under mirroring.
-    normal_matrix = np.linalg.inv(matrix[:3, :3]).T
-    normals = corner.reshape(-1, 3).astype(np.float64) @ normal_matrix.T
-    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
-    return vertices, triangles.reshape(-1, 3).astype(np.int64), normals[loops.reshape(-1, 3)]
+    corners = corners.reshape(-1, 3)
+    normals = CornerNormals(corner.reshape(-1, 3), corners, matrix)
+    return to_world(local, matrix), corner_vertices[corners].astype(np.int64), normals
 
 
 def check_positions(owner, world):
