@@ -510,12 +510,10 @@ def test_grouping_within_nodes_is_a_stable_sort_by_node_then_label(n_groups):
 
 
 _FAULTS_SCRIPT = """
-import resource, sys
+import resource
 import numpy as np
 import core
 from test_core_consistency import sphere_mesh
-if sys.argv[1] == "unsettled":
-    core.structure._allocator_settled = True  # as if never settled
 v, t = sphere_mesh(32)  # about 4k triangles
 tree = core.CovarianceTree(v, t)
 points = np.random.default_rng(0).normal(size=(30000, 3))
@@ -525,20 +523,24 @@ tree.closest_points(points)
 core.CovarianceTree(v, t)
 print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 """
+# glibc's thresholds held at their defaults: what the settling is there to move.
+_FIXED_THRESHOLDS = "glibc.malloc.mmap_threshold=131072:glibc.malloc.trim_threshold=131072"
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="counts glibc's page faults")
 def test_searches_and_builds_reuse_heap_pages_instead_of_faulting_them_in():
     # A fresh interpreter: the pytest process's allocator has long been settled by
-    # the arrays earlier tests freed. Unsettled, this search and build faulted in
-    # some 10k pages (40 MB); settled, a few dozen.
-    def faults(mode):
-        run = subprocess.run([sys.executable, "-c", _FAULTS_SCRIPT, mode], capture_output=True, text=True, check=True,
-                             env={**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")])})
+    # the arrays earlier tests freed. With the thresholds fixed at glibc's defaults
+    # this search and build fault in some 175k pages; settled, a few dozen. (Skipping
+    # the settling instead gave some 10k, but not in every interpreter: with 3 of 40
+    # hash seeds something else had settled the allocator before the search.)
+    def faults(**env):
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")]), **env}
+        run = subprocess.run([sys.executable, "-c", _FAULTS_SCRIPT], capture_output=True, text=True, check=True, env=env)
         return int(run.stdout.split()[-1])
 
-    settled, unsettled = faults("settled"), faults("unsettled")
-    assert settled < 500 < 2000 < unsettled, (settled, unsettled)
+    settled, fixed = faults(), faults(GLIBC_TUNABLES=_FIXED_THRESHOLDS)
+    assert settled < 500 < 2000 < fixed, (settled, fixed)
 
 
 @pytest.mark.parametrize("bits", [5, 10])
