@@ -10,12 +10,17 @@ changes how tight they are, so near-repeated eigenvalues fall back to any valid 
 
 import numpy as np
 
-from .vectors import cross3, dot3, least_aligned_axis
+from .vectors import cross3, dot3, gather, least_aligned_axis
 
 # Below this many sets, one LAPACK call beats the closed form's per-call overhead.
 _FEW = 256
 # Second moments in the order the sums are given: xx, xy, xz, yy, yz, zz.
 PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+_FIRST, _SECOND = np.array(PAIRS).T
+# A symmetric matrix's nine entries, row by row, as rows of PAIRS.
+_MATRIX = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])
+# Components for cross products: a x b = a[_NEXT] b[_LAST] - a[_LAST] b[_NEXT].
+_NEXT, _LAST = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
 def moment_sums(point_sets, seg, counts):
@@ -48,12 +53,13 @@ def principal_frames(moments, counts):
         Rows are orthonormal axes, right-handed: x of largest variance, z of smallest.
     """
     reference, sums = moments
-    mean = [s / counts for s in sums[:3]]
-    cov = {pair: s / counts - mean[pair[0]] * mean[pair[1]] for pair, s in zip(PAIRS, sums[3:])}
-    mean = [m + r for m, r in zip(mean, reference)]
+    # As (rows, k) arrays: small levels pay per call, not per element.
+    scaled = np.asarray(sums) / counts
+    cov = scaled[3:] - scaled[_FIRST] * scaled[_SECOND]  # rows in the order of PAIRS
+    mean = list(scaled[:3] + np.asarray(reference))
     if len(counts) < _FEW:
         return mean, _frames_by_eigh(cov)
-    a00, a01, a02, a11, a12, a22 = (cov[pair] for pair in PAIRS)
+    a00, a01, a02, a11, a12, a22 = cov
     q = (a00 + a11 + a22) / 3.0
     off = a01 * a01 + a02 * a02 + a12 * a12
     d0, d1, d2 = a00 - q, a11 - q, a22 - q
@@ -91,13 +97,11 @@ def principal_frames(moments, counts):
 def _frames_by_eigh(cov):
     """The same frames through LAPACK: cheaper than the closed form's many array
     operations when there are only a few sets."""
-    matrix = np.empty((len(cov[PAIRS[0]]), 3, 3))
-    for (i, j), values in cov.items():
-        matrix[:, i, j] = matrix[:, j, i] = values
-    vectors = np.linalg.eigh(matrix)[1]  # ascending eigenvalues, vectors in columns
+    vectors = np.linalg.eigh(gather(cov, _MATRIX, axis=0).T.reshape(-1, 3, 3))[1]  # ascending, in columns
     x, z = vectors[:, :, 2], vectors[:, :, 0]
-    # cross3 on the columns: np.cross costs some 40 microseconds a call.
-    return np.stack([x, np.stack(cross3(list(z.T), list(x.T)), axis=1), z], axis=1)
+    # np.cross costs some 40 microseconds a call.
+    y = gather(z, _NEXT, axis=1) * gather(x, _LAST, axis=1) - gather(z, _LAST, axis=1) * gather(x, _NEXT, axis=1)
+    return np.stack([x, y, z], axis=1)
 
 
 def _null_vector(rows, value, tiny):
