@@ -532,8 +532,9 @@ def test_searches_and_builds_reuse_heap_pages_instead_of_faulting_them_in():
     # A fresh interpreter: the pytest process's allocator has long been settled by
     # the arrays earlier tests freed. With the thresholds fixed at glibc's defaults
     # this search and build fault in some 175k pages; settled, a few dozen. (Skipping
-    # the settling instead gave some 10k, but not in every interpreter: with 3 of 40
-    # hash seeds something else had settled the allocator before the search.)
+    # the settling instead gave some 10k, but not in every interpreter: under numpy 2,
+    # with 3 of 40 hash seeds, something else had settled the allocator before the
+    # search, and the test failed now and then.)
     def faults(**env):
         env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")]), **env}
         run = subprocess.run([sys.executable, "-c", _FAULTS_SCRIPT], capture_output=True, text=True, check=True, env=env)
