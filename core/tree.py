@@ -153,9 +153,10 @@ def build_tree(fields, split, max_depth=48):
         ``fields``, each sliced to those nodes' items; node ``i`` owns
         ``values[k][seg[i]:seg[i] + counts[i]]``. ``splits`` (k,) bool says which nodes
         divide; ``labels`` gives, for every item of the dividing nodes in node order, a
-        group in ``0..n_groups-1`` (integers, or bool for two groups). Empty groups are dropped; a division that leaves
-        everything in one group falls back to halving the range, so that the build
-        always terminates. Calls come in breadth-first node order, once for every node.
+        group in ``0..n_groups-1`` (integers, or bool for two groups). Empty groups are
+        dropped; a division that leaves everything in one group falls back to halving
+        the range, so that the build always terminates. Calls come in breadth-first
+        node order, once for every node.
     max_depth : int
         Nodes at this depth become leaves (whatever ``split`` says).
 
