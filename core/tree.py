@@ -190,7 +190,6 @@ def build_tree(fields, split, max_depth=48):
                 order[segment_positions(starts[first:last][done], c_counts[done])] = values[0][np.repeat(done, c_counts)]
             if splits.any():
                 n_groups = max(n_groups, 2)
-                labels = _halve_single_groups(labels, c_counts[splits], n_groups)
                 perm, sizes = _group_within_nodes(labels, n_groups, c_counts[splits])
                 # Index arrays composed, one take per field and level: no masked copies.
                 moved.append(lo + (perm if splits.all() else gather(np.flatnonzero(np.repeat(splits, c_counts)), perm)))
@@ -218,34 +217,20 @@ def build_tree(fields, split, max_depth=48):
     return tree, order
 
 
-def _halve_single_groups(labels, node_counts, n_groups):
-    """Where all items of a node share one label, label the first half 0, the rest 1.
-    Labels of two groups may be bool: one count of ones per node tells."""
-    labels = np.asarray(labels)
-    starts = np.cumsum(node_counts) - node_counts
-    if n_groups == 2:
-        ones = np.add.reduceat(labels, starts, dtype=np.intp)
-        single = (ones == 0) | (ones == node_counts)
-    else:
-        single = np.minimum.reduceat(labels, starts) == np.maximum.reduceat(labels, starts)
-    if single.any():
-        node = np.repeat(np.arange(len(node_counts)), node_counts)
-        rank = np.arange(len(labels)) - np.repeat(starts, node_counts)
-        stuck = single[node]
-        labels = labels.copy()
-        labels[stuck] = rank[stuck] >= (node_counts[node[stuck]] // 2)
-    return labels
-
-
 def _group_within_nodes(labels, n_groups, node_counts):
     """Stable permutation grouping each node's items by label, and the group sizes.
 
-    The nodes' items are consecutive, ``node_counts`` of them each. Returns ``perm``
-    with ``new[i] = old[perm[i]]`` and ``sizes`` (nodes, n_groups). O(items) per group.
+    The nodes' items are consecutive, ``node_counts`` of them each. A node whose items
+    all share one label is halved instead (its first half labelled 0, the rest 1), so
+    that every node divides. Returns ``perm`` with ``new[i] = old[perm[i]]`` and
+    ``sizes`` (nodes, n_groups). O(items) per group.
     """
     starts = np.cumsum(node_counts) - node_counts
     if n_groups == 2:
         return _split_within_nodes(labels, starts, node_counts)
+    labels = np.asarray(labels)
+    single = np.minimum.reduceat(labels, starts) == np.maximum.reduceat(labels, starts)
+    labels = _halve(labels, single, starts, node_counts)
     node = np.repeat(np.arange(len(node_counts)), node_counts)
     key = node * n_groups + labels
     sizes = np.bincount(key, minlength=len(node_counts) * n_groups).reshape(len(node_counts), n_groups)
@@ -261,21 +246,38 @@ def _group_within_nodes(labels, n_groups, node_counts):
 
 
 def _split_within_nodes(labels, starts, node_counts):
-    """:func:`_group_within_nodes` for labels 0 and 1 (binary trees), from one running
-    count of ones: no gathers by item, about 40% faster at 62k-1M items."""
-    # Bool labels (a byte each) or 0/1 integers; the counts in intp.
-    ones = np.add.reduceat(labels, starts, dtype=np.intp)
+    """:func:`_group_within_nodes` for labels 0 and 1 (binary trees): one count of ones
+    per node finds the nodes to halve and sizes the groups, and the items of each kind,
+    in order, are written where their nodes' zeros and ones go (group steps of builds
+    43-50% faster at 62k-1M triangles than placing every item by a running count)."""
+    ones_mask = np.asarray(labels, dtype=bool)  # bool labels (a byte each) or 0/1 integers
+    ones = np.add.reduceat(ones_mask, starts, dtype=np.intp)
+    single = (ones == 0) | (ones == node_counts)
+    if single.any():
+        ones_mask = _halve(ones_mask, single, starts, node_counts)
+        ones[single] = node_counts[single] - node_counts[single] // 2
     sizes = np.empty((len(ones), 2), dtype=np.intp)  # np.stack costs 10 us a call
     np.subtract(node_counts, ones, out=sizes[:, 0])
     sizes[:, 1] = ones
-    ones_before = np.cumsum(labels, dtype=np.intp)
-    ones_before -= labels
-    # Ones before each item within its node: a 0 moves left past them, a 1 goes after
-    # the node's zeros with as many ones before it.
-    within = ones_before - np.repeat(ones_before[starts], node_counts)
-    position = np.arange(len(labels))
-    destination = np.where(labels, np.repeat(starts + sizes[:, 0], node_counts) + within, position - within)
-    return _inverse(destination), sizes
+    # In the new order each node holds its zeros, then its ones.
+    to_ones = np.repeat(np.tile(np.array([False, True]), len(ones)), sizes.ravel())
+    perm = np.empty(len(ones_mask), dtype=np.intp)
+    perm[to_ones] = np.flatnonzero(ones_mask)
+    perm[~to_ones] = np.flatnonzero(~ones_mask)
+    return perm, sizes
+
+
+def _halve(labels, single, starts, node_counts):
+    """``labels`` with each node where ``single`` holds labelled 0 in its first half
+    and 1 in the rest."""
+    if not single.any():
+        return labels
+    node = np.repeat(np.arange(len(node_counts)), node_counts)
+    rank = np.arange(len(labels)) - np.repeat(starts, node_counts)
+    stuck = single[node]
+    labels = labels.copy()
+    labels[stuck] = rank[stuck] >= (node_counts[node[stuck]] // 2)
+    return labels
 
 
 def _inverse(destination):

@@ -495,18 +495,25 @@ def test_build_tree_calls_split_for_every_node_and_stops_at_max_depth():
     assert spans == [(i, 1) for i in range(6)] + [(6, 34)]
 
 
-@pytest.mark.parametrize("n_groups", [2, 3, 8])
-def test_grouping_within_nodes_is_a_stable_sort_by_node_then_label(n_groups):
+@pytest.mark.parametrize("n_groups, as_bool", [(2, False), (2, True), (3, False), (8, False)])
+def test_grouping_within_nodes_is_a_stable_sort_by_node_then_label(n_groups, as_bool):
     from core.tree import _group_within_nodes
 
     rng = np.random.default_rng(n_groups)
-    node_counts = rng.integers(1, 30, 200)
+    node_counts = rng.integers(2, 30, 200)
     labels = rng.integers(0, n_groups, int(node_counts.sum()))
-    labels[:node_counts[0]] = 1  # a node whose items all share one label
+    starts = np.cumsum(node_counts) - node_counts
+    for i in range(0, 200, 10):  # nodes whose items all share one label
+        labels[starts[i]:starts[i] + node_counts[i]] = i % n_groups
+    # Those (and any the draw made so) are halved: first half 0, the rest 1.
+    expected = labels.copy()
+    for start, count in zip(starts, node_counts):
+        if len(set(labels[start:start + count])) == 1:
+            expected[start:start + count] = np.arange(count) >= count // 2
     node = np.repeat(np.arange(len(node_counts)), node_counts)
-    perm, sizes = _group_within_nodes(labels, n_groups, node_counts)
-    assert np.array_equal(perm, np.lexsort((labels, node)))
-    assert np.array_equal(sizes, [np.bincount(labels[node == i], minlength=n_groups) for i in range(len(node_counts))])
+    perm, sizes = _group_within_nodes(labels.astype(bool) if as_bool else labels, n_groups, node_counts)
+    assert np.array_equal(perm, np.lexsort((expected, node)))
+    assert np.array_equal(sizes, [np.bincount(expected[node == i], minlength=n_groups) for i in range(len(node_counts))])
 
 
 _FAULTS_SCRIPT = """
