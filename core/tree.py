@@ -193,11 +193,21 @@ def build_tree(fields, split, max_depth=48):
                 perm, sizes = _group_within_nodes(labels, n_groups, c_counts[splits])
                 # Index arrays composed, one take per field and level: no masked copies.
                 moved.append(lo + (perm if splits.all() else gather(np.flatnonzero(np.repeat(splits, c_counts)), perm)))
+                # Each group's first position, from one running count over the flat
+                # (node, group) sizes: reductions along rows of (k, 2) arrays are slow.
+                sizes = sizes.ravel()
+                node_starts = starts[first:last][splits]
+                before = np.cumsum(sizes) - sizes
+                offsets = before + np.repeat(node_starts - before[::n_groups], n_groups)
                 nonempty = sizes > 0
-                child_counts[first + np.flatnonzero(splits)] = nonempty.sum(axis=1)
-                offsets = starts[first:last][splits, None] + np.cumsum(sizes, axis=1) - sizes
-                child_starts.append(offsets[nonempty])
-                child_sizes.append(sizes[nonempty])
+                if nonempty.all():
+                    child_counts[first:last][splits] = n_groups
+                    child_starts.append(offsets)
+                    child_sizes.append(sizes)
+                else:
+                    child_counts[first + np.flatnonzero(splits)] = nonempty.reshape(-1, n_groups).sum(axis=1)
+                    child_starts.append(offsets[nonempty])
+                    child_sizes.append(sizes[nonempty])
         levels.append((starts, counts, child_counts))
         if not moved:
             break
