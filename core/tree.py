@@ -21,8 +21,10 @@ _ITEM_BATCH = 1 << 16
 # surface 5-10% faster than 4096 at 1k-1M triangles, and far from it -2% to +12% (noisy);
 # 12288 and 16384 gained no more.
 QUERY_BLOCK = 8192
-# Items a build handles at once: the per-level temporaries stay in cache.
-BUILD_CHUNK = 1 << 15
+# Items a build handles at once: the per-level temporaries stay in cache. 64k against
+# 32k: builds 5-6% faster at 62k triangles (a level is one chunk, half the calls),
+# within noise at 248k-1M; queries after it tested 0-1.2% more boxes.
+BUILD_CHUNK = 1 << 16
 
 
 @dataclass

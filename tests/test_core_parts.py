@@ -317,7 +317,7 @@ def test_covariance_tree_small_boxes_are_exact_in_every_table_width():
     from core.tree import BUILD_CHUNK
 
     rng = np.random.default_rng(41)
-    vertices, triangles = sphere_mesh(90)
+    vertices, triangles = sphere_mesh(128)  # 64k triangles: leaves in more than one table
     vertices = vertices * [2.0, 1.0, 0.5] + rng.normal(scale=0.004, size=vertices.shape) - 30.0
     structure = core.CovarianceTree(vertices, triangles)
     tree = structure.tree
