@@ -23,7 +23,8 @@ from .vectors import cross3, dot3, gather, least_aligned_axis, sub3
 # Below this height relative to the longest edge a triangle is treated as a segment:
 # the third corner moves by at most a few units in the last place.
 _DEGENERATE_HEIGHT = 4.0 * np.finfo(np.float64).eps
-_CHUNK = 1 << 13
+# Triangles framed at once: 16k made frames 5-8% faster than 8k at 4k-248k triangles.
+_CHUNK = 1 << 14
 # Cyclic turns of the corners (0, 1, 2), by the input corner that comes first: frame
 # corner k is input corner _CYCLES[first, k], and input corner j frame corner
 # _FRAME_CORNERS[first, j].
