@@ -108,12 +108,17 @@ def _null_vector(rows, value, tiny):
     """Unit vector spanning the null space of ``A - value I`` where it is one-dimensional."""
     r = [[rows[i][j] - value if i == j else rows[i][j] for j in range(3)] for i in range(3)]
     candidates = [cross3(r[0], r[1]), cross3(r[0], r[2]), cross3(r[1], r[2])]
-    norms = [dot3(c, c) for c in candidates]
-    best = np.argmax(np.stack(norms), axis=0)
-    vector = [np.choose(best, [c[k] for c in candidates]) for k in range(3)]
-    norm_sq = np.choose(best, norms)
+    # The longest candidate (the first of equals), by comparisons in turn: several
+    # times faster than argmax over the stacked norms and np.choose.
+    vector = candidates[0]
+    norm_sq = dot3(vector, vector)
+    for candidate in candidates[1:]:
+        candidate_sq = dot3(candidate, candidate)
+        longer = candidate_sq > norm_sq
+        vector = _choose(longer, candidate, vector)
+        norm_sq = np.where(longer, candidate_sq, norm_sq)
     ok = norm_sq > tiny * tiny
-    return _normalised(vector), ok
+    return _divided(vector, np.sqrt(norm_sq)), ok
 
 
 def _perpendicular(v):
@@ -132,6 +137,10 @@ def _choose(condition, a, b):
 
 
 def _normalised(v):
-    norm = np.sqrt(dot3(v, v))
+    return _divided(v, np.sqrt(dot3(v, v)))
+
+
+def _divided(v, norm):
+    """``v`` over its ``norm`` where that is positive, else unchanged."""
     norm = np.where(norm > 0, norm, 1.0)
     return [c / norm for c in v]
