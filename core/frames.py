@@ -10,7 +10,7 @@ changes how tight they are, so near-repeated eigenvalues fall back to any valid 
 
 import numpy as np
 
-from .vectors import cross3, dot3, gather, least_aligned_axis
+from .vectors import cross3, dot3, gather, least_aligned_axis, set_rows
 
 # Below this many sets, one LAPACK call beats the closed form's per-call overhead.
 _FEW = 256
@@ -80,7 +80,7 @@ def principal_frames(moments, counts):
     unclear = np.flatnonzero(~x_ok)
     if unclear.size:
         ones, zeros = np.ones(unclear.size), np.zeros(unclear.size)
-        _patch(x, unclear, _choose(z_ok[unclear], _perpendicular([c[unclear] for c in z]), [ones, zeros, zeros]))
+        set_rows(x, unclear, _choose(z_ok[unclear], _perpendicular([c[unclear] for c in z]), [ones, zeros, zeros]))
     x = _normalised(x)
     # z: the smallest-variance axis made orthogonal to x, else any perpendicular.
     along = dot3(z, x)
@@ -88,7 +88,7 @@ def principal_frames(moments, counts):
     z_ok &= dot3(z, z) > 0.25
     unclear = np.flatnonzero(~z_ok)
     if unclear.size:
-        _patch(z, unclear, _perpendicular([c[unclear] for c in x]))
+        set_rows(z, unclear, _perpendicular([c[unclear] for c in x]))
     z = _normalised(z)
     y = cross3(z, x)
     return mean, np.stack([np.stack(x, axis=1), np.stack(y, axis=1), np.stack(z, axis=1)], axis=1)
@@ -124,12 +124,6 @@ def _null_vector(rows, value, tiny):
 def _perpendicular(v):
     """A unit vector perpendicular to each unit ``v``: crossed with its least aligned axis."""
     return _normalised(cross3(v, least_aligned_axis(v)))
-
-
-def _patch(vector, rows, values):
-    """Set ``rows`` of the component arrays ``vector`` to ``values``."""
-    for component, value in zip(vector, values):
-        component[rows] = value
 
 
 def _choose(condition, a, b):

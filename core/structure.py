@@ -345,7 +345,7 @@ class SearchStructure:
         if self._triangles is None:
             return PointItems(local_vertices if order is None else local_vertices[order])
         if previous is not None:
-            return TriangleItems(local_vertices, previous.triangles)
+            return TriangleItems(local_vertices, previous.triangles, previous.frames.first_corner)
         triangles = self._triangles if order is None else self._triangles[order]
         return TriangleItems(local_vertices, triangles)
 

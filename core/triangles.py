@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._checks import as_points
-from .vectors import cross3, dot3, gather, least_aligned_axis, sub3
+from .vectors import cross3, dot3, gather, least_aligned_axis, set_rows, sub3
 
 # Below this height relative to the longest edge a triangle is treated as a segment:
 # the third corner moves by at most a few units in the last place.
@@ -63,9 +63,13 @@ class TriangleFrames:
     ----------
     a, b, c : ndarray, shape (3, m), float64
         Triangle corners, rows x, y, z.
+    turns : ndarray, shape (m,), int8, optional
+        The corners come turned: ``a`` is input corner ``turns`` (a previous
+        ``first_corner``, as a refit has). Where A->B is still a longest edge they are
+        taken as they are, which saves picking them; elsewhere they are turned again.
     """
 
-    def __init__(self, a, b, c):
+    def __init__(self, a, b, c, turns=None):
         # In cache-sized chunks: large temporaries cost more in page faults than in arithmetic.
         m = a.shape[1]
         self.count = m
@@ -74,7 +78,11 @@ class TriangleFrames:
         self.screen = np.empty((_SCREENED, m), dtype=np.float32)
         for start in range(0, m, _CHUNK):
             part = slice(start, start + _CHUNK)
-            self.first_corner[part], stored = self._frames(a[:, part], b[:, part], c[:, part])
+            corners = a[:, part], b[:, part], c[:, part]
+            if turns is None:
+                self.first_corner[part], stored = self._frames(*corners)
+            else:
+                self.first_corner[part], stored = self._turned_frames(*corners, turns[part])
             for row, values in zip(self.table[:, part], stored):  # no (rows, chunk) temporary
                 row[:] = values
             for row, values in zip(self.screen[:, part], _fields(stored)[:_SCREENED]):
@@ -83,30 +91,30 @@ class TriangleFrames:
     @staticmethod
     def _frames(a, b, c):
         """Corner order and table columns for a chunk of triangles."""
-        # Component lists of 1D arrays: several times faster than (m, 3) rows.
+        first, A, ab, ac = _turned(*(list(p) for p in (a, b, c)))
+        return first, _frame_columns(A, ab, ac)
+
+    @staticmethod
+    def _turned_frames(a, b, c, turns):
+        """:meth:`_frames` for corners turned by ``turns``: the same frames."""
         a, b, c = (list(p) for p in (a, b, c))
-        edges = [sub3(b, a), sub3(c, b), sub3(a, c)]
-        edge_sq = [dot3(e, e) for e in edges]
-        # Rotate the corners cyclically (orientation kept) so that A->B is the longest edge
-        # (the first longest, as argmax would pick).
-        first = np.where((edge_sq[0] >= edge_sq[1]) & (edge_sq[0] >= edge_sq[2]), 0, np.where(edge_sq[1] >= edge_sq[2], 1, 2))
-        # Picking by 0/1 weights is exact for finite coordinates and faster than nested
-        # wheres; AB and AC are picked from the edges (C - A is minus the edge into A).
-        weight = [(first == k).astype(np.float64) for k in range(3)]
-        pick = lambda p0, p1, p2: [x * weight[0] + y * weight[1] + z * weight[2] for x, y, z in zip(p0, p1, p2)]
-        A, ab = pick(a, b, c), pick(*edges)
-        ac = [-u for u in pick(edges[2], edges[0], edges[1])]
-        length = np.sqrt(dot3(ab, ab))
-        ex = _unit3(ab, length, None)
-        cx = dot3(ac, ex)
-        h = [u - cx * e for u, e in zip(ac, ex)]
-        along = dot3(h, ex)
-        h = [u - along * e for u, e in zip(h, ex)]
-        cy = np.sqrt(dot3(h, h))
-        degenerate = cy <= _DEGENERATE_HEIGHT * length
-        cy[degenerate] = 0.0
-        ey = _unit3(h, cy, ex)
-        return first, [*A, *ex, *ey, length, cx, cy]
+        ab, bc, ca = sub3(b, a), sub3(c, b), sub3(a, c)
+        ab_sq, bc_sq, ca_sq = dot3(ab, ab), dot3(bc, bc), dot3(ca, ca)
+        # Still the first longest edge in the input order (BC comes before AB when the
+        # turn is 2, CA unless it is 0): the turn a build would pick.
+        kept = np.where(turns == 2, ab_sq > bc_sq, ab_sq >= bc_sq) & np.where(turns == 0, ab_sq >= ca_sq, ab_sq > ca_sq)
+        first = turns.copy()
+        A, ac = a, [-u for u in ca]
+        again = np.flatnonzero(~kept)
+        if again.size:  # another edge is the longest now: turn these from the input order
+            back = (3 - turns[again]) % 3  # where input corner 0 is among the turned ones
+            turned = [[u[again] for u in p] for p in (a, b, c)]
+            inputs = [[np.choose((back + j) % 3, [corner[x] for corner in turned]) for x in range(3)] for j in range(3)]
+            first[again], *picked = _turned(*inputs)
+            A = [u.copy() for u in a]
+            for whole, part in zip((A, ab, ac), picked):
+                set_rows(whole, again, part)
+        return first, _frame_columns(A, ab, ac)
 
     def normals_of(self, t):
         """Unit normals of triangles ``t`` (arbitrary for degenerate ones), rows x, y, z."""
@@ -271,6 +279,36 @@ def screen_error(point_bound, corner_bound):
     return _SCREEN_RELATIVE * (point_bound + corner_bound) + _SCREEN_FLOOR
 
 
+def _turned(a, b, c):
+    """Turn the corners cyclically (orientation kept) so that A->B is the longest edge
+    (the first longest, as argmax would pick): the turn (the input corner that comes
+    first), A, and the edge vectors AB and AC (component lists)."""
+    edges = [sub3(b, a), sub3(c, b), sub3(a, c)]
+    edge_sq = [dot3(e, e) for e in edges]
+    first = np.where((edge_sq[0] >= edge_sq[1]) & (edge_sq[0] >= edge_sq[2]), 0, np.where(edge_sq[1] >= edge_sq[2], 1, 2))
+    # Picking by 0/1 weights is exact for finite coordinates and faster than nested
+    # wheres; AB and AC are picked from the edges (C - A is minus the edge into A).
+    weight = [(first == k).astype(np.float64) for k in range(3)]
+    pick = lambda p0, p1, p2: [x * weight[0] + y * weight[1] + z * weight[2] for x, y, z in zip(p0, p1, p2)]
+    return first, pick(a, b, c), pick(*edges), [-u for u in pick(edges[2], edges[0], edges[1])]
+
+
+def _frame_columns(A, ab, ac):
+    """The stored table columns (A, ex, ey, L, cx, cy) of triangles A, A + ab, A + ac
+    whose edge ab is a longest."""
+    length = np.sqrt(dot3(ab, ab))
+    ex = _unit3(ab, length, None)
+    cx = dot3(ac, ex)
+    h = [u - cx * e for u, e in zip(ac, ex)]
+    along = dot3(h, ex)
+    h = [u - along * e for u, e in zip(h, ex)]
+    cy = np.sqrt(dot3(h, h))
+    degenerate = cy <= _DEGENERATE_HEIGHT * length
+    cy[degenerate] = 0.0
+    ey = _unit3(h, cy, ex)
+    return [*A, *ex, *ey, length, cx, cy]
+
+
 def _fields(stored):
     """Every field a kernel reads (rows as in ``_SCREENED``, then cx, cy), from the
     stored float64 rows."""
@@ -319,8 +357,7 @@ def _unit3(v, length, perpendicular_to):
             fallback = [x - along * y for x, y in zip(fallback, d)]
             norm = np.sqrt(dot3(fallback, fallback))
             fallback = [x / norm for x in fallback]
-        for u, f in zip(unit, fallback):
-            u[rows] = f
+        set_rows(unit, rows, fallback)
     return unit
 
 

@@ -16,6 +16,13 @@ def cross3(u, v):
     return [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
 
 
+def set_rows(columns, rows, values):
+    """Set ``rows`` of each array of the component list ``columns`` to the matching
+    array of ``values``."""
+    for column, value in zip(columns, values):
+        column[rows] = value
+
+
 def least_aligned_axis(v):
     """Per row, the coordinate axis least aligned with ``v`` (for completing frames)."""
     ax, ay, az = (np.abs(x) for x in v)

@@ -135,6 +135,26 @@ def _deformed(vertices, kind, rng):
 
 
 @pytest.mark.parametrize("deformation", ["random", "twist"])
+def test_refit_frames_are_the_frames_of_the_moved_triangles(deformation):
+    # A refit starts each triangle from its previous turn and turns again only where
+    # another edge became the (first) longest: the frames must be those computed afresh
+    # from the moved corners (the twist keeps ties between equal edges).
+    from core.triangles import TriangleFrames
+
+    rng = np.random.default_rng(29)
+    vertices, triangles = sphere_mesh(40)
+    structure = core.CovarianceTree(vertices, triangles)
+    before = structure._items.frames.first_corner.copy()
+    structure.refit(_deformed(vertices, deformation, rng))
+    refitted = structure._items.frames
+    fresh = TriangleFrames(*structure._items.corner_columns)
+    assert (refitted.first_corner != before).mean() > 0.05  # many turned again
+    np.testing.assert_array_equal(refitted.first_corner, fresh.first_corner)
+    np.testing.assert_array_equal(refitted.table, fresh.table)
+    np.testing.assert_array_equal(refitted.screen, fresh.screen)
+
+
+@pytest.mark.parametrize("deformation", ["random", "twist"])
 def test_covariance_tree_refit_boxes_from_levels_down_hold_their_triangles(monkeypatch, deformation):
     from core import covariance_tree
 
