@@ -65,8 +65,9 @@ class TriangleFrames:
         Triangle corners, rows x, y, z.
     turns : ndarray, shape (m,), int8, optional
         The corners come turned: ``a`` is input corner ``turns`` (a previous
-        ``first_corner``, as a refit has). Where A->B is still a longest edge they are
-        taken as they are, which saves picking them; elsewhere they are turned again.
+        ``first_corner``, as a refit has). Where A->B is still the first longest edge
+        they are taken as they are, which saves picking them; elsewhere they are turned
+        again from the input order. The frames are those of the corners given plainly.
     """
 
     def __init__(self, a, b, c, turns=None):
