@@ -103,7 +103,9 @@ class TriangleItems:
         flat = self.triangles.ravel().astype(np.intp)
         first = 3 * np.arange(self.count) + turns  # each first corner's place in ``flat``
         turned = [gather(self.vertex_columns, gather(flat, first + gather(offsets, turns)), axis=1) for offsets in _TURN_OFFSETS]
-        return TriangleFrames(*turned, turns=self._turns)
+        frames = TriangleFrames(*turned, turns=self._turns)
+        self._turns = None  # needed once: the frames keep their own
+        return frames
 
     def prepare(self):
         """Compute what queries need, so that build and refit times include it."""
