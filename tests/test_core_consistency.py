@@ -21,9 +21,12 @@ def size_of(vertices):
     return float(np.ptp(vertices, axis=0).max()) or 1.0
 
 
-def check_exact(structure_cls, vertices, triangles, points, **options):
-    """Compare against the rational (exact) oracle: for small cases."""
-    structure = structure_cls(vertices, triangles, **options)
+def check_exact(structure_cls, vertices, triangles, points, refit_from=None, **options):
+    """Compare against the rational (exact) oracle: for small cases. With ``refit_from``
+    the structure is built on those vertices and refitted onto ``vertices``."""
+    structure = structure_cls(vertices if refit_from is None else refit_from, triangles, **options)
+    if refit_from is not None:
+        structure.refit(vertices)
     result = structure.closest_points(points)
     distances, winners = exact_closest_on_mesh(points, vertices, triangles)
     tol = REL * np.maximum(distances, size_of(vertices))
@@ -148,6 +151,17 @@ def test_adversarial_meshes_exact(structure_cls, case):
     vertices, triangles = ADVERSARIAL[case]
     points = adversarial_queries(vertices, triangles, np.random.default_rng(3))
     check_exact(structure_cls, vertices, triangles, points, **small_leaves(structure_cls))
+
+
+@pytest.mark.parametrize("case", sorted(ADVERSARIAL))
+def test_adversarial_meshes_exact_after_refit(structure_cls, case):
+    # Built on a perturbed copy and refitted onto the mesh: the refit turns its
+    # triangles (degenerate ones too) from the perturbed frames.
+    vertices, triangles = ADVERSARIAL[case]
+    rng = np.random.default_rng(5)
+    perturbed = vertices + rng.normal(scale=0.1 * size_of(vertices), size=vertices.shape)
+    points = adversarial_queries(vertices, triangles, rng)
+    check_exact(structure_cls, vertices, triangles, points, refit_from=perturbed, **small_leaves(structure_cls))
 
 
 @pytest.mark.parametrize("scale", [1e-6, 1e-3, 1.0, 1e3, 1e6])

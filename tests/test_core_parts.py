@@ -134,7 +134,7 @@ def _deformed(vertices, kind, rng):
     return np.stack([cos * vertices[:, 0] - sin * vertices[:, 1], sin * vertices[:, 0] + cos * vertices[:, 1], vertices[:, 2] * 1.5], axis=1)
 
 
-@pytest.mark.parametrize("deformation", ["random", "twist"])
+@pytest.mark.parametrize("deformation", ["random", "twist", "degenerate"])
 def test_refit_frames_are_the_frames_of_the_moved_triangles(deformation):
     # A refit starts each triangle from its previous turn and turns again only where
     # another edge became the (first) longest: the frames must be those computed afresh
@@ -145,7 +145,13 @@ def test_refit_frames_are_the_frames_of_the_moved_triangles(deformation):
     vertices, triangles = sphere_mesh(40)
     structure = core.CovarianceTree(vertices, triangles)
     before = structure._items.frames.first_corner.copy()
-    structure.refit(_deformed(vertices, deformation, rng))
+    if deformation == "degenerate":  # every third triangle's corners made one point or a line
+        moved = vertices.copy()
+        moved[triangles[::3, 1]] = moved[triangles[::3, 0]]
+        moved[triangles[1::3, 2]] = (moved[triangles[1::3, 0]] + moved[triangles[1::3, 1]]) / 2
+    else:
+        moved = _deformed(vertices, deformation, rng)
+    structure.refit(moved)
     refitted = structure._items.frames
     fresh = TriangleFrames(*structure._items.corner_columns)
     assert (refitted.first_corner != before).mean() > 0.05  # many turned again
