@@ -321,18 +321,14 @@ class CovarianceTree(SearchStructure):
         but costs a sort, so refits, which keep the tables, take those."""
         tree = self.tree
         corner_vertices = self._items.corner_vertices
-        if not distinct:  # (corner, width, nodes) at once, no transposed copy
-            by_corner = np.ascontiguousarray(corner_vertices.T)
-        tables = []
+        classes = []  # (nodes, (width, nodes) item positions)
         for width, members in _table_classes(tree.item_count[nodes]):
             part = nodes[members]
-            items = padded_positions(tree.item_start[part], tree.item_count[part], width)
-            if not distinct:
-                tables.append((part, gather(by_corner, items, axis=1).reshape(-1, len(part))))
-            else:
-                tables.append((part, gather(corner_vertices, items.T, axis=0).reshape(len(part), -1)))  # (node, corner)
-        if not distinct:
-            return tables
+            classes.append((part, padded_positions(tree.item_start[part], tree.item_count[part], width)))
+        if not distinct:  # (corner, slot, node) tables at once: no transposed copy
+            by_corner = np.ascontiguousarray(corner_vertices.T)
+            return [(part, gather(by_corner, items, axis=1).reshape(-1, len(part))) for part, items in classes]
+        tables = [(part, gather(corner_vertices, items.T, axis=0).reshape(len(part), -1)) for part, items in classes]  # (node, corner)
         rows, found = [], []
         for _, own in tables:
             # Sorted rows: a vertex's repeats follow it.
