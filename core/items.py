@@ -12,13 +12,8 @@ from functools import cached_property
 
 import numpy as np
 
-from .triangles import TriangleFrames, screen_error
+from .triangles import TURNS, TriangleFrames, screen_error
 from .vectors import gather
-
-
-# Where corner k of a triangle turned by t lies, relative to its corner t: (t + k) % 3 - t
-# (row k, column t), gathered rather than computed (an integer % costs 3 ns an item).
-_TURN_OFFSETS = np.array([[0, 0, 0], [1, 1, -2], [2, -1, -1]])
 
 
 class TriangleItems:
@@ -99,10 +94,12 @@ class TriangleItems:
         # Each triangle's corners gathered as its previous frame turned them: where its
         # first edge is still the first longest, nothing needs picking (refits 4-8% faster
         # at 1k-1M triangles; the same frames).
+        # Corner k of triangle i turned by t is flat corner 3 i + TURNS[t, k], its input
+        # corner gathered by table (an integer % costs 3 ns an item).
         turns = self._turns.astype(np.intp)
         flat = self.triangles.ravel().astype(np.intp)
-        first = 3 * np.arange(self.count) + turns  # each first corner's place in ``flat``
-        turned = [gather(self.vertex_columns, gather(flat, first + gather(offsets, turns)), axis=1) for offsets in _TURN_OFFSETS]
+        rows = 3 * np.arange(self.count)
+        turned = [gather(self.vertex_columns, gather(flat, rows + gather(corner, turns)), axis=1) for corner in TURNS.T]
         frames = TriangleFrames(*turned, turns=self._turns)
         self._turns = None  # needed once: the frames keep their own
         return frames

@@ -26,10 +26,10 @@ _DEGENERATE_HEIGHT = 4.0 * np.finfo(np.float64).eps
 # Triangles framed at once: 16k made frames 5-8% faster than 8k at 4k-248k triangles.
 _CHUNK = 1 << 14
 # Cyclic turns of the corners (0, 1, 2), by the input corner that comes first: frame
-# corner k is input corner _CYCLES[first, k], and input corner j frame corner
+# corner k is input corner TURNS[first, k], and input corner j frame corner
 # _FRAME_CORNERS[first, j].
-_CYCLES = np.array([[0, 1, 2], [1, 2, 0], [2, 0, 1]])
-_FRAME_CORNERS = np.argsort(_CYCLES, axis=1)
+TURNS = np.array([[0, 1, 2], [1, 2, 0], [2, 0, 1]])
+_FRAME_CORNERS = np.argsort(TURNS, axis=1)
 
 
 class TrianglePoints(NamedTuple):
@@ -108,9 +108,9 @@ class TriangleFrames:
         A, ac = a, [-u for u in ca]
         again = np.flatnonzero(~kept)
         if again.size:  # another edge is the longest now: turn these from the input order
-            back = (3 - turns[again]) % 3  # where input corner 0 is among the turned ones
             turned = [[u[again] for u in p] for p in (a, b, c)]
-            inputs = [[np.choose((back + j) % 3, [corner[x] for corner in turned]) for x in range(3)] for j in range(3)]
+            place = _FRAME_CORNERS[turns[again]]  # where each input corner is among the turned ones
+            inputs = [[np.choose(place[:, j], [corner[x] for corner in turned]) for x in range(3)] for j in range(3)]
             first[again], *picked = _turned(*inputs)
             A = [u.copy() for u in a]
             for whole, part in zip((A, ab, ac), picked):
@@ -209,7 +209,7 @@ class TriangleFrames:
     def corner_of(self, t):
         """(len(t), 3): frame corner k of triangle ``t`` is its input corner ``[:, k]``
         (the corners turn cyclically so that the first edge is the longest)."""
-        return _CYCLES[self.first_corner[t]]
+        return TURNS[self.first_corner[t]]
 
     def barycentric_in_input_order(self, weights, t):
         """Reorder frame-order weights (A, B, C) to the triangle's own corners (a, b, c)."""
