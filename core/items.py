@@ -186,5 +186,4 @@ class PointItems:
         return gather(self.corner_columns[0], items, axis=1)
 
     def closest(self, px, py, pz, items, features=False):
-        points = gather(self.corners[0], items, axis=0)
-        return points, None, self.squared_distances(px, py, pz, items)
+        return self.points_on(items), None, self.squared_distances(px, py, pz, items)

@@ -167,7 +167,8 @@ class SearchStructure:
             normals = as_points("normals", normals)
             if len(normals) != len(points):
                 raise ValueError(f"normals must have one row per point ({len(points)}); got {len(normals)}")
-        local = points - self.origin
+        # (3, n) rows: each block's coordinates are then one gather.
+        local = np.subtract(points.T, self.origin[:, None], order="C")
         n = len(points)
         result = ClosestPoints(points=np.full((n, 3), np.nan), distances=np.full(n, np.inf),
                                indices=np.empty(n, dtype=np.int64),
@@ -181,7 +182,7 @@ class SearchStructure:
         blocks = [order[start:start + step] for start in range(0, n, step)]
 
         def search(block):
-            px, py, pz = (np.ascontiguousarray(local[block, k]) for k in range(3))
+            px, py, pz = gather(local, block, axis=1)
             # Bounds and distances are screened in float32; the slack and the screen's
             # error cover its rounding for these points.
             point_bound = max(largest_magnitude(c) for c in (px, py, pz))
@@ -359,10 +360,16 @@ class SearchStructure:
         if not found.size:
             return
         closest, weights, _, *feature = self._items.closest(px, py, pz, self._inverse[best_id], pairs is not None)
-        result.points[block] = closest + self.origin if self._cloud is None else self._cloud[best_id]
+        # Column by column from the (3, k) rows: a third of the time of rows of three.
+        if self._cloud is None:
+            for k in range(3):
+                result.points[block, k] = closest[k] + self.origin[k]
+        else:
+            result.points[block] = self._cloud[best_id]
         result.distances[block] = np.sqrt(best_sq)
         if result.barycentric is not None:
-            result.barycentric[block] = weights
+            for k in range(3):
+                result.barycentric[block, k] = weights[k]
         if feature:
             pairs[block] = feature[0]
 
@@ -410,13 +417,11 @@ def squared_box_distance(px, py, pz, table, nodes, slack):
     return total
 
 
-def _morton_order(points):
-    """Permutation that sorts points along a Morton (Z-order) curve."""
-    if len(points) < 2:
-        return np.arange(len(points))
-    # Per column (strided views): reductions along axis 0 of (n, 3) rows cost several
-    # times more.
-    columns = list(points.T)
+def _morton_order(columns):
+    """Permutation that sorts points (rows x, y, z, shape (3, n)) along a Morton
+    (Z-order) curve."""
+    if columns.shape[1] < 2:
+        return np.arange(columns.shape[1])
     low = [float(c.min()) for c in columns]
     extent = max(float(c.max()) - lo for c, lo in zip(columns, low))
     return np.argsort(morton_codes(columns, low, extent, _ORDER_BITS).astype(np.uint16), kind="stable")

@@ -167,7 +167,8 @@ class TriangleFrames:
         return z * z + planar
 
     def closest(self, px, py, pz, t, features=False):
-        """Closest points, frame-order barycentric weights and squared distances.
+        """Closest points and frame-order barycentric weights, as (3, k) rows, and
+        squared distances (k,).
 
         With ``features`` also the feature the point lies on, as a pair of the
         triangle's own corner indices per row: (-1, -1) inside the face, (i, j) on the
@@ -181,15 +182,16 @@ class TriangleFrames:
         planar = np.where(use_ac, d_ac, d_ab)
         use_bc = d_bc < planar
         planar = np.where(use_bc, d_bc, planar)
-        qx = np.where(use_bc, length + s_bc * w1, np.where(use_ac, s_ac * u1, ab_x))
-        qy = np.where(use_bc, s_bc * w2, np.where(use_ac, s_ac * u2, 0.0))
-        qx[inside], qy[inside], planar[inside] = x[inside], y[inside], 0.0
+        qx = np.where(inside, x, np.where(use_bc, length + s_bc * w1, np.where(use_ac, s_ac * u1, ab_x)))
+        qy = np.where(inside, y, np.where(use_bc, s_bc * w2, np.where(use_ac, s_ac * u2, 0.0)))
+        planar = np.where(inside, 0.0, planar)
         # Degenerate triangles have cy = 0: their points are expressed along AB.
         w_c = qy / _nonzero(cy)
         w_b = (qx - w_c * cx) / _nonzero(length)
         w_a = 1.0 - w_b - w_c
-        weights = np.stack([w_a, w_b, w_c], axis=1)
-        points = np.stack([g[k] + qx * g[3 + k] + qy * g[6 + k] for k in range(3)], axis=1)
+        # Rows, not (k, 3) columns: numpy is several times slower on rows of three.
+        weights = np.stack([w_a, w_b, w_c])
+        points = np.stack([g[k] + qx * g[3 + k] + qy * g[6 + k] for k in range(3)])
         if not features:
             return points, weights, z * z + planar
         return points, weights, z * z + planar, self._features(t, inside, use_ac, use_bc, ab_x, s_ac, s_bc, g)
@@ -212,10 +214,11 @@ class TriangleFrames:
         return TURNS[self.first_corner[t]]
 
     def barycentric_in_input_order(self, weights, t):
-        """Reorder frame-order weights (A, B, C) to the triangle's own corners (a, b, c)."""
+        """Reorder frame-order weights (rows A, B, C, shape (3, k)) to the triangles'
+        own corners (rows a, b, c)."""
         # A gather from the flat weights: a quarter of put_along_axis's time.
-        rows = np.arange(0, weights.size, 3)[:, None]
-        return gather(weights, gather(_FRAME_CORNERS, self.first_corner[t], axis=0) + rows)
+        count = weights.shape[1]
+        return gather(weights, gather(_FRAME_CORNERS.T, self.first_corner[t], axis=1) * count + np.arange(count))
 
 
 def closest_points_on_triangles(points, a, b, c):
@@ -252,7 +255,8 @@ def closest_points_on_triangles(points, a, b, c):
     local = points - shift
     t = np.arange(n)
     closest, weights, sq = frames.closest(local[:, 0], local[:, 1], local[:, 2], t)
-    return TrianglePoints(closest + shift, frames.barycentric_in_input_order(weights, t), np.sqrt(sq))
+    return TrianglePoints(np.ascontiguousarray(closest.T + shift), np.ascontiguousarray(frames.barycentric_in_input_order(weights, t).T),
+                          np.sqrt(sq))
 
 
 # Stored float64 rows: A (3), ex (3), ey (3), L, cx, cy.
