@@ -183,10 +183,9 @@ class CovarianceTree(SearchStructure):
         """
         self._split = np.ascontiguousarray(np.concatenate([rotation[:, 0].T, offsets[None]]), dtype=np.float32)
 
-    def _seed_child(self, px, py, pz, nodes):
+    def _seed_side(self, px, py, pz, nodes):
         g = gather(self._split, nodes, axis=1)
-        right = px * g[0] + py * g[1] + pz * g[2] >= g[3]
-        return gather(self.tree.first_child, nodes) + (right & (gather(self.tree.child_count, nodes) > 1))
+        return px * g[0] + py * g[1] + pz * g[2] >= g[3]
 
     def _fit_bounds(self, refit=False):
         """Exact boxes for the leaves (and inner nodes up to ``exact_box_items``) from

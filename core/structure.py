@@ -191,7 +191,7 @@ class SearchStructure:
             block_normals = None if normals is None else tuple(np.ascontiguousarray(normals[block, k]) for k in range(3))
             best_sq, best_id = nearest(
                 self.tree, self._items, self._order, partial(self._lower_bound, slack=slack), px, py, pz,
-                limit_sq[block], block_normals, self._seed_child, coords32, self._anchors,
+                limit_sq[block], block_normals, self._seed_side, coords32, self._anchors,
                 self._items.screen_error(point_bound, self._extent),
             )
             # Answered while the block is in cache: 12-22% less time than answering all
@@ -286,8 +286,9 @@ class SearchStructure:
             local = np.einsum("kij,kci->kcj", rotation, local)
         return local + self.origin
 
-    #: Optional ``(px, py, pz, nodes) -> child``: the seeding descent's choice of child.
-    _seed_child = None
+    #: Optional ``(px, py, pz, nodes) -> bool``: the seeding descent's choice of child
+    #: in a binary tree (True: the second).
+    _seed_side = None
 
     def _query_block(self):
         """Queries traversed together; structures with very wide nodes use fewer."""

@@ -312,7 +312,7 @@ ANCHOR_EVERY = 2
 LEAF_WAIT = 2
 
 
-def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=None, seed_child=None, bound_coords=None,
+def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=None, seed_side=None, bound_coords=None,
             anchors=None, screen_error=None):
     """Nearest item to every query point, exact, by batched best-first pruning.
 
@@ -332,12 +332,12 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
     normals : tuple of three ndarrays, shape (n,), optional
         Query normals; only items facing the same way count (see ``items.facing``).
     bound_coords : tuple of three ndarrays, optional
-        The query coordinates handed to ``lower_bound`` and ``seed_child`` (for
+        The query coordinates handed to ``lower_bound`` and ``seed_side`` (for
         example float32 copies); default ``(px, py, pz)``.
-    seed_child : callable, optional
-        ``seed_child(px, py, pz, nodes) -> child`` picks the child the seeding descent
-        follows (the query's own side of a split; binary trees only); by default the
-        child with the smallest lower bound.
+    seed_side : callable, optional
+        ``seed_side(px, py, pz, nodes) -> bool`` picks the child the seeding descent
+        follows, True for the second (the query's own side of a split; binary trees
+        only); by default the child with the smallest lower bound.
     anchors : tuple ``(positions, points)``, optional
         Per node, the leaf-order position of one item beneath it, shape (k,), int64,
         and a point on that item, shape (3, k), float64 (see :func:`node_anchors`).
@@ -357,8 +357,8 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
     best_id : ndarray, shape (n,), int64
         Original id of the nearest item (lowest id among exact ties), -1 where none.
     """
-    if seed_child is not None and tree.depth > 0 and tree.fanout != 2:
-        raise ValueError("seed_child needs a binary tree (every inner node with two children)")
+    if seed_side is not None and tree.depth > 0 and tree.fanout != 2:
+        raise ValueError("seed_side needs a binary tree (every inner node with two children)")
     n = len(px)
     best_sq = limit_sq.astype(np.float64, copy=True)
     best_id = np.full(n, _NO_ITEM, dtype=np.int64)
@@ -369,7 +369,7 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
 
     # Seed every query with a good upper bound: descend to the leaf whose key is
     # smallest at each step and test that leaf, so that pruning starts at once.
-    guide = ("child", seed_child) if seed_child is not None else ("key", lower_bound)
+    guide = ("side", seed_side) if seed_side is not None else ("key", lower_bound)
     seed, passed = _descend(tree, is_leaf, n, guide, bx, by, bz)
     _visit_leaves(tree, items, item_ids, np.arange(n, dtype=np.int64), seed, px, py, pz, normals, state, screen)
     # What pairs are pruned against: the best found, or less where an anchor is nearer.
@@ -452,9 +452,9 @@ def _first_minimum(q, values, count):
 def _descend(tree, is_leaf, n, guide, px, py, pz):
     """Greedy descent of every query from the root to a leaf, one child per step.
 
-    ``guide`` is either ``("child", f)`` with ``f(px, py, pz, nodes) -> child`` choosing
-    directly (binary trees), or ``("key", f)`` with ``f`` scoring each child (the
-    smallest wins).
+    ``guide`` is either ``("side", f)`` with ``f(px, py, pz, nodes) -> bool`` choosing
+    directly (binary trees: True for the second child), or ``("key", f)`` with ``f``
+    scoring each child (the smallest wins).
 
     Returns the leaf of every query and, per depth from 1 down, the ``(query, node,
     score)`` of the children it passed by at that depth (``score`` None when the guide
@@ -466,10 +466,13 @@ def _descend(tree, is_leaf, n, guide, px, py, pz):
     passed = []
     while inner.size:
         parents = gather(node, inner)
-        if kind == "child":  # binary trees: the child passed by is the other one
-            chosen = function(gather(px, inner), gather(py, inner), gather(pz, inner), parents)
+        if kind == "side":  # binary trees: the child passed by is the other one
+            # Until the first query reaches its leaf, every query descends: no gathers.
+            coords = (px, py, pz) if len(inner) == n else (gather(c, inner) for c in (px, py, pz))
+            second = function(*coords, parents)
             first = gather(tree.first_child, parents)
-            passed.append((inner, first + first + 1 - chosen, None))
+            chosen = first + second
+            passed.append((inner, first + 1 - second, None))
         else:
             at, children = _expand(np.arange(len(inner)), parents, tree)
             qq = gather(inner, at)

@@ -633,7 +633,7 @@ def test_outward_float32_bounds_enclose_their_float64_values():
     assert np.all(np.abs(high.astype(np.float64) - values) <= 4 * np.spacing(np.abs(values).astype(np.float32)) + 3e-45)
 
 
-def test_seed_child_descent_needs_a_binary_tree():
+def test_seed_side_descent_needs_a_binary_tree():
     # The descent takes the child it passed by as the other of two: an octree would lose subtrees.
     from core import tree as tree_module
 
@@ -641,6 +641,6 @@ def test_seed_child_descent_needs_a_binary_tree():
     octree = core.SphereOctree(vertices, triangles, min_count=2)
     assert octree.tree.depth > 0 and octree.tree.fanout != 2
     points = np.zeros(4)
-    with pytest.raises(ValueError, match="seed_child needs a binary tree"):
+    with pytest.raises(ValueError, match="seed_side needs a binary tree"):
         tree_module.nearest(octree.tree, octree._items, octree._order, None, points, points, points, points,
-                            seed_child=lambda *args: None)
+                            seed_side=lambda *args: None)
