@@ -37,7 +37,7 @@ class ClosestSurfaceSettings(bpy.types.PropertyGroup):
     )
     threads: IntProperty(
         name="Threads", default=1, min=1, max=64,
-        description="Threads searching blocks of points at once (2 gave up to 1.4x on 2 cores)",
+        description="Threads searching blocks of points at once (2 gave 1.2-1.7x on 2 cores)",
     )
     leaf_size: IntProperty(
         name="Leaf Size", default=8, min=1, max=256,
