@@ -361,7 +361,7 @@ class SearchStructure:
         if not found.size:
             return
         closest, weights, _, *feature = self._items.closest(px, py, pz, self._inverse[best_id], pairs is not None)
-        # Column by column from the (3, k) rows: a third of the time of rows of three.
+        # Column by column from the (3, k) rows: about a third of the time of rows of three.
         if self._cloud is None:
             for k in range(3):
                 result.points[block, k] = closest[k] + self.origin[k]

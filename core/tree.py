@@ -553,7 +553,7 @@ def _visit_leaves(tree, items, item_ids, q, leaves, px, py, pz, normals, state, 
         if screen is not None:
             screen.add(items, iq, pos)
         else:
-            _keep_best(iq, pos, items.squared_distances(gather(px, iq), gather(py, iq), gather(pz, iq), pos), item_ids, state)
+            _measure(items, item_ids, iq, pos, px, py, pz, state)
 
 
 class _Screen:
@@ -587,7 +587,7 @@ class _Screen:
             return
         iq, pos, _ = self._within_reach(*(np.concatenate(column) for column in zip(*self._kept)))
         if iq.size:
-            _keep_best(iq, pos, items.squared_distances(gather(px, iq), gather(py, iq), gather(pz, iq), pos), item_ids, state)
+            _measure(items, item_ids, iq, pos, px, py, pz, state)
 
     def _within_reach(self, iq, pos, distance):
         # Some item lies within the smallest screened distance plus the error (or within
@@ -597,6 +597,11 @@ class _Screen:
         reach = np.minimum(self._smallest + self._error, self._limit) + 2 * self._error
         may = np.flatnonzero(distance <= gather(reach, iq))
         return gather(iq, may), gather(pos, may), gather(distance, may)
+
+
+def _measure(items, item_ids, iq, pos, px, py, pz, state):
+    """Fold the exact distances from queries ``iq`` to items ``pos`` into the best."""
+    _keep_best(iq, pos, items.squared_distances(gather(px, iq), gather(py, iq), gather(pz, iq), pos), item_ids, state)
 
 
 def _keep_best(iq, pos, sq, item_ids, state):

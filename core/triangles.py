@@ -189,7 +189,7 @@ class TriangleFrames:
         w_c = qy / _nonzero(cy)
         w_b = (qx - w_c * cx) / _nonzero(length)
         w_a = 1.0 - w_b - w_c
-        # Rows, not (k, 3) columns: numpy is several times slower on rows of three.
+        # (3, k) rather than (k, 3): numpy is several times slower on rows of three.
         weights = np.stack([w_a, w_b, w_c])
         points = np.stack([g[k] + qx * g[3 + k] + qy * g[6 + k] for k in range(3)])
         if not features:
@@ -255,8 +255,8 @@ def closest_points_on_triangles(points, a, b, c):
     local = points - shift
     t = np.arange(n)
     closest, weights, sq = frames.closest(local[:, 0], local[:, 1], local[:, 2], t)
-    return TrianglePoints(np.ascontiguousarray(closest.T + shift), np.ascontiguousarray(frames.barycentric_in_input_order(weights, t).T),
-                          np.sqrt(sq))
+    weights = frames.barycentric_in_input_order(weights, t)
+    return TrianglePoints(np.ascontiguousarray(closest.T + shift), np.ascontiguousarray(weights.T), np.sqrt(sq))
 
 
 # Stored float64 rows: A (3), ex (3), ey (3), L, cx, cy.
