@@ -80,42 +80,53 @@ class TriangleFrames:
         for start in range(0, m, _CHUNK):
             part = slice(start, start + _CHUNK)
             corners = a[:, part], b[:, part], c[:, part]
+            # The table's rows are written in place: no (rows, chunk) temporary, no copies.
+            stored = list(self.table[:, part])
             if turns is None:
-                self.first_corner[part], stored = self._frames(*corners)
+                self.first_corner[part] = self._frames(*corners, stored)
             else:
-                self.first_corner[part], stored = self._turned_frames(*corners, turns[part])
-            for row, values in zip(self.table[:, part], stored):  # no (rows, chunk) temporary
-                row[:] = values
+                self.first_corner[part] = self._turned_frames(*corners, turns[part], stored)
             for row, values in zip(self.screen[:, part], _fields(stored)[:_SCREENED]):
                 row[:] = values
 
     @staticmethod
-    def _frames(a, b, c):
-        """Corner order and table columns for a chunk of triangles."""
-        first, A, ab, ac = _turned(*(list(p) for p in (a, b, c)))
-        return first, _frame_columns(A, ab, ac)
+    def _frames(a, b, c, out):
+        """Corner order of a chunk of triangles; their table columns go to the rows ``out``."""
+        first, A, ab, ac, ab_sq = _turned(*(list(p) for p in (a, b, c)))
+        _frame_columns(A, ab, ac, ab_sq, out)
+        return first
 
     @staticmethod
-    def _turned_frames(a, b, c, turns):
+    def _turned_frames(a, b, c, turns, out):
         """:meth:`_frames` for corners turned by ``turns``: the same frames."""
         a, b, c = (list(p) for p in (a, b, c))
         ab, bc, ca = sub3(b, a), sub3(c, b), sub3(a, c)
-        ab_sq, bc_sq, ca_sq = dot3(ab, ab), dot3(bc, bc), dot3(ca, ca)
+        ab_sq, other_sq = dot3(ab, ab), np.maximum(dot3(bc, bc), dot3(ca, ca))
         # Still the first longest edge in the input order (BC comes before AB when the
-        # turn is 2, CA unless it is 0): the turn a build would pick.
-        kept = np.where(turns == 2, ab_sq > bc_sq, ab_sq >= bc_sq) & np.where(turns == 0, ab_sq >= ca_sq, ab_sq > ca_sq)
+        # turn is 2, CA unless it is 0): the turn a build would pick. Only a tie for the
+        # longest can need the order, and ties are few: they are settled apart.
+        kept = ab_sq >= other_sq
+        tied = np.flatnonzero(ab_sq == other_sq)
+        if tied.size:
+            turn, tie_sq = turns[tied], ab_sq[tied]
+            bc_tied, ca_tied = ([u[tied] for u in edge] for edge in (bc, ca))
+            bc_sq, ca_sq = dot3(bc_tied, bc_tied), dot3(ca_tied, ca_tied)
+            kept[tied] = ((turn != 2) | (tie_sq > bc_sq)) & ((turn == 0) | (tie_sq > ca_sq))
         first = turns.copy()
         A, ac = a, [-u for u in ca]
+        # A kept AB is the longest edge, and a turned one too: its square is the largest.
+        longest_sq = np.maximum(ab_sq, other_sq)
         again = np.flatnonzero(~kept)
         if again.size:  # another edge is the longest now: turn these from the input order
             turned = [[u[again] for u in p] for p in (a, b, c)]
             place = _FRAME_CORNERS[turns[again]]  # where each input corner is among the turned ones
             inputs = [[np.choose(place[:, j], [corner[x] for corner in turned]) for x in range(3)] for j in range(3)]
-            first[again], *picked = _turned(*inputs)
+            first[again], *picked, _ = _turned(*inputs)
             A = [u.copy() for u in a]
             for whole, part in zip((A, ab, ac), picked):
                 set_rows(whole, again, part)
-        return first, _frame_columns(A, ab, ac)
+        _frame_columns(A, ab, ac, longest_sq, out)
+        return first
 
     def normals_of(self, t):
         """Unit normals of triangles ``t`` (arbitrary for degenerate ones), rows x, y, z."""
@@ -295,23 +306,28 @@ def _turned(a, b, c):
     # wheres; AB and AC are picked from the edges (C - A is minus the edge into A).
     weight = [(first == k).astype(np.float64) for k in range(3)]
     pick = lambda p0, p1, p2: [x * weight[0] + y * weight[1] + z * weight[2] for x, y, z in zip(p0, p1, p2)]
-    return first, pick(a, b, c), pick(*edges), [-u for u in pick(edges[2], edges[0], edges[1])]
+    longest_sq = np.maximum(np.maximum(edge_sq[0], edge_sq[1]), edge_sq[2])
+    return first, pick(a, b, c), pick(*edges), [-u for u in pick(edges[2], edges[0], edges[1])], longest_sq
 
 
-def _frame_columns(A, ab, ac):
-    """The stored table columns (A, ex, ey, L, cx, cy) of triangles A, A + ab, A + ac
-    whose edge ab is a longest."""
-    length = np.sqrt(dot3(ab, ab))
-    ex = _unit3(ab, length, None)
-    cx = dot3(ac, ex)
+def _frame_columns(A, ab, ac, ab_sq, out):
+    """Write the stored table columns (A, ex, ey, L, cx, cy) of triangles A, A + ab,
+    A + ac whose edge ab is a longest (``ab_sq`` its squared length) to the 12 rows ``out``."""
+    for row, values in zip(out[0:3], A):
+        row[:] = values
+    ex, ey = out[3:6], out[6:9]
+    length = np.sqrt(ab_sq, out=out[9])
+    _unit3(ab, length, None, ex)
+    cx = out[10]
+    np.add(ac[0] * ex[0] + ac[1] * ex[1], ac[2] * ex[2], out=cx)  # dot3(ac, ex), in place
     h = [u - cx * e for u, e in zip(ac, ex)]
     along = dot3(h, ex)
     h = [u - along * e for u, e in zip(h, ex)]
-    cy = np.sqrt(dot3(h, h))
+    cy = out[11]
+    np.sqrt(dot3(h, h), out=cy)
     degenerate = cy <= _DEGENERATE_HEIGHT * length
     cy[degenerate] = 0.0
-    ey = _unit3(h, cy, ex)
-    return [*A, *ex, *ey, length, cx, cy]
+    _unit3(h, cy, ex, ey)
 
 
 def _fields(stored):
@@ -345,12 +361,14 @@ def _local(px, py, pz, g):
     return x, y, z, g
 
 
-def _unit3(v, length, perpendicular_to):
-    """``v / length`` (component lists); where ``length`` is 0, a unit vector
-    perpendicular to ``perpendicular_to`` (its least aligned coordinate axis made
-    orthogonal to it), or the x axis when that is None. Those rows are few: done apart."""
+def _unit3(v, length, perpendicular_to, unit):
+    """Write ``v / length`` (component lists) to the arrays ``unit``; where ``length``
+    is 0, a unit vector perpendicular to ``perpendicular_to`` (its least aligned
+    coordinate axis made orthogonal to it), or the x axis when that is None. Those rows
+    are few: done apart."""
     safe = np.where(length > 0, length, 1.0)
-    unit = [x / safe for x in v]
+    for x, row in zip(v, unit):
+        np.divide(x, safe, out=row)
     rows = np.flatnonzero(length == 0)
     if rows.size:
         if perpendicular_to is None:
@@ -363,7 +381,6 @@ def _unit3(v, length, perpendicular_to):
             norm = np.sqrt(dot3(fallback, fallback))
             fallback = [x / norm for x in fallback]
         set_rows(unit, rows, fallback)
-    return unit
 
 
 def _nonzero(denominator):

@@ -160,6 +160,33 @@ def test_refit_frames_are_the_frames_of_the_moved_triangles(deformation):
     np.testing.assert_array_equal(refitted.screen, fresh.screen)
 
 
+def test_turned_frames_settle_ties_for_the_longest_edge_by_input_order():
+    # Corners handed over turned (as a refit does) must give the frames of the corners
+    # in input order, where the first longest edge in input order starts the frame:
+    # every tie pattern between equal longest edges, from every previous turn.
+    from core.triangles import TURNS, TriangleFrames
+
+    by_hand = np.array([
+        [[0, 0, 0], [2, 0, 0], [1, 3, 0]],  # bc = ca longest
+        [[1, 3, 0], [0, 0, 0], [2, 0, 0]],  # ab = ca longest
+        [[2, 0, 0], [1, 3, 0], [0, 0, 0]],  # ab = bc longest
+        [[1, 0, 0], [0, 1, 0], [0, 0, 1]],  # equilateral: all three tie
+        [[0, 0, 0], [1, 1, 0], [1, 1, 0]],  # two corners coincide: ab = ca
+        [[0, 0, 0], [0, 0, 0], [0, 0, 0]],  # one point: every edge ties at 0
+        [[0, 0, 0], [3, 0, 0], [0, 4, 0]],  # no tie
+    ], dtype=float)
+    corners = [np.ascontiguousarray(by_hand[:, k].T) for k in range(3)]
+    fresh = TriangleFrames(*corners)
+    for previous in range(3):
+        turns = np.full(len(by_hand), previous, dtype=np.int8)
+        turned = [corners[TURNS[previous, j]] for j in range(3)]  # frame corner j is input corner TURNS[t, j]
+        refitted = TriangleFrames(*turned, turns=turns)
+        np.testing.assert_array_equal(refitted.first_corner, fresh.first_corner)
+        np.testing.assert_array_equal(refitted.table, fresh.table)
+        np.testing.assert_array_equal(refitted.screen, fresh.screen)
+    np.testing.assert_array_equal(fresh.first_corner, [1, 0, 0, 0, 0, 0, 1])
+
+
 @pytest.mark.parametrize("deformation", ["random", "twist"])
 def test_covariance_tree_refit_boxes_from_levels_down_hold_their_triangles(monkeypatch, deformation):
     from core import covariance_tree
