@@ -10,7 +10,7 @@ import numpy as np
 from ._checks import as_max_distance, as_points, as_triangles, check_range, largest_magnitude
 from .items import PointItems, TriangleItems
 from .tree import QUERY_BLOCK, nearest, node_anchors, segment_positions
-from .vectors import gather
+from .vectors import gather, shifted
 
 
 @dataclass
@@ -82,7 +82,7 @@ class SearchStructure:
         # Reduced along contiguous rows: min(axis=0) over (n, 3) rows takes 40 times as long.
         columns = np.ascontiguousarray(vertices.T)
         self.origin = (columns.min(axis=1) + columns.max(axis=1)) / 2.0
-        local = vertices - self.origin
+        local = shifted(vertices, -self.origin)
         self._extent = largest_magnitude(local)
         self.tree, self._order = self._build(self._make_items(local, None))
         self._inverse = np.empty_like(self._order)  # the permutation inverted, in O(m)
@@ -246,7 +246,7 @@ class SearchStructure:
                 f"refit needs the same number of vertices as the build ({self.vertex_count}); "
                 f"got {len(vertices)}. Build a new structure when the topology changes."
             )
-        local = vertices - self.origin
+        local = shifted(vertices, -self.origin)
         self._extent = largest_magnitude(local)
         self._items = self._make_items(local, self._order, self._items)
         if self._cloud is not None:
