@@ -88,10 +88,10 @@ class FlatTree:
         nodes reduce their children's results, level by level upwards: O(m + nodes).
         """
         out = np.empty((self.node_count,) + per_item.shape[1:], dtype=per_item.dtype)
-        # reduceat wants increasing starts: visit the leaves in item order.
+        # reduceat wants increasing starts: in item order the leaves' items are 0..m-1
+        # in turn, so each leaf reduces its own slice of ``per_item`` as it is.
         leaves = self.leaves_in_item_order
-        ranges = segment_positions(self.item_start[leaves], self.item_count[leaves])
-        out[leaves] = reduce.reduceat(per_item[ranges], np.cumsum(self.item_count[leaves]) - self.item_count[leaves], axis=0)
+        out[leaves] = reduce.reduceat(per_item, self.item_start[leaves], axis=0)
         for depth in range(self.depth - 1, -1, -1):
             nodes = self.level(depth)
             inner = nodes[self.child_count[nodes] > 0]
