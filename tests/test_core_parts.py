@@ -548,15 +548,17 @@ def test_build_tree_calls_split_for_every_node_and_stops_at_max_depth():
     assert spans == [(i, 1) for i in range(6)] + [(6, 34)]
 
 
-@pytest.mark.parametrize("n_groups, as_bool", [(2, False), (2, True), (3, False), (8, False)])
-def test_grouping_within_nodes_is_a_stable_sort_by_node_then_label(n_groups, as_bool):
+# 9000 nodes of 8 groups: more (node, label) keys than 16 bits hold.
+@pytest.mark.parametrize("n_groups, as_bool, nodes", [(2, False, 200), (2, True, 200), (3, False, 200), (8, False, 200),
+                                                      (8, False, 9000)])
+def test_grouping_within_nodes_is_a_stable_sort_by_node_then_label(n_groups, as_bool, nodes):
     from core.tree import _group_within_nodes
 
     rng = np.random.default_rng(n_groups)
-    node_counts = rng.integers(2, 30, 200)
+    node_counts = rng.integers(2, 30, nodes)
     labels = rng.integers(0, n_groups, int(node_counts.sum()))
     starts = np.cumsum(node_counts) - node_counts
-    for i in range(0, 200, 10):  # nodes whose items all share one label
+    for i in range(0, nodes, 10):  # nodes whose items all share one label
         labels[starts[i]:starts[i] + node_counts[i]] = i % n_groups
     # Those (and any the draw made so) are halved: first half 0, the rest 1.
     expected = labels.copy()
