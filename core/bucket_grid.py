@@ -4,6 +4,7 @@ import numpy as np
 
 from .structure import MORTON_BITS, SearchStructure, box_table, morton_codes, squared_box_distance
 from .tree import FlatTree, run_starts
+from .vectors import gather
 
 _MAX_LEVEL = MORTON_BITS  # finest grid: 1024 cells along the longest side, as the codes
 
@@ -43,7 +44,7 @@ class BucketGrid(SearchStructure):
         high = np.maximum.reduce([c.max(axis=1) for c in corners])
         extent = float((high - low).max()) or 1.0  # all items at one point: one cell
         code = morton_codes(list(sum(corners) / len(corners)), low, extent)
-        order = np.argsort(code, kind="stable")
+        order = _stable_order(code)
         code = code[order]
         levels = self._choose_levels(code, items.count)
         self.resolution = 1 << levels
@@ -116,3 +117,12 @@ class BucketGrid(SearchStructure):
     def _node_box_frames(self, depth):
         nodes = self.tree.level(depth)
         return None, self._boxes[:3, nodes].T.astype(np.float64), self._boxes[3:, nodes].T.astype(np.float64)
+
+
+def _stable_order(code):
+    """``np.argsort(code, kind="stable")`` for codes below 2**32, as two stable passes
+    over 16 bits each, which numpy sorts by radix (64-bit keys take a merge sort):
+    about half the time for 63k triangles' codes."""
+    low_first = np.argsort((code & np.uint64(0xFFFF)).astype(np.uint16), kind="stable")
+    high = gather((code >> np.uint64(16)).astype(np.uint16), low_first)
+    return gather(low_first, np.argsort(high, kind="stable"))
