@@ -109,6 +109,17 @@ def test_bounding_sphere_right_and_equilateral_by_hand():
     assert radii[1] == pytest.approx(1 / np.sqrt(3))
 
 
+@pytest.mark.parametrize("count", [1, 1023, 1024, 1025, 5000])
+def test_shifted_rows_equal_numpys_broadcast(count):
+    # Blocks of rows plus the rest: every size around a block's must add the same bits.
+    from core.vectors import shifted
+
+    rng = np.random.default_rng(count)
+    rows = rng.normal(size=(count, 3)) * 10.0 ** rng.integers(-20, 20, size=(count, 1))
+    offset = np.array([1e-3, -7.5e5, 3.25])
+    np.testing.assert_array_equal(shifted(rows, offset), rows + offset)
+
+
 @pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
 @pytest.mark.parametrize("deformation", ["random", "twist"])
 def test_refit_stays_exact_after_deformation(structure_cls, deformation):
