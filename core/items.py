@@ -2,9 +2,9 @@
 
 Both kinds offer the same small interface to the tree builders and the traversal:
 ``corners`` (the points every bound must enclose), ``sort_points`` (the point that
-decides which side of a split an item goes to), ``squared_distances`` for the hot
-loop and ``closest`` for the final answer. Items are stored in the order given
-(the structures pass them in leaf order).
+decides which side of a split an item goes to) and ``squared_distances`` for the hot
+loop; triangles also give ``closest`` for the final answer (a cloud's answers are its
+points). Items are stored in the order given (the structures pass them in leaf order).
 """
 
 from contextlib import contextmanager, nullcontext
@@ -184,6 +184,3 @@ class PointItems:
     def points_on(self, items):
         """The points ``items``, shape (3, k)."""
         return gather(self.corner_columns[0], items, axis=1)
-
-    def closest(self, px, py, pz, items, features=False):
-        return self.points_on(items), None, self.squared_distances(px, py, pz, items)

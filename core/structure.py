@@ -363,17 +363,15 @@ class SearchStructure:
             block, best_sq, best_id, px, py, pz = (gather(a, found) for a in (block, best_sq, best_id, px, py, pz))
         if not found.size:
             return
+        result.distances[block] = np.sqrt(best_sq)
+        if self._cloud is not None:  # the input points themselves: nothing to compute
+            result.points[block] = gather(self._cloud, best_id, axis=0)
+            return
         closest, weights, _, *feature = self._items.closest(px, py, pz, self._inverse[best_id], pairs is not None)
         # Column by column from the (3, k) rows: about a third of the time of rows of three.
-        if self._cloud is None:
-            for k in range(3):
-                result.points[block, k] = closest[k] + self.origin[k]
-        else:
-            result.points[block] = gather(self._cloud, best_id, axis=0)
-        result.distances[block] = np.sqrt(best_sq)
-        if result.barycentric is not None:
-            for k in range(3):
-                result.barycentric[block, k] = weights[k]
+        for k in range(3):
+            result.points[block, k] = closest[k] + self.origin[k]
+            result.barycentric[block, k] = weights[k]
         if feature:
             pairs[block] = feature[0]
 
