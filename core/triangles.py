@@ -100,8 +100,9 @@ class TriangleFrames:
     def _turned_frames(a, b, c, turns, out):
         """:meth:`_frames` for corners turned by ``turns``: the same frames."""
         a, b, c = (list(p) for p in (a, b, c))
-        ab, bc, ca = sub3(b, a), sub3(c, b), sub3(a, c)
-        ab_sq, other_sq = dot3(ab, ab), np.maximum(dot3(bc, bc), dot3(ca, ca))
+        # AC is minus the edge CA: its square is CA's, bit for bit.
+        ab, bc, ac = sub3(b, a), sub3(c, b), sub3(c, a)
+        ab_sq, other_sq = dot3(ab, ab), np.maximum(dot3(bc, bc), dot3(ac, ac))
         # Still the first longest edge in the input order (BC comes before AB when the
         # turn is 2, CA unless it is 0): the turn a build would pick. Only a tie for the
         # longest can need the order, and ties are few: they are settled apart.
@@ -109,11 +110,11 @@ class TriangleFrames:
         tied = np.flatnonzero(ab_sq == other_sq)
         if tied.size:
             turn, tie_sq = turns[tied], ab_sq[tied]
-            bc_tied, ca_tied = ([u[tied] for u in edge] for edge in (bc, ca))
-            bc_sq, ca_sq = dot3(bc_tied, bc_tied), dot3(ca_tied, ca_tied)
+            bc_tied, ac_tied = ([u[tied] for u in edge] for edge in (bc, ac))
+            bc_sq, ca_sq = dot3(bc_tied, bc_tied), dot3(ac_tied, ac_tied)
             kept[tied] = ((turn != 2) | (tie_sq > bc_sq)) & ((turn == 0) | (tie_sq > ca_sq))
         first = turns.copy()
-        A, ac = a, [-u for u in ca]
+        A = a
         # A kept AB is the longest edge, and a turned one too: its square is the largest.
         longest_sq = np.maximum(ab_sq, other_sq)
         again = np.flatnonzero(~kept)
