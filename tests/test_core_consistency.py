@@ -132,6 +132,14 @@ ADVERSARIAL = {
         np.array([[0, 1, 2], [3, 4, 5], [0, 4, 5]]),
     ),
     "single": (np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]])),
+    # A detail a millionth of the mesh's size, far from its centre: frames and boxes of
+    # tiny nodes computed among coordinates of 1e3.
+    "mixed_scales": (
+        np.vstack([np.random.default_rng(2).normal(size=(8, 3)) * 1e3,
+                   np.random.default_rng(3).normal(size=(8, 3)) * 1e-3 + [500.0, -300.0, 200.0]]),
+        np.vstack([np.random.default_rng(4).integers(0, 8, size=(10, 3)),
+                   np.random.default_rng(5).integers(8, 16, size=(10, 3))]),
+    ),
 }
 
 
