@@ -85,11 +85,21 @@ def _solid_angles(structure, local_points, items):
     return 2.0 * np.arctan2(numerator, denominator)
 
 
+def _held(structure, name, compute):
+    """``compute(structure)``, kept on the structure as ``name`` while its items stay
+    (a refit replaces them: what was derived from the old vertices must go)."""
+    held = structure.__dict__.get(name)
+    if held is None or held[0] is not structure._items:
+        held = structure.__dict__[name] = (structure._items, compute(structure))
+    return held[1]
+
+
 def _dipoles(structure):
     """Per node: area-weighted normal sum, area centroid and a radius holding every corner."""
-    cache = structure.__dict__.get("_dipole_cache")
-    if cache is not None:
-        return cache
+    return _held(structure, "_dipole_cache", _node_dipoles)
+
+
+def _node_dipoles(structure):
     a, b, c = structure._items.corners
     area = 0.5 * np.cross(b - a, c - a)  # area vectors, leaf order
     size = np.linalg.norm(area, axis=1)
@@ -112,9 +122,7 @@ def _dipoles(structure):
         owner = np.repeat(node_centre[nodes], counts, axis=0)
         reach = np.max([np.linalg.norm(corner[positions] - owner, axis=1) for corner in (a, b, c)], axis=0)
         node_radius[nodes] = np.maximum.reduceat(reach, seg)
-    cache = {"area": node_area, "centre": node_centre, "radius": node_radius}
-    structure._dipole_cache = cache
-    return cache
+    return {"area": node_area, "centre": node_centre, "radius": node_radius}
 
 
 def _pseudonormals(structure, indices, features):
@@ -137,9 +145,10 @@ def _pseudonormals(structure, indices, features):
 
 def _topology(structure):
     """Face normals and the angle-weighted vertex and summed edge pseudo-normals."""
-    cache = structure.__dict__.get("_topology_cache")
-    if cache is not None:
-        return cache
+    return _held(structure, "_topology_cache", _pseudonormal_tables)
+
+
+def _pseudonormal_tables(structure):
     corners = [corner[structure._inverse] for corner in structure._items.corners]  # input order
     a, b, c = corners
     cross = np.cross(b - a, c - a)
@@ -159,9 +168,7 @@ def _topology(structure):
     keys, inverse = np.unique(_edge_keys(ends, n), return_inverse=True)
     edge_face = np.repeat(face, 3, axis=0)
     edge = np.stack([np.bincount(inverse, weights=edge_face[:, j], minlength=len(keys)) for j in range(3)], axis=1)
-    cache = {"face": face, "vertex": vertex, "edge": edge, "edge_keys": keys}
-    structure._topology_cache = cache
-    return cache
+    return {"face": face, "vertex": vertex, "edge": edge, "edge_keys": keys}
 
 
 def _edge_keys(ends, vertex_count):

@@ -105,6 +105,36 @@ def test_some_flipped_faces():
     np.testing.assert_allclose(np.abs(pseudo.distances), np.abs(winding.distances), rtol=1e-12)
 
 
+def solid_angle_winding(points, vertices, triangles):
+    """Winding numbers by brute force: the signed solid angles of every triangle."""
+    a, b, c = (vertices[triangles[:, k]][None] - points[:, None] for k in range(3))
+    la, lb, lc = (np.linalg.norm(v, axis=2) for v in (a, b, c))
+    dot = lambda u, v: np.einsum("pti,pti->pt", u, v)
+    angles = 2 * np.arctan2(dot(a, np.cross(b, c)), la * lb * lc + dot(a, b) * lc + dot(b, c) * la + dot(c, a) * lb)
+    return angles.sum(axis=1) / (4 * np.pi)
+
+
+@pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
+def test_signs_and_winding_numbers_follow_a_refit(structure_cls):
+    rng = np.random.default_rng(5)
+    vertices, triangles, points, inside = sphere_cases(rng, 400)
+    structure = structure_cls(vertices, triangles)
+    for method in SIGN_METHODS:  # what the signs derive from the vertices, worked out before the refit
+        structure.signed_distances(points, method=method)
+    # Turned, stretched and moved: a point is inside the new mesh where its preimage was inside the old.
+    turn, stretch = 0.8, np.diag([1.5, 0.8, 1.1])
+    matrix = np.array([[np.cos(turn), -np.sin(turn), 0], [np.sin(turn), np.cos(turn), 0], [0, 0, 1]]) @ stretch
+    moved, mapped = (p @ matrix.T + [0.3, -0.2, 0.1] for p in (vertices, points))
+    structure.refit(moved)
+    _, distances, _ = closest_on_mesh(mapped, moved, triangles)
+    for method in SIGN_METHODS:
+        result = structure.signed_distances(mapped, method=method)
+        np.testing.assert_array_equal(result.distances < 0, inside)
+        np.testing.assert_allclose(np.abs(result.distances), distances, rtol=1e-12, atol=1e-12)
+    # Far-field dipoles make them approximate (off by up to about 0.02 here).
+    np.testing.assert_allclose(structure.winding_numbers(mapped), solid_angle_winding(mapped, moved, triangles), atol=0.05)
+
+
 def test_signed_distances_validate():
     with pytest.raises(TypeError, match="a point cloud has no inside"):
         core.CovarianceTree(np.eye(3)).signed_distances(np.zeros((1, 3)))
