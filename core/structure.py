@@ -217,8 +217,8 @@ class SearchStructure:
                 pool.shutdown(cancel_futures=True)
         return (result, pairs) if features else result
 
-    def refit(self, vertices, tight=False):
-        """Move the vertices (same count, same triangles) and update the bounds.
+    def refit(self, vertices, triangles=None, tight=False):
+        """Move the vertices (same count) and update the bounds.
 
         The tree keeps its topology and node frames; only the bounds are refitted, so
         this is cheaper than a rebuild and queries stay exact (though pruning may be
@@ -228,6 +228,11 @@ class SearchStructure:
         ----------
         vertices : array_like, shape (v, 3)
             New vertex positions, in the same order as at build time.
+        triangles : array_like, shape (m, 3), optional
+            New triangles, as many as at build time (meshes only): each takes the place
+            of the one in its row, as when a quad's diagonal flips after an edit. Queries
+            stay exact whatever they are, and prune as well as before where they are
+            near the triangles they replace. Default: the triangles stay.
         tight : bool, default False
             Fit every bound as a build does. By default a structure may take looser
             bounds that are cheaper to compute: a covariance tree then fits no inner box
@@ -246,10 +251,25 @@ class SearchStructure:
                 f"refit needs the same number of vertices as the build ({self.vertex_count}); "
                 f"got {len(vertices)}. Build a new structure when the topology changes."
             )
+        if triangles is not None:
+            if not self.is_mesh:
+                raise TypeError("triangles given to the refit of a point cloud: a cloud has none; pass only vertices")
+            triangles = as_triangles(triangles, self.vertex_count)
+            if len(triangles) != self.item_count:
+                raise ValueError(
+                    f"refit needs the same number of triangles as the build ({self.item_count}); "
+                    f"got {len(triangles)}. Build a new structure when the topology changes."
+                )
         local = shifted(vertices, -self.origin)
         self._extent = largest_magnitude(local)
-        self._items = self._make_items(local, self._order, self._items)
-        if self._cloud is not None:
+        previous = self._items
+        if triangles is not None:
+            self._triangles = triangles
+        if self.is_mesh:  # the previous turns start the frames (a hint: any turn is right)
+            kept = previous.triangles if triangles is None else None
+            self._items = self._make_items(local, self._order, previous.frames.first_corner, kept)
+        else:
+            self._items = self._make_items(local, self._order)
             self._cloud = vertices
         self._prepare_items(refit=not tight)
 
@@ -343,16 +363,16 @@ class SearchStructure:
             self._fit_bounds(refit)
         self._anchors = node_anchors(self.tree, self._items)
 
-    def _make_items(self, local_vertices, order, previous=None):
-        """Items in ``order`` (None: input order); a refit passes the ``previous`` items,
-        whose triangles are already in that order."""
+    def _make_items(self, local_vertices, order, turns=None, leaf_triangles=None):
+        """Items in ``order`` (None: input order); a refit passes the previous frames'
+        ``turns`` and, where the triangles stayed, the ``leaf_triangles`` already in
+        that order."""
         # Rows gathered by take: a quarter of the time of fancy indexing on rows of three.
         if self._triangles is None:
             return PointItems(local_vertices if order is None else gather(local_vertices, order, axis=0))
-        if previous is not None:
-            return TriangleItems(local_vertices, previous.triangles, previous.frames.first_corner)
-        triangles = self._triangles if order is None else gather(self._triangles, order, axis=0)
-        return TriangleItems(local_vertices, triangles)
+        if leaf_triangles is None:
+            leaf_triangles = self._triangles if order is None else gather(self._triangles, order, axis=0)
+        return TriangleItems(local_vertices, leaf_triangles, turns)
 
     def _answer_block(self, result, pairs, block, best_sq, best_id, px, py, pz):
         """Write the answers for the queries ``block`` (local coordinates ``px, py, pz``)

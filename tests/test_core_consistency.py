@@ -21,12 +21,14 @@ def size_of(vertices):
     return float(np.ptp(vertices, axis=0).max()) or 1.0
 
 
-def check_exact(structure_cls, vertices, triangles, points, refit_from=None, **options):
+def check_exact(structure_cls, vertices, triangles, points, refit_from=None, refit_from_triangles=None, **options):
     """Compare against the rational (exact) oracle: for small cases. With ``refit_from``
-    the structure is built on those vertices and refitted onto ``vertices``."""
-    structure = structure_cls(vertices if refit_from is None else refit_from, triangles, **options)
+    the structure is built on those vertices (and ``refit_from_triangles``) and
+    refitted onto ``vertices`` (and ``triangles``)."""
+    built_triangles = triangles if refit_from_triangles is None else refit_from_triangles
+    structure = structure_cls(vertices if refit_from is None else refit_from, built_triangles, **options)
     if refit_from is not None:
-        structure.refit(vertices)
+        structure.refit(vertices, None if refit_from_triangles is None else triangles)
     result = structure.closest_points(points)
     distances, winners = exact_closest_on_mesh(points, vertices, triangles)
     tol = REL * np.maximum(distances, size_of(vertices))
@@ -170,6 +172,20 @@ def test_adversarial_meshes_exact_after_refit(structure_cls, case):
     perturbed = vertices + rng.normal(scale=0.1 * size_of(vertices), size=vertices.shape)
     points = adversarial_queries(vertices, triangles, rng)
     check_exact(structure_cls, vertices, triangles, points, refit_from=perturbed, **small_leaves(structure_cls))
+
+
+@pytest.mark.parametrize("case", sorted(ADVERSARIAL))
+def test_adversarial_meshes_exact_after_refit_onto_other_triangles(structure_cls, case):
+    # Built on other triangles (the rows shuffled, some corners turned or reversed) and
+    # refitted onto the mesh's: every item takes another's place in the tree.
+    vertices, triangles = ADVERSARIAL[case]
+    rng = np.random.default_rng(6)
+    perturbed = vertices + rng.normal(scale=0.1 * size_of(vertices), size=vertices.shape)
+    corners = np.array([[0, 1, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]])[rng.integers(0, 4, len(triangles))]
+    other = np.take_along_axis(triangles[rng.permutation(len(triangles))], corners, axis=1)
+    points = adversarial_queries(vertices, triangles, rng)
+    check_exact(structure_cls, vertices, triangles, points, refit_from=perturbed, refit_from_triangles=other,
+                **small_leaves(structure_cls))
 
 
 @pytest.mark.parametrize("scale", [1e-6, 1e-3, 1.0, 1e3, 1e6])

@@ -271,10 +271,46 @@ def test_refit_point_cloud(structure_cls):
     np.testing.assert_array_equal(result.points, moved[result.indices])
 
 
-def test_refit_rejects_other_vertex_count():
-    structure = core.CovarianceTree(np.eye(3), np.array([[0, 1, 2]]))
-    with pytest.raises(ValueError, match="same number of vertices"):
-        structure.refit(np.eye(4)[:, :3])
+def test_refit_rejects_other_counts_and_bad_triangles_and_changes_nothing():
+    vertices, triangles = sphere_mesh(8)
+    structure = core.CovarianceTree(vertices, triangles)
+    points = np.random.default_rng(12).normal(size=(200, 3))
+    _, distances, _ = closest_on_mesh(points, vertices, triangles)
+    bad = [
+        ((np.eye(4)[:, :3],), ValueError, "same number of vertices"),
+        ((vertices * 2, triangles[1:]), ValueError, "same number of triangles"),
+        ((vertices * 2, triangles + len(vertices)), ValueError, "indexes a vertex outside"),
+        ((vertices * 2, triangles.astype(float) + 0.5), TypeError, "whole-number vertex indices"),
+    ]
+    for arguments, error, message in bad:
+        with pytest.raises(error, match=message):
+            structure.refit(*arguments)
+        np.testing.assert_allclose(structure.closest_points(points).distances, distances, rtol=1e-12, atol=1e-12)
+    cloud = core.CovarianceTree(vertices)
+    with pytest.raises(TypeError, match="a cloud has none"):
+        cloud.refit(vertices * 2, triangles)
+
+
+def test_refit_onto_flipped_quad_diagonals():
+    # A grid of quads whose diagonals flip where an edit moved it, as Blender
+    # triangulates them: the refitted tree answers for the new triangles.
+    n = 30
+    x, y = np.meshgrid(np.arange(n + 1.0), np.arange(n + 1.0), indexing="ij")
+    vertices = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    v = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    quads = np.stack([v[:-1, :-1], v[1:, :-1], v[1:, 1:], v[:-1, 1:]], axis=-1).reshape(-1, 4)
+    split = lambda flip: np.where(flip[:, None, None], quads[:, [[0, 1, 3], [1, 2, 3]]], quads[:, [[0, 1, 2], [0, 2, 3]]]).reshape(-1, 3)
+    moved = vertices.copy()
+    bump = np.linalg.norm(vertices[:, :2] - [9.0, 12.0], axis=1) < 4
+    moved[bump, 2] = 3.0 * np.random.default_rng(13).random(bump.sum())
+    flip = np.zeros(len(quads), dtype=bool)
+    flip[np.any(bump[quads], axis=1)] = True
+    for structure_cls in STRUCTURES:
+        structure = structure_cls(vertices, split(np.zeros(len(quads), dtype=bool)))
+        structure.refit(moved, split(flip))
+        points = np.random.default_rng(14).uniform([0, 0, -2], [n, n, 5], size=(500, 3))
+        _, distances, _ = closest_on_mesh(points, moved, split(flip))
+        np.testing.assert_allclose(structure.closest_points(points).distances, distances, rtol=1e-12, atol=1e-12)
 
 
 def test_covariance_tree_exact_box_items_fits_small_nodes_to_their_corners():
