@@ -22,14 +22,17 @@ class CLOSEST_SURFACE_OT_build_tree(ReportingOperator, TargetProperties, bpy.typ
         parts = []
         for surface in surfaces:
             s = surface.structure
-            how = f"built in {surface.build_seconds * 1000:.1f} ms" if surface.build_seconds else "up to date"
+            how = "up to date"
+            if surface.build_seconds:
+                how = f"{'refitted' if surface.refitted else 'built'} in {surface.build_seconds * 1000:.1f} ms"
             parts.append(
                 f"'{surface.name}': {type(s).__name__}, {s.item_count} triangles, "
                 f"{s.tree.node_count} nodes, depth {s.tree.depth}, {how}"
             )
         details = [
             {"target": x.name, "structure": type(x.structure).__name__, "triangles": x.structure.item_count,
-             "nodes": x.structure.tree.node_count, "depth": x.structure.tree.depth, "build_seconds": x.build_seconds}
+             "nodes": x.structure.tree.node_count, "depth": x.structure.tree.depth, "build_seconds": x.build_seconds,
+             "refitted": x.refitted}
             for x in surfaces
         ]
         return self._finish(context, "; ".join(parts), surfaces=details)

@@ -156,7 +156,7 @@ def _current_batches(scene):
     settings = scene.closest_surface
     surfaces = overlay_surfaces(scene)
     key = (
-        tuple(id(s.structure) for _, s in surfaces), settings.overlay_depth, settings.overlay_levels,
+        tuple(s.revision for _, s in surfaces), settings.overlay_depth, settings.overlay_levels,
         settings.overlay_show_tree, settings.overlay_show_spheres, settings.overlay_show_matches,
         settings.overlay_max_nodes, _matches["version"],
     )

@@ -1,10 +1,12 @@
 """Every operator and option in the bpy wheel, against brute-force oracles in world space."""
 
 import json
+import sys
 
 import numpy as np
 import pytest
 
+import blender_env
 from oracle import closest_on_mesh
 from scenes import (add_source, add_target, evaluated_surface, expected_snap, float32_tolerance,
                     edit_with_selection, local_positions, select_only, world_positions)
@@ -231,6 +233,45 @@ def test_cache_follows_changes_to_the_target(bpy, scene, change):
     expected, _ = expected_snap(bpy, world_positions(source), [target])
     assert snap(bpy, target="Target") == {'FINISHED'}
     np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+
+
+def test_an_edit_of_a_few_target_vertices_refits_the_cached_tree_and_moving_all_rebuilds(bpy, scene):
+    surfaces = sys.modules[blender_env.MODULE].addon.surface
+    target = add_target(bpy)
+    settings = bpy.context.scene.closest_surface
+    assert bpy.ops.closest_surface.build_tree(target="Target") == {'FINISHED'}
+    structure = surfaces.cached_surface("Target").structure
+    before, before_tris, _ = evaluated_surface(bpy, target)
+    for index in range(0, 40, 8):  # five base vertices: the subdivided surface moves near them
+        target.data.vertices[index].co.z += 0.3
+    target.data.update()
+    bpy.context.view_layer.update()
+    assert bpy.ops.closest_surface.build_tree(target="Target") == {'FINISHED'}
+    assert "refitted in" in settings.last_report
+    assert surfaces.cached_surface("Target").structure is structure
+    co, tris, _ = evaluated_surface(bpy, target)
+    moved = np.any(co != before, axis=1)
+    assert 0 < moved.sum() <= surfaces.REFIT_SHARE * len(co)
+    assert np.any(tris != before_tris)  # some quads split along their other diagonal now
+    # Points around the moved vertices and around the rest, and on the new triangles:
+    # the refitted tree answers for the surface as it is now.
+    rng = np.random.default_rng(4)
+    around = np.concatenate([co[moved], co[~moved][::5]])
+    on_new = co[tris[np.any(tris != before_tris, axis=1)]].mean(axis=1)
+    points = np.concatenate([around + rng.normal(scale=0.05, size=around.shape), on_new])
+    expected_points, expected_distances, _ = closest_on_mesh(points, co, tris)
+    found = structure.closest_points(points)
+    np.testing.assert_allclose(found.distances, expected_distances, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(found.points, expected_points, atol=1e-9)
+    assert bpy.ops.closest_surface.build_tree(target="Target") == {'FINISHED'}
+    assert "up to date" in settings.last_report
+    for v in target.data.vertices:
+        v.co.x += 0.01
+    target.data.update()
+    bpy.context.view_layer.update()
+    assert bpy.ops.closest_surface.build_tree(target="Target") == {'FINISHED'}
+    assert "built in" in settings.last_report
+    assert surfaces.cached_surface("Target").structure is not structure
 
 
 @pytest.mark.parametrize("structure", ["CovarianceTree", "SphereOctree", "BucketGrid", "SphereSearch", "LinearSearch"])

@@ -164,6 +164,22 @@ def test_overlay_follows_the_object_transform(bpy, slab):
     assert not drawn(pixels, project(bpy, camera, np.array([[left + 0.1, 0.0, 0.0]])), radius=1).any()
 
 
+def test_overlay_redraws_a_refitted_tree(bpy, slab):
+    box, camera = slab
+    render(bpy, camera)
+    structure = addon().surface.cached_surface("Slab").structure
+    corner = max(box.data.vertices, key=lambda v: v.co.x + v.co.y + v.co.z)
+    corner.co.x, corner.co.y = 2.8, 1.6  # one of eight vertices: the tree is refitted
+    box.data.update()
+    bpy.context.view_layer.update()
+    assert bpy.ops.closest_surface.build_tree() == {'FINISHED'}
+    assert addon().surface.cached_surface("Slab").structure is structure
+    root = structure.node_boxes(0)
+    assert root[0, :, 0].max() >= corner.co.x and root[0, :, 1].max() >= corner.co.y
+    pixels = render(bpy, camera)
+    assert drawn(pixels, project(bpy, camera, box_edge_midpoints(root))).all()
+
+
 def test_handlers_and_batches_are_gone_after_unregister(bpy, slab):
     import addon_utils
 
