@@ -24,9 +24,9 @@ _cache = {}
 # flipped), keeps its tree and refits it as a build fits (``tight``).
 # Measured at 62k triangles, moving 1-25% of the vertices by up to 0.3 of the mesh's
 # size: refits took 0.3-0.45 of a build and queries after them 0.95-1.3 times as long
-# as on a fresh tree (the most for a quarter moved that far). When every vertex moves
-# (a transform, a twist, a pose) the nodes' frames no longer fit: near queries after a
-# refit ran 2-3 times slower, so those rebuild.
+# as on a fresh tree (the most for a quarter moved that far; 0.86-1.5 in a noisier
+# run). When every vertex moves (a transform, a twist, a pose) the nodes' frames no
+# longer fit: near queries after a refit ran 2-3 times slower, so those rebuild.
 REFIT_SHARE = 0.25
 # Each change to a surface's structure gets a new number (the overlay's batches follow it).
 _revisions = itertools.count()
