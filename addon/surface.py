@@ -217,6 +217,10 @@ def read_surface(obj, depsgraph):
         evaluated.to_mesh_clear()
     matrix = np.array(evaluated.matrix_world, dtype=np.float64)
     corners = corners.reshape(-1, 3)
+    if np.linalg.det(matrix[:3, :3]) < 0:
+        # A mirroring transform turns every triangle over in world space: reversed
+        # corners keep the surface facing out (signs of signed distances, facing tests).
+        corners = corners[:, ::-1]
     normals = CornerNormals(corner.reshape(-1, 3), corners, matrix)
     return to_world(local, matrix), corner_vertices[corners].astype(np.int64), normals
 

@@ -21,10 +21,11 @@ def addon():
     return sys.modules[blender_env.MODULE].addon
 
 
-def ball_and_probe(bpy):
+def ball_and_probe(bpy, ball_scale=(1.0, 1.0, 1.0)):
     """Target: a UV sphere of radius 1; source: a cube of points straddling its surface."""
     bpy.ops.mesh.primitive_uv_sphere_add(radius=1.0, segments=48, ring_count=24)
     bpy.context.object.name = "Ball"
+    bpy.context.object.scale = ball_scale
     bpy.ops.mesh.primitive_grid_add(x_subdivisions=12, y_subdivisions=12, size=2.6, location=(0.0, 0.0, 0.3))
     probe = bpy.context.object
     probe.name = "Probe"
@@ -39,8 +40,10 @@ def oracle(bpy, probe, target):
     return points, closest, distances, indices, co, tris
 
 
-def test_signed_measure_and_hausdorff(bpy, scene):
-    ball, probe = ball_and_probe(bpy)
+# A mirrored ball is the same ball, but its triangles wind the other way in world space.
+@pytest.mark.parametrize("ball_scale", [(1.0, 1.0, 1.0), (-1.0, 1.0, 1.0)], ids=["plain", "mirrored"])
+def test_signed_measure_and_hausdorff(bpy, scene, ball_scale):
+    ball, probe = ball_and_probe(bpy, ball_scale)
     points, _, distances, _, co, tris = oracle(bpy, probe, ball)
     inner = 0.995 * np.cos(np.pi / 48)  # the faceted sphere lies between this and 1
     radius = np.linalg.norm(points, axis=1)

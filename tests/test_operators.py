@@ -69,12 +69,15 @@ def test_snap_influence_times_vertex_group_weight(bpy, scene):
     np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
 
 
-def test_snap_facing_skips_the_back_of_a_thin_shell(bpy, scene):
+@pytest.mark.parametrize("mirror", [1.0, -1.0], ids=["plain", "mirrored"])
+def test_snap_facing_skips_the_back_of_a_thin_shell(bpy, scene, mirror):
     # A thin slab (solidified plane): top faces +z, bottom faces -z. A grid just below the
-    # bottom with upward normals must go to the top, not the nearer bottom.
+    # bottom with upward normals must go to the top, not the nearer bottom. Mirroring the
+    # slab leaves its shape and the way its faces point in world space as they were.
     bpy.ops.mesh.primitive_plane_add(size=2.0)
     shell = bpy.context.object
     shell.name = "Shell"
+    shell.scale = (mirror, 1.0, 1.0)
     solidify = shell.modifiers.new("Solidify", 'SOLIDIFY')
     solidify.thickness = 0.1
     solidify.offset = 1.0  # grows upwards: bottom at z=0, top at z=0.1
