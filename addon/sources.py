@@ -141,6 +141,7 @@ def resolve_sources(context, targets, source="", vertex_group="", allow_target=F
         edit_mode = False
         if not objects:
             raise UserError("Nothing selected: select the mesh objects to work on (other than the target)")
+    _check_own_meshes(objects)
     if not allow_target:
         for obj in objects:
             if obj in targets or any(obj.data == t.data for t in targets):
@@ -152,6 +153,20 @@ def resolve_sources(context, targets, source="", vertex_group="", allow_target=F
         what = "no vertices are selected" if edit_mode else "the chosen objects have no vertices"
         raise UserError(f"Nothing to do: {what}")
     return sources
+
+
+def _check_own_meshes(objects):
+    """A :class:`UserError` if two of the objects share one mesh: it holds one set of
+    vertices and attributes, so what is written for one would be overwritten for the other."""
+    owners = {}
+    for obj in objects:
+        first = owners.setdefault(obj.data.name_full, obj)
+        if first is not obj:
+            raise UserError(
+                f"'{first.name}' and '{obj.name}' share the mesh '{obj.data.name}', which holds one set of "
+                "vertices for both: select only one of them, or give each its own mesh "
+                "(Object > Relations > Make Single User > Object & Data)"
+            )
 
 
 def _read_key(key):

@@ -84,6 +84,22 @@ def test_nothing_selected(bpy, scene):
     assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target"), "no vertices are selected")
 
 
+def test_objects_sharing_a_mesh_are_refused_together(bpy, scene):
+    # Linked duplicates hold one set of vertices: the second snap would overwrite the first.
+    add_target(bpy)
+    source = add_source(bpy)
+    twin = source.copy()
+    twin.name = "Twin"
+    twin.location.x += 0.5
+    bpy.context.collection.objects.link(twin)
+    select_only(bpy, source, twin)
+    shared = "'Source' and 'Twin' share the mesh '.*', which holds one set of vertices for both"
+    for call in (bpy.ops.closest_surface.snap, bpy.ops.closest_surface.measure):
+        assert_cancelled(bpy, lambda: call(target="Target"), shared)
+    select_only(bpy, twin)
+    assert bpy.ops.closest_surface.snap(target="Target") == {'FINISHED'}
+
+
 def test_missing_vertex_group(bpy, scene):
     add_target(bpy)
     source = add_source(bpy)
