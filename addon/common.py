@@ -20,6 +20,8 @@ def mesh_object(name, role):
 def check_editable(obj):
     """Refuse objects whose mesh comes from a linked library and cannot be changed."""
     for block in (obj, obj.data):
+        if block is None:  # an empty has no data
+            continue
         if block.library is not None or not getattr(block, "is_editable", True):
             raise UserError(
                 f"'{obj.name}' uses linked library data that cannot be edited: "

@@ -152,6 +152,8 @@ def test_snap_cursor_lands_on_the_surface(bpy, scene):
 
 
 def test_snap_origins_moves_objects_not_meshes(bpy, scene):
+    # An empty and its child mesh, both selected: each origin goes to its own closest
+    # point, the child's wherever its parent went.
     target = add_target(bpy)
     bpy.ops.object.empty_add(location=(1.0, 2.0, 0.5))
     pivot = bpy.context.object
@@ -161,13 +163,14 @@ def test_snap_origins_moves_objects_not_meshes(bpy, scene):
     bpy.ops.mesh.primitive_cone_add(radius1=0.1, depth=0.2, location=(-2.0, 0.5, 2.0))
     cone = bpy.context.object
     bpy.context.view_layer.update()
-    origins = np.array([cube.matrix_world.translation[:], cone.matrix_world.translation[:]])
+    objects = (pivot, cube, cone)
+    origins = np.array([o.matrix_world.translation[:] for o in objects])
     local_before = local_positions(bpy, cube.name)
     expected, _ = expected_snap(bpy, origins, [target])
-    select_only(bpy, cube, cone)
+    select_only(bpy, *objects)
     assert bpy.ops.closest_surface.snap_origins('EXEC_DEFAULT', True, target="Target") == {'FINISHED'}
     bpy.context.view_layer.update()
-    moved = np.array([cube.matrix_world.translation[:], cone.matrix_world.translation[:]])
+    moved = np.array([o.matrix_world.translation[:] for o in objects])
     np.testing.assert_allclose(moved, expected, atol=1e-5)
     np.testing.assert_array_equal(local_positions(bpy, cube.name), local_before)
 
