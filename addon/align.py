@@ -6,7 +6,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from mathutils import Matrix
 
 from .. import core
-from .common import UserError, check_editable, mesh_object
+from .common import UserError, check_editable, check_evaluated, mesh_object
 from .operator_base import ReportingOperator, poll_modes
 from .progress import Progress
 from .properties import LimitProperties, TargetProperties
@@ -165,6 +165,7 @@ def _world_points(obj, depsgraph):
     """The evaluated vertices of ``obj`` in world space (a spread subset of large meshes)."""
     if obj.type != 'MESH':
         raise UserError(f"'{obj.name}' is not a mesh: only meshes can be aligned")
+    check_evaluated(obj, depsgraph, "source")
     vertices, _, _ = read_surface(obj, depsgraph)
     if len(vertices) < 3:
         raise UserError(f"'{obj.name}' has fewer than 3 vertices: nothing to fit")

@@ -17,6 +17,16 @@ def mesh_object(name, role):
     return obj
 
 
+def check_evaluated(obj, depsgraph, role):
+    """Refuse objects Blender does not evaluate: their modifiers are not applied and
+    their transform is not kept up to date, so any answer about them would be wrong."""
+    if not obj.evaluated_get(depsgraph).is_evaluated:
+        raise UserError(
+            f"The {role} '{obj.name}' is disabled in the viewport (or its collection is excluded or disabled), "
+            "so Blender does not evaluate its modifiers or transform: enable it, or hide it with the eye icon instead"
+        )
+
+
 def check_editable(obj):
     """Refuse objects whose mesh comes from a linked library and cannot be changed."""
     for block in (obj, obj.data):

@@ -3,7 +3,7 @@ vertex group's) in object mode, read and written in bulk, in world space."""
 
 import numpy as np
 
-from .common import UserError, check_editable, mesh_object
+from .common import UserError, check_editable, check_evaluated, mesh_object
 from .mesh_data import EditMeshAccess, read_vertices, to_local, to_world, world_matrix, write_vertices
 from .surface import check_positions
 
@@ -134,6 +134,7 @@ def resolve_sources(context, targets, source="", vertex_group="", allow_target=F
     """The vertices to work on: ``source``'s, edit mode's selection, or the selected objects'."""
     if source:
         objects, edit_mode = [mesh_object(source, "source")], False
+        check_evaluated(objects[0], context.evaluated_depsgraph_get(), "source")
     elif context.mode == 'EDIT_MESH':
         objects, edit_mode = list(context.objects_in_mode_unique_data), True
     else:

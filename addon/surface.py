@@ -14,7 +14,7 @@ import bpy
 import numpy as np
 
 from .. import core
-from .common import UserError, mesh_object
+from .common import UserError, check_evaluated, mesh_object
 from .mesh_data import read_vertices, to_world
 from .settings import scene_settings, structure_options
 
@@ -175,9 +175,11 @@ def resolve_targets(context, target="", collection=""):
         group = bpy.data.collections.get(collection)
         if group is None:
             raise UserError(f"No collection named '{collection}' for the targets: check the spelling")
-        objects = [o for o in group.all_objects if o.type == 'MESH']
+        # What Blender does not evaluate (disabled in the viewport) is not part of the scene's surface.
+        depsgraph = context.evaluated_depsgraph_get()
+        objects = [o for o in group.all_objects if o.type == 'MESH' and o.evaluated_get(depsgraph).is_evaluated]
         if not objects:
-            raise UserError(f"The target collection '{collection}' holds no mesh objects")
+            raise UserError(f"The target collection '{collection}' holds no mesh objects enabled in the viewport")
     else:
         settings = scene_settings(context)
         if settings.target_collection is not None:
@@ -235,6 +237,7 @@ def check_positions(owner, world):
 
 def target_surface(obj, depsgraph, structure_name, options):
     """The cached :class:`TargetSurface` of ``obj``, rebuilt when anything changed."""
+    check_evaluated(obj, depsgraph, "target")
     if abs(np.linalg.det(np.array(obj.matrix_world)[:3, :3])) < 1e-30:
         raise UserError(f"The target '{obj.name}' has a zero scale: it has no surface to search")
     vertices, triangles, corner_normals = read_surface(obj, depsgraph)

@@ -100,6 +100,24 @@ def test_objects_sharing_a_mesh_are_refused_together(bpy, scene):
     assert bpy.ops.closest_surface.snap(target="Target") == {'FINISHED'}
 
 
+def test_objects_disabled_in_the_viewport_are_refused(bpy, scene):
+    # Blender evaluates neither their modifiers nor their transform.
+    target, source = add_target(bpy), add_source(bpy)
+    select_only(bpy, source)
+    disabled = "is disabled in the viewport .*: enable it, or hide it with the eye icon instead"
+    target.hide_viewport = True
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target"), "The target 'Target' " + disabled)
+    group = bpy.data.collections.new("Targets")
+    bpy.context.scene.collection.children.link(group)
+    group.objects.link(target)
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target_collection="Targets"),
+                     "The target collection 'Targets' holds no mesh objects enabled in the viewport")
+    target.hide_viewport = False
+    source.hide_viewport = True
+    for call in (bpy.ops.closest_surface.snap, bpy.ops.closest_surface.measure, bpy.ops.closest_surface.align):
+        assert_cancelled(bpy, lambda: call(target="Target", source="Source"), "The source 'Source' " + disabled)
+
+
 def test_missing_vertex_group(bpy, scene):
     add_target(bpy)
     source = add_source(bpy)

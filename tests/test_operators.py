@@ -104,6 +104,10 @@ def test_snap_onto_a_collection_takes_the_closest_over_all(bpy, scene):
     bpy.context.scene.collection.children.link(group)
     group.objects.link(first)
     group.objects.link(second)
+    # Disabled in the viewport, Blender does not evaluate it: it is not part of the surface.
+    bpy.ops.mesh.primitive_cube_add(size=4.0)
+    group.objects.link(bpy.context.object)
+    bpy.context.object.hide_viewport = True
     source = add_source(bpy, radius=2.2)
     select_only(bpy, source)
     expected, _ = expected_snap(bpy, world_positions(source), [first, second])
