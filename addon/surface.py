@@ -2,7 +2,8 @@
 
 Structures are cached per object and rebuilt only when the evaluated world-space
 geometry (mesh, modifiers, transform) or the structure settings change: the cache key
-is the geometry itself, compared exactly, so no change can be missed. Where only some
+is the geometry itself, compared exactly, so no change can be missed. Each build drops
+the trees of objects that no longer exist under their names. Where only some
 vertices moved (and some triangles changed), the cached structure is refitted instead
 (see ``REFIT_SHARE``).
 """
@@ -252,6 +253,12 @@ def target_surface(obj, depsgraph, structure_name, options):
         and cached[1].follow(obj, vertices, triangles, corner_normals)
     ):
         return cached[1]
+    # The stale tree, and those of objects deleted or renamed since, go before the build:
+    # they would add to its peak memory (some 300 MB per tree at 1M triangles).
+    _cache.pop(obj.name_full, None)
+    existing = {o.name_full for o in bpy.data.objects}
+    for name in [name for name in _cache if name not in existing]:
+        del _cache[name]
     start = time.perf_counter()
     structure = core.STRUCTURES[structure_name](vertices, triangles, **options)
     surface = TargetSurface(obj, vertices, triangles, corner_normals, structure, time.perf_counter() - start)

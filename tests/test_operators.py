@@ -284,6 +284,25 @@ def test_an_edit_of_a_few_target_vertices_refits_the_cached_tree_and_moving_all_
     assert surfaces.cached_surface("Target").structure is not structure
 
 
+def test_trees_of_deleted_and_renamed_targets_are_dropped_at_the_next_build(bpy, scene):
+    surfaces = sys.modules[blender_env.MODULE].addon.surface
+    for name in ("Gone", "Renamed", "Kept", "Next"):
+        add_target(bpy, name)
+        assert bpy.ops.closest_surface.build_tree(target=name) == {'FINISHED'}
+    bpy.data.objects.remove(bpy.data.objects["Gone"])
+    bpy.data.objects["Renamed"].name = "New Name"
+    assert bpy.ops.closest_surface.build_tree(target="Kept") == {'FINISHED'}
+    assert "up to date" in bpy.context.scene.closest_surface.last_report  # no build: nothing dropped yet
+    assert surfaces.cached_surface("Gone") is not None
+    next_target = bpy.data.objects["Next"]
+    next_target.location.x += 1.0
+    bpy.context.view_layer.update()
+    assert bpy.ops.closest_surface.build_tree(target="Next") == {'FINISHED'}
+    assert "built in" in bpy.context.scene.closest_surface.last_report
+    assert surfaces.cached_surface("Gone") is None and surfaces.cached_surface("Renamed") is None
+    assert surfaces.cached_surface("Kept") is not None and surfaces.cached_surface("Next") is not None
+
+
 @pytest.mark.parametrize("structure", ["CovarianceTree", "SphereOctree", "BucketGrid", "SphereSearch", "LinearSearch"])
 def test_every_structure_snaps_the_same(bpy, scene, structure):
     target = add_target(bpy)
