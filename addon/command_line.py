@@ -7,7 +7,9 @@ UI gives; ``--json`` writes the details, ``--save`` the changed scene.
 
 import argparse
 import json
+import os
 import sys
+from pathlib import Path
 
 import bpy
 
@@ -131,6 +133,10 @@ def run(argv):
         args = _parser().parse_args(argv)
     except SystemExit as stop:
         return int(stop.code or 0)
+    problem = _unwritable_output(args)
+    if problem:  # before the work, which may take minutes, not after it
+        print(f"closest_surface {args.command}: {problem}", file=sys.stderr)
+        return 2
     operator, options = _operator_call(args)
     if args.threads:
         bpy.context.scene.closest_surface.threads = args.threads
@@ -146,7 +152,7 @@ def run(argv):
     print(result["message"])
     if args.json:
         try:
-            with open(args.json, "w", encoding="utf-8") as f:
+            with open(bpy.path.abspath(args.json), "w", encoding="utf-8") as f:
                 json.dump(result, f, indent=2)
         except OSError as error:
             print(f"closest_surface: cannot write --json {args.json}: {error.strerror}", file=sys.stderr)
@@ -162,6 +168,20 @@ def run(argv):
             print(f"closest_surface: cannot --save {args.save}: {error}", file=sys.stderr)
             return 1
     return 0
+
+
+def _unwritable_output(args):
+    """Why one of the output files cannot be written (its folder is missing or read-only), or None."""
+    for option in ("json", "csv", "legend", "save"):
+        path = getattr(args, option, None)
+        if not path:
+            continue
+        folder = Path(bpy.path.abspath(path)).parent
+        if not folder.is_dir():
+            return f"cannot write --{option} {path}: the folder {folder} does not exist"
+        if not os.access(folder, os.W_OK):
+            return f"cannot write --{option} {path}: the folder {folder} is not writable"
+    return None
 
 
 def _write_csv(args):
@@ -197,6 +217,9 @@ def _write_legend(args):
         image.filepath_raw = bpy.path.abspath(args.legend)
         image.file_format = 'PNG'
         image.save()
+    except RuntimeError as error:
+        print(f"closest_surface: cannot write --legend {args.legend}: {error}", file=sys.stderr)
+        return 1
     finally:
         bpy.data.images.remove(image)
     print(f"wrote {args.legend}")

@@ -104,6 +104,28 @@ def test_the_registered_command_handler_runs_in_process(bpy, scene):
     assert command_line.run(["build", "--target", "Nope"]) == 1
 
 
+@pytest.mark.parametrize("command, option", [("snap", "--json"), ("snap", "--save"), ("measure", "--csv"),
+                                             ("measure", "--legend")])
+def test_an_output_in_a_missing_folder_stops_before_any_work(bpy, scene, tmp_path, capfd, command, option):
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    add_target(bpy)
+    source = add_source(bpy)
+    before = world_positions(source)
+    missing = tmp_path / "missing" / "out.file"
+    assert command_line.run([command, "--source", "Source", "--target", "Target", option, str(missing)]) == 2
+    assert f"cannot write {option} {missing}: the folder {missing.parent} does not exist" in capfd.readouterr().err
+    np.testing.assert_array_equal(world_positions(source), before)
+    assert "surface_distance" not in source.data.attributes
+
+
+def test_outputs_relative_to_the_blend_file(bpy, scene, tmp_path):
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    add_target(bpy)
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "scene.blend"))
+    assert command_line.run(["build", "--target", "Target", "--json", "//build.json"]) == 0
+    assert json.loads((tmp_path / "build.json").read_text())["command"] == "build"
+
+
 def test_progress_line_on_the_command_line(bpy, scene, capfd):
     progress = sys.modules[blender_env.MODULE].addon.progress
     progress.command_line = True
