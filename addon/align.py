@@ -43,6 +43,8 @@ class CLOSEST_SURFACE_OT_align(ReportingOperator, TargetProperties, LimitPropert
         return poll_modes(cls, context, {'OBJECT'}, "Works in Object Mode")
 
     def _prepare(self, context):
+        if self.method == 'point_to_plane':
+            self._need_faces(context, "Point to Plane (the default method)")
         targets = resolve_single_target(self, context)
         source = self._source(context, targets[0])
         check_editable(source)
@@ -166,7 +168,7 @@ def _world_points(obj, depsgraph):
     if obj.type != 'MESH':
         raise UserError(f"'{obj.name}' is not a mesh: only meshes can be aligned")
     check_evaluated(obj, depsgraph, "source")
-    vertices, _, _ = read_surface(obj, depsgraph)
+    vertices, _, _ = read_surface(obj, depsgraph, "POINTS")
     if len(vertices) < 3:
         raise UserError(f"'{obj.name}' has fewer than 3 vertices: nothing to fit")
     if len(vertices) > _MAX_POINTS:

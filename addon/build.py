@@ -26,11 +26,12 @@ class CLOSEST_SURFACE_OT_build_tree(ReportingOperator, TargetProperties, bpy.typ
             if surface.build_seconds:
                 how = f"{'refitted' if surface.refitted else 'built'} in {surface.build_seconds * 1000:.1f} ms"
             parts.append(
-                f"'{surface.name}': {type(s).__name__}, {s.item_count} triangles, "
+                f"'{surface.name}': {type(s).__name__}, {s.item_count} {surface.item_name}, "
                 f"{s.tree.node_count} nodes, depth {s.tree.depth}, {how}"
             )
         details = [
-            {"target": x.name, "structure": type(x.structure).__name__, "triangles": x.structure.item_count,
+            {"target": x.name, "structure": type(x.structure).__name__, "element": x.element,
+             "items": x.structure.item_count, "triangles": x.structure.item_count if x.element == "FACES" else 0,
              "nodes": x.structure.tree.node_count, "depth": x.structure.tree.depth, "build_seconds": x.build_seconds,
              "refitted": x.refitted}
             for x in surfaces

@@ -31,6 +31,8 @@ def _parser():
         sub = commands.add_parser(name, help=help_text, description=help_text)
         sub.add_argument("--target", default="", help="target mesh object (default: the scene's panel setting)")
         sub.add_argument("--target-collection", default="", help="use every mesh in this collection as a target")
+        sub.add_argument("--element", choices=["faces", "edges", "points"],
+                         help="what of the target to search (default: the panel setting, faces in a new scene)")
         sub.add_argument("--structure", default="PANEL", choices=["PANEL", *core.STRUCTURES], help="search structure")
         sub.add_argument("--leaf-size", type=_positive_int, default=0, help="items per leaf (default: panel setting)")
         sub.add_argument("--threads", type=_positive_int, help="threads searching blocks of points at once")
@@ -97,6 +99,7 @@ def _fraction(text):
 
 def _operator_call(args):
     common = {"target": args.target, "target_collection": args.target_collection,
+              "target_element": args.element.upper() if args.element else 'PANEL',
               "structure": args.structure, "leaf_size": args.leaf_size}
     limit = getattr(args, "max_distance", None)
     if limit is not None:

@@ -62,6 +62,10 @@ class CLOSEST_SURFACE_OT_measure(ReportingOperator, TargetProperties, LimitPrope
 
     def _run(self, context):
         start = time.perf_counter()
+        if self.use_signed:
+            self._need_faces(context, "A signed distance (inside or outside)")
+        if self.use_hausdorff:
+            self._need_faces(context, "The Hausdorff distance between surfaces")
         targets, surfaces = self._surfaces(context)
         sources = resolve_sources(context, targets, self.source, allow_target=False)
         if self.use_heatmap and self.heatmap_range == 'FIXED' and not self.heatmap_max > self.heatmap_min:
@@ -116,7 +120,7 @@ class CLOSEST_SURFACE_OT_measure(ReportingOperator, TargetProperties, LimitPrope
             raise UserError("Hausdorff distance needs one target object, not a collection")
         result = {}
         for source in sources:
-            own = target_surfaces(context, [source.obj])[0].structure
+            own = target_surfaces(context, [source.obj], element="FACES")[0].structure
             h = core.hausdorff(own, surfaces[0].structure)
             result[source.obj.name] = {"forward": h.forward, "backward": h.backward, "symmetric": h.symmetric}
         return result

@@ -1,11 +1,11 @@
 """What every Closest Surface operator shares: reports, targets, the poll for modes."""
 
 from .common import UserError, redraw_all
+from .settings import scene_settings
+from .surface import resolve_targets, target_surfaces
 
 #: What the last operator found, for the command line's --json (message plus details).
 last_result = {}
-from .settings import scene_settings
-from .surface import resolve_targets, target_surfaces
 
 
 def poll_modes(cls, context, modes, message):
@@ -38,4 +38,9 @@ class ReportingOperator:
         if targets is None:
             targets = resolve_targets(context, self.target, self.target_collection)
         structure, leaf_size = self.structure_choice()
-        return targets, target_surfaces(context, targets, structure, leaf_size)
+        return targets, target_surfaces(context, targets, structure, leaf_size, self.element(context))
+
+    def _need_faces(self, context, what):
+        """A :class:`UserError` unless the target element is faces; ``what`` needs them."""
+        if self.element(context) != 'FACES':
+            raise UserError(f"{what} needs the target's faces: set Target Element to Faces")

@@ -30,6 +30,7 @@ class CLOSEST_SURFACE_PT_main(SidebarPanel, bpy.types.Panel):
         column = layout.column()
         column.prop(settings, "target")
         column.prop(settings, "target_collection", text="Collection")
+        column.prop(settings, "target_element", text="Element")
         column.prop(settings, "structure")
         column.prop(settings, "leaf_size")
         column.prop(settings, "threads")
@@ -37,7 +38,8 @@ class CLOSEST_SURFACE_PT_main(SidebarPanel, bpy.types.Panel):
         surface = cached_surface(target.name_full) if target is not None else None
         if surface is not None:
             s = surface.structure
-            layout.label(text=f"{type(s).__name__}: {s.item_count} triangles, {s.tree.node_count} nodes", icon='OUTLINER_DATA_LATTICE')
+            layout.label(text=f"{type(s).__name__}: {s.item_count} {surface.item_name}, {s.tree.node_count} nodes",
+                         icon='OUTLINER_DATA_LATTICE')
         layout.operator("closest_surface.build_tree", icon='FILE_REFRESH')
 
 

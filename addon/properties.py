@@ -7,6 +7,7 @@ values it passes (or the defaults), never ones left over from an earlier call.
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from .. import core
+from .settings import ELEMENT_ITEMS
 
 STRUCTURE_ITEMS = [('PANEL', "Panel Setting", "Use the structure chosen in the Closest Surface panel")] + [
     (name, name, (cls.__doc__ or "").strip().splitlines()[0]) for name, cls in core.STRUCTURES.items()
@@ -21,6 +22,11 @@ class TargetProperties:
         options={'SKIP_SAVE'}, name="Target Collection",
         description="Use every mesh in this collection as a target (the closest over all of them)",
     )
+    target_element: EnumProperty(
+        options={'SKIP_SAVE'}, name="Target Element", default='PANEL',
+        items=[('PANEL', "Panel Setting", "Search what the Closest Surface panel chose")] + ELEMENT_ITEMS,
+        description="What of the target to search: its faces, its edges or its vertices",
+    )
     structure: EnumProperty(options={'SKIP_SAVE'}, name="Structure", items=STRUCTURE_ITEMS, default='PANEL',
                             description="Search structure built over the target")
     leaf_size: IntProperty(options={'SKIP_SAVE'}, name="Leaf Size", default=0, min=0, max=256,
@@ -29,6 +35,10 @@ class TargetProperties:
     def structure_choice(self):
         """(structure name or '' for the panel's, leaf size or 0 for the panel's)."""
         return ("" if self.structure == 'PANEL' else self.structure), self.leaf_size
+
+    def element(self, context):
+        """The target element searched: this call's, else the panel's."""
+        return context.scene.closest_surface.target_element if self.target_element == 'PANEL' else self.target_element
 
 
 class LimitProperties:
@@ -48,5 +58,6 @@ class LimitProperties:
 class OffsetProperties:
     offset: FloatProperty(
         options={'SKIP_SAVE'}, name="Offset", default=0.0, unit='LENGTH', subtype='DISTANCE',
-        description="Distance to keep from the surface along its interpolated normal",
+        description="Distance to keep from the surface along its interpolated normal "
+        "(from edges and points: away from them, towards where the point was)",
     )

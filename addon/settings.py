@@ -8,6 +8,12 @@ from .. import core
 _STRUCTURE_ITEMS = [
     (name, name, (cls.__doc__ or "").strip().splitlines()[0]) for name, cls in core.STRUCTURES.items()
 ]
+# What the tools search on a target, as Geometry Nodes' Geometry Proximity node offers.
+ELEMENT_ITEMS = [
+    ('FACES', "Faces", "The closest point on the target's surface"),
+    ('EDGES', "Edges", "The closest point on the target's edges (wireframes, outlines, loose edges)"),
+    ('POINTS', "Points", "The closest of the target's vertices (point clouds, scans without faces)"),
+]
 # The per-structure option that the panel's "Leaf Size" controls.
 _LEAF_OPTION = {"CovarianceTree": "leaf_size", "SphereOctree": "min_count", "BucketGrid": "bucket_size"}
 
@@ -30,6 +36,10 @@ class ClosestSurfaceSettings(bpy.types.PropertyGroup):
     target_collection: PointerProperty(
         name="Target Collection", type=bpy.types.Collection,
         description="Use every mesh in this collection as a target (the closest over all); overrides Target",
+    )
+    target_element: EnumProperty(
+        name="Target Element", items=ELEMENT_ITEMS, default='FACES',
+        description="What of the target the tools search: its faces, its edges or its vertices",
     )
     structure: EnumProperty(
         name="Structure", items=_STRUCTURE_ITEMS, default=core.DEFAULT_STRUCTURE.__name__,

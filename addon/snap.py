@@ -44,6 +44,8 @@ class CLOSEST_SURFACE_OT_snap(ReportingOperator, TargetProperties, LimitProperti
     def _run(self, context):
         start = time.perf_counter()
         targets = resolve_targets(context, self.target, self.target_collection)
+        if self.use_facing:
+            self._need_faces(context, "Facing Only")
         sources = resolve_sources(context, targets, self.source, self.vertex_group)
         for source in sources:
             source.check_writable()

@@ -29,6 +29,9 @@ _cache = {}
 # run). When every vertex moves (a transform, a twist, a pose) the nodes' frames no
 # longer fit: near queries after a refit ran 2-3 times slower, so those rebuild.
 REFIT_SHARE = 0.25
+# What a structure's items are called, per target element ("FACES" is searched as the
+# evaluated mesh's triangles, "EDGES" as segments, "POINTS" as a point cloud).
+ITEM_NAMES = {"FACES": "triangles", "EDGES": "edges", "POINTS": "points"}
 # Each change to a surface's structure gets a new number (the overlay's batches follow it).
 _revisions = itertools.count()
 
@@ -39,6 +42,8 @@ class TargetSurface:
     Attributes
     ----------
     structure : core.SearchStructure
+    element : str
+        What of the object is searched: "FACES", "EDGES" or "POINTS".
     build_seconds : float
         Time the build or refit took (0 when the cache was up to date).
     refitted : bool
@@ -47,8 +52,9 @@ class TargetSurface:
         Changes whenever the structure does (built or refitted).
     """
 
-    def __init__(self, obj, vertices, triangles, corner_normals, structure, build_seconds):
+    def __init__(self, obj, element, vertices, triangles, corner_normals, structure, build_seconds):
         self.name = obj.name
+        self.element = element
         self.triangles = triangles
         self.structure = structure
         self._take(obj, vertices, corner_normals, build_seconds)
@@ -68,17 +74,17 @@ class TargetSurface:
         """Take the object's current geometry if the counts stayed and at most
         ``REFIT_SHARE`` of the vertices and of the triangles differ from those the
         structure was built for, refitting it; False otherwise (it needs a new one)."""
-        if len(vertices) != len(self.vertices) or len(triangles) != len(self.triangles):
+        if len(vertices) != len(self.vertices) or _count(triangles) != _count(self.triangles):
             return False
-        same_triangles = np.array_equal(triangles, self.triangles)
+        same_triangles = triangles is None or np.array_equal(triangles, self.triangles)
         if same_triangles and np.array_equal(vertices, self.vertices):
             self.corner_normals = corner_normals
             self.build_seconds = 0.0
             return True
         built_vertices, built_triangles = self._built
         moved = np.count_nonzero((vertices != built_vertices).any(axis=1))
-        changed = np.count_nonzero((triangles != built_triangles).any(axis=1))
-        if moved > REFIT_SHARE * len(vertices) or changed > REFIT_SHARE * len(triangles):
+        changed = 0 if same_triangles else np.count_nonzero((triangles != built_triangles).any(axis=1))
+        if moved > REFIT_SHARE * len(vertices) or changed > REFIT_SHARE * _count(triangles):
             return False
         start = time.perf_counter()
         self.structure.refit(vertices, None if same_triangles else triangles, tight=True)
@@ -87,9 +93,23 @@ class TargetSurface:
         self.refitted = True
         return True
 
-    def normals(self, indices, barycentric):
-        """Unit surface normals at closest points, corner normals blended over each triangle."""
-        return self.corner_normals.blended(indices, barycentric)
+    @property
+    def item_name(self):
+        return ITEM_NAMES[self.element]
+
+    def normals(self, indices, barycentric, closest, points):
+        """Unit directions to offset along from ``closest`` points on this surface, found
+        for ``points``: the corner normals blended over each triangle; edges and points have
+        no normal, so from them the direction away, towards the point (zero where it lies on one)."""
+        if self.corner_normals is not None:
+            return self.corner_normals.blended(indices, barycentric)
+        away = points - closest
+        length = np.linalg.norm(away, axis=1, keepdims=True)
+        return np.divide(away, length, out=np.zeros_like(away), where=length > 0)
+
+
+def _count(triangles):
+    return 0 if triangles is None else len(triangles)
 
 
 class CornerNormals:
@@ -117,11 +137,13 @@ class Matches:
 
     Attributes
     ----------
-    points, distances, indices, barycentric : as in ``core.ClosestPoints``
+    points, distances, indices, barycentric : as in ``core.ClosestPoints`` (for a point
+        cloud, ``indices`` are vertex indices and ``barycentric`` is (1, 0, 0))
     surface : ndarray, shape (n,), int64
         Which surface each match lies on (-1 where none was found).
     normals : ndarray, shape (n, 3)
-        Interpolated unit surface normal at each match (NaN where none was found).
+        Interpolated unit surface normal at each match, or on edges and points the unit
+        direction from the match to the point (NaN where none was found).
     """
 
     def __init__(self, surfaces, n):
@@ -144,6 +166,7 @@ def closest_on_surfaces(surfaces, points, max_distance=None, normals=None, progr
     With ``sign`` ("pseudonormal" or "winding_number") distances are signed, negative
     inside the surface the match lies on.
     """
+    points = np.asarray(points, dtype=np.float64)
     matches = Matches(surfaces, len(points))
     limit = np.full(len(points), np.inf if max_distance is None else float(max_distance))
     for number, surface in enumerate(surfaces):
@@ -157,10 +180,13 @@ def closest_on_surfaces(surfaces, points, max_distance=None, normals=None, progr
                 progress=None if progress is None else _sub_progress(progress, number, len(surfaces)),
             )
         better = result.found & (np.abs(result.distances) < np.abs(matches.distances))
-        for name in ("points", "distances", "indices", "barycentric"):
+        for name in ("points", "distances", "indices"):
             getattr(matches, name)[better] = getattr(result, name)[better]
+        # A point cloud's match is the point itself: all weight on it.
+        matches.barycentric[better] = [1.0, 0.0, 0.0] if result.barycentric is None else result.barycentric[better]
         matches.surface[better] = number
-        matches.normals[better] = surface.normals(result.indices[better], result.barycentric[better])
+        matches.normals[better] = surface.normals(result.indices[better], matches.barycentric[better],
+                                                  result.points[better], points[better])
     return matches
 
 
@@ -191,41 +217,61 @@ def resolve_targets(context, target="", collection=""):
     return objects
 
 
-def target_surfaces(context, objects, structure="", leaf_size=0):
-    """The cached :class:`TargetSurface` of each object (structure settings from the panel
-    unless given)."""
+def target_surfaces(context, objects, structure="", leaf_size=0, element=""):
+    """The cached :class:`TargetSurface` of each object (structure settings and target
+    element from the panel unless given)."""
     settings = scene_settings(context)
     structure = structure or settings.structure
     options = structure_options(structure, leaf_size or settings.leaf_size)
     depsgraph = context.evaluated_depsgraph_get()
-    return [target_surface(obj, depsgraph, structure, options) for obj in objects]
+    element = element or settings.target_element
+    return [target_surface(obj, depsgraph, structure, options, element) for obj in objects]
 
 
-def read_surface(obj, depsgraph):
-    """World-space vertices, triangles and :class:`CornerNormals` of the evaluated mesh."""
+def read_surface(obj, depsgraph, element="FACES"):
+    """World-space vertices, the items to search and the corner normals of the evaluated mesh.
+
+    The items are, for ``element`` "FACES", the triangles with their :class:`CornerNormals`;
+    for "EDGES", each edge as a triangle with a repeated corner, (a, b, b), which the core
+    searches as a segment; for "POINTS", None (the vertices are the point cloud). Only
+    faces have corner normals (None otherwise).
+    """
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.to_mesh()
     try:
         local = read_vertices(mesh)
-        corners = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
-        mesh.loop_triangles.foreach_get("loops", corners)
-        # The corners' vertices as one attribute array: at 1M triangles 0.16 s less than
-        # the triangles' "vertices", which are looked up triangle by triangle.
-        corner_vertices = np.empty(len(mesh.loops), dtype=np.int32)
-        if len(corner_vertices):
-            mesh.attributes[".corner_vert"].data.foreach_get("value", corner_vertices)
-        corner = np.empty(len(mesh.corner_normals) * 3, dtype=np.float32)
-        mesh.corner_normals.foreach_get("vector", corner)
+        matrix = np.array(evaluated.matrix_world, dtype=np.float64)
+        if element == "FACES":
+            triangles, normals = _read_faces(mesh, matrix)
+        elif element == "EDGES":
+            ends = np.empty(len(mesh.edges) * 2, dtype=np.int32)
+            mesh.edges.foreach_get("vertices", ends)
+            ends = ends.reshape(-1, 2).astype(np.int64)
+            triangles, normals = ends[:, [0, 1, 1]], None
+        else:
+            triangles = normals = None
     finally:
         evaluated.to_mesh_clear()
-    matrix = np.array(evaluated.matrix_world, dtype=np.float64)
+    return to_world(local, matrix), triangles, normals
+
+
+def _read_faces(mesh, matrix):
+    """The triangles of ``mesh`` and their :class:`CornerNormals`, world space by ``matrix``."""
+    corners = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+    mesh.loop_triangles.foreach_get("loops", corners)
+    # The corners' vertices as one attribute array: at 1M triangles 0.16 s less than
+    # the triangles' "vertices", which are looked up triangle by triangle.
+    corner_vertices = np.empty(len(mesh.loops), dtype=np.int32)
+    if len(corner_vertices):
+        mesh.attributes[".corner_vert"].data.foreach_get("value", corner_vertices)
+    corner = np.empty(len(mesh.corner_normals) * 3, dtype=np.float32)
+    mesh.corner_normals.foreach_get("vector", corner)
     corners = corners.reshape(-1, 3)
     if np.linalg.det(matrix[:3, :3]) < 0:
         # A mirroring transform turns every triangle over in world space: reversed
         # corners keep the surface facing out (signs of signed distances, facing tests).
         corners = corners[:, ::-1]
-    normals = CornerNormals(corner.reshape(-1, 3), corners, matrix)
-    return to_world(local, matrix), corner_vertices[corners].astype(np.int64), normals
+    return corner_vertices[corners].astype(np.int64), CornerNormals(corner.reshape(-1, 3), corners, matrix)
 
 
 def check_positions(owner, world):
@@ -236,16 +282,22 @@ def check_positions(owner, world):
         raise UserError(f"{owner} has vertices beyond +-{core.COORDINATE_LIMIT:g} in world space: scale it down")
 
 
-def target_surface(obj, depsgraph, structure_name, options):
-    """The cached :class:`TargetSurface` of ``obj``, rebuilt when anything changed."""
+def target_surface(obj, depsgraph, structure_name, options, element="FACES"):
+    """The cached :class:`TargetSurface` of ``obj``'s ``element``, rebuilt when anything changed."""
     check_evaluated(obj, depsgraph, "target")
-    if abs(np.linalg.det(np.array(obj.matrix_world)[:3, :3])) < 1e-30:
+    # Faces need the inverse transform for their normals; edges and points do not.
+    if element == "FACES" and abs(np.linalg.det(np.array(obj.matrix_world)[:3, :3])) < 1e-30:
         raise UserError(f"The target '{obj.name}' has a zero scale: it has no surface to search")
-    vertices, triangles, corner_normals = read_surface(obj, depsgraph)
-    if len(triangles) == 0:
-        raise UserError(f"The target '{obj.name}' has no faces: pick a mesh with faces")
+    vertices, triangles, corner_normals = read_surface(obj, depsgraph, element)
+    if element == "FACES" and len(triangles) == 0:
+        raise UserError(f"The target '{obj.name}' has no faces: pick a mesh with faces, "
+                        "or set Target Element to Edges or Points")
+    if element == "EDGES" and len(triangles) == 0:
+        raise UserError(f"The target '{obj.name}' has no edges: pick a mesh with edges, or set Target Element to Points")
+    if len(vertices) == 0:
+        raise UserError(f"The target '{obj.name}' has no vertices: pick a mesh with some")
     check_positions(f"The target '{obj.name}'", vertices)
-    key = (structure_name, tuple(sorted(options.items())))
+    key = (structure_name, tuple(sorted(options.items())), element)
     cached = _cache.get(obj.name_full)
     if (
         cached is not None
@@ -261,7 +313,7 @@ def target_surface(obj, depsgraph, structure_name, options):
         del _cache[name]
     start = time.perf_counter()
     structure = core.STRUCTURES[structure_name](vertices, triangles, **options)
-    surface = TargetSurface(obj, vertices, triangles, corner_normals, structure, time.perf_counter() - start)
+    surface = TargetSurface(obj, element, vertices, triangles, corner_normals, structure, time.perf_counter() - start)
     _cache[obj.name_full] = (key, surface)
     return surface
 

@@ -32,6 +32,17 @@ def evaluated_surface(bpy, obj):
     return co, tris, split
 
 
+def evaluated_edges(bpy, obj):
+    """World-space vertices and edges (k, 2) of the evaluated mesh."""
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    mesh = ev.to_mesh()
+    m = np.array(ev.matrix_world)
+    co = np.array([v.co[:] for v in mesh.vertices]).reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+    edges = np.array([e.vertices[:] for e in mesh.edges], dtype=np.int64).reshape(-1, 2)
+    ev.to_mesh_clear()
+    return co, edges
+
+
 def expected_snap(bpy, points, targets, offset=0.0):
     """Closest point over the targets (plus offset along the interpolated normal)."""
     best_d = np.full(len(points), np.inf)

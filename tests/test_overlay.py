@@ -102,6 +102,20 @@ def test_root_box_edges_appear_where_they_project(bpy, slab):
     np.testing.assert_allclose(colour / colour.max(), expected / expected.max(), atol=0.08)
 
 
+@pytest.mark.parametrize("element", ['EDGES', 'POINTS'])
+def test_the_tree_of_edges_or_points_is_drawn(bpy, slab, element):
+    _, camera = slab
+    bpy.context.scene.closest_surface.target_element = element
+    assert bpy.ops.closest_surface.build_tree() == {'FINISHED'}
+    surface = addon().surface.cached_surface("Slab")
+    assert surface.element == element
+    settings = bpy.context.scene.closest_surface
+    settings.overlay_depth = 1
+    corners = surface.structure.node_boxes(1)
+    assert len(corners) == 2
+    assert drawn(render(bpy, camera), project(bpy, camera, box_edge_midpoints(corners))).all()
+
+
 def test_depth_setting_changes_what_is_drawn(bpy, slab):
     _, camera = slab
     settings = bpy.context.scene.closest_surface

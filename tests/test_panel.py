@@ -75,6 +75,7 @@ def test_every_panel_draws_with_real_names(bpy, scene, panels):
             "closest_surface.snap_origins", "closest_surface.measure", "closest_surface.align",
             "closest_surface.export_measurement"} <= operators
     assert ("prop", "show_overlay") in drawn["CLOSEST_SURFACE_PT_overlay"]
+    assert ("prop", "target_element") in drawn["CLOSEST_SURFACE_PT_main"]
     assert ("ramp", "color_ramp") in drawn["CLOSEST_SURFACE_PT_deviation"]
     labels = [text for kind, text in drawn["CLOSEST_SURFACE_PT_results"] if kind == "label"]
     assert any(text.startswith("Hausdorff") for text in labels)

@@ -1,0 +1,148 @@
+"""Searching a target's edges or vertices instead of its faces, against brute force."""
+
+import sys
+
+import numpy as np
+import pytest
+
+import blender_env
+from oracle import closest_on_mesh
+from scenes import add_source, add_target, evaluated_edges, float32_tolerance, select_only, world_positions
+from test_operator_errors_and_undo import assert_cancelled
+
+
+def expected_on(bpy, element, points, target):
+    """Closest points on the target's evaluated edges (as segments) or vertices, and distances."""
+    co, edges = evaluated_edges(bpy, target)
+    if element == 'EDGES':
+        closest, distances, _ = closest_on_mesh(points, co, edges[:, [0, 1, 1]])
+        return closest, distances
+    gaps = np.linalg.norm(points[:, None, :] - co[None, :, :], axis=2)
+    nearest = np.argmin(gaps, axis=1)
+    return co[nearest], gaps[np.arange(len(points)), nearest]
+
+
+def point_cloud(bpy, name="Cloud", count=400, seed=3):
+    """A mesh of vertices only (a scan's points), transformed."""
+    rng = np.random.default_rng(seed)
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(rng.normal(size=(count, 3)).tolist(), [], [])
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.location, obj.rotation_euler, obj.scale = (0.2, -0.1, 0.3), (0.3, 0.1, -0.4), (1.2, 0.8, 1.0)
+    bpy.context.view_layer.update()
+    return obj
+
+
+@pytest.mark.parametrize("element", ['EDGES', 'POINTS'])
+@pytest.mark.parametrize("how", ["operator", "panel"])
+def test_snap_onto_edges_or_points(bpy, scene, element, how):
+    target = add_target(bpy)
+    source = add_source(bpy)
+    select_only(bpy, source)
+    expected, _ = expected_on(bpy, element, world_positions(source), target)
+    if how == "panel":
+        bpy.context.scene.closest_surface.target_element = element
+        options = {}
+    else:
+        options = {"target_element": element}
+    assert bpy.ops.closest_surface.snap(target="Target", **options) == {'FINISHED'}
+    np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+    assert bpy.ops.closest_surface.build_tree(target="Target", **options) == {'FINISHED'}
+    co, edges = evaluated_edges(bpy, target)
+    count = len(edges) if element == 'EDGES' else len(co)
+    assert f"{count} {element.lower()}" in bpy.context.scene.closest_surface.last_report
+
+
+def test_offset_from_points_keeps_that_distance_towards_where_each_vertex_was(bpy, scene):
+    target = add_target(bpy)
+    source = add_source(bpy, radius=2.0)
+    select_only(bpy, source)
+    before = world_positions(source)
+    nearest, distances = expected_on(bpy, 'POINTS', before, target)
+    assert distances.min() > 0.1
+    assert bpy.ops.closest_surface.snap(target="Target", target_element='POINTS', offset=0.05) == {'FINISHED'}
+    expected = nearest + 0.05 * (before - nearest) / distances[:, None]
+    np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+
+
+def test_measure_a_point_cloud_and_its_errors(bpy, scene):
+    cloud = point_cloud(bpy)
+    source = add_source(bpy)
+    select_only(bpy, source)
+    for element, message in (('FACES', "'Cloud' has no faces: pick a mesh with faces, or set Target Element to Edges or Points"),
+                             ('EDGES', "'Cloud' has no edges: pick a mesh with edges, or set Target Element to Points")):
+        assert_cancelled(bpy, lambda: bpy.ops.closest_surface.measure(target="Cloud", target_element=element), message)
+    assert bpy.ops.closest_surface.measure(target="Cloud", target_element='POINTS') == {'FINISHED'}
+    _, distances = expected_on(bpy, 'POINTS', world_positions(source), cloud)
+    stored = np.array([d.value for d in source.data.attributes["surface_distance"].data])
+    np.testing.assert_allclose(stored, distances, rtol=1e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize("element", ['EDGES', 'POINTS'])
+def test_what_needs_faces_is_refused_for_edges_and_points(bpy, scene, element):
+    add_target(bpy)
+    select_only(bpy, add_source(bpy))
+    ops = bpy.ops.closest_surface
+    for call, what in (
+        (lambda: ops.measure(target="Target", target_element=element, use_signed=True), "A signed distance"),
+        (lambda: ops.measure(target="Target", target_element=element, use_hausdorff=True), "The Hausdorff distance"),
+        (lambda: ops.snap(target="Target", target_element=element, use_facing=True), "Facing Only"),
+        (lambda: ops.align(target="Target", target_element=element), r"Point to Plane \(the default method\)"),
+    ):
+        assert_cancelled(bpy, call, what + ".* needs the target's faces: set Target Element to Faces")
+
+
+@pytest.mark.parametrize("element", ['EDGES', 'POINTS'])
+def test_an_edit_of_a_few_target_vertices_refits_the_edges_or_points(bpy, scene, element):
+    surfaces = sys.modules[blender_env.MODULE].addon.surface
+    target = add_target(bpy)
+    source = add_source(bpy)
+    assert bpy.ops.closest_surface.build_tree(target="Target", target_element=element) == {'FINISHED'}
+    structure = surfaces.cached_surface("Target").structure
+    for index in range(0, 40, 8):
+        target.data.vertices[index].co.z += 0.3
+    target.data.update()
+    bpy.context.view_layer.update()
+    select_only(bpy, source)
+    expected, _ = expected_on(bpy, element, world_positions(source), target)
+    assert bpy.ops.closest_surface.snap(target="Target", target_element=element) == {'FINISHED'}
+    assert surfaces.cached_surface("Target").structure is structure and surfaces.cached_surface("Target").refitted
+    np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+
+
+def test_align_a_copy_onto_a_point_cloud_point_to_point(bpy, scene):
+    from mathutils import Matrix
+
+    cloud = point_cloud(bpy)
+    copy = cloud.copy()
+    copy.data = cloud.data.copy()
+    copy.name = "Copy"
+    bpy.context.scene.collection.objects.link(copy)
+    copy.matrix_world = Matrix.Translation((0.05, -0.03, 0.02)) @ Matrix.Rotation(0.05, 4, (0.3, 0.8, 0.5)) @ cloud.matrix_world
+    bpy.context.view_layer.update()
+    assert bpy.ops.closest_surface.align(target="Cloud", source="Copy", target_element='POINTS',
+                                         method='point_to_point') == {'FINISHED'}
+    np.testing.assert_allclose(np.array(copy.matrix_world), np.array(cloud.matrix_world), atol=1e-5)
+
+
+def test_command_line_element(bpy, scene):
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    cloud = point_cloud(bpy)
+    source = add_source(bpy)
+    assert command_line.run(["measure", "--source", "Source", "--target", "Cloud", "--element", "points"]) == 0
+    _, distances = expected_on(bpy, 'POINTS', world_positions(source), cloud)
+    stored = np.array([d.value for d in source.data.attributes["surface_distance"].data])
+    np.testing.assert_allclose(stored, distances, rtol=1e-6, atol=1e-7)
+    assert command_line.run(["measure", "--source", "Source", "--target", "Cloud"]) == 1  # faces: it has none
+
+
+@pytest.mark.parametrize("structure", ["CovarianceTree", "SphereOctree", "BucketGrid", "SphereSearch", "LinearSearch"])
+@pytest.mark.parametrize("element", ['EDGES', 'POINTS'])
+def test_every_structure_searches_edges_and_points(bpy, scene, structure, element):
+    target = add_target(bpy)
+    source = add_source(bpy, subdivisions=1)
+    select_only(bpy, source)
+    expected, _ = expected_on(bpy, element, world_positions(source), target)
+    assert bpy.ops.closest_surface.snap(target="Target", target_element=element, structure=structure) == {'FINISHED'}
+    np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
