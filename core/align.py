@@ -85,10 +85,13 @@ def align(source_points, structure, method="point_to_plane", scale=False, max_di
     """
     points = as_points("source_points", source_points, allow_empty=False)
     _check_options(structure, method, scale, max_distance, overlap, max_iterations, tolerance)
+    if not np.ptp(points, axis=0).any():
+        raise ValueError("source_points all coincide: a fit needs points spread over the shape to align")
     if principal_axes:
         starts = _principal_axes_starts(points, structure)
         trials = [_icp(points, structure, method, scale, max_distance, overlap, 10, tolerance, start, None) for start in starts]
-        start = min(trials, key=lambda r: r.rms_after).transform
+        # A start that shrank the source to a point fits nothing, however small its RMS.
+        start = min(trials, key=lambda r: (scale and _shrank(r.transform, points, structure), r.rms_after)).transform
     elif initial is not None:
         start = np.array(initial, dtype=np.float64)
         if start.shape != (4, 4) or not np.all(np.isfinite(start)):
@@ -153,6 +156,8 @@ def _icp(points, structure, method, scale, max_distance, overlap, max_iterations
                 transform = best_transform
             break
         rms = current
+        if scale and _shrank(transform, points, structure):
+            break  # nothing left to fit: a step would divide by the moved points' zero spread
         p, q = moved[used], result.points[used]
         if method == "point_to_point":
             step = _point_to_point(p, q, scale)
@@ -165,11 +170,27 @@ def _icp(points, structure, method, scale, max_distance, overlap, max_iterations
     final = structure.closest_points(moved, max_distance=max_distance)
     used = _inliers(final.distances, overlap)
     rms_after = float(np.sqrt(np.mean(final.distances[used] ** 2))) if used.any() else float("inf")
+    notes = _warnings(final.distances[used], converged, max_iterations, used.mean())
+    if scale and _shrank(transform, points, structure):
+        converged = False
+        notes.insert(0, f"the fit shrank the source to a point (scale {_scale_of(transform):.3g}): start closer "
+                        "(principal axes) or fit without scale")
     return AlignResult(
         transform=transform, rms_before=rms_before, rms_after=rms_after,
-        inlier_fraction=float(used.mean()), iterations=iterations, converged=converged,
-        warnings=_warnings(final.distances[used], converged, max_iterations, used.mean()),
+        inlier_fraction=float(used.mean()), iterations=iterations, converged=converged, warnings=notes,
     )
+
+
+def _shrank(transform, points, structure):
+    """Whether ``transform`` shrinks ``points`` to (nearly) a point against the target's
+    size: with a free scale, ICP can fit every point onto one spot of the surface."""
+    size = float(np.linalg.norm(np.ptp(points, axis=0)))
+    return _scale_of(transform) * size < 1e-6 * 2.0 * structure._extent
+
+
+def _scale_of(transform):
+    """The uniform scale of a similarity transform."""
+    return abs(np.linalg.det(transform[:3, :3])) ** (1 / 3)
 
 
 def _inliers(distances, overlap):

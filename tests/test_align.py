@@ -181,3 +181,38 @@ def test_cycling_between_two_fits_stops_and_returns_the_better(suzanne, monkeypa
     assert result.converged and result.iterations == align_module.STALL_ITERATIONS + 1
     np.testing.assert_array_equal(result.transform, np.eye(4))
     assert result.rms_after < 1e-12
+
+
+def test_a_scale_fit_that_shrinks_the_source_to_a_point_is_reported_not_converged(suzanne):
+    # Far from the target, every point's closest point lies on one patch: with a free
+    # scale the least-squares step shrinks the source onto it, an RMS of 0 that fits nothing.
+    vertices, _, tree = suzanne
+    size = np.ptp(vertices, axis=0).max()
+    result = core.align(vertices[::4] + 100 * size, tree, method="point_to_point", scale=True)
+    assert not result.converged
+    assert result.warnings[0].startswith("the fit shrank the source to a point (scale 0")
+    assert np.all(np.isfinite(result.transform))
+
+
+def test_principal_axes_never_start_from_a_start_that_shrank_the_source(suzanne, monkeypatch):
+    import importlib
+
+    align_module = importlib.import_module("core.align")
+    vertices, _, tree = suzanne
+    rng = np.random.default_rng(11)
+    truth = rigid(rng, 20, 0.1)
+    truth[:3, :3] *= 1.2
+    source = apply(np.linalg.inv(truth), vertices[::2])
+    # The first candidate start puts every point on one spot of the surface (RMS 0).
+    collapsed = np.zeros((4, 4))
+    collapsed[:3, 3], collapsed[3, 3] = vertices[0], 1.0
+    monkeypatch.setattr(align_module, "_principal_axes_starts", lambda points, structure: [collapsed, np.eye(4)])
+    result = core.align(source, tree, method="point_to_point", scale=True, principal_axes=True, max_iterations=500)
+    assert result.converged
+    assert relative_error(result.transform, truth) < 1e-6
+
+
+def test_coincident_source_points_are_refused(suzanne):
+    _, _, tree = suzanne
+    with pytest.raises(ValueError, match="source_points all coincide: a fit needs points spread over the shape"):
+        core.align(np.tile([0.1, 0.2, 0.3], (20, 1)), tree)
