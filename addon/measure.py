@@ -120,7 +120,7 @@ class CLOSEST_SURFACE_OT_measure(ReportingOperator, TargetProperties, LimitPrope
             raise UserError("Hausdorff distance needs one target object, not a collection")
         result = {}
         for source in sources:
-            own = target_surfaces(context, [source.obj], element="FACES")[0].structure
+            own = target_surfaces(context, [source.obj], element="FACES", role="source")[0].structure
             h = core.hausdorff(own, surfaces[0].structure)
             result[source.obj.name] = {"forward": h.forward, "backward": h.backward, "symmetric": h.symmetric}
         return result

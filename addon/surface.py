@@ -217,15 +217,15 @@ def resolve_targets(context, target="", collection=""):
     return objects
 
 
-def target_surfaces(context, objects, structure="", leaf_size=0, element=""):
+def target_surfaces(context, objects, structure="", leaf_size=0, element="", role="target"):
     """The cached :class:`TargetSurface` of each object (structure settings and target
-    element from the panel unless given)."""
+    element from the panel unless given; ``role`` names the objects in messages)."""
     settings = scene_settings(context)
     structure = structure or settings.structure
     options = structure_options(structure, leaf_size or settings.leaf_size)
     depsgraph = context.evaluated_depsgraph_get()
     element = element or settings.target_element
-    return [target_surface(obj, depsgraph, structure, options, element) for obj in objects]
+    return [target_surface(obj, depsgraph, structure, options, element, role) for obj in objects]
 
 
 def read_surface(obj, depsgraph, element="FACES"):
@@ -282,21 +282,25 @@ def check_positions(owner, world):
         raise UserError(f"{owner} has vertices beyond +-{core.COORDINATE_LIMIT:g} in world space: scale it down")
 
 
-def target_surface(obj, depsgraph, structure_name, options, element="FACES"):
+def target_surface(obj, depsgraph, structure_name, options, element="FACES", role="target"):
     """The cached :class:`TargetSurface` of ``obj``'s ``element``, rebuilt when anything changed."""
-    check_evaluated(obj, depsgraph, "target")
+    check_evaluated(obj, depsgraph, role)
+    owner = f"The {role} '{obj.name}'"
     # Faces need the inverse transform for their normals; edges and points do not.
     if element == "FACES" and abs(np.linalg.det(np.array(obj.matrix_world)[:3, :3])) < 1e-30:
-        raise UserError(f"The target '{obj.name}' has a zero scale: it has no surface to search")
+        raise UserError(f"{owner} has a zero scale: it has no surface to search")
     vertices, triangles, corner_normals = read_surface(obj, depsgraph, element)
+    # Only a target's element is the user's choice.
+    is_target = role == "target"
     if element == "FACES" and len(triangles) == 0:
-        raise UserError(f"The target '{obj.name}' has no faces: pick a mesh with faces, "
-                        "or set Target Element to Edges or Points")
+        raise UserError(f"{owner} has no faces: pick a mesh with faces"
+                        + (", or set Target Element to Edges or Points" if is_target else ""))
     if element == "EDGES" and len(triangles) == 0:
-        raise UserError(f"The target '{obj.name}' has no edges: pick a mesh with edges, or set Target Element to Points")
+        raise UserError(f"{owner} has no edges: pick a mesh with edges"
+                        + (", or set Target Element to Points" if is_target else ""))
     if len(vertices) == 0:
-        raise UserError(f"The target '{obj.name}' has no vertices: pick a mesh with some")
-    check_positions(f"The target '{obj.name}'", vertices)
+        raise UserError(f"{owner} has no vertices: pick a mesh with some")
+    check_positions(owner, vertices)
     key = (structure_name, tuple(sorted(options.items())), element)
     cached = _cache.get(obj.name_full)
     if (

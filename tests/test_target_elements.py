@@ -146,3 +146,11 @@ def test_every_structure_searches_edges_and_points(bpy, scene, structure, elemen
     expected, _ = expected_on(bpy, element, world_positions(source), target)
     assert bpy.ops.closest_surface.snap(target="Target", target_element=element, structure=structure) == {'FINISHED'}
     np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+
+
+def test_hausdorff_from_a_source_without_faces_names_the_source(bpy, scene):
+    add_target(bpy)
+    point_cloud(bpy)
+    select_only(bpy, bpy.data.objects["Cloud"])
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.measure(target="Target", use_hausdorff=True),
+                     r"The source 'Cloud' has no faces: pick a mesh with faces$")
