@@ -62,14 +62,15 @@ class CLOSEST_SURFACE_OT_measure(ReportingOperator, TargetProperties, LimitPrope
 
     def _run(self, context):
         start = time.perf_counter()
+        # A fixed range also spans the histogram, with or without the heatmap.
+        if self.heatmap_range == 'FIXED' and not self.heatmap_max > self.heatmap_min:
+            raise UserError("The heatmap's Range Max must be above Range Min")
         if self.use_signed:
             self._need_faces(context, "A signed distance (inside or outside)")
         if self.use_hausdorff:
             self._need_faces(context, "The Hausdorff distance between surfaces")
         targets, surfaces = self._surfaces(context)
         sources = resolve_sources(context, targets, self.source, allow_target=False)
-        if self.use_heatmap and self.heatmap_range == 'FIXED' and not self.heatmap_max > self.heatmap_min:
-            raise UserError("The heatmap's Range Max must be above Range Min")
         sign = self.sign_method if self.use_signed else None
         per_source = []
         with Progress(context, "Measuring") as progress:

@@ -94,8 +94,10 @@ def test_fixed_range_and_clamp(bpy, scene):
     stored = np.array([d.value for d in probe.data.attributes["surface_distance"].data])
     colours = np.array([d.color[:] for d in probe.data.color_attributes["surface_distance_color"].data])
     np.testing.assert_allclose(colours[stored > 0.2], [[0.5, 0.5, 0.5, 1.0]] * int((stored > 0.2).sum()), atol=1e-6)
-    with pytest.raises(RuntimeError, match="Range Max must be above Range Min"):
-        bpy.ops.closest_surface.measure(target="Ball", use_heatmap=True, heatmap_range='FIXED', heatmap_min=1, heatmap_max=0)
+    for use_heatmap in (True, False):  # the range also spans the histogram
+        with pytest.raises(RuntimeError, match="Range Max must be above Range Min"):
+            bpy.ops.closest_surface.measure(target="Ball", use_heatmap=use_heatmap, heatmap_range='FIXED',
+                                            heatmap_min=0.5, heatmap_max=0.5)
 
 
 def test_select_beyond_tolerance(bpy, scene):
