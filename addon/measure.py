@@ -16,7 +16,7 @@ from .progress import Progress
 from .properties import LimitProperties, TargetProperties
 from .settings import scene_settings
 from .sources import resolve_sources
-from .surface import closest_on_surfaces, target_surfaces
+from .surface import closest_on_surfaces, resolve_targets, target_surfaces
 
 ATTRIBUTE = "surface_distance"
 #: The last measurement, per source: what the CSV export writes.
@@ -67,9 +67,12 @@ class CLOSEST_SURFACE_OT_measure(ReportingOperator, TargetProperties, LimitPrope
             raise UserError("The heatmap's Range Max must be above Range Min")
         if self.use_signed:
             self._need_faces(context, "A signed distance (inside or outside)")
+        targets = resolve_targets(context, self.target, self.target_collection)
         if self.use_hausdorff:
             self._need_faces(context, "The Hausdorff distance between surfaces")
-        targets, surfaces = self._surfaces(context)
+            if len(targets) != 1:
+                raise UserError("Hausdorff distance needs one target object, not a collection")
+        _, surfaces = self._surfaces(context, targets)
         sources = resolve_sources(context, targets, self.source, allow_target=False)
         sign = self.sign_method if self.use_signed else None
         per_source = []
@@ -116,9 +119,7 @@ class CLOSEST_SURFACE_OT_measure(ReportingOperator, TargetProperties, LimitPrope
         return (self.heatmap_min, self.heatmap_max) if self.heatmap_range == 'FIXED' else (None, None)
 
     def _hausdorff(self, context, sources, surfaces):
-        """Two-way Hausdorff between each source's surface and the (first) target."""
-        if len(surfaces) != 1:
-            raise UserError("Hausdorff distance needs one target object, not a collection")
+        """Two-way Hausdorff between each source's surface and the one target."""
         result = {}
         for source in sources:
             own = target_surfaces(context, [source.obj], element="FACES", role="source")[0].structure

@@ -43,7 +43,7 @@ class ClosestSurfaceSettings(bpy.types.PropertyGroup):
     )
     structure: EnumProperty(
         name="Structure", items=_STRUCTURE_ITEMS, default=core.DEFAULT_STRUCTURE.__name__,
-        description="Search structure built over the target's triangles",
+        description="Search structure built over the target's faces, edges or points",
     )
     threads: IntProperty(
         name="Threads", default=1, min=1, max=64,

@@ -118,6 +118,17 @@ def test_objects_disabled_in_the_viewport_are_refused(bpy, scene):
         assert_cancelled(bpy, lambda: call(target="Target", source="Source"), "The source 'Source' " + disabled)
 
 
+def test_hausdorff_against_a_collection_is_refused(bpy, scene):
+    target, source = add_target(bpy), add_source(bpy)
+    group = bpy.data.collections.new("Targets")
+    bpy.context.scene.collection.children.link(group)
+    group.objects.link(target)
+    group.objects.link(add_target(bpy, "Second"))
+    select_only(bpy, source)
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.measure(target_collection="Targets", use_hausdorff=True),
+                     "Hausdorff distance needs one target object, not a collection")
+
+
 def test_missing_vertex_group(bpy, scene):
     add_target(bpy)
     source = add_source(bpy)
