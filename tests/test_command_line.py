@@ -118,6 +118,16 @@ def test_an_output_in_a_missing_folder_stops_before_any_work(bpy, scene, tmp_pat
     assert "surface_distance" not in source.data.attributes
 
 
+def test_a_legend_that_cannot_be_written_is_reported(bpy, scene, tmp_path, capfd):
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    add_target(bpy)
+    add_source(bpy)
+    taken = tmp_path / "legend.png"
+    taken.mkdir()  # a folder where the file should go
+    assert command_line.run(["measure", "--source", "Source", "--target", "Target", "--legend", str(taken)]) == 1
+    assert f"cannot write --legend {taken}" in capfd.readouterr().err
+
+
 def test_outputs_relative_to_the_blend_file(bpy, scene, tmp_path):
     command_line = sys.modules[blender_env.MODULE].addon.command_line
     add_target(bpy)
