@@ -26,8 +26,17 @@ class TriangleItems:
         self.triangles = triangles
         self.count = len(triangles)
         self._held = None
+        self._derived = {}
         # A refit's previous frames' first corners: its frames start from those turns.
         self._turns = turns
+
+    def derived(self, name, compute):
+        """``compute()``, once: what is derived from these triangles (the signed
+        distances' normal tables, the winding numbers' dipoles) lives as long as they do,
+        so a refit, which makes new items, drops it with the old vertices."""
+        if name not in self._derived:
+            self._derived[name] = compute()
+        return self._derived[name]
 
     @property
     def corners(self):

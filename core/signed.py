@@ -85,18 +85,9 @@ def _solid_angles(structure, local_points, items):
     return 2.0 * np.arctan2(numerator, denominator)
 
 
-def _held(structure, name, compute):
-    """``compute(structure)``, kept on the structure as ``name`` while its items stay
-    (a refit replaces them: what was derived from the old vertices must go)."""
-    held = structure.__dict__.get(name)
-    if held is None or held[0] is not structure._items:
-        held = structure.__dict__[name] = (structure._items, compute(structure))
-    return held[1]
-
-
 def _dipoles(structure):
     """Per node: area-weighted normal sum, area centroid and a radius holding every corner."""
-    return _held(structure, "_dipole_cache", _node_dipoles)
+    return structure._items.derived("dipoles", lambda: _node_dipoles(structure))
 
 
 def _node_dipoles(structure):
@@ -145,7 +136,7 @@ def _pseudonormals(structure, indices, features):
 
 def _topology(structure):
     """Face normals and the angle-weighted vertex and summed edge pseudo-normals."""
-    return _held(structure, "_topology_cache", _pseudonormal_tables)
+    return structure._items.derived("pseudonormal tables", lambda: _pseudonormal_tables(structure))
 
 
 def _pseudonormal_tables(structure):

@@ -262,12 +262,15 @@ class SearchStructure:
                 )
         local = shifted(vertices, -self.origin)
         self._extent = largest_magnitude(local)
-        previous = self._items
         if triangles is not None:
             self._triangles = triangles
         if self.is_mesh:  # the previous turns start the frames (a hint: any turn is right)
+            previous = self._items
             kept = previous.triangles if triangles is None else None
             self._items = self._make_items(local, self._order, previous.frames.first_corner, kept)
+            # The old frames (177 bytes a triangle) go now, not after the bounds' fit:
+            # held through it, they raised a 1M-triangle job's peak by 190 MB.
+            del previous
         else:
             self._items = self._make_items(local, self._order)
             self._cloud = vertices

@@ -271,6 +271,30 @@ def test_refit_point_cloud(structure_cls):
     np.testing.assert_array_equal(result.points, moved[result.indices])
 
 
+@pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
+def test_refit_lets_the_old_items_go_before_it_fits_the_bounds(structure_cls, monkeypatch):
+    # The old items hold the triangle frames (177 bytes a triangle): kept through the
+    # fit, they raised a 1M-triangle job's peak memory by a fifth. The signed distances'
+    # and winding numbers' tables, derived from them, must not keep them either.
+    import weakref
+
+    vertices, triangles = sphere_mesh(8)
+    structure = structure_cls(vertices, triangles)
+    structure.signed_distances(vertices[:5])
+    structure.winding_numbers(vertices[:5])
+    old = weakref.ref(structure._items)
+    alive_during_fit = []
+    prepare = type(structure)._prepare_items
+
+    def spy(self, refit):
+        alive_during_fit.append(old() is not None)
+        return prepare(self, refit)
+
+    monkeypatch.setattr(type(structure), "_prepare_items", spy)
+    structure.refit(vertices * 1.1)
+    assert alive_during_fit == [False]
+
+
 def test_refit_rejects_other_counts_and_bad_triangles_and_changes_nothing():
     vertices, triangles = sphere_mesh(8)
     structure = core.CovarianceTree(vertices, triangles)
