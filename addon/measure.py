@@ -166,7 +166,9 @@ def write_measurement(path):
     written = []
     for name, indices, world, matches in rows:
         target = path if len(rows) == 1 else path.with_name(f"{path.stem}_{bpy.path.clean_name(name)}{path.suffix}")
-        target.write_text(core.heatmap.csv_table(indices, world, matches.points, matches.distances, matches.indices))
+        item_name = {"FACES": "triangle", "EDGES": "edge", "POINTS": "vertex"}[matches.surfaces[0].element]
+        target.write_text(core.heatmap.csv_table(indices, world, matches.points, matches.distances, matches.indices,
+                                                 item_name))
         written.append(target)
     summary_path = path.with_suffix(".json")
     summary_path.write_text(json.dumps(summary, indent=2))
@@ -174,7 +176,7 @@ def write_measurement(path):
 
 
 class CLOSEST_SURFACE_OT_export_measurement(bpy.types.Operator, ExportHelper):
-    """Write the last measurement as a per-vertex CSV (index, world position, closest point, distance, triangle) and a JSON summary"""
+    """Write the last measurement as a per-vertex CSV (index, world position, closest point, distance, the triangle, edge or vertex matched) and a JSON summary"""
 
     bl_idname = "closest_surface.export_measurement"
     bl_label = "Export Measurement"

@@ -60,13 +60,14 @@ def histogram(values, low, high, bins=20):
     return counts, edges
 
 
-def csv_table(indices, positions, closest, distances, triangles):
-    """Per-vertex CSV text: index, world position, closest point, distance, triangle index.
+def csv_table(indices, positions, closest, distances, items, item_name="triangle"):
+    """Per-vertex CSV text: index, world position, closest point, distance, and the index
+    of the item matched, in a column named ``item_name`` (triangle, edge or vertex).
 
     Floats are written with 17 significant digits, so they read back exactly.
     """
-    table = np.column_stack([indices, positions, closest, distances, triangles])
+    table = np.column_stack([indices, positions, closest, distances, items])
     buffer = io.StringIO()
-    buffer.write("index,x,y,z,closest_x,closest_y,closest_z,distance,triangle\n")
+    buffer.write(f"index,x,y,z,closest_x,closest_y,closest_z,distance,{item_name}\n")
     np.savetxt(buffer, table, delimiter=",", fmt=["%d"] + ["%.17g"] * 7 + ["%d"])
     return buffer.getvalue()

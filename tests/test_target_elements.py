@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import blender_env
-from oracle import closest_on_mesh
+from oracle import closest_on_mesh, closest_on_triangles
 from scenes import add_source, add_target, evaluated_edges, float32_tolerance, select_only, world_positions
 from test_operator_errors_and_undo import assert_cancelled
 
@@ -64,6 +64,30 @@ def test_offset_from_points_keeps_that_distance_towards_where_each_vertex_was(bp
     assert bpy.ops.closest_surface.snap(target="Target", target_element='POINTS', offset=0.05) == {'FINISHED'}
     expected = nearest + 0.05 * (before - nearest) / distances[:, None]
     np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+
+
+@pytest.mark.parametrize("element, column", [('EDGES', "edge"), ('POINTS', "vertex")])
+def test_exported_rows_name_the_edge_or_vertex_matched(bpy, scene, tmp_path, element, column):
+    import csv
+
+    target = add_target(bpy)
+    source = add_source(bpy, subdivisions=1)
+    select_only(bpy, source)
+    assert bpy.ops.closest_surface.measure(target="Target", target_element=element) == {'FINISHED'}
+    assert bpy.ops.closest_surface.export_measurement(filepath=str(tmp_path / "rows.csv")) == {'FINISHED'}
+    with open(tmp_path / "rows.csv") as f:
+        rows = list(csv.DictReader(f))
+    matched = np.array([int(r[column]) for r in rows])
+    points = world_positions(source)
+    _, distances = expected_on(bpy, element, points, target)
+    co, edges = evaluated_edges(bpy, target)
+    # The edge or vertex of each row lies at the row's distance (any of tied ones will do).
+    if element == 'EDGES':
+        ends = edges[matched]
+        own = np.sqrt(closest_on_triangles(points, co[ends[:, 0]], co[ends[:, 1]], co[ends[:, 1]])[1])
+    else:
+        own = np.linalg.norm(points - co[matched], axis=1)
+    np.testing.assert_allclose(own, distances, rtol=1e-5, atol=1e-6)
 
 
 def test_measure_a_point_cloud_and_its_errors(bpy, scene):
