@@ -117,10 +117,19 @@ class CornerNormals:
     match needs them: at 1M triangles that is 0.28 s less per read for 100k matches."""
 
     def __init__(self, local, corners, matrix):
-        self.local = local  # (corners, 3) float32, object space
+        self.local = local  # (corners, 3) float32, in the space ``matrix`` takes to world space
         self.corners = corners  # (triangles, 3): each triangle's corners
         # Normals transform with the inverse transpose; it keeps them outward under mirroring.
         self.normal_matrix = np.linalg.inv(matrix[:3, :3]).T
+
+    @classmethod
+    def joined(cls, parts):
+        """One table for the triangles of several parts, in world space (the parts'
+        transforms differ, so each part's normals are taken there now)."""
+        world = [(part.local.astype(np.float64) @ part.normal_matrix.T).astype(np.float32) for part in parts]
+        starts = np.cumsum([0] + [len(normals) for normals in world[:-1]])
+        corners = np.concatenate([part.corners + start for part, start in zip(parts, starts)])
+        return cls(np.concatenate(world), corners, np.eye(4))
 
     def blended(self, indices, barycentric):
         """Unit normals at points of triangles ``indices`` (k,) with weights
@@ -229,7 +238,9 @@ def target_surfaces(context, objects, structure="", leaf_size=0, element="", rol
 
 
 def read_surface(obj, depsgraph, element="FACES"):
-    """World-space vertices, the items to search and the corner normals of the evaluated mesh.
+    """World-space vertices, the items to search and the corner normals of the evaluated
+    mesh, and of every mesh instance the object makes (Geometry Nodes, instancing,
+    particles), each placed by its instance's transform.
 
     The items are, for ``element`` "FACES", the triangles with their :class:`CornerNormals`;
     for "EDGES", each edge as a triangle with a repeated corner, (a, b, b), which the core
@@ -237,26 +248,54 @@ def read_surface(obj, depsgraph, element="FACES"):
     faces have corner normals (None otherwise).
     """
     evaluated = obj.evaluated_get(depsgraph)
-    mesh = evaluated.to_mesh()
-    try:
-        local = read_vertices(mesh)
-        matrix = np.array(evaluated.matrix_world, dtype=np.float64)
-        if element == "FACES":
-            triangles, normals = _read_faces(mesh, matrix)
-        elif element == "EDGES":
-            ends = np.empty(len(mesh.edges) * 2, dtype=np.int32)
-            mesh.edges.foreach_get("vertices", ends)
-            ends = ends.reshape(-1, 2).astype(np.int64)
-            triangles, normals = ends[:, [0, 1, 1]], None
-        else:
-            triangles = normals = None
-    finally:
-        evaluated.to_mesh_clear()
-    return to_world(local, matrix), triangles, normals
+    placed = []
+    # An instancer's own mesh is not drawn unless it says so (Show Instancer).
+    if not evaluated.is_instancer or evaluated.show_instancer_for_viewport:
+        mesh = evaluated.to_mesh()
+        try:
+            placed.append((_read_local(mesh, element), np.array(evaluated.matrix_world, dtype=np.float64)))
+        finally:
+            evaluated.to_mesh_clear()
+    placed += _instances(obj, depsgraph, element)
+    if len(placed) == 1:
+        return _place(*placed[0], element)
+    return _joined([_place(part, matrix, element) for part, matrix in placed], element)
 
 
-def _read_faces(mesh, matrix):
-    """The triangles of ``mesh`` and their :class:`CornerNormals`, world space by ``matrix``."""
+def _instances(obj, depsgraph, element):
+    """``(part, world matrix)`` of each mesh instance ``obj`` makes, read while the
+    depsgraph yields them (its instance objects last no longer), each mesh once."""
+    if not (obj.is_instancer or len(obj.particle_systems)
+            or any(m.type == 'NODES' and m.show_viewport for m in obj.modifiers)):
+        return []  # the scene's instances are not looked through for plain meshes
+    parts, placed = {}, []
+    for instance in depsgraph.object_instances:
+        if not instance.is_instance or instance.parent is None or instance.parent.original != obj:
+            continue
+        if instance.object.type != 'MESH':
+            continue
+        matrix = np.array(instance.matrix_world, dtype=np.float64)
+        # A face's normal needs the inverse transform: an instance scaled to nothing has no surface.
+        if element == "FACES" and abs(np.linalg.det(matrix[:3, :3])) < 1e-30:
+            continue
+        mesh = instance.object.data
+        key = mesh.as_pointer()
+        if key not in parts:
+            parts[key] = _read_local(mesh, element)
+        placed.append((parts[key], matrix))
+    return placed
+
+
+def _read_local(mesh, element):
+    """Object-space vertices and items of ``mesh``: for faces, each triangle's corners,
+    every corner's vertex and the corner normals; for edges, (a, b, b) rows; for points, None."""
+    local = read_vertices(mesh)
+    if element == "EDGES":
+        ends = np.empty(len(mesh.edges) * 2, dtype=np.int32)
+        mesh.edges.foreach_get("vertices", ends)
+        return local, ends.reshape(-1, 2).astype(np.int64)[:, [0, 1, 1]]
+    if element != "FACES":
+        return local, None
     corners = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
     mesh.loop_triangles.foreach_get("loops", corners)
     # The corners' vertices as one attribute array: at 1M triangles 0.16 s less than
@@ -264,14 +303,35 @@ def _read_faces(mesh, matrix):
     corner_vertices = np.empty(len(mesh.loops), dtype=np.int32)
     if len(corner_vertices):
         mesh.attributes[".corner_vert"].data.foreach_get("value", corner_vertices)
-    corner = np.empty(len(mesh.corner_normals) * 3, dtype=np.float32)
-    mesh.corner_normals.foreach_get("vector", corner)
-    corners = corners.reshape(-1, 3)
+    normals = np.empty(len(mesh.corner_normals) * 3, dtype=np.float32)
+    mesh.corner_normals.foreach_get("vector", normals)
+    return local, (corners.reshape(-1, 3), corner_vertices, normals.reshape(-1, 3))
+
+
+def _place(part, matrix, element):
+    """A part from :func:`_read_local` in world space by ``matrix``: (vertices, items, normals)."""
+    local, items = part
+    if element != "FACES":
+        return to_world(local, matrix), items, None
+    corners, corner_vertices, normals = items
     if np.linalg.det(matrix[:3, :3]) < 0:
         # A mirroring transform turns every triangle over in world space: reversed
         # corners keep the surface facing out (signs of signed distances, facing tests).
         corners = corners[:, ::-1]
-    return corner_vertices[corners].astype(np.int64), CornerNormals(corner.reshape(-1, 3), corners, matrix)
+    return to_world(local, matrix), corner_vertices[corners].astype(np.int64), CornerNormals(normals, corners, matrix)
+
+
+def _joined(placed, element):
+    """Placed parts as one surface: vertices stacked, items and corners renumbered."""
+    if not placed:
+        return np.empty((0, 3)), None if element == "POINTS" else np.empty((0, 3), dtype=np.int64), None
+    vertices = np.concatenate([vertices for vertices, _, _ in placed])
+    if element == "POINTS":
+        return vertices, None, None
+    starts = np.cumsum([0] + [len(vertices) for vertices, _, _ in placed[:-1]])
+    items = np.concatenate([items + start for (_, items, _), start in zip(placed, starts)])
+    normals = CornerNormals.joined([normals for _, _, normals in placed]) if element == "FACES" else None
+    return vertices, items, normals
 
 
 def check_positions(owner, world):

@@ -43,6 +43,57 @@ def evaluated_edges(bpy, obj):
     return co, edges
 
 
+def scatter(bpy, name="Scatter", keep_base=True, scale=(1.2, -0.8, 1.0)):
+    """A grid whose Geometry Nodes put a turned, scaled (by default mirrored) cube
+    instance on every vertex, joined with the grid itself unless ``keep_base`` is False."""
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=3, y_subdivisions=3, size=3.0, location=(0.2, -0.1, 0.3))
+    base = bpy.context.object
+    base.name = name
+    base.rotation_euler = (0.2, 0.1, 0.3)
+    tree = bpy.data.node_groups.new(name, 'GeometryNodeTree')
+    tree.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
+    tree.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
+    nodes, links = tree.nodes, tree.links
+    given, result = nodes.new("NodeGroupInput"), nodes.new("NodeGroupOutput")
+    instance, cube = nodes.new("GeometryNodeInstanceOnPoints"), nodes.new("GeometryNodeMeshCube")
+    cube.inputs["Size"].default_value = (0.5, 0.5, 0.5)
+    instance.inputs["Rotation"].default_value = (0.3, 0.2, 0.5)
+    instance.inputs["Scale"].default_value = scale
+    links.new(given.outputs[0], instance.inputs["Points"])
+    links.new(cube.outputs["Mesh"], instance.inputs["Instance"])
+    if keep_base:
+        join = nodes.new("GeometryNodeJoinGeometry")
+        links.new(instance.outputs["Instances"], join.inputs[0])
+        links.new(given.outputs[0], join.inputs[0])
+        links.new(join.outputs[0], result.inputs[0])
+    else:
+        links.new(instance.outputs["Instances"], result.inputs[0])
+    base.modifiers.new("Scatter", 'NODES').node_group = tree
+    bpy.ops.object.select_all(action='DESELECT')
+    bpy.context.view_layer.update()
+    return base
+
+
+def evaluated_with_instances(bpy, obj):
+    """World-space vertices, triangles and instance matrices of the object's evaluated mesh
+    and of its mesh instances, read element by element."""
+    dg = bpy.context.evaluated_depsgraph_get()
+    parts, matrices = [], []
+    for inst in dg.object_instances:
+        own = not inst.is_instance and inst.object.original == obj
+        if own or (inst.is_instance and inst.parent is not None and inst.parent.original == obj):
+            mesh, m = inst.object.data, np.array(inst.matrix_world)
+            co = np.array([v.co[:] for v in mesh.vertices]).reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+            tris = np.array([t.vertices[:] for t in mesh.loop_triangles], dtype=np.int64).reshape(-1, 3)
+            parts.append((co, tris))
+            if inst.is_instance:
+                matrices.append(m)
+    offsets = np.cumsum([0] + [len(co) for co, _ in parts[:-1]])
+    co = np.concatenate([co for co, _ in parts])
+    tris = np.concatenate([t + o for (_, t), o in zip(parts, offsets)])
+    return co, tris, matrices
+
+
 def expected_snap(bpy, points, targets, offset=0.0):
     """Closest point over the targets (plus offset along the interpolated normal)."""
     best_d = np.full(len(points), np.inf)
