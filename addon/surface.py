@@ -265,8 +265,8 @@ def read_surface(obj, depsgraph, element="FACES"):
 def _instances(obj, depsgraph, element):
     """``(part, world matrix)`` of each mesh instance ``obj`` makes, read while the
     depsgraph yields them (its instance objects last no longer), each mesh once."""
-    if not (obj.is_instancer or len(obj.particle_systems)
-            or any(m.type == 'NODES' and m.show_viewport for m in obj.modifiers)):
+    # Instancing and particles make the object an instancer; Geometry Nodes' instances do not.
+    if not (obj.is_instancer or any(m.type == 'NODES' and m.show_viewport for m in obj.modifiers)):
         return []  # the scene's instances are not looked through for plain meshes
     parts, placed = {}, []
     for instance in depsgraph.object_instances:
