@@ -104,3 +104,15 @@ def test_instancing_searches_the_instancer_only_where_it_is_shown(bpy, scene, ki
     expected, _, _ = closest_on_mesh(world_positions(source), co, tris)
     assert bpy.ops.closest_surface.snap(target="Instancer") == {'FINISHED'}
     np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+
+
+def test_a_hidden_instancer_without_instances_has_nothing_to_search(bpy, scene):
+    bpy.ops.mesh.primitive_plane_add(size=3.0)
+    plane = bpy.context.object
+    plane.name = "Instancer"
+    plane.instance_type = 'VERTS'  # but nothing parented to instance
+    plane.show_instancer_for_viewport = False
+    select_only(bpy, add_source(bpy))
+    for element, what in (('FACES', "faces"), ('EDGES', "edges"), ('POINTS', "vertices")):
+        assert_cancelled(bpy, lambda: bpy.ops.closest_surface.measure(target="Instancer", target_element=element),
+                         f"The target 'Instancer' has no {what}")
