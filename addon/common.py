@@ -7,6 +7,14 @@ class UserError(Exception):
     """A problem with the user's input; its text goes into the operator report."""
 
 
+class NothingToSearch(UserError):
+    """A target without the element searched: ``what`` it lacks, "faces", "edges" or "vertices"."""
+
+    def __init__(self, what, message):
+        super().__init__(message)
+        self.what = what
+
+
 def mesh_object(name, role):
     """The mesh object called ``name``; ``role`` names it in messages ("target", "source")."""
     obj = bpy.data.objects.get(name)

@@ -72,8 +72,8 @@ class CLOSEST_SURFACE_OT_measure(ReportingOperator, TargetProperties, LimitPrope
             self._need_faces(context, "The Hausdorff distance between surfaces")
             if len(targets) != 1:
                 raise UserError("Hausdorff distance needs one target object, not a collection")
-        _, surfaces = self._surfaces(context, targets)
         sources = resolve_sources(context, targets, self.source, allow_target=False)
+        targets, surfaces = self._surfaces(context, targets)
         sign = self.sign_method if self.use_signed else None
         per_source = []
         with Progress(context, "Measuring") as progress:

@@ -49,7 +49,7 @@ class CLOSEST_SURFACE_OT_snap(ReportingOperator, TargetProperties, LimitProperti
         sources = resolve_sources(context, targets, self.source, self.vertex_group)
         for source in sources:
             source.check_writable()
-        _, surfaces = self._surfaces(context, targets)
+        targets, surfaces = self._surfaces(context, targets)
         moved = far = 0
         with_modifiers = []
         with Progress(context, "Snapping") as progress:

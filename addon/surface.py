@@ -15,7 +15,7 @@ import bpy
 import numpy as np
 
 from .. import core
-from .common import UserError, check_evaluated, mesh_object
+from .common import NothingToSearch, UserError, check_evaluated, mesh_object
 from .mesh_data import read_vertices, to_world
 from .settings import scene_settings, structure_options
 
@@ -353,13 +353,13 @@ def target_surface(obj, depsgraph, structure_name, options, element="FACES", rol
     # Only a target's element is the user's choice.
     is_target = role == "target"
     if element == "FACES" and len(triangles) == 0:
-        raise UserError(f"{owner} has no faces: pick a mesh with faces"
-                        + (", or set Target Element to Edges or Points" if is_target else ""))
+        raise NothingToSearch("faces", f"{owner} has no faces: pick a mesh with faces"
+                              + (", or set Target Element to Edges or Points" if is_target else ""))
     if element == "EDGES" and len(triangles) == 0:
-        raise UserError(f"{owner} has no edges: pick a mesh with edges"
-                        + (", or set Target Element to Points" if is_target else ""))
+        raise NothingToSearch("edges", f"{owner} has no edges: pick a mesh with edges"
+                              + (", or set Target Element to Points" if is_target else ""))
     if len(vertices) == 0:
-        raise UserError(f"{owner} has no vertices: pick a mesh with some")
+        raise NothingToSearch("vertices", f"{owner} has no vertices: pick a mesh with some")
     check_positions(owner, vertices)
     key = (structure_name, tuple(sorted(options.items())), element)
     cached = _cache.get(obj.name_full)

@@ -178,3 +178,29 @@ def test_hausdorff_from_a_source_without_faces_names_the_source(bpy, scene):
     select_only(bpy, bpy.data.objects["Cloud"])
     assert_cancelled(bpy, lambda: bpy.ops.closest_surface.measure(target="Target", use_hausdorff=True),
                      r"The source 'Cloud' has no faces: pick a mesh with faces$")
+
+
+def test_collection_members_without_the_element_are_skipped_and_reported(bpy, scene, capfd):
+    from scenes import expected_snap
+
+    near = add_target(bpy, "Near")
+    group = bpy.data.collections.new("Targets")
+    bpy.context.scene.collection.children.link(group)
+    group.objects.link(near)
+    for name in ("Ring", "Hoop"):  # edges only
+        bpy.ops.mesh.primitive_circle_add(radius=0.3, location=(0.4, 0.0, 0.0))
+        bpy.context.object.name = name
+        group.objects.link(bpy.context.object)
+    source = add_source(bpy)
+    select_only(bpy, source)
+    expected, _ = expected_snap(bpy, world_positions(source), [near])
+    capfd.readouterr()
+    assert bpy.ops.closest_surface.snap(target_collection="Targets") == {'FINISHED'}
+    np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+    assert "Skipped 'Ring', 'Hoop': no faces" in capfd.readouterr().out
+    assert "onto 'Near' in" in bpy.context.scene.closest_surface.last_report
+    group.objects.unlink(near)
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target_collection="Targets"),
+                     "None of the 2 targets has faces: pick others, or set Target Element")
+    # Searching edges, the rings are targets again.
+    assert bpy.ops.closest_surface.measure(target_collection="Targets", target_element='EDGES') == {'FINISHED'}
