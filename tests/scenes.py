@@ -74,14 +74,14 @@ def scatter(bpy, name="Scatter", keep_base=True, scale=(1.2, -0.8, 1.0)):
     return base
 
 
-def evaluated_with_instances(bpy, obj):
-    """World-space vertices, triangles and instance matrices of the object's evaluated mesh
-    and of its mesh instances, read element by element."""
+def evaluated_with_instances(bpy, obj, own=True):
+    """World-space vertices, triangles and instance matrices of the object's mesh
+    instances and (with ``own``) of its evaluated mesh, read element by element."""
     dg = bpy.context.evaluated_depsgraph_get()
     parts, matrices = [], []
     for inst in dg.object_instances:
-        own = not inst.is_instance and inst.object.original == obj
-        if own or (inst.is_instance and inst.parent is not None and inst.parent.original == obj):
+        itself = own and not inst.is_instance and inst.object.original == obj
+        if itself or (inst.is_instance and inst.parent is not None and inst.parent.original == obj):
             mesh, m = inst.object.data, np.array(inst.matrix_world)
             co = np.array([v.co[:] for v in mesh.vertices]).reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
             tris = np.array([t.vertices[:] for t in mesh.loop_triangles], dtype=np.int64).reshape(-1, 3)

@@ -61,27 +61,6 @@ def test_instances_scaled_to_nothing_have_no_faces_but_have_points(bpy, scene):
     np.testing.assert_allclose(stored, nearest, rtol=1e-5, atol=1e-6)
 
 
-def instances_and_instancer(bpy, instancer, show_instancer):
-    """World vertices and triangles of the instancer's mesh instances, plus its own mesh
-    where it is shown, read element by element."""
-    instancer.show_instancer_for_viewport = show_instancer
-    bpy.context.view_layer.update()
-    dg = bpy.context.evaluated_depsgraph_get()
-    parts = []
-    for inst in dg.object_instances:
-        if inst.is_instance and inst.parent.original == instancer:
-            m, mesh = np.array(inst.matrix_world), inst.object.data
-            parts.append((np.array([v.co[:] for v in mesh.vertices]) @ m[:3, :3].T + m[:3, 3],
-                          np.array([t.vertices[:] for t in mesh.loop_triangles])))
-    count = len(parts)
-    if show_instancer:
-        m = np.array(instancer.matrix_world)
-        parts.append((np.array([v.co[:] for v in instancer.data.vertices]) @ m[:3, :3].T + m[:3, 3],
-                      np.array([t.vertices[:] for t in instancer.data.loop_triangles])))
-    starts = np.cumsum([0] + [len(co) for co, _ in parts[:-1]])
-    return np.concatenate([co for co, _ in parts]), np.concatenate([t + s for (_, t), s in zip(parts, starts)]), count
-
-
 @pytest.mark.parametrize("show_instancer", [False, True])
 @pytest.mark.parametrize("kind", ["vertices", "particles"])
 def test_instancing_searches_the_instancer_only_where_it_is_shown(bpy, scene, kind, show_instancer):
@@ -97,8 +76,10 @@ def test_instancing_searches_the_instancer_only_where_it_is_shown(bpy, scene, ki
         plane.modifiers.new("Particles", 'PARTICLE_SYSTEM')
         settings = plane.particle_systems[0].settings
         settings.type, settings.count, settings.render_type, settings.instance_object = 'HAIR', 7, 'OBJECT', cube
-    co, tris, count = instances_and_instancer(bpy, plane, show_instancer)
-    assert count == (4 if kind == "vertices" else 7)
+    plane.show_instancer_for_viewport = show_instancer
+    bpy.context.view_layer.update()
+    co, tris, matrices = evaluated_with_instances(bpy, plane, own=show_instancer)
+    assert len(matrices) == (4 if kind == "vertices" else 7)
     source = add_source(bpy, radius=1.0)
     select_only(bpy, source)
     expected, _, _ = closest_on_mesh(world_positions(source), co, tris)
