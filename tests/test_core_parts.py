@@ -4,6 +4,7 @@ independent reference."""
 import os
 import subprocess
 import sys
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -276,8 +277,6 @@ def test_refit_lets_the_old_items_go_before_it_fits_the_bounds(structure_cls, mo
     # The old items hold the triangle frames (177 bytes a triangle): kept through the
     # fit, they raised a 1M-triangle job's peak memory by a fifth. The signed distances'
     # and winding numbers' tables, derived from them, must not keep them either.
-    import weakref
-
     vertices, triangles = sphere_mesh(8)
     structure = structure_cls(vertices, triangles)
     structure.signed_distances(vertices[:5])

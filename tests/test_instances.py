@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from oracle import closest_on_mesh
-from scenes import add_source, float32_tolerance, scatter, select_only, world_positions, evaluated_with_instances
+from scenes import add_source, evaluated_with_instances, float32_tolerance, scatter, select_only, world_positions
 from test_operator_errors_and_undo import assert_cancelled
 
 

@@ -1,5 +1,6 @@
 """Searching a target's edges or vertices instead of its faces, against brute force."""
 
+import csv
 import sys
 
 import numpy as np
@@ -7,7 +8,8 @@ import pytest
 
 import blender_env
 from oracle import closest_on_mesh, closest_on_triangles
-from scenes import add_source, add_target, evaluated_edges, float32_tolerance, select_only, world_positions
+from scenes import (add_source, add_target, evaluated_edges, expected_snap, float32_tolerance, select_only,
+                    world_positions)
 from test_operator_errors_and_undo import assert_cancelled
 
 
@@ -68,8 +70,6 @@ def test_offset_from_points_keeps_that_distance_towards_where_each_vertex_was(bp
 
 @pytest.mark.parametrize("element, column", [('EDGES', "edge"), ('POINTS', "vertex")])
 def test_exported_rows_name_the_edge_or_vertex_matched(bpy, scene, tmp_path, element, column):
-    import csv
-
     target = add_target(bpy)
     source = add_source(bpy, subdivisions=1)
     select_only(bpy, source)
@@ -181,8 +181,6 @@ def test_hausdorff_from_a_source_without_faces_names_the_source(bpy, scene):
 
 
 def test_collection_members_without_the_element_are_skipped_and_reported(bpy, scene, capfd):
-    from scenes import expected_snap
-
     near = add_target(bpy, "Near")
     group = bpy.data.collections.new("Targets")
     bpy.context.scene.collection.children.link(group)
