@@ -122,15 +122,6 @@ class CornerNormals:
         # Normals transform with the inverse transpose; it keeps them outward under mirroring.
         self.normal_matrix = np.linalg.inv(matrix[:3, :3]).T
 
-    @classmethod
-    def joined(cls, parts):
-        """One table for the triangles of several parts, in world space (the parts'
-        transforms differ, so each part's normals are taken there now)."""
-        world = [(part.local.astype(np.float64) @ part.normal_matrix.T).astype(np.float32) for part in parts]
-        starts = np.cumsum([0] + [len(normals) for normals in world[:-1]])
-        corners = np.concatenate([part.corners + start for part, start in zip(parts, starts)])
-        return cls(np.concatenate(world), corners, np.eye(4))
-
     def blended(self, indices, barycentric):
         """Unit normals at points of triangles ``indices`` (k,) with weights
         ``barycentric`` (k, 3): the world-space unit corner normals, blended."""
@@ -248,41 +239,45 @@ def read_surface(obj, depsgraph, element="FACES"):
     faces have corner normals (None otherwise).
     """
     evaluated = obj.evaluated_get(depsgraph)
-    placed = []
+    placed = []  # (part, world matrices (k, 4, 4)): each mesh read once, placed k times
     # An instancer's own mesh is not drawn unless it says so (Show Instancer).
     if not evaluated.is_instancer or evaluated.show_instancer_for_viewport:
         mesh = evaluated.to_mesh()
         try:
-            placed.append((_read_local(mesh, element), np.array(evaluated.matrix_world, dtype=np.float64)))
+            placed.append((_read_local(mesh, element), np.array(evaluated.matrix_world, dtype=np.float64)[None]))
         finally:
             evaluated.to_mesh_clear()
     placed += _instances(obj, depsgraph, element)
-    if len(placed) == 1:
-        return _place(*placed[0], element)
-    return _joined([_place(part, matrix, element) for part, matrix in placed], element)
+    if len(placed) == 1 and len(placed[0][1]) == 1:  # a plain mesh: normals to world space lazily
+        return _place(placed[0][0], placed[0][1][0], element)
+    return _joined([_place_copies(part, matrices, element) for part, matrices in placed], element)
 
 
 def _instances(obj, depsgraph, element):
-    """``(part, world matrix)`` of each mesh instance ``obj`` makes, read while the
-    depsgraph yields them (its instance objects last no longer), each mesh once."""
+    """``(part, world matrices)`` per mesh that ``obj`` instances, read while the
+    depsgraph yields them (its instance objects last no longer)."""
     # Instancing and particles make the object an instancer; Geometry Nodes' instances do not.
     if not (obj.is_instancer or any(m.type == 'NODES' and m.show_viewport for m in obj.modifiers)):
         return []  # the scene's instances are not looked through for plain meshes
-    parts, placed = {}, []
+    parts, matrices = {}, {}
     for instance in depsgraph.object_instances:
         if not instance.is_instance or instance.parent is None or instance.parent.original != obj:
             continue
         if instance.object.type != 'MESH':
             continue
-        matrix = np.array(instance.matrix_world, dtype=np.float64)
-        # A face's normal needs the inverse transform: an instance scaled to nothing has no surface.
-        if element == "FACES" and abs(np.linalg.det(matrix[:3, :3])) < 1e-30:
-            continue
         mesh = instance.object.data
         key = mesh.as_pointer()
         if key not in parts:
-            parts[key] = _read_local(mesh, element)
-        placed.append((parts[key], matrix))
+            parts[key], matrices[key] = _read_local(mesh, element), []
+        matrices[key].append(instance.matrix_world.copy())
+    placed = []
+    for key, part in parts.items():
+        stack = np.array(matrices[key], dtype=np.float64)
+        if element == "FACES":
+            # A face's normal needs the inverse transform: an instance scaled to nothing has no surface.
+            stack = stack[np.abs(np.linalg.det(stack[:, :3, :3])) >= 1e-30]
+        if len(stack):
+            placed.append((part, stack))
     return placed
 
 
@@ -321,8 +316,33 @@ def _place(part, matrix, element):
     return to_world(local, matrix), corner_vertices[corners].astype(np.int64), CornerNormals(normals, corners, matrix)
 
 
+def _place_copies(part, matrices, element):
+    """A part placed by each of ``matrices`` (k, 4, 4) at once: world vertices (k v, 3),
+    items renumbered to them and, for faces, world corner normals and each triangle's
+    corners among them (mirrored copies reversed, as in :func:`_place`)."""
+    local, items = part
+    linear, shift = matrices[:, :3, :3], matrices[:, :3, 3]
+    copies = np.arange(len(matrices))[:, None, None]
+    vertices = (local @ linear.transpose(0, 2, 1) + shift[:, None]).reshape(-1, 3)
+    if element == "POINTS":
+        return vertices, None, None
+    if element == "EDGES":
+        return vertices, (items + copies * len(local)).reshape(-1, 3), None
+    corners, corner_vertices, normals = items
+    mirrored = (np.linalg.det(linear) < 0)[:, None, None]
+    corners = np.where(mirrored, corners[:, ::-1], corners)  # (k, m, 3)
+    triangles = corner_vertices.astype(np.int64)[corners] + copies * len(local)
+    # The inverse transpose is the cofactor matrix over the determinant; its sign is all
+    # that matters of the determinant, as the normals are made unit length where used.
+    rows = linear[:, 0], linear[:, 1], linear[:, 2]
+    cofactors = np.stack([np.cross(rows[1], rows[2]), np.cross(rows[2], rows[0]), np.cross(rows[0], rows[1])], axis=1)
+    cofactors *= np.where(mirrored, -1.0, 1.0)
+    world_normals = (normals @ cofactors.transpose(0, 2, 1)).astype(np.float32).reshape(-1, 3)
+    return vertices, triangles.reshape(-1, 3), (world_normals, (corners + copies * len(normals)).reshape(-1, 3))
+
+
 def _joined(placed, element):
-    """Placed parts as one surface: vertices stacked, items and corners renumbered."""
+    """Parts from :func:`_place_copies` as one surface: vertices stacked, items and corners renumbered."""
     if not placed:
         return np.empty((0, 3)), None if element == "POINTS" else np.empty((0, 3), dtype=np.int64), None
     vertices = np.concatenate([vertices for vertices, _, _ in placed])
@@ -330,8 +350,12 @@ def _joined(placed, element):
         return vertices, None, None
     starts = np.cumsum([0] + [len(vertices) for vertices, _, _ in placed[:-1]])
     items = np.concatenate([items + start for (_, items, _), start in zip(placed, starts)])
-    normals = CornerNormals.joined([normals for _, _, normals in placed]) if element == "FACES" else None
-    return vertices, items, normals
+    if element != "FACES":
+        return vertices, items, None
+    tables = [normals for _, _, normals in placed]
+    loop_starts = np.cumsum([0] + [len(world) for world, _ in tables[:-1]])
+    corners = np.concatenate([corners + start for (_, corners), start in zip(tables, loop_starts)])
+    return vertices, items, CornerNormals(np.concatenate([world for world, _ in tables]), corners, np.eye(4))
 
 
 def check_positions(owner, world):
