@@ -332,13 +332,15 @@ def _place_copies(part, matrices, element):
     mirrored = (np.linalg.det(linear) < 0)[:, None, None]
     corners = np.where(mirrored, corners[:, ::-1], corners)  # (k, m, 3)
     triangles = corner_vertices.astype(np.int64)[corners] + copies * len(local)
-    # The inverse transpose is the cofactor matrix over the determinant; its sign is all
-    # that matters of the determinant, as the normals are made unit length where used.
+    # The inverse transpose is the cofactor matrix over the determinant; of that only its
+    # sign matters, as the normals are made unit length (before float32 could lose them).
     rows = linear[:, 0], linear[:, 1], linear[:, 2]
     cofactors = np.stack([np.cross(rows[1], rows[2]), np.cross(rows[2], rows[0]), np.cross(rows[0], rows[1])], axis=1)
     cofactors *= np.where(mirrored, -1.0, 1.0)
-    world_normals = (normals @ cofactors.transpose(0, 2, 1)).astype(np.float32).reshape(-1, 3)
-    return vertices, triangles.reshape(-1, 3), (world_normals, (corners + copies * len(normals)).reshape(-1, 3))
+    world_normals = (normals @ cofactors.transpose(0, 2, 1)).reshape(-1, 3)
+    world_normals /= np.maximum(np.linalg.norm(world_normals, axis=1, keepdims=True), 1e-300)
+    corners = (corners + copies * len(normals)).reshape(-1, 3)
+    return vertices, triangles.reshape(-1, 3), (world_normals.astype(np.float32), corners)
 
 
 def _joined(placed, element):

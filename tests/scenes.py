@@ -43,9 +43,9 @@ def evaluated_edges(bpy, obj):
     return co, edges
 
 
-def scatter(bpy, name="Scatter", keep_base=True, scale=(1.2, -0.8, 1.0)):
-    """A grid whose Geometry Nodes put a turned, scaled (by default mirrored) cube
-    instance on every vertex, joined with the grid itself unless ``keep_base`` is False."""
+def scatter(bpy, name="Scatter", keep_base=True, scale=(1.2, -0.8, 1.0), size=0.5):
+    """A grid whose Geometry Nodes put a turned, scaled (by default mirrored) cube of
+    ``size`` on every vertex, joined with the grid itself unless ``keep_base`` is False."""
     bpy.ops.mesh.primitive_grid_add(x_subdivisions=3, y_subdivisions=3, size=3.0, location=(0.2, -0.1, 0.3))
     base = bpy.context.object
     base.name = name
@@ -56,7 +56,7 @@ def scatter(bpy, name="Scatter", keep_base=True, scale=(1.2, -0.8, 1.0)):
     nodes, links = tree.nodes, tree.links
     given, result = nodes.new("NodeGroupInput"), nodes.new("NodeGroupOutput")
     instance, cube = nodes.new("GeometryNodeInstanceOnPoints"), nodes.new("GeometryNodeMeshCube")
-    cube.inputs["Size"].default_value = (0.5, 0.5, 0.5)
+    cube.inputs["Size"].default_value = (size, size, size)
     instance.inputs["Rotation"].default_value = (0.3, 0.2, 0.5)
     instance.inputs["Scale"].default_value = scale
     links.new(given.outputs[0], instance.inputs["Points"])

@@ -49,6 +49,22 @@ def test_signs_and_offsets_on_turned_mirrored_instances(bpy, scene):
     assert np.mean(np.abs(distances - 0.05) < 1e-4) > 0.6 and np.all(distances <= 0.05 + 1e-5)
 
 
+def test_offsets_from_instances_scaled_up_enormously(bpy, scene):
+    # Cubes of 1e-6 scaled by 1e20: their normals' transform has entries of 1e40, beyond
+    # float32, but a unit normal is still a unit normal.
+    target = scatter(bpy, keep_base=False, scale=(1e20, -1e20, 1e20), size=1e-6)
+    co, tris, matrices = evaluated_with_instances(bpy, target)
+    centre = matrices[0][:3, 3]
+    mesh = bpy.data.meshes.new("Probe")
+    mesh.from_pydata((centre + [[3e14, 1e13, 2e13], [-1e13, 4e14, 0.0]]).tolist(), [], [])
+    probe = bpy.data.objects.new("Probe", mesh)
+    bpy.context.scene.collection.objects.link(probe)
+    select_only(bpy, probe)
+    assert bpy.ops.closest_surface.snap(target="Scatter", offset=1e12) == {'FINISHED'}
+    distances = closest_on_mesh(world_positions(probe), co, tris)[1]
+    np.testing.assert_allclose(distances, 1e12, rtol=1e-3)
+
+
 def test_instances_scaled_to_nothing_have_no_faces_but_have_points(bpy, scene):
     target = scatter(bpy, keep_base=False, scale=(0.0, 0.0, 0.0))
     select_only(bpy, add_source(bpy))
