@@ -91,7 +91,8 @@ def align(source_points, structure, method="point_to_plane", scale=False, max_di
         starts = _principal_axes_starts(points, structure)
         trials = [_icp(points, structure, method, scale, max_distance, overlap, 10, tolerance, start, None) for start in starts]
         # A start that shrank the source to a point fits nothing, however small its RMS.
-        start = min(trials, key=lambda r: (scale and _shrank(r.transform, points, structure), r.rms_after)).transform
+        size = _size(points)
+        start = min(trials, key=lambda r: (scale and _shrank(r.transform, size, structure), r.rms_after)).transform
     elif initial is not None:
         start = np.array(initial, dtype=np.float64)
         if start.shape != (4, 4) or not np.all(np.isfinite(start)):
@@ -122,7 +123,7 @@ def _check_options(structure, method, scale, max_distance, overlap, max_iteratio
 
 def _icp(points, structure, method, scale, max_distance, overlap, max_iterations, tolerance, start, progress):
     transform = start.copy()
-    size = float(np.linalg.norm(np.ptp(points, axis=0))) or 1.0
+    size = _size(points)  # not 0: coincident sources are refused
     previous = None  # last matches: an upper bound that seeds the next search
     rms_before = rms = None
     converged = False
@@ -156,7 +157,7 @@ def _icp(points, structure, method, scale, max_distance, overlap, max_iterations
                 transform = best_transform
             break
         rms = current
-        if scale and _shrank(transform, points, structure):
+        if scale and _shrank(transform, size, structure):
             break  # nothing left to fit: a step would divide by the moved points' zero spread
         p, q = moved[used], result.points[used]
         if method == "point_to_point":
@@ -171,7 +172,7 @@ def _icp(points, structure, method, scale, max_distance, overlap, max_iterations
     used = _inliers(final.distances, overlap)
     rms_after = float(np.sqrt(np.mean(final.distances[used] ** 2))) if used.any() else float("inf")
     notes = _warnings(final.distances[used], converged, max_iterations, used.mean())
-    if scale and _shrank(transform, points, structure):
+    if scale and _shrank(transform, size, structure):
         converged = False
         notes.insert(0, f"the fit shrank the source to a point (scale {_scale_of(transform):.3g}): start closer "
                         "(principal axes) or fit without scale")
@@ -181,10 +182,15 @@ def _icp(points, structure, method, scale, max_distance, overlap, max_iterations
     )
 
 
-def _shrank(transform, points, structure):
-    """Whether ``transform`` shrinks ``points`` to (nearly) a point against the target's
-    size: with a free scale, ICP can fit every point onto one spot of the surface."""
-    size = float(np.linalg.norm(np.ptp(points, axis=0)))
+def _size(points):
+    """The diagonal of the points' bounding box."""
+    return float(np.linalg.norm(np.ptp(points, axis=0)))
+
+
+def _shrank(transform, size, structure):
+    """Whether ``transform`` shrinks points of ``size`` (see :func:`_size`) to (nearly) a
+    point against the target's size: with a free scale, ICP can fit every point onto one
+    spot of the surface."""
     return _scale_of(transform) * size < 1e-6 * 2.0 * structure._extent
 
 
