@@ -1,7 +1,9 @@
 """Running Closest Surface inside the bpy wheel: an isolated profile and the extension
 enabled from this source tree through a local extension repository (as Blender does)."""
 
+import atexit
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -12,9 +14,19 @@ EXTENSION_ID = "closest_surface"
 MODULE = f"bl_ext.{REPO_MODULE}.{EXTENSION_ID}"
 
 
+def _temporary_folder(prefix):
+    """A new folder under the system's temporary one, removed when this process exits
+    (test and benchmark runs would otherwise leave one behind each)."""
+    folder = tempfile.mkdtemp(prefix=prefix)
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    return folder
+
+
 def isolate_profile():
-    """Point Blender at a temporary user folder; call before ``import bpy``."""
-    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="closest-surface-user-"))
+    """Point Blender at a temporary user folder; call before ``import bpy``. A child
+    process inherits its parent's folder."""
+    if "BLENDER_USER_RESOURCES" not in os.environ:
+        os.environ["BLENDER_USER_RESOURCES"] = _temporary_folder("closest-surface-user-")
 
 
 def enable_from_source(root=ROOT):
@@ -24,7 +36,7 @@ def enable_from_source(root=ROOT):
 
     if MODULE in bpy.context.preferences.addons:
         return
-    folder = Path(tempfile.mkdtemp(prefix="closest-surface-repo-"))
+    folder = Path(_temporary_folder("closest-surface-repo-"))
     (folder / EXTENSION_ID).symlink_to(Path(root).resolve(), target_is_directory=True)
     bpy.context.preferences.extensions.repos.new(
         name="Closest Surface (source)", module=REPO_MODULE, custom_directory=str(folder)
