@@ -15,13 +15,36 @@ class NothingToSearch(UserError):
         self.what = what
 
 
-def mesh_object(name, role):
-    """The mesh object called ``name``; ``role`` names it in messages ("target", "source")."""
+# Objects Blender makes a mesh of (``Object.to_mesh``): a target can be any of them.
+SURFACE_TYPES = {'MESH', 'CURVE', 'SURFACE', 'FONT', 'META'}
+
+
+def has_surface(obj):
+    return obj.type in SURFACE_TYPES
+
+
+def _named_object(name, role):
     obj = bpy.data.objects.get(name)
     if obj is None:
         raise UserError(f"No object named '{name}' for the {role}: check the spelling")
+    return obj
+
+
+def mesh_object(name, role):
+    """The mesh object called ``name``; ``role`` names it in messages ("source")."""
+    obj = _named_object(name, role)
     if obj.type != 'MESH':
         raise UserError(f"The {role} '{name}' is a {obj.type.lower()}, not a mesh: pick a mesh object")
+    return obj
+
+
+def surface_object(name, role="target"):
+    """The object called ``name`` if Blender makes a mesh of it (a mesh, curve, surface,
+    text or metaball object)."""
+    obj = _named_object(name, role)
+    if not has_surface(obj):
+        raise UserError(f"The {role} '{name}' is a {obj.type.lower()}, which has no surface: "
+                        "pick a mesh, curve, surface, text or metaball object")
     return obj
 
 

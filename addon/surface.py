@@ -15,7 +15,7 @@ import bpy
 import numpy as np
 
 from .. import core
-from .common import NothingToSearch, UserError, check_evaluated, mesh_object
+from .common import NothingToSearch, UserError, check_evaluated, has_surface, surface_object
 from .mesh_data import read_vertices, to_world
 from .settings import scene_settings, structure_options
 
@@ -197,16 +197,17 @@ def _sub_progress(progress, number, count):
 def resolve_targets(context, target="", collection=""):
     """Target objects: the named object or collection, else the panel's settings."""
     if target:
-        objects = [mesh_object(target, "target")]
+        objects = [surface_object(target)]
     elif collection:
         group = bpy.data.collections.get(collection)
         if group is None:
             raise UserError(f"No collection named '{collection}' for the targets: check the spelling")
         # What Blender does not evaluate (disabled in the viewport) is not part of the scene's surface.
         depsgraph = context.evaluated_depsgraph_get()
-        objects = [o for o in group.all_objects if o.type == 'MESH' and o.evaluated_get(depsgraph).is_evaluated]
+        objects = [o for o in group.all_objects if has_surface(o) and o.evaluated_get(depsgraph).is_evaluated]
         if not objects:
-            raise UserError(f"The target collection '{collection}' holds no mesh objects enabled in the viewport")
+            raise UserError(f"The target collection '{collection}' holds no objects with a surface (meshes, curves, "
+                            "surfaces, texts, metaballs) enabled in the viewport")
     else:
         settings = scene_settings(context)
         if settings.target_collection is not None:
@@ -230,8 +231,9 @@ def target_surfaces(context, objects, structure="", leaf_size=0, element="", rol
 
 def read_surface(obj, depsgraph, element="FACES"):
     """World-space vertices, the items to search and the corner normals of the evaluated
-    mesh, and of every mesh instance the object makes (Geometry Nodes, instancing,
-    particles), each placed by its instance's transform.
+    mesh (for a curve, surface, text or metaball object, the mesh Blender makes of it),
+    and of every mesh instance the object makes (Geometry Nodes, instancing, particles),
+    each placed by its instance's transform.
 
     The items are, for ``element`` "FACES", the triangles with their :class:`CornerNormals`;
     for "EDGES", each edge as a triangle with a repeated corner, (a, b, b), which the core
@@ -239,18 +241,27 @@ def read_surface(obj, depsgraph, element="FACES"):
     faces have corner normals (None otherwise).
     """
     evaluated = obj.evaluated_get(depsgraph)
-    placed = []  # (part, world matrices (k, 4, 4)): each mesh read once, placed k times
-    # An instancer's own mesh is not drawn unless it says so (Show Instancer).
-    if not evaluated.is_instancer or evaluated.show_instancer_for_viewport:
-        mesh = evaluated.to_mesh()
-        try:
-            placed.append((_read_local(mesh, element), np.array(evaluated.matrix_world, dtype=np.float64)[None]))
-        finally:
-            evaluated.to_mesh_clear()
-    placed += _instances(obj, depsgraph, element)
+    # (part, world matrices (k, 4, 4)) pairs: each mesh read once, placed k times.
+    placed = _instances(obj, depsgraph, element)
+    if obj.type != 'MESH':
+        # The mesh Blender makes of a curve, text, ...: with Geometry Nodes the depsgraph
+        # yields it as one of the object's instances; else (and for a bare curve's wire) to_mesh.
+        placed = placed or [_own_mesh(evaluated, element)]
+    elif not evaluated.is_instancer or evaluated.show_instancer_for_viewport:
+        # An instancer's own mesh is not drawn unless it says so (Show Instancer).
+        placed.insert(0, _own_mesh(evaluated, element))
     if len(placed) == 1 and len(placed[0][1]) == 1:  # a plain mesh: normals to world space lazily
         return _place(placed[0][0], placed[0][1][0], element)
     return _joined([_place_copies(part, matrices, element) for part, matrices in placed], element)
+
+
+def _own_mesh(evaluated, element):
+    """``(part, world matrix (1, 4, 4))`` of an evaluated object's own mesh."""
+    mesh = evaluated.to_mesh()
+    try:
+        return _read_local(mesh, element), np.array(evaluated.matrix_world, dtype=np.float64)[None]
+    finally:
+        evaluated.to_mesh_clear()
 
 
 def _instances(obj, depsgraph, element):
