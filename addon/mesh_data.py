@@ -27,6 +27,18 @@ def read_vertices(mesh):
     return co.reshape(-1, 3).astype(np.float64)
 
 
+def read_corner_vertices(mesh):
+    """The vertex of every face corner, (corners,) int32: one attribute array, at 1M
+    triangles 0.16 s faster than the triangles' "vertices", looked up one by one. In
+    Edit Mode the attributes are the BMesh's, without it: there the corners say."""
+    corner_vertices = np.empty(len(mesh.loops), dtype=np.int32)
+    if mesh.is_editmode:
+        mesh.loops.foreach_get("vertex_index", corner_vertices)
+    elif len(corner_vertices):
+        mesh.attributes[".corner_vert"].data.foreach_get("value", corner_vertices)
+    return corner_vertices
+
+
 def read_selection(mesh):
     """Vertex selection flags, (v,) bool."""
     flags = np.empty(len(mesh.vertices), dtype=bool)

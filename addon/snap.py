@@ -34,7 +34,8 @@ class CLOSEST_SURFACE_OT_snap(ReportingOperator, TargetProperties, LimitProperti
     use_facing: BoolProperty(
         options={'SKIP_SAVE'}, name="Facing Only", default=False,
         description="Ignore target faces whose normal points away from the vertex normal, "
-        "so thin shells do not snap through to their back side",
+        "so thin shells do not snap through to their back side (vertices in no face have no normal of their own "
+        "and take the nearest face)",
     )
 
     @classmethod

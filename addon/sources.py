@@ -4,7 +4,7 @@ vertex group's) in object mode, read and written in bulk, in world space."""
 import numpy as np
 
 from .common import UserError, check_editable, check_evaluated, mesh_object
-from .mesh_data import EditMeshAccess, read_vertices, to_local, to_world, world_matrix, write_vertices
+from .mesh_data import EditMeshAccess, read_corner_vertices, read_vertices, to_local, to_world, world_matrix, write_vertices
 from .surface import check_positions
 
 
@@ -56,12 +56,17 @@ class SourceVertices:
         return len(self._local)
 
     def vertex_normals(self):
-        """World-space unit vertex normals of the chosen vertices (the base mesh's)."""
+        """World-space unit vertex normals of the chosen vertices (the base mesh's); NaN
+        rows for vertices in no face, whose normal Blender makes up (along their position)."""
         mesh = self.obj.data
         normals = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
         mesh.vertex_normals.foreach_get("vector", normals)
         normals = normals.reshape(-1, 3)[self.indices].astype(np.float64) @ np.linalg.inv(self.matrix[:3, :3])
-        return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+        in_face = np.zeros(len(mesh.vertices), dtype=bool)
+        in_face[read_corner_vertices(mesh)] = True
+        normals[~in_face[self.indices]] = np.nan
+        return normals
 
     def check_writable(self):
         check_editable(self.obj)

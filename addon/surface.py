@@ -16,7 +16,7 @@ import numpy as np
 
 from .. import core
 from .common import NothingToSearch, UserError, check_evaluated, has_surface, surface_object
-from .mesh_data import read_vertices, to_world
+from .mesh_data import read_corner_vertices, read_vertices, to_world
 from .settings import scene_settings, structure_options
 
 _cache = {}
@@ -164,9 +164,12 @@ def closest_on_surfaces(surfaces, points, max_distance=None, normals=None, progr
     """The closest match over all ``surfaces`` for each world-space point.
 
     With ``sign`` ("pseudonormal" or "winding_number") distances are signed, negative
-    inside the surface the match lies on.
+    inside the surface the match lies on. Points whose ``normals`` row is NaN (a vertex in
+    no face) are matched without the facing filter.
     """
     points = np.asarray(points, dtype=np.float64)
+    if normals is not None and np.isnan(normals).any():
+        return _partly_facing(surfaces, points, max_distance, normals, progress, workers)
     matches = Matches(surfaces, len(points))
     limit = np.full(len(points), np.inf if max_distance is None else float(max_distance))
     for number, surface in enumerate(surfaces):
@@ -187,6 +190,18 @@ def closest_on_surfaces(surfaces, points, max_distance=None, normals=None, progr
         matches.surface[better] = number
         matches.normals[better] = surface.normals(result.indices[better], matches.barycentric[better],
                                                   result.points[better], points[better])
+    return matches
+
+
+def _partly_facing(surfaces, points, max_distance, normals, progress, workers):
+    """:func:`closest_on_surfaces` with the facing filter for points with a normal only."""
+    free = np.isnan(normals).any(axis=1)
+    matches = Matches(surfaces, len(points))
+    for number, (part, part_normals) in enumerate(((~free, normals[~free]), (free, None))):
+        found = closest_on_surfaces(surfaces, points[part], max_distance, part_normals, workers=workers,
+                                    progress=None if progress is None else _sub_progress(progress, number, 2))
+        for name in ("points", "distances", "indices", "barycentric", "surface", "normals"):
+            getattr(matches, name)[part] = getattr(found, name)
     return matches
 
 
@@ -304,11 +319,7 @@ def _read_local(mesh, element):
         return local, None
     corners = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
     mesh.loop_triangles.foreach_get("loops", corners)
-    # The corners' vertices as one attribute array: at 1M triangles 0.16 s less than
-    # the triangles' "vertices", which are looked up triangle by triangle.
-    corner_vertices = np.empty(len(mesh.loops), dtype=np.int32)
-    if len(corner_vertices):
-        mesh.attributes[".corner_vert"].data.foreach_get("value", corner_vertices)
+    corner_vertices = read_corner_vertices(mesh)
     normals = np.empty(len(mesh.corner_normals) * 3, dtype=np.float32)
     mesh.corner_normals.foreach_get("vector", normals)
     return local, (corners.reshape(-1, 3), corner_vertices, normals.reshape(-1, 3))

@@ -95,6 +95,35 @@ def test_snap_facing_skips_the_back_of_a_thin_shell(bpy, scene, mirror):
     np.testing.assert_allclose(world_positions(grid)[:, 2], 0.0, atol=1e-6)
 
 
+@pytest.mark.parametrize("mode", ['OBJECT', 'EDIT'])
+def test_snap_facing_leaves_vertices_in_no_face_unfiltered(bpy, scene, mode):
+    # Blender gives a vertex in no face a normal along its position, so the facing test
+    # would be arbitrary there: such vertices take the nearest face whichever way it faces.
+    bpy.ops.mesh.primitive_plane_add(size=2.0, location=(0.0, 0.0, 1.0))
+    shell = bpy.context.object
+    shell.name = "Shell"
+    solidify = shell.modifiers.new("Solidify", 'SOLIDIFY')
+    solidify.thickness, solidify.offset = 0.1, 1.0  # bottom (facing down) at z=1, top at z=1.1
+    # An upward triangle, a loose vertex and a wire edge, all just below the bottom; the
+    # loose ones' made-up normals point up too, away from the bottom.
+    points = [(0.0, 0.0, 0.98), (0.3, 0.0, 0.98), (0.0, 0.3, 0.98), (0.3, 0.2, 0.95), (-0.4, -0.3, 0.97),
+              (-0.2, -0.5, 0.96)]
+    mesh = bpy.data.meshes.new("Mixed")
+    mesh.from_pydata(points, [(4, 5)], [(0, 1, 2)])
+    mixed = bpy.data.objects.new("Mixed", mesh)
+    scene.collection.objects.link(mixed)
+    select_only(bpy, mixed)
+    if mode == 'EDIT':
+        bpy.ops.object.mode_set(mode='EDIT')
+        bpy.ops.mesh.select_all(action='SELECT')
+    assert snap(bpy, target="Shell", use_facing=True) == {'FINISHED'}
+    if mode == 'EDIT':
+        bpy.ops.object.mode_set(mode='OBJECT')
+    expected = np.array(points)
+    expected[:, 2] = [1.1, 1.1, 1.1, 1.0, 1.0, 1.0]
+    np.testing.assert_allclose(world_positions(mixed), expected, atol=1e-6)
+
+
 def test_snap_onto_a_collection_takes_the_closest_over_all(bpy, scene):
     first = add_target(bpy, "Near")
     bpy.ops.mesh.primitive_uv_sphere_add(radius=0.7, location=(1.8, 0.4, 0.2))
