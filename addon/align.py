@@ -7,16 +7,18 @@ from mathutils import Matrix
 
 from .. import core
 from .common import UserError, check_editable, check_evaluated, mesh_object
-from .operator_base import ReportingOperator, poll_modes
+from .operator_base import SteppedOperator, poll_modes
 from .progress import Progress
 from .properties import LimitProperties, TargetProperties
 from .surface import read_surface
 
 # Points used from the source: more only slow the fit down.
 _MAX_POINTS = 200_000
+# ICP iterations per timer event when run from a click.
+_ITERATIONS_PER_STEP = 5
 
 
-class CLOSEST_SURFACE_OT_align(ReportingOperator, TargetProperties, LimitProperties, bpy.types.Operator):
+class CLOSEST_SURFACE_OT_align(SteppedOperator, TargetProperties, LimitProperties, bpy.types.Operator):
     """Move the source object (its transform, not its vertices) so that its surface fits the target's, by iterative closest points. Esc cancels"""
 
     bl_idname = "closest_surface.align"
@@ -68,14 +70,32 @@ class CLOSEST_SURFACE_OT_align(ReportingOperator, TargetProperties, LimitPropert
     def _options(self):
         return dict(method=self.method, scale=self.use_scale, max_distance=self.limit(), overlap=self.overlap)
 
-    def _run(self, context):
+    cancel_label = "Alignment cancelled"
+
+    def _steps(self, context, interactive):
         target, source, structure, points = self._prepare(context)
         with Progress(context, "Aligning") as progress:
+            if not interactive:
+                result = _aligned(points, structure, max_iterations=self.iterations, principal_axes=self.use_principal_axes,
+                                  progress=progress.update, **self._options())
+                return self._apply(context, target, source, result)
+            # From a click: a few iterations per timer event, the object shown where they put it.
+            start_matrix, start_transform = source.matrix_world.copy(), _transform_of(source)
+            result, done = None, 0
             try:
-                result = core.align(points, structure, max_iterations=self.iterations,
-                                    principal_axes=self.use_principal_axes, progress=progress.update, **self._options())
-            except ValueError as error:
-                raise UserError(str(error)) from None
+                while True:
+                    latest = _aligned(points, structure, max_iterations=min(_ITERATIONS_PER_STEP, self.iterations - done),
+                                      initial=None if result is None else result.transform,
+                                      principal_axes=self.use_principal_axes and result is None, **self._options())
+                    done += latest.iterations
+                    result = latest if result is None else _continued(result, latest, done)
+                    source.matrix_world = Matrix(latest.transform.tolist()) @ start_matrix
+                    progress.update(done, self.iterations)
+                    if latest.converged or done >= self.iterations:
+                        break
+                    yield
+            finally:
+                _restore(context, source, start_transform)  # cancelled, failed, or to be applied once
         return self._apply(context, target, source, result)
 
     def _apply(self, context, target, source, result):
@@ -92,64 +112,33 @@ class CLOSEST_SURFACE_OT_align(ReportingOperator, TargetProperties, LimitPropert
                             rms_after=result.rms_after, iterations=result.iterations,
                             inlier_fraction=result.inlier_fraction, warnings=result.warnings)
 
-    # Interactive use: iterations run on a timer so the viewport stays live and Esc cancels.
-    def invoke(self, context, event):
-        try:
-            self._target, self._object, self._structure, self._points = self._prepare(context)
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
-        self._start_matrix = self._object.matrix_world.copy()
-        self._transform = None
-        self._done = 0
-        self._result = None
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.01, window=context.window)
-        wm.progress_begin(0, self.iterations)
-        wm.modal_handler_add(self)
-        return {'RUNNING_MODAL'}
 
-    def modal(self, context, event):
-        if event.type == 'ESC':
-            self._object.matrix_world = self._start_matrix
-            self._stop(context)
-            self.report({'INFO'}, "Alignment cancelled")
-            return {'CANCELLED'}
-        if event.type != 'TIMER':
-            return {'PASS_THROUGH'}
-        step = min(5, self.iterations - self._done)
-        try:
-            result = core.align(self._points, self._structure, max_iterations=step, initial=self._transform,
-                                principal_axes=self.use_principal_axes and self._transform is None, **self._options())
-        except ValueError as error:
-            self._object.matrix_world = self._start_matrix
-            self._stop(context)
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
-        self._done += result.iterations
-        self._transform = result.transform
-        self._result = result if self._result is None else _continued(self._result, result, self._done)
-        self._object.matrix_world = Matrix(result.transform.tolist()) @ self._start_matrix
-        context.window_manager.progress_update(self._done)
-        if result.converged or self._done >= self.iterations:
-            self._object.matrix_world = self._start_matrix
-            self._stop(context)
-            try:
-                return self._apply(context, self._target, self._object, self._result)
-            except UserError as error:
-                self.report({'ERROR'}, str(error))
-                return {'CANCELLED'}
-        return {'RUNNING_MODAL'}
+def _transform_of(obj):
+    """Copies of what an object's transform is made of (setting ``matrix_world`` back
+    would round it anew)."""
+    return (obj.location.copy(), obj.rotation_euler.copy(), obj.rotation_quaternion.copy(),
+            tuple(obj.rotation_axis_angle), obj.scale.copy())
 
-    def _stop(self, context):
-        wm = context.window_manager
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
+
+def _restore(context, obj, transform):
+    """Put back a transform from :func:`_transform_of`, ``matrix_world`` with it."""
+    obj.location, obj.rotation_euler, obj.rotation_quaternion, obj.rotation_axis_angle, obj.scale = transform
+    context.view_layer.update()
+
+
+def _aligned(points, structure, **options):
+    try:
+        return core.align(points, structure, **options)
+    except ValueError as error:
+        raise UserError(str(error)) from None
 
 
 def _continued(first, latest, iterations):
-    """A result covering every slice so far: the first RMS, the latest everything else."""
+    """A result covering every slice so far: the first RMS, the latest everything else
+    (its note on not converging counts the iterations of all slices)."""
     latest.rms_before = first.rms_before
+    slice_note = f"did not converge in {latest.iterations} iterations"
+    latest.warnings = [note.replace(slice_note, f"did not converge in {iterations} iterations") for note in latest.warnings]
     latest.iterations = iterations
     return latest
 

@@ -11,20 +11,20 @@ from bpy_extras.io_utils import ExportHelper
 from .. import core
 from . import heatmap, legend, overlay
 from .common import UserError
-from .operator_base import ReportingOperator, poll_modes
+from .operator_base import STEP_POINTS, SteppedOperator, poll_modes
 from .progress import Progress
 from .properties import LimitProperties, TargetProperties
 from .settings import scene_settings
 from .sources import resolve_sources
-from .surface import closest_on_surfaces, resolve_targets, target_surfaces
+from .surface import closest_in_slices, resolve_targets, target_surfaces
 
 ATTRIBUTE = "surface_distance"
 #: The last measurement, per source: what the CSV export writes.
 last_measurement = {"rows": [], "summary": None}
 
 
-class CLOSEST_SURFACE_OT_measure(ReportingOperator, TargetProperties, LimitProperties, bpy.types.Operator):
-    """Measure the distance from vertices (Edit Mode: the selected ones; Object Mode: all of the selected objects') to the target surface, and store it in the 'surface_distance' attribute"""
+class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitProperties, bpy.types.Operator):
+    """Measure the distance from vertices (Edit Mode: the selected ones; Object Mode: all of the selected objects') to the target surface, and store it in the 'surface_distance' attribute. Esc cancels"""
 
     bl_idname = "closest_surface.measure"
     bl_label = "Measure Distances"
@@ -60,7 +60,9 @@ class CLOSEST_SURFACE_OT_measure(ReportingOperator, TargetProperties, LimitPrope
     def poll(cls, context):
         return poll_modes(cls, context, {'OBJECT', 'EDIT_MESH'}, "Works in Object Mode or mesh Edit Mode")
 
-    def _run(self, context):
+    cancel_label = "Measurement cancelled"
+
+    def _steps(self, context, interactive):
         start = time.perf_counter()
         # A fixed range also spans the histogram, with or without the heatmap.
         if self.heatmap_range == 'FIXED' and not self.heatmap_max > self.heatmap_min:
@@ -78,9 +80,9 @@ class CLOSEST_SURFACE_OT_measure(ReportingOperator, TargetProperties, LimitPrope
         per_source = []
         with Progress(context, "Measuring") as progress:
             for source in sources:
-                matches = closest_on_surfaces(surfaces, source.world, progress=progress.update, sign=sign,
-                                              workers=context.scene.closest_surface.threads)
-                per_source.append((source, matches))
+                per_source.append((source, (yield from closest_in_slices(
+                    surfaces, source.world, STEP_POINTS if interactive else None, progress=progress.update, sign=sign,
+                    workers=context.scene.closest_surface.threads))))
         distances = np.concatenate([m.distances for _, m in per_source])
         summary = core.distance_statistics(distances, self.limit())
         low, high = core.heatmap.colour_range(distances, bool(sign), *self._fixed_range())

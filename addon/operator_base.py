@@ -15,6 +15,19 @@ def poll_modes(cls, context, modes, message):
     return True
 
 
+# Events a running modal tool lets through: looking around in the viewport. The rest
+# (edits, deletions, mode changes) wait, so the scene stays as the tool found it.
+_VIEW_EVENTS = {
+    'MIDDLEMOUSE', 'WHEELUPMOUSE', 'WHEELDOWNMOUSE', 'MOUSEMOVE', 'INBETWEEN_MOUSEMOVE', 'TRACKPADPAN',
+    'TRACKPADZOOM', 'MOUSEROTATE', 'MOUSESMARTZOOM', 'NDOF_MOTION',
+}
+
+
+# Points searched per timer event when a tool runs from a click: 0.1-0.2 s at 1M
+# triangles, so that Esc is answered soon.
+STEP_POINTS = 16384
+
+
 class ReportingOperator:
     """Runs ``self._run`` and turns a :class:`UserError` into a report and CANCELLED."""
 
@@ -61,3 +74,64 @@ class ReportingOperator:
         """A :class:`UserError` unless the target element is faces; ``what`` needs them."""
         if self.element(context) != 'FACES':
             raise UserError(f"{what} needs the target's faces: set Target Element to Faces")
+
+
+class SteppedOperator(ReportingOperator):
+    """An operator whose work is the generator ``self._steps(context, interactive)``: it
+    yields between slices of work and returns the operator's result. A script's call
+    (``execute``) runs it through; a click (``invoke``) runs a slice per timer event, so
+    the viewport shows progress and Esc cancels. Slices change nothing in the scene (or
+    undo what they showed when the generator is closed), so a cancel leaves it as it was.
+    """
+
+    #: What the Esc report says was stopped.
+    cancel_label = "Cancelled"
+
+    def _run(self, context):
+        steps = self._steps(context, False)
+        while True:
+            try:
+                next(steps)
+            except StopIteration as stop:
+                return stop.value
+
+    def invoke(self, context, event):
+        self._stepping = self._steps(context, True)
+        result = self._next_step(context, started=False)
+        if result is None:
+            self._start_modal(context)
+            return {'RUNNING_MODAL'}
+        return result
+
+    def modal(self, context, event):
+        if event.type == 'ESC':
+            self._stepping.close()
+            self._stop_modal(context)
+            self.report({'INFO'}, f"{self.cancel_label}: nothing was changed")
+            return {'CANCELLED'}
+        if event.type == 'TIMER':
+            result = self._next_step(context, started=True)
+            return {'RUNNING_MODAL'} if result is None else result
+        return {'PASS_THROUGH'} if event.type in _VIEW_EVENTS else {'RUNNING_MODAL'}
+
+    def _next_step(self, context, started):
+        """One slice: None while there is more, else the operator's result."""
+        try:
+            next(self._stepping)
+            return None
+        except StopIteration as stop:
+            result = stop.value
+        except UserError as error:
+            self.report({'ERROR'}, str(error))
+            result = {'CANCELLED'}
+        if started:
+            self._stop_modal(context)
+        return result
+
+    def _start_modal(self, context):
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.01, window=context.window)
+        wm.modal_handler_add(self)
+
+    def _stop_modal(self, context):
+        context.window_manager.event_timer_remove(self._timer)

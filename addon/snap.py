@@ -9,15 +9,15 @@ from bpy.props import BoolProperty, FloatProperty, StringProperty
 from . import overlay
 from .common import UserError, check_editable
 from .cursor_undo import move_cursor
-from .operator_base import ReportingOperator, poll_modes
+from .operator_base import STEP_POINTS, ReportingOperator, SteppedOperator, poll_modes
 from .progress import Progress
 from .properties import LimitProperties, OffsetProperties, TargetProperties
 from .sources import resolve_sources
-from .surface import closest_on_surfaces, resolve_targets
+from .surface import closest_in_slices, closest_on_surfaces, resolve_targets
 
 
-class CLOSEST_SURFACE_OT_snap(ReportingOperator, TargetProperties, LimitProperties, OffsetProperties, bpy.types.Operator):
-    """Move vertices onto the closest point of the target surface (Edit Mode: the selected vertices; Object Mode: every vertex of the selected objects)"""
+class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties, OffsetProperties, bpy.types.Operator):
+    """Move vertices onto the closest point of the target surface (Edit Mode: the selected vertices; Object Mode: every vertex of the selected objects). Esc cancels"""
 
     bl_idname = "closest_surface.snap"
     bl_label = "Snap to Surface"
@@ -42,7 +42,9 @@ class CLOSEST_SURFACE_OT_snap(ReportingOperator, TargetProperties, LimitProperti
     def poll(cls, context):
         return poll_modes(cls, context, {'OBJECT', 'EDIT_MESH'}, "Works in Object Mode or mesh Edit Mode")
 
-    def _run(self, context):
+    cancel_label = "Snap cancelled"
+
+    def _steps(self, context, interactive):
         start = time.perf_counter()
         targets = resolve_targets(context, self.target, self.target_collection)
         if self.use_facing:
@@ -51,26 +53,30 @@ class CLOSEST_SURFACE_OT_snap(ReportingOperator, TargetProperties, LimitProperti
         for source in sources:
             source.check_writable()
         targets, surfaces = self._surfaces(context, targets)
-        moved = far = 0
-        with_modifiers = []
+        per_source = []
         with Progress(context, "Snapping") as progress:
             for source in sources:
                 normals = source.vertex_normals() if self.use_facing else None
-                matches = closest_on_surfaces(surfaces, source.world, self.limit(), normals, progress.update,
-                                              workers=context.scene.closest_surface.threads)
-                overlay.store_matches(source.obj.name, source.world, matches.points, matches.distances)
-                found = matches.found
-                goal = matches.points[found] + self.offset * matches.normals[found]
-                step = (self.influence * source.weights[found])[:, None]
-                new = source.world.copy()
-                new[found] += step * (goal - source.world[found])
-                source.write(new, found)
-                moved += int(found.sum())
-                far += int((~found).sum())
-                if source.edit_mode and not found.all():
-                    source.select(~found)
-                if any(m.show_viewport for m in source.obj.modifiers):
-                    with_modifiers.append(source.obj.name)
+                per_source.append((source, (yield from closest_in_slices(
+                    surfaces, source.world, STEP_POINTS if interactive else None, normals, progress.update,
+                    max_distance=self.limit(), workers=context.scene.closest_surface.threads))))
+        # Nothing is written until every vertex has its match: a cancel changes nothing.
+        moved = far = 0
+        with_modifiers = []
+        for source, matches in per_source:
+            overlay.store_matches(source.obj.name, source.world, matches.points, matches.distances)
+            found = matches.found
+            goal = matches.points[found] + self.offset * matches.normals[found]
+            step = (self.influence * source.weights[found])[:, None]
+            new = source.world.copy()
+            new[found] += step * (goal - source.world[found])
+            source.write(new, found)
+            moved += int(found.sum())
+            far += int((~found).sum())
+            if source.edit_mode and not found.all():
+                source.select(~found)
+            if any(m.show_viewport for m in source.obj.modifiers):
+                with_modifiers.append(source.obj.name)
         names = ", ".join(f"'{t.name}'" for t in targets)
         message = f"Snapped {moved} vertices onto {names} in {time.perf_counter() - start:.2f} s"
         if far:

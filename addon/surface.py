@@ -159,6 +159,11 @@ class Matches:
     def found(self):
         return self.indices >= 0
 
+    def assign(self, where, other):
+        """Take ``other``'s matches (over the same surfaces) for the points ``where``."""
+        for name in ("points", "distances", "indices", "barycentric", "surface", "normals"):
+            getattr(self, name)[where] = getattr(other, name)
+
 
 def closest_on_surfaces(surfaces, points, max_distance=None, normals=None, progress=None, sign=None, workers=1):
     """The closest match over all ``surfaces`` for each world-space point.
@@ -198,10 +203,33 @@ def _partly_facing(surfaces, points, max_distance, normals, progress, workers):
     free = np.isnan(normals).any(axis=1)
     matches = Matches(surfaces, len(points))
     for number, (part, part_normals) in enumerate(((~free, normals[~free]), (free, None))):
-        found = closest_on_surfaces(surfaces, points[part], max_distance, part_normals, workers=workers,
-                                    progress=None if progress is None else _sub_progress(progress, number, 2))
-        for name in ("points", "distances", "indices", "barycentric", "surface", "normals"):
-            getattr(matches, name)[part] = getattr(found, name)
+        matches.assign(part, closest_on_surfaces(
+            surfaces, points[part], max_distance, part_normals, workers=workers,
+            progress=None if progress is None else _sub_progress(progress, number, 2)))
+    return matches
+
+
+def closest_in_slices(surfaces, points, slice_size=None, normals=None, progress=None, **options):
+    """:func:`closest_on_surfaces` (same options) over slices of ``slice_size`` points,
+    all at once without; a generator that yields after each slice and returns the
+    :class:`Matches`. ``progress(done, total)`` counts over all the points."""
+    points = np.asarray(points, dtype=np.float64)
+    if slice_size is None or slice_size >= len(points):
+        parts = [slice(None)]
+    else:
+        # Slices of neighbours: in the order given they would cost up to a third more.
+        order = core.query_order(points)
+        parts = [order[start:start + slice_size] for start in range(0, len(points), slice_size)]
+    matches = Matches(surfaces, len(points))
+    start = 0
+    for part in parts:
+        count = len(part) if isinstance(part, np.ndarray) else len(points)
+        matches.assign(part, closest_on_surfaces(
+            surfaces, points[part], normals=None if normals is None else normals[part], **options,
+            progress=None if progress is None else (lambda done, total, start=start, count=count: progress(
+                start + done * count // max(total, 1), len(points)))))
+        start += count
+        yield
     return matches
 
 

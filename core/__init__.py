@@ -20,7 +20,7 @@ from .spheres import bounding_spheres
 from .sphere_octree import SphereOctree
 from .sphere_search import SphereSearch
 from .statistics import distance_statistics
-from .structure import ClosestPoints, SearchStructure
+from .structure import ClosestPoints, SearchStructure, query_order
 from .triangles import TrianglePoints, closest_points_on_triangles
 
 #: Every search structure, by name.
@@ -33,5 +33,5 @@ DEFAULT_STRUCTURE = CovarianceTree
 __all__ = [
     "AlignResult", "BucketGrid", "COORDINATE_LIMIT", "HausdorffResult", "hausdorff", "heatmap", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "LinearSearch",
     "STRUCTURES", "SearchStructure", "overlay_geometry", "SphereOctree", "SphereSearch", "TrianglePoints",
-    "align", "bounding_spheres", "closest_points_on_triangles", "distance_statistics",
+    "align", "bounding_spheres", "closest_points_on_triangles", "distance_statistics", "query_order",
 ]

@@ -442,6 +442,25 @@ def squared_box_distance(px, py, pz, table, nodes, slack):
     return total
 
 
+def query_order(points):
+    """The order in which queries are searched: a permutation of ``points`` along a
+    Morton (Z-order) curve.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 3)
+
+    Returns
+    -------
+    ndarray, shape (n,), int64
+        Consecutive slices of it hold points close together, so searching them one call
+        each (to show progress or to stop in between) costs about what one call for all
+        does: at 1M triangles 100k points in slices of 16k in this order took 1.0-1.06
+        times as long, in a random order 1.35 times.
+    """
+    return _morton_order(np.ascontiguousarray(as_points("points", points).T))
+
+
 def _morton_order(columns):
     """Permutation that sorts points (rows x, y, z, shape (3, n)) along a Morton
     (Z-order) curve."""

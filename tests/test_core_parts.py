@@ -743,3 +743,20 @@ def test_seed_side_descent_needs_a_binary_tree():
     with pytest.raises(ValueError, match="seed_side needs a binary tree"):
         tree_module.nearest(octree.tree, octree._items, octree._order, None, points, points, points, points,
                             seed_side=lambda *args: None)
+
+
+def test_query_order_is_a_permutation_in_compact_slices():
+    points = np.random.default_rng(4).uniform(-3.0, 5.0, size=(20000, 3)) + [1e6, 0.0, -2e6]
+    order = core.query_order(points)
+    np.testing.assert_array_equal(np.sort(order), np.arange(len(points)))
+
+    def mean_step(p):
+        return np.linalg.norm(np.diff(p, axis=0), axis=1).mean()
+
+    # Along the curve each point is near the one before (in the given order, anywhere).
+    assert mean_step(points[order]) < 0.15 * mean_step(points)
+    assert len(core.query_order(np.empty((0, 3)))) == 0 and list(core.query_order([[1.0, 2.0, 3.0]])) == [0]
+    with pytest.raises(ValueError, match="points must have shape"):
+        core.query_order(np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="points"):
+        core.query_order([[0.0, np.nan, 0.0]])

@@ -1,0 +1,152 @@
+"""Tools run from a click: invoke, then a slice of work per timer event, Esc cancels.
+
+The bpy wheel has no event loop, so each tool is driven here by a test subclass whose
+``execute`` calls the tool's own ``invoke`` and ``modal`` with the events a user's
+session would send (only the timer and the modal handler are left out)."""
+
+import sys
+
+import numpy as np
+import pytest
+
+import blender_env
+from scenes import add_source, add_target, expected_snap, float32_tolerance, select_only, world_positions
+from test_align_operator import scan_scene
+from test_operator_errors_and_undo import scene_state
+
+RUNNING = ({'RUNNING_MODAL'}, {'PASS_THROUGH'})
+# Per driven call: the events sent and what ``invoke`` then ``modal`` returned for each.
+log = []
+
+
+class Event:
+    def __init__(self, kind):
+        self.type = kind
+
+
+def _driven(base, name):
+    """A copy of the operator class ``base`` (a subclass of a registered operator would
+    break the original's registration) whose ``execute`` plays a user's session."""
+
+    def execute(self, context):
+        result = self.invoke(context, Event('NONE'))
+        log.append(("invoke", result))
+        # A user's session sends these around the timer's events.
+        for kind in script["events"]:
+            if result not in RUNNING:
+                break
+            result = self.modal(context, Event(kind))
+            log.append((kind, result))
+        while result in RUNNING:
+            result = self.modal(context, Event('TIMER'))
+            log.append(("TIMER", result))
+        return result
+
+    namespace = {key: value for key, value in vars(base).items() if key not in ("bl_rna", "__dict__", "__weakref__")}
+    namespace.update(
+        bl_idname=f"closest_surface_test.{name}", bl_label=f"Driven {base.bl_label}", bl_options={'REGISTER'},
+        _start_modal=lambda self, context: None, _stop_modal=lambda self, context: log.append("stopped"),
+        execute=execute,
+    )
+    return type(f"CLOSEST_SURFACE_TEST_OT_{name}", base.__bases__, namespace)
+
+
+# The events each driven call sends before plain timer events.
+script = {"events": []}
+
+
+@pytest.fixture(scope="module")
+def driven(bpy):
+    addon = sys.modules[blender_env.MODULE].addon
+    classes = [_driven(addon.snap.CLOSEST_SURFACE_OT_snap, "snap"),
+               _driven(addon.measure.CLOSEST_SURFACE_OT_measure, "measure"),
+               _driven(addon.align.CLOSEST_SURFACE_OT_align, "align")]
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    yield bpy.ops.closest_surface_test
+    for cls in classes:
+        bpy.utils.unregister_class(cls)
+
+
+@pytest.fixture
+def small_steps(bpy, monkeypatch):
+    """Slices of 50 points and of 2 ICP iterations, so that the test scenes take several
+    timer events."""
+    addon = sys.modules[blender_env.MODULE].addon
+    for module in (addon.snap, addon.measure):
+        monkeypatch.setattr(module, "STEP_POINTS", 50)
+    monkeypatch.setattr(addon.align, "_ITERATIONS_PER_STEP", 2)
+    log.clear()
+    script["events"] = []
+
+
+def _timer_steps():
+    return sum(1 for entry in log if entry[0] == "TIMER")
+
+
+def test_snap_in_slices_equals_the_oracle(bpy, scene, driven, small_steps):
+    target = add_target(bpy)
+    source = add_source(bpy, subdivisions=4)
+    select_only(bpy, source)
+    before = world_positions(source)
+    expected, _ = expected_snap(bpy, before, [target])
+    assert driven.snap(target="Target") == {'FINISHED'}
+    # 642 vertices in 13 slices: the first in invoke, then one per timer event, the
+    # writing with the last.
+    assert len(before) == 642 and _timer_steps() == 13 and log[-1] == ("TIMER", {'FINISHED'})
+    assert log[-2] == "stopped"
+    np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+
+
+def test_measure_in_slices_equals_the_oracle(bpy, scene, driven, small_steps):
+    target = add_target(bpy)
+    source = add_source(bpy, subdivisions=4)
+    select_only(bpy, source)
+    _, expected = expected_snap(bpy, world_positions(source), [target])
+    assert driven.measure(target="Target", use_signed=True) == {'FINISHED'}
+    stored = np.array([d.value for d in source.data.attributes["surface_distance"].data])
+    np.testing.assert_allclose(np.abs(stored), expected, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("tool", ["snap", "measure", "align"])
+def test_esc_cancels_and_changes_nothing(bpy, scene, driven, small_steps, tool):
+    if tool == "align":
+        scan_scene(bpy)
+        target = "Model"
+    else:
+        add_target(bpy)
+        select_only(bpy, add_source(bpy, subdivisions=4))
+        target = "Target"
+    before = scene_state(bpy)
+    # Looking around passes through; clicks and keys wait; Esc stops.
+    script["events"] = ['TIMER', 'WHEELUPMOUSE', 'LEFTMOUSE', 'X', 'TIMER', 'ESC']
+    assert getattr(driven, tool)(target=target) == {'CANCELLED'}
+    assert log[1:] == [("TIMER", {'RUNNING_MODAL'}), ("WHEELUPMOUSE", {'PASS_THROUGH'}), ("LEFTMOUSE", {'RUNNING_MODAL'}),
+                       ("X", {'RUNNING_MODAL'}), ("TIMER", {'RUNNING_MODAL'}), "stopped", ("ESC", {'CANCELLED'})]
+    bpy.context.view_layer.update()
+    assert scene_state(bpy) == before
+
+
+def test_align_by_timer_steps_recovers_the_transform(bpy, scene, driven, small_steps):
+    target, scan = scan_scene(bpy)
+    assert driven.align(target="Model") == {'FINISHED'}
+    assert _timer_steps() >= 1
+    np.testing.assert_allclose(np.array(scan.matrix_world), np.array(target.matrix_world), atol=1e-5)
+
+
+def test_bad_input_is_refused_before_any_step(bpy, scene, driven, small_steps):
+    select_only(bpy, add_source(bpy))
+    before = scene_state(bpy)
+    with pytest.raises(RuntimeError, match="No object named 'Nope' for the target"):
+        driven.snap(target="Nope")
+    assert log == [("invoke", {'CANCELLED'})] and scene_state(bpy) == before
+
+
+def test_an_align_that_fails_on_a_later_step_changes_nothing(bpy, scene, driven, small_steps):
+    _, scan = scan_scene(bpy)
+    before = [tuple(r) for r in scan.matrix_world]
+    with pytest.raises(RuntimeError, match="Alignment of 'Scan' failed: did not converge in 12 iterations"):
+        driven.align(target="Model", method='point_to_point', iterations=12)
+    # Six slices of two: the first in invoke, the last with the report on the fifth timer event.
+    assert _timer_steps() == 5 and log[-2] == "stopped"
+    assert [tuple(r) for r in scan.matrix_world] == before
