@@ -21,8 +21,6 @@ _VIEW_EVENTS = {
     'MIDDLEMOUSE', 'WHEELUPMOUSE', 'WHEELDOWNMOUSE', 'MOUSEMOVE', 'INBETWEEN_MOUSEMOVE', 'TRACKPADPAN',
     'TRACKPADZOOM', 'MOUSEROTATE', 'MOUSESMARTZOOM', 'NDOF_MOTION',
 }
-
-
 # Points searched per timer event when a tool runs from a click: 0.1-0.2 s at 1M
 # triangles, so that Esc is answered soon.
 STEP_POINTS = 16384
@@ -124,6 +122,10 @@ class SteppedOperator(ReportingOperator):
         except UserError as error:
             self.report({'ERROR'}, str(error))
             result = {'CANCELLED'}
+        except Exception:
+            if started:  # a bug: no timer left behind, and Blender shows the traceback
+                self._stop_modal(context)
+            raise
         if started:
             self._stop_modal(context)
         return result

@@ -150,3 +150,16 @@ def test_an_align_that_fails_on_a_later_step_changes_nothing(bpy, scene, driven,
     # Six slices of two: the first in invoke, the last with the report on the fifth timer event.
     assert _timer_steps() == 5 and log[-2] == "stopped"
     assert [tuple(r) for r in scan.matrix_world] == before
+
+
+def test_a_failure_on_a_later_step_removes_the_timer(bpy, scene, driven, small_steps, monkeypatch):
+    def failing(*args, **kwargs):
+        yield
+        raise ArithmeticError("planted failure")
+
+    monkeypatch.setattr(sys.modules[blender_env.MODULE].addon.snap, "closest_in_slices", failing)
+    add_target(bpy)
+    select_only(bpy, add_source(bpy))
+    with pytest.raises(RuntimeError, match="planted failure"):
+        driven.snap(target="Target")
+    assert log[-1] == "stopped"
