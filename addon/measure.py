@@ -10,7 +10,7 @@ from bpy_extras.io_utils import ExportHelper
 
 from .. import core
 from . import heatmap, legend, overlay
-from .common import UserError
+from .common import UserError, check_editable
 from .operator_base import STEP_POINTS, SteppedOperator, poll_modes
 from .progress import Progress
 from .properties import LimitProperties, TargetProperties
@@ -75,6 +75,8 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
             if len(targets) != 1:
                 raise UserError("Hausdorff distance needs one target object, not a collection")
         sources = resolve_sources(context, targets, self.source, allow_target=False)
+        for source in sources:  # the distances are written into its mesh
+            check_editable(source.obj)
         targets, surfaces = self._surfaces(context, targets)
         sign = self.sign_method if self.use_signed else None
         per_source = []

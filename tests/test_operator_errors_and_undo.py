@@ -150,8 +150,9 @@ def test_linked_library_data_is_refused(bpy, scene, tmp_path):
     linked = data_to.objects[0]
     bpy.context.scene.collection.objects.link(linked)
     assert linked.library is not None
-    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target", source="LinkedCube"),
-                     "uses linked library data that cannot be edited")
+    for tool in (bpy.ops.closest_surface.snap, bpy.ops.closest_surface.measure):
+        assert_cancelled(bpy, lambda: tool(target="Target", source="LinkedCube"),
+                         "uses linked library data that cannot be edited")
 
 
 def test_poll_outside_object_and_edit_mode(bpy, scene):
