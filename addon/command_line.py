@@ -58,6 +58,8 @@ def _parser():
     measure.add_argument("--heatmap", action="store_true", help="colour the source's vertices by distance")
     measure.add_argument("--range", nargs=2, type=float, metavar=("LOW", "HIGH"), help="fixed heatmap range")
     measure.add_argument("--tolerance", type=_non_negative, help="select the vertices farther than this")
+    measure.add_argument("--store-closest", action="store_true",
+                         help="also store each vertex's closest point (object space) in the 'surface_closest' attribute")
     measure.add_argument("--csv", metavar="FILE", help="write per-vertex distances as CSV (and a JSON summary beside it)")
     measure.add_argument("--legend", metavar="FILE", help="write the heatmap legend and histogram as PNG")
     cursor = command("cursor", "move the 3D cursor onto the target surface")
@@ -114,7 +116,8 @@ def _operator_call(args):
     if args.command == "measure":
         options = dict(common, source=args.source, use_signed=args.signed or args.winding_number,
                        sign_method='winding_number' if args.winding_number else 'pseudonormal',
-                       use_hausdorff=args.hausdorff, use_heatmap=args.heatmap or bool(args.legend))
+                       use_hausdorff=args.hausdorff, use_heatmap=args.heatmap or bool(args.legend),
+                       use_store_closest=args.store_closest)
         if args.range:
             options.update(heatmap_range='FIXED', heatmap_min=args.range[0], heatmap_max=args.range[1])
         if args.tolerance is not None:

@@ -11,6 +11,7 @@ from bpy_extras.io_utils import ExportHelper
 from .. import core
 from . import heatmap, legend, overlay
 from .common import UserError, check_editable
+from .mesh_data import to_local
 from .operator_base import STEP_POINTS, SteppedOperator, poll_modes
 from .progress import Progress
 from .properties import LimitProperties, TargetProperties
@@ -19,6 +20,7 @@ from .sources import resolve_sources
 from .surface import closest_in_slices, resolve_targets, target_surfaces
 
 ATTRIBUTE = "surface_distance"
+CLOSEST_ATTRIBUTE = "surface_closest"
 #: The last measurement, per source: what the CSV export writes.
 last_measurement = {"rows": [], "summary": None}
 
@@ -54,6 +56,12 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
     use_select_beyond: BoolProperty(options={'SKIP_SAVE'}, name="Select Beyond Tolerance", default=False,
                                     description="Select the vertices farther from the target than Tolerance")
     tolerance: FloatProperty(options={'SKIP_SAVE'}, name="Tolerance", default=0.01, min=0.0, unit='LENGTH')
+    use_store_closest: BoolProperty(
+        options={'SKIP_SAVE'}, name="Store Closest Points", default=False,
+        description="Also store each vertex's closest surface point, in the object's own space, in the "
+        "'surface_closest' attribute (NaN for vertices not measured), for Geometry Nodes to snap, blend or offset "
+        "without changing the mesh",
+    )
     histogram_bins: IntProperty(options={'SKIP_SAVE'}, name="Histogram Bins", default=20, min=2, max=200)
 
     @classmethod
@@ -77,6 +85,8 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
         sources = resolve_sources(context, targets, self.source, allow_target=False)
         for source in sources:  # the distances are written into its mesh
             check_editable(source.obj)
+            if self.use_store_closest and source.has_zero_scale():
+                raise UserError(f"'{source.obj.name}' has a zero scale: its own space cannot hold the closest points")
         targets, surfaces = self._surfaces(context, targets)
         sign = self.sign_method if self.use_signed else None
         per_source = []
@@ -99,6 +109,8 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
         for source, matches in per_source:
             overlay.store_matches(source.obj.name, source.world, matches.points, matches.distances)
             source.store_attribute(ATTRIBUTE, matches.distances)
+            if self.use_store_closest:
+                source.store_vector_attribute(CLOSEST_ATTRIBUTE, to_local(matches.points, source.matrix))
             last_measurement["rows"].append((source.obj.name, source.indices, source.world, matches))
             if self.use_heatmap:
                 heatmap.apply(source, matches.distances, bool(sign), low, high, clamp=self.heatmap_clamp)

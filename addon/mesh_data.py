@@ -92,8 +92,9 @@ class EditMeshAccess:
     def store_layer(self, kind, name, values):
         """Write one value per vertex into the BMesh layer behind a point attribute.
 
-        ``kind`` is the BMesh layer type: "float" for a float attribute, "float_color"
-        for a colour attribute (``values`` then has 4 columns).
+        ``kind`` is the BMesh layer type: "float" for a float attribute, "float_vector"
+        for a vector one (``values`` then has 3 columns), "float_color" for a colour
+        attribute (4 columns).
         """
         bm = bmesh.from_edit_mesh(self.mesh)
         layers = getattr(bm.verts.layers, kind)

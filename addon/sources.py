@@ -68,9 +68,13 @@ class SourceVertices:
         normals[~in_face[self.indices]] = np.nan
         return normals
 
+    def has_zero_scale(self):
+        """Its transform has no inverse: world-space points have no place in its own space."""
+        return abs(np.linalg.det(self.matrix[:3, :3])) < 1e-30
+
     def check_writable(self):
         check_editable(self.obj)
-        if abs(np.linalg.det(self.matrix[:3, :3])) < 1e-30:
+        if self.has_zero_scale():
             raise UserError(f"'{self.obj.name}' has a zero scale: its vertices cannot be placed in world space")
 
     def write(self, world, moved):
@@ -99,6 +103,12 @@ class SourceVertices:
         full = np.full(self.vertex_count, fill, dtype=np.float32)
         full[self.indices] = values
         self._store(self.obj.data.attributes, name, 'FLOAT', "float", "value", full)
+
+    def store_vector_attribute(self, name, vectors, fill=np.nan):
+        """Write a vector point attribute: ``vectors`` (k, 3) for the chosen vertices, ``fill`` elsewhere."""
+        full = np.full((self.vertex_count, 3), fill, dtype=np.float32)
+        full[self.indices] = vectors
+        self._store(self.obj.data.attributes, name, 'FLOAT_VECTOR', "float_vector", "vector", full)
 
     def store_colour_attribute(self, name, rgba, fill=(0.5, 0.5, 0.5, 1.0)):
         """Write a point colour attribute, made the displayed one: ``rgba`` for the chosen

@@ -12,7 +12,8 @@ import pytest
 
 import blender_env
 from oracle import closest_on_mesh, closest_on_triangles
-from scenes import evaluated_surface, select_only, world_positions
+from scenes import edit_with_selection, evaluated_surface, float32_tolerance, select_only, world_positions
+from test_operator_errors_and_undo import assert_cancelled
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -109,6 +110,34 @@ def test_select_beyond_tolerance(bpy, scene):
     assert json.loads(bpy.context.scene.closest_surface.last_measure)["selected_beyond_tolerance"] == int((distances > 0.3).sum())
 
 
+@pytest.mark.parametrize("mode", ['OBJECT', 'EDIT'])
+def test_closest_points_stored_in_the_objects_own_space(bpy, scene, mode):
+    ball, probe = ball_and_probe(bpy)
+    probe.rotation_euler, probe.scale = (0.3, -0.2, 0.5), (1.2, 0.8, -1.0)  # mirrored too
+    bpy.context.view_layer.update()
+    points, closest, distances, _, _, _ = oracle(bpy, probe, ball)
+    chosen = np.arange(len(points)) % 3 != 0 if mode == 'EDIT' else np.ones(len(points), dtype=bool)
+    if mode == 'EDIT':
+        edit_with_selection(bpy, probe, np.flatnonzero(chosen))
+    assert bpy.ops.closest_surface.measure(target="Ball", use_store_closest=True) == {'FINISHED'}
+    if mode == 'EDIT':
+        bpy.ops.object.mode_set(mode='OBJECT')
+    stored = np.array([d.vector[:] for d in probe.data.attributes["surface_closest"].data])
+    matrix = np.array(probe.matrix_world)
+    world = stored @ matrix[:3, :3].T + matrix[:3, 3]
+    np.testing.assert_allclose(world[chosen], closest[chosen], atol=float32_tolerance(closest))
+    assert np.isnan(stored[~chosen]).all()  # not measured
+
+
+def test_closest_points_need_a_scale(bpy, scene):
+    _, probe = ball_and_probe(bpy)
+    probe.scale = (1.0, 0.0, 1.0)
+    bpy.context.view_layer.update()
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.measure(target="Ball", use_store_closest=True),
+                     "'Probe' has a zero scale: its own space cannot hold the closest points")
+    assert bpy.ops.closest_surface.measure(target="Ball") == {'FINISHED'}
+
+
 def test_legend_and_histogram_drawn_offscreen(bpy, scene):
     ball, probe = ball_and_probe(bpy)
     bpy.ops.closest_surface.measure(target="Ball", use_heatmap=True)
@@ -168,7 +197,8 @@ def test_command_line_writes_csv_json_and_legend(bpy, scene, tmp_path):
     run = subprocess.run(
         [sys.executable, str(ROOT / "tools" / "blender.py"), "-b", str(path), "-c", "closest_surface", "measure",
          "--source", "Probe", "--target", "Ball", "--signed", "--heatmap", "--csv", str(out),
-         "--legend", str(tmp_path / "legend.png"), "--json", str(tmp_path / "result.json")],
+         "--legend", str(tmp_path / "legend.png"), "--json", str(tmp_path / "result.json"), "--store-closest",
+         "--save", str(tmp_path / "measured.blend")],
         capture_output=True, text=True, timeout=300,
     )
     assert run.returncode == 0, run.stderr
@@ -179,3 +209,7 @@ def test_command_line_writes_csv_json_and_legend(bpy, scene, tmp_path):
     assert json.loads((tmp_path / "result.json").read_text())["statistics"]["count"] == len(distances)
     image = bpy.data.images.load(str(tmp_path / "legend.png"))
     assert tuple(image.size) == (400, 360)
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "measured.blend"))
+    stored = np.array([d.vector[:] for d in bpy.data.objects["Probe"].data.attributes["surface_closest"].data])
+    matrix = np.array(bpy.data.objects["Probe"].matrix_world)
+    np.testing.assert_allclose(stored @ matrix[:3, :3].T + matrix[:3, 3], closest, atol=float32_tolerance(closest))
