@@ -11,7 +11,6 @@ from bpy_extras.io_utils import ExportHelper
 from .. import core
 from . import heatmap, legend, overlay
 from .common import UserError, check_editable
-from .mesh_data import to_local
 from .operator_base import STEP_POINTS, SteppedOperator, poll_modes
 from .progress import Progress
 from .properties import LimitProperties, TargetProperties
@@ -59,7 +58,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
     use_store_closest: BoolProperty(
         options={'SKIP_SAVE'}, name="Store Closest Points", default=False,
         description="Also store each vertex's closest surface point, in the object's own space, in the "
-        "'surface_closest' attribute (NaN for vertices not measured), for Geometry Nodes to snap, blend or offset "
+        "'surface_closest' attribute (a vertex not measured keeps its own position), for Geometry Nodes to snap, blend or offset "
         "without changing the mesh",
     )
     histogram_bins: IntProperty(options={'SKIP_SAVE'}, name="Histogram Bins", default=20, min=2, max=200)
@@ -110,7 +109,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
             overlay.store_matches(source.obj.name, source.world, matches.points, matches.distances)
             source.store_attribute(ATTRIBUTE, matches.distances)
             if self.use_store_closest:
-                source.store_vector_attribute(CLOSEST_ATTRIBUTE, to_local(matches.points, source.matrix))
+                source.store_position_attribute(CLOSEST_ATTRIBUTE, matches.points)
             last_measurement["rows"].append((source.obj.name, source.indices, source.world, matches))
             if self.use_heatmap:
                 heatmap.apply(source, matches.distances, bool(sign), low, high, clamp=self.heatmap_clamp)

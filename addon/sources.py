@@ -104,10 +104,11 @@ class SourceVertices:
         full[self.indices] = values
         self._store(self.obj.data.attributes, name, 'FLOAT', "float", "value", full)
 
-    def store_vector_attribute(self, name, vectors, fill=np.nan):
-        """Write a vector point attribute: ``vectors`` (k, 3) for the chosen vertices, ``fill`` elsewhere."""
-        full = np.full((self.vertex_count, 3), fill, dtype=np.float32)
-        full[self.indices] = vectors
+    def store_position_attribute(self, name, world):
+        """Write a vector point attribute of positions in the object's own space: ``world``
+        (k, 3) for the chosen vertices, the others' own positions (moved there, they stay put)."""
+        full = self._local.astype(np.float32)
+        full[self.indices] = to_local(world, self.matrix)
         self._store(self.obj.data.attributes, name, 'FLOAT_VECTOR', "float_vector", "vector", full)
 
     def store_colour_attribute(self, name, rgba, fill=(0.5, 0.5, 0.5, 1.0)):

@@ -126,7 +126,30 @@ def test_closest_points_stored_in_the_objects_own_space(bpy, scene, mode):
     matrix = np.array(probe.matrix_world)
     world = stored @ matrix[:3, :3].T + matrix[:3, 3]
     np.testing.assert_allclose(world[chosen], closest[chosen], atol=float32_tolerance(closest))
-    assert np.isnan(stored[~chosen]).all()  # not measured
+    # Not measured: their own positions, so that moving there leaves them in place.
+    own = np.array([v.co[:] for v in probe.data.vertices])
+    np.testing.assert_array_equal(stored[~chosen], own[~chosen])
+
+
+def test_geometry_nodes_snap_by_the_stored_closest_points(bpy, scene):
+    ball, probe = ball_and_probe(bpy)
+    probe.rotation_euler = (0.3, -0.2, 0.5)
+    bpy.context.view_layer.update()
+    _, closest, _, _, _, _ = oracle(bpy, probe, ball)
+    assert bpy.ops.closest_surface.measure(target="Ball", use_store_closest=True) == {'FINISHED'}
+    tree = bpy.data.node_groups.new("Snap", 'GeometryNodeTree')
+    tree.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
+    tree.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
+    nodes, links = tree.nodes, tree.links
+    given, result, place, named = (nodes.new(kind) for kind in (
+        "NodeGroupInput", "NodeGroupOutput", "GeometryNodeSetPosition", "GeometryNodeInputNamedAttribute"))
+    named.data_type, named.inputs["Name"].default_value = 'FLOAT_VECTOR', "surface_closest"
+    links.new(given.outputs[0], place.inputs["Geometry"])
+    links.new(named.outputs["Attribute"], place.inputs["Position"])
+    links.new(place.outputs["Geometry"], result.inputs[0])
+    probe.modifiers.new("Snap", 'NODES').node_group = tree
+    snapped, _, _ = evaluated_surface(bpy, probe)
+    np.testing.assert_allclose(snapped, closest, atol=float32_tolerance(closest))
 
 
 def test_closest_points_need_a_scale(bpy, scene):
