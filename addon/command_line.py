@@ -29,8 +29,8 @@ def _parser():
 
     def command(name, help_text):
         sub = commands.add_parser(name, help=help_text, description=help_text)
-        sub.add_argument("--target", default="", help="target object: a mesh, curve, surface, text or metaball (default: the scene's panel setting)")
-        sub.add_argument("--target-collection", default="", help="use every object with a surface in this collection as a target")
+        sub.add_argument("--target", default="", help="target object: a mesh, curve, surface, text, metaball or point cloud (default: the scene's panel setting)")
+        sub.add_argument("--target-collection", default="", help="use every object that can be a target in this collection")
         sub.add_argument("--element", choices=["faces", "edges", "points"],
                          help="what of the target to search (default: the panel setting, faces in a new scene)")
         sub.add_argument("--structure", default="PANEL", choices=["PANEL", *core.STRUCTURES], help="search structure")

@@ -15,12 +15,13 @@ class NothingToSearch(UserError):
         self.what = what
 
 
-# Objects Blender makes a mesh of (``Object.to_mesh``): a target can be any of them.
-SURFACE_TYPES = {'MESH', 'CURVE', 'SURFACE', 'FONT', 'META'}
+# What a target can be: a mesh, an object Blender makes a mesh of (``Object.to_mesh``),
+# or a point cloud (searched as points).
+TARGET_TYPES = {'MESH', 'CURVE', 'SURFACE', 'FONT', 'META', 'POINTCLOUD'}
 
 
-def has_surface(obj):
-    return obj.type in SURFACE_TYPES
+def is_target_type(obj):
+    return obj.type in TARGET_TYPES
 
 
 def _named_object(name, role):
@@ -38,13 +39,13 @@ def mesh_object(name, role):
     return obj
 
 
-def surface_object(name, role="target"):
-    """The object called ``name`` if Blender makes a mesh of it (a mesh, curve, surface,
-    text or metaball object)."""
+def target_object(name, role="target"):
+    """The object called ``name`` if it can be searched: a mesh, curve, surface, text,
+    metaball or point cloud object."""
     obj = _named_object(name, role)
-    if not has_surface(obj):
-        raise UserError(f"The {role} '{name}' is a {obj.type.lower()}, which has no surface: "
-                        "pick a mesh, curve, surface, text or metaball object")
+    if not is_target_type(obj):
+        raise UserError(f"The {role} '{name}' is a {obj.type.lower()}, which has nothing to search: "
+                        "pick a mesh, curve, surface, text, metaball or point cloud object")
     return obj
 
 

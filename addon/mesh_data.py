@@ -27,6 +27,14 @@ def read_vertices(mesh):
     return co.reshape(-1, 3).astype(np.float64)
 
 
+def read_point_positions(pointcloud):
+    """A point cloud's local point positions, (n, 3) float64."""
+    co = np.empty(len(pointcloud.points) * 3, dtype=np.float32)
+    if len(co):
+        pointcloud.attributes["position"].data.foreach_get("vector", co)
+    return co.reshape(-1, 3).astype(np.float64)
+
+
 def read_corner_vertices(mesh):
     """The vertex of every face corner, (corners,) int32: one attribute array, at 1M
     triangles 0.16 s faster than the triangles' "vertices", looked up one by one. In

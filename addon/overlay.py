@@ -12,7 +12,7 @@ import numpy as np
 from mathutils import Matrix
 
 from .. import core
-from .common import has_surface
+from .common import is_target_type
 from .offscreen import draw_pixels
 from .settings import scene_settings
 from .surface import cached_surface
@@ -64,7 +64,7 @@ def overlay_surfaces(scene):
     settings = scene.closest_surface
     objects = []
     if settings.target_collection is not None:
-        objects = [o for o in settings.target_collection.all_objects if has_surface(o)]
+        objects = [o for o in settings.target_collection.all_objects if is_target_type(o)]
     elif settings.target is not None:
         objects = [settings.target]
     pairs = [(o, cached_surface(o.name_full)) for o in objects]

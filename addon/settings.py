@@ -4,7 +4,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, PointerProperty, StringProperty
 
 from .. import core
-from .common import has_surface
+from .common import is_target_type
 
 _STRUCTURE_ITEMS = [
     (name, name, (cls.__doc__ or "").strip().splitlines()[0]) for name, cls in core.STRUCTURES.items()
@@ -19,8 +19,8 @@ ELEMENT_ITEMS = [
 _LEAF_OPTION = {"CovarianceTree": "leaf_size", "SphereOctree": "min_count", "BucketGrid": "bucket_size"}
 
 
-def _has_surface(_self, obj):
-    return has_surface(obj)
+def _is_target_type(_self, obj):
+    return is_target_type(obj)
 
 
 def _show_overlay(settings, context):
@@ -31,12 +31,12 @@ def _show_overlay(settings, context):
 
 class ClosestSurfaceSettings(bpy.types.PropertyGroup):
     target: PointerProperty(
-        name="Target", type=bpy.types.Object, poll=_has_surface,
-        description="Object whose surface the tools snap to and measure against (a mesh, or a curve, surface, text or metaball as the mesh Blender makes of it)",
+        name="Target", type=bpy.types.Object, poll=_is_target_type,
+        description="Object whose surface the tools snap to and measure against (a mesh, a curve, surface, text or metaball as the mesh Blender makes of it, or a point cloud's points)",
     )
     target_collection: PointerProperty(
         name="Target Collection", type=bpy.types.Collection,
-        description="Use every object with a surface in this collection as a target (the closest over all); overrides Target",
+        description="Use every mesh, curve, surface, text, metaball and point cloud in this collection as a target (the closest over all); overrides Target",
     )
     target_element: EnumProperty(
         name="Target Element", items=ELEMENT_ITEMS, default='FACES',

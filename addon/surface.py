@@ -15,8 +15,8 @@ import bpy
 import numpy as np
 
 from .. import core
-from .common import NothingToSearch, UserError, check_evaluated, has_surface, surface_object
-from .mesh_data import read_corner_vertices, read_vertices, to_world
+from .common import NothingToSearch, UserError, check_evaluated, is_target_type, target_object
+from .mesh_data import read_corner_vertices, read_point_positions, read_vertices, to_world
 from .settings import scene_settings, structure_options
 
 _cache = {}
@@ -240,17 +240,17 @@ def _sub_progress(progress, number, count):
 def resolve_targets(context, target="", collection=""):
     """Target objects: the named object or collection, else the panel's settings."""
     if target:
-        objects = [surface_object(target)]
+        objects = [target_object(target)]
     elif collection:
         group = bpy.data.collections.get(collection)
         if group is None:
             raise UserError(f"No collection named '{collection}' for the targets: check the spelling")
         # What Blender does not evaluate (disabled in the viewport) is not part of the scene's surface.
         depsgraph = context.evaluated_depsgraph_get()
-        objects = [o for o in group.all_objects if has_surface(o) and o.evaluated_get(depsgraph).is_evaluated]
+        objects = [o for o in group.all_objects if is_target_type(o) and o.evaluated_get(depsgraph).is_evaluated]
         if not objects:
-            raise UserError(f"The target collection '{collection}' holds no objects with a surface (meshes, curves, "
-                            "surfaces, texts, metaballs) enabled in the viewport")
+            raise UserError(f"The target collection '{collection}' holds no objects to search (meshes, curves, "
+                            "surfaces, texts, metaballs, point clouds) enabled in the viewport")
     else:
         settings = scene_settings(context)
         if settings.target_collection is not None:
@@ -286,7 +286,10 @@ def read_surface(obj, depsgraph, element="FACES"):
     evaluated = obj.evaluated_get(depsgraph)
     # (part, world matrices (k, 4, 4)) pairs: each mesh read once, placed k times.
     placed = _instances(obj, depsgraph, element)
-    if obj.type != 'MESH':
+    if obj.type == 'POINTCLOUD':
+        if element == "POINTS" and not placed:
+            placed = [(_read_local(evaluated.data, element), np.array(evaluated.matrix_world, dtype=np.float64)[None])]
+    elif obj.type != 'MESH':
         # The mesh Blender makes of a curve, text, ...: with Geometry Nodes the depsgraph
         # yields it as one of the object's instances; else (and for a bare curve's wire) to_mesh.
         placed = placed or [_own_mesh(evaluated, element)]
@@ -308,8 +311,9 @@ def _own_mesh(evaluated, element):
 
 
 def _instances(obj, depsgraph, element):
-    """``(part, world matrices)`` per mesh that ``obj`` instances, read while the
-    depsgraph yields them (its instance objects last no longer)."""
+    """``(part, world matrices)`` per mesh that ``obj`` instances (and, searching points,
+    per point cloud: Geometry Nodes' distributed points), read while the depsgraph yields
+    them (its instance objects last no longer)."""
     # Instancing and particles make the object an instancer; Geometry Nodes' instances do not.
     if not (obj.is_instancer or any(m.type == 'NODES' and m.show_viewport for m in obj.modifiers)):
         return []  # the scene's instances are not looked through for plain meshes
@@ -317,7 +321,7 @@ def _instances(obj, depsgraph, element):
     for instance in depsgraph.object_instances:
         if not instance.is_instance or instance.parent is None or instance.parent.original != obj:
             continue
-        if instance.object.type != 'MESH':
+        if instance.object.type != 'MESH' and (instance.object.type != 'POINTCLOUD' or element != "POINTS"):
             continue
         mesh = instance.object.data
         key = mesh.as_pointer()
@@ -336,8 +340,11 @@ def _instances(obj, depsgraph, element):
 
 
 def _read_local(mesh, element):
-    """Object-space vertices and items of ``mesh``: for faces, each triangle's corners,
-    every corner's vertex and the corner normals; for edges, (a, b, b) rows; for points, None."""
+    """Object-space vertices and items of ``mesh`` (or of a point cloud, for points): for
+    faces, each triangle's corners, every corner's vertex and the corner normals; for
+    edges, (a, b, b) rows; for points, None."""
+    if isinstance(mesh, bpy.types.PointCloud):
+        return read_point_positions(mesh), None
     local = read_vertices(mesh)
     if element == "EDGES":
         ends = np.empty(len(mesh.edges) * 2, dtype=np.int32)
@@ -428,6 +435,9 @@ def target_surface(obj, depsgraph, structure_name, options, element="FACES", rol
     vertices, triangles, corner_normals = read_surface(obj, depsgraph, element)
     # Only a target's element is the user's choice.
     is_target = role == "target"
+    if obj.type == 'POINTCLOUD' and element != "POINTS":
+        what = element.lower()
+        raise NothingToSearch(what, f"{owner} is a point cloud, which has no {what}: set Target Element to Points")
     if element == "FACES" and len(triangles) == 0:
         raise NothingToSearch("faces", f"{owner} has no faces: pick a mesh with faces"
                               + (", or set Target Element to Edges or Points" if is_target else ""))

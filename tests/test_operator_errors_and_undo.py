@@ -42,7 +42,7 @@ def test_target_without_a_surface(bpy, scene):
     bpy.ops.object.light_add(type='POINT')
     bpy.context.object.name = "Lamp"
     select_only(bpy, add_source(bpy))
-    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.measure(target="Lamp"), "'Lamp' is a light, which has no surface")
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.measure(target="Lamp"), "'Lamp' is a light, which has nothing to search")
 
 
 def test_target_without_faces(bpy, scene):
@@ -111,7 +111,7 @@ def test_objects_disabled_in_the_viewport_are_refused(bpy, scene):
     bpy.context.scene.collection.children.link(group)
     group.objects.link(target)
     assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target_collection="Targets"),
-                     "The target collection 'Targets' holds no objects with a surface .* enabled in the viewport")
+                     "The target collection 'Targets' holds no objects to search .* enabled in the viewport")
     target.hide_viewport = False
     source.hide_viewport = True
     for call in (bpy.ops.closest_surface.snap, bpy.ops.closest_surface.measure, bpy.ops.closest_surface.align):

@@ -158,4 +158,69 @@ def test_objects_without_a_surface_are_refused(bpy, scene):
     bpy.context.object.name = "Camera"
     select_only(bpy, add_source(bpy))
     assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Camera"),
-                     "The target 'Camera' is a camera, which has no surface: pick a mesh, curve, surface, text or metaball object")
+                     "The target 'Camera' is a camera, which has nothing to search: "
+                     "pick a mesh, curve, surface, text, metaball or point cloud object")
+
+
+def _point_cloud(bpy):
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=2, radius=0.9, location=(0.2, -0.1, 0.3), rotation=(0.3, 0.5, 0.1))
+    cloud = bpy.context.object
+    cloud.scale = (1.2, 0.7, 1.0)
+    bpy.ops.object.convert(target='POINTCLOUD')
+    cloud = bpy.context.object
+    cloud.name = "Cloud"
+    assert cloud.type == 'POINTCLOUD'
+    return cloud
+
+
+def _nearest(points, candidates):
+    return np.linalg.norm(points[:, None] - candidates[None], axis=2).min(axis=1)
+
+
+def test_a_point_cloud_is_searched_as_points(bpy, scene):
+    cloud = _point_cloud(bpy)
+    m = np.array(cloud.matrix_world)
+    positions = np.array([p.co[:] for p in cloud.data.points]) @ m[:3, :3].T + m[:3, 3]
+    source = add_source(bpy, radius=1.4)
+    select_only(bpy, source)
+    for element in ('FACES', 'EDGES'):
+        what = element.lower()
+        assert_cancelled(bpy, lambda: bpy.ops.closest_surface.measure(target="Cloud", target_element=element),
+                         f"The target 'Cloud' is a point cloud, which has no {what}: set Target Element to Points")
+    assert bpy.ops.closest_surface.measure(target="Cloud", target_element='POINTS') == {'FINISHED'}
+    np.testing.assert_allclose(_stored(source), _nearest(world_positions(source), positions), rtol=1e-5, atol=1e-6)
+
+
+def test_points_distributed_by_geometry_nodes(bpy, scene):
+    bpy.ops.mesh.primitive_plane_add(size=2.0, location=(0.1, 0.2, 0.0), rotation=(0.2, 0.0, 0.3))
+    plane = bpy.context.object
+    plane.name = "Field"
+    tree = bpy.data.node_groups.new("Scatter", 'GeometryNodeTree')
+    tree.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
+    tree.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
+    nodes, links = tree.nodes, tree.links
+    given, result, scatter, join = (nodes.new(kind) for kind in (
+        "NodeGroupInput", "NodeGroupOutput", "GeometryNodeDistributePointsOnFaces", "GeometryNodeJoinGeometry"))
+    scatter.inputs["Density"].default_value = 30.0
+    links.new(given.outputs[0], scatter.inputs["Mesh"])
+    links.new(scatter.outputs["Points"], join.inputs[0])
+    links.new(given.outputs[0], join.inputs[0])
+    links.new(join.outputs[0], result.inputs[0])
+    plane.modifiers.new("Scatter", 'NODES').node_group = tree
+    bpy.context.view_layer.update()
+    # The distributed points, read point by point from the depsgraph's point cloud instance.
+    dots = []
+    for inst in bpy.context.evaluated_depsgraph_get().object_instances:
+        if inst.is_instance and inst.object.type == 'POINTCLOUD' and inst.parent.original == plane:
+            m = np.array(inst.matrix_world)
+            dots.append(np.array([p.co[:] for p in inst.object.data.points]) @ m[:3, :3].T + m[:3, 3])
+    dots = np.concatenate(dots)
+    assert len(dots) > 50
+    corners, tris, _ = evaluated_surface(bpy, plane)
+    points = np.random.default_rng(6).uniform(-1.5, 1.5, size=(80, 3))
+    probe = _probe(bpy, points)
+    assert bpy.ops.closest_surface.measure(target="Field", target_element='POINTS') == {'FINISHED'}
+    np.testing.assert_allclose(_stored(probe), _nearest(points, np.concatenate([corners, dots])), rtol=1e-5, atol=1e-6)
+    # Faces are the plane's alone.
+    assert bpy.ops.closest_surface.measure(target="Field") == {'FINISHED'}
+    np.testing.assert_allclose(_stored(probe), closest_on_mesh(points, corners, tris)[1], rtol=1e-5, atol=1e-6)
