@@ -435,15 +435,12 @@ def target_surface(obj, depsgraph, structure_name, options, element="FACES", rol
     vertices, triangles, corner_normals = read_surface(obj, depsgraph, element)
     # Only a target's element is the user's choice.
     is_target = role == "target"
-    if obj.type == 'POINTCLOUD' and element != "POINTS":
+    if element != "POINTS" and len(triangles) == 0:
         what = element.lower()
-        raise NothingToSearch(what, f"{owner} is a point cloud, which has no {what}: set Target Element to Points")
-    if element == "FACES" and len(triangles) == 0:
-        raise NothingToSearch("faces", f"{owner} has no faces: pick a mesh with faces"
-                              + (", or set Target Element to Edges or Points" if is_target else ""))
-    if element == "EDGES" and len(triangles) == 0:
-        raise NothingToSearch("edges", f"{owner} has no edges: pick a mesh with edges"
-                              + (", or set Target Element to Points" if is_target else ""))
+        # A point cloud has points only (unless Geometry Nodes make a mesh of it).
+        others = "Edges or Points" if element == "FACES" and obj.type != 'POINTCLOUD' else "Points"
+        raise NothingToSearch(what, f"{owner} has no {what}: pick a mesh with {what}"
+                              + (f", or set Target Element to {others}" if is_target else ""))
     if len(vertices) == 0:
         raise NothingToSearch("vertices", f"{owner} has no vertices: pick a mesh with some")
     check_positions(owner, vertices)

@@ -186,7 +186,7 @@ def test_a_point_cloud_is_searched_as_points(bpy, scene):
     for element in ('FACES', 'EDGES'):
         what = element.lower()
         assert_cancelled(bpy, lambda: bpy.ops.closest_surface.measure(target="Cloud", target_element=element),
-                         f"The target 'Cloud' is a point cloud, which has no {what}: set Target Element to Points")
+                         f"The target 'Cloud' has no {what}: pick a mesh with {what}, or set Target Element to Points$")
     assert bpy.ops.closest_surface.measure(target="Cloud", target_element='POINTS') == {'FINISHED'}
     np.testing.assert_allclose(_stored(source), _nearest(world_positions(source), positions), rtol=1e-5, atol=1e-6)
 
