@@ -43,6 +43,17 @@ def evaluated_edges(bpy, obj):
     return co, edges
 
 
+def geometry_nodes(bpy, obj, name, *kinds):
+    """A Geometry Nodes modifier on ``obj`` with a new node group (geometry in, geometry
+    out, nothing linked); returns the group's links, its input and output nodes and new
+    nodes of ``kinds``."""
+    tree = bpy.data.node_groups.new(name, 'GeometryNodeTree')
+    tree.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
+    tree.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
+    obj.modifiers.new(name, 'NODES').node_group = tree
+    return (tree.links, *(tree.nodes.new(kind) for kind in ("NodeGroupInput", "NodeGroupOutput", *kinds)))
+
+
 def scatter(bpy, name="Scatter", keep_base=True, scale=(1.2, -0.8, 1.0), size=0.5):
     """A grid whose Geometry Nodes put a turned, scaled (by default mirrored) cube of
     ``size`` on every vertex, joined with the grid itself unless ``keep_base`` is False."""
@@ -50,25 +61,19 @@ def scatter(bpy, name="Scatter", keep_base=True, scale=(1.2, -0.8, 1.0), size=0.
     base = bpy.context.object
     base.name = name
     base.rotation_euler = (0.2, 0.1, 0.3)
-    tree = bpy.data.node_groups.new(name, 'GeometryNodeTree')
-    tree.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
-    tree.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
-    nodes, links = tree.nodes, tree.links
-    given, result = nodes.new("NodeGroupInput"), nodes.new("NodeGroupOutput")
-    instance, cube = nodes.new("GeometryNodeInstanceOnPoints"), nodes.new("GeometryNodeMeshCube")
+    links, given, result, instance, cube, join = geometry_nodes(
+        bpy, base, name, "GeometryNodeInstanceOnPoints", "GeometryNodeMeshCube", "GeometryNodeJoinGeometry")
     cube.inputs["Size"].default_value = (size, size, size)
     instance.inputs["Rotation"].default_value = (0.3, 0.2, 0.5)
     instance.inputs["Scale"].default_value = scale
     links.new(given.outputs[0], instance.inputs["Points"])
     links.new(cube.outputs["Mesh"], instance.inputs["Instance"])
     if keep_base:
-        join = nodes.new("GeometryNodeJoinGeometry")
         links.new(instance.outputs["Instances"], join.inputs[0])
         links.new(given.outputs[0], join.inputs[0])
         links.new(join.outputs[0], result.inputs[0])
     else:
         links.new(instance.outputs["Instances"], result.inputs[0])
-    base.modifiers.new("Scatter", 'NODES').node_group = tree
     bpy.ops.object.select_all(action='DESELECT')
     bpy.context.view_layer.update()
     return base

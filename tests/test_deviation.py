@@ -12,7 +12,8 @@ import pytest
 
 import blender_env
 from oracle import closest_on_mesh, closest_on_triangles
-from scenes import edit_with_selection, evaluated_surface, float32_tolerance, select_only, world_positions
+from scenes import (edit_with_selection, evaluated_surface, float32_tolerance, geometry_nodes, select_only,
+                    world_positions)
 from test_operator_errors_and_undo import assert_cancelled
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -137,17 +138,12 @@ def test_geometry_nodes_snap_by_the_stored_closest_points(bpy, scene):
     bpy.context.view_layer.update()
     _, closest, _, _, _, _ = oracle(bpy, probe, ball)
     assert bpy.ops.closest_surface.measure(target="Ball", use_store_closest=True) == {'FINISHED'}
-    tree = bpy.data.node_groups.new("Snap", 'GeometryNodeTree')
-    tree.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
-    tree.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
-    nodes, links = tree.nodes, tree.links
-    given, result, place, named = (nodes.new(kind) for kind in (
-        "NodeGroupInput", "NodeGroupOutput", "GeometryNodeSetPosition", "GeometryNodeInputNamedAttribute"))
+    links, given, result, place, named = geometry_nodes(
+        bpy, probe, "Snap", "GeometryNodeSetPosition", "GeometryNodeInputNamedAttribute")
     named.data_type, named.inputs["Name"].default_value = 'FLOAT_VECTOR', "surface_closest"
     links.new(given.outputs[0], place.inputs["Geometry"])
     links.new(named.outputs["Attribute"], place.inputs["Position"])
     links.new(place.outputs["Geometry"], result.inputs[0])
-    probe.modifiers.new("Snap", 'NODES').node_group = tree
     snapped, _, _ = evaluated_surface(bpy, probe)
     np.testing.assert_allclose(snapped, closest, atol=float32_tolerance(closest))
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from oracle import closest_on_mesh
-from scenes import add_source, evaluated_surface, float32_tolerance, select_only, world_positions
+from scenes import add_source, evaluated_surface, float32_tolerance, geometry_nodes, select_only, world_positions
 from test_operator_errors_and_undo import assert_cancelled
 from test_target_elements import expected_on
 
@@ -105,18 +105,12 @@ def test_geometry_nodes_on_a_curve_and_curves_as_instances(bpy, scene):
     curve.name = "Ring"
     co, tris, _ = evaluated_surface(bpy, curve)
     triangles = len(tris)
-    tree = bpy.data.node_groups.new("Pass", 'GeometryNodeTree')
-    tree.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
-    tree.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
-    nodes, links = tree.nodes, tree.links
-    given, result = nodes.new("NodeGroupInput"), nodes.new("NodeGroupOutput")
+    links, given, result, join, on_points, cube = geometry_nodes(
+        bpy, curve, "Pass", "GeometryNodeJoinGeometry", "GeometryNodeInstanceOnPoints", "GeometryNodeMeshCube")
     links.new(given.outputs[0], result.inputs[0])
-    curve.modifiers.new("Pass", 'NODES').node_group = tree
     assert bpy.ops.closest_surface.build_tree(target="Ring") == {'FINISHED'}
     assert f"{triangles} triangles" in bpy.context.scene.closest_surface.last_report
     # Geometry Nodes get the bevelled mesh: a cube on each of its vertices.
-    join, on_points, cube = (nodes.new(kind) for kind in ("GeometryNodeJoinGeometry", "GeometryNodeInstanceOnPoints",
-                                                           "GeometryNodeMeshCube"))
     cube.inputs["Size"].default_value = (0.1, 0.1, 0.1)
     links.new(given.outputs[0], on_points.inputs["Points"])
     links.new(cube.outputs["Mesh"], on_points.inputs["Instance"])
@@ -195,18 +189,13 @@ def test_points_distributed_by_geometry_nodes(bpy, scene):
     bpy.ops.mesh.primitive_plane_add(size=2.0, location=(0.1, 0.2, 0.0), rotation=(0.2, 0.0, 0.3))
     plane = bpy.context.object
     plane.name = "Field"
-    tree = bpy.data.node_groups.new("Scatter", 'GeometryNodeTree')
-    tree.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
-    tree.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
-    nodes, links = tree.nodes, tree.links
-    given, result, scatter, join = (nodes.new(kind) for kind in (
-        "NodeGroupInput", "NodeGroupOutput", "GeometryNodeDistributePointsOnFaces", "GeometryNodeJoinGeometry"))
+    links, given, result, scatter, join = geometry_nodes(
+        bpy, plane, "Scatter", "GeometryNodeDistributePointsOnFaces", "GeometryNodeJoinGeometry")
     scatter.inputs["Density"].default_value = 30.0
     links.new(given.outputs[0], scatter.inputs["Mesh"])
     links.new(scatter.outputs["Points"], join.inputs[0])
     links.new(given.outputs[0], join.inputs[0])
     links.new(join.outputs[0], result.inputs[0])
-    plane.modifiers.new("Scatter", 'NODES').node_group = tree
     bpy.context.view_layer.update()
     # The distributed points, read point by point from the depsgraph's point cloud instance.
     dots = []
