@@ -274,9 +274,10 @@ def target_surfaces(context, objects, structure="", leaf_size=0, element="", rol
 
 def read_surface(obj, depsgraph, element="FACES"):
     """World-space vertices, the items to search and the corner normals of the evaluated
-    mesh (for a curve, surface, text or metaball object, the mesh Blender makes of it),
-    and of every mesh instance the object makes (Geometry Nodes, instancing, particles),
-    each placed by its instance's transform.
+    mesh (for a curve, surface, text or metaball object, the mesh Blender makes of it;
+    for a point cloud, its points), and of every mesh instance the object makes (Geometry
+    Nodes, instancing, particles; for points also point clouds), each placed by its
+    instance's transform.
 
     The items are, for ``element`` "FACES", the triangles with their :class:`CornerNormals`;
     for "EDGES", each edge as a triangle with a repeated corner, (a, b, b), which the core
