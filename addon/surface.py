@@ -217,7 +217,7 @@ def closest_in_slices(surfaces, points, slice_size=None, normals=None, progress=
     if slice_size is None or slice_size >= len(points):
         parts = [slice(None)]
     else:
-        # Slices of neighbours: in the order given they would cost up to a third more.
+        # Slices of neighbours: in a random order they cost 1.3-1.4 times as much at 1M triangles.
         order = core.query_order(points)
         parts = [order[start:start + slice_size] for start in range(0, len(points), slice_size)]
     matches = Matches(surfaces, len(points))

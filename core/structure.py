@@ -456,7 +456,7 @@ def query_order(points):
         Consecutive slices of it hold points close together, so searching them one call
         each (to show progress or to stop in between) costs about what one call for all
         does: at 1M triangles 100k points in slices of 16k in this order took 1.0-1.06
-        times as long, in a random order 1.35 times.
+        times as long, in a random order 1.3-1.4 times.
     """
     return _morton_order(np.ascontiguousarray(as_points("points", points).T))
 
