@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import blender_env
-from scenes import add_source, add_target, expected_snap, float32_tolerance, select_only, world_positions
+from scenes import add_source, add_target, edit_with_selection, expected_snap, float32_tolerance, select_only, world_positions
 from test_align_operator import scan_scene
 from test_operator_errors_and_undo import scene_state
 
@@ -91,10 +91,24 @@ def test_snap_in_slices_equals_the_oracle(bpy, scene, driven, small_steps):
     before = world_positions(source)
     expected, _ = expected_snap(bpy, before, [target])
     assert driven.snap(target="Target") == {'FINISHED'}
-    # 642 vertices in 13 slices: the first in invoke, then one per timer event, the
-    # writing with the last.
+    # 642 vertices in 13 slices take 13 timer events: invoke runs the first slice, each
+    # event the next, and the last event writes.
     assert len(before) == 642 and _timer_steps() == 13 and log[-1] == ("TIMER", {'FINISHED'})
     assert log[-2] == "stopped"
+    np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+
+
+def test_edit_mode_snap_in_slices_moves_the_selection_only(bpy, scene, driven, small_steps):
+    target = add_target(bpy)
+    source = add_source(bpy, subdivisions=4)
+    before = world_positions(source)
+    chosen = np.flatnonzero(np.arange(len(before)) % 4 != 1)
+    edit_with_selection(bpy, source, chosen)
+    expected = before.copy()
+    expected[chosen] = expected_snap(bpy, before[chosen], [target])[0]
+    assert driven.snap(target="Target") == {'FINISHED'}
+    assert _timer_steps() == 10  # 481 selected vertices in 10 slices
+    bpy.ops.object.mode_set(mode='OBJECT')
     np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
 
 
