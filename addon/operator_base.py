@@ -103,14 +103,18 @@ class SteppedOperator(ReportingOperator):
 
     def modal(self, context, event):
         if event.type == 'ESC':
-            self._stepping.close()
-            self._stop_modal(context)
+            self.cancel(context)
             self.report({'INFO'}, f"{self.cancel_label}: nothing was changed")
             return {'CANCELLED'}
         if event.type == 'TIMER':
             result = self._next_step(context, started=True)
             return {'RUNNING_MODAL'} if result is None else result
         return {'PASS_THROUGH'} if event.type in _VIEW_EVENTS else {'RUNNING_MODAL'}
+
+    def cancel(self, context):
+        """Blender stopped the tool (a file loaded, the window closed): as Esc does."""
+        self._stepping.close()
+        self._stop_modal(context)
 
     def _next_step(self, context, started):
         """One slice: None while there is more, else the operator's result."""

@@ -35,6 +35,10 @@ def _driven(base, name):
         for kind in script["events"]:
             if result not in RUNNING:
                 break
+            if kind == "STOPPED BY BLENDER":  # a file loaded, the window closed
+                self.cancel(context)
+                log.append(kind)
+                return {'CANCELLED'}
             result = self.modal(context, Event(kind))
             log.append((kind, result))
         while result in RUNNING:
@@ -137,6 +141,23 @@ def test_esc_cancels_and_changes_nothing(bpy, scene, driven, small_steps, tool):
     assert getattr(driven, tool)(target=target) == {'CANCELLED'}
     assert log[1:] == [("TIMER", {'RUNNING_MODAL'}), ("WHEELUPMOUSE", {'PASS_THROUGH'}), ("LEFTMOUSE", {'RUNNING_MODAL'}),
                        ("X", {'RUNNING_MODAL'}), ("TIMER", {'RUNNING_MODAL'}), "stopped", ("ESC", {'CANCELLED'})]
+    bpy.context.view_layer.update()
+    assert scene_state(bpy) == before
+
+
+@pytest.mark.parametrize("tool", ["snap", "align"])
+def test_stopped_by_blender_changes_nothing(bpy, scene, driven, small_steps, tool):
+    if tool == "align":
+        scan_scene(bpy)
+        target = "Model"
+    else:
+        add_target(bpy)
+        select_only(bpy, add_source(bpy, subdivisions=4))
+        target = "Target"
+    before = scene_state(bpy)
+    script["events"] = ['TIMER', 'TIMER', "STOPPED BY BLENDER"]
+    assert getattr(driven, tool)(target=target) == {'CANCELLED'}
+    assert log[-2:] == ["stopped", "STOPPED BY BLENDER"]
     bpy.context.view_layer.update()
     assert scene_state(bpy) == before
 
