@@ -67,6 +67,7 @@ def _parser():
     origins = command("origins", "move the selected objects' origins onto the target surface")
     origins.add_argument("--offset", type=float, default=0.0, help="distance to keep along the surface normal")
     origins.add_argument("--max-distance", type=_non_negative, help="leave objects farther than this")
+    origins.add_argument("--align-normal", action="store_true", help="also turn each object's Z axis along the surface normal")
     align = command("align", "move the source object onto the target surface by ICP (its transform)")
     align.add_argument("--source", default="", help="object to move (default: the active object)")
     align.add_argument("--method", default="point_to_plane", choices=["point_to_plane", "point_to_point"])
@@ -130,7 +131,7 @@ def _operator_call(args):
         )
     if args.command == "cursor":
         return bpy.ops.closest_surface.snap_cursor, dict(common, offset=args.offset)
-    return bpy.ops.closest_surface.snap_origins, dict(common, offset=args.offset)
+    return bpy.ops.closest_surface.snap_origins, dict(common, offset=args.offset, use_align_normal=args.align_normal)
 
 
 def run(argv):

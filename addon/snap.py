@@ -5,6 +5,7 @@ import time
 import bpy
 import numpy as np
 from bpy.props import BoolProperty, FloatProperty, StringProperty
+from mathutils import Vector
 
 from . import overlay
 from .common import UserError, check_editable
@@ -117,12 +118,20 @@ class CLOSEST_SURFACE_OT_snap_origins(ReportingOperator, TargetProperties, Limit
     bl_label = "Origins to Surface"
     bl_options = {'REGISTER', 'UNDO'}
 
+    use_align_normal: BoolProperty(
+        options={'SKIP_SAVE'}, name="Align to Normal", default=False,
+        description="Also turn each object so that its local Z axis points along the surface normal there "
+        "(by the smallest turn from where it points now)",
+    )
+
     @classmethod
     def poll(cls, context):
         return poll_modes(cls, context, {'OBJECT'}, "Works in Object Mode")
 
     def _run(self, context):
         targets = resolve_targets(context, self.target, self.target_collection)
+        if self.use_align_normal:
+            self._need_faces(context, "Align to Normal")
         objects = [o for o in context.selected_objects if o not in targets]
         if not objects:
             raise UserError("Nothing selected: select the objects to move (other than the target)")
@@ -133,9 +142,12 @@ class CLOSEST_SURFACE_OT_snap_origins(ReportingOperator, TargetProperties, Limit
         matches = closest_on_surfaces(surfaces, origins, self.limit())
         goal = matches.points + self.offset * matches.normals
         moved = 0
-        for obj, found, point in zip(objects, matches.found, goal):
+        for obj, found, point, normal in zip(objects, matches.found, goal, matches.normals):
             if found:
                 matrix = obj.matrix_world.copy()
+                # (No turn where either direction is undefined: a flat Z scale, a normal blended to nothing.)
+                if self.use_align_normal and matrix.col[2].xyz.length > 0 and np.any(normal):
+                    matrix = matrix.col[2].xyz.rotation_difference(Vector(normal)).to_matrix().to_4x4() @ matrix
                 matrix.translation = point.tolist()
                 obj.matrix_world = matrix
                 moved += 1

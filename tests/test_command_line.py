@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import blender_env
-from scenes import add_source, add_target, expected_snap, float32_tolerance, world_positions
+from scenes import add_source, add_target, expected_snap, float32_tolerance, select_only, world_positions
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -147,3 +147,16 @@ def test_progress_line_on_the_command_line(bpy, scene, capfd):
         progress.command_line = False
     err = capfd.readouterr().err
     assert "Snapping:  50.0% (5/10)" in err and "Snapping: 100.0% (10/10)" in err
+
+
+def test_origins_align_normal_in_process(bpy, scene):
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    bpy.ops.mesh.primitive_plane_add(size=20.0, rotation=(0.4, 0.2, 0.0))
+    bpy.context.object.name = "Slope"
+    bpy.ops.mesh.primitive_cone_add(location=(0.5, 1.0, 2.0), rotation=(1.0, 0.0, 0.3))
+    cone = bpy.context.object
+    select_only(bpy, cone)
+    assert command_line.run(["origins", "--target", "Slope", "--align-normal"]) == 0
+    bpy.context.view_layer.update()
+    normal = np.array(bpy.data.objects["Slope"].matrix_world)[:3, 2]
+    np.testing.assert_allclose(np.array(cone.matrix_world)[:3, 2], normal / np.linalg.norm(normal), atol=1e-5)

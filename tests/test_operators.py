@@ -10,6 +10,7 @@ import blender_env
 from oracle import closest_on_mesh
 from scenes import (add_source, add_target, evaluated_surface, expected_snap, float32_tolerance,
                     edit_with_selection, local_positions, select_only, world_positions)
+from test_operator_errors_and_undo import assert_cancelled
 
 
 def snap(bpy, **options):
@@ -206,6 +207,38 @@ def test_snap_origins_moves_objects_not_meshes(bpy, scene):
     moved = np.array([o.matrix_world.translation[:] for o in objects])
     np.testing.assert_allclose(moved, expected, atol=1e-5)
     np.testing.assert_array_equal(local_positions(bpy, cube.name), local_before)
+
+
+def test_snap_origins_aligned_to_the_normal_by_the_smallest_turn(bpy, scene):
+    bpy.ops.mesh.primitive_plane_add(size=20.0, location=(0.2, 0.1, -0.3), rotation=(0.5, -0.3, 0.0))
+    plane = bpy.context.object
+    plane.name = "Slope"
+    bpy.context.view_layer.update()
+    normal = np.array(plane.matrix_world)[:3, 2]
+    normal /= np.linalg.norm(normal)
+    objects = []
+    for location, rotation in (((1.0, 2.0, 1.5), (0.3, 0.2, 1.0)), ((-2.0, 0.5, 2.0), (2.5, 0.1, -0.4))):
+        bpy.ops.mesh.primitive_cone_add(radius1=0.1, depth=0.2, location=location, rotation=rotation)
+        bpy.context.object.scale = (1.0, 2.0, 0.5)
+        objects.append(bpy.context.object)
+    bpy.context.view_layer.update()
+    before = [np.array(o.matrix_world) for o in objects]
+    select_only(bpy, *objects)
+    assert bpy.ops.closest_surface.snap_origins(target="Slope", use_align_normal=True, offset=0.05) == {'FINISHED'}
+    bpy.context.view_layer.update()
+    for obj, old in zip(objects, before):
+        new = np.array(obj.matrix_world)
+        np.testing.assert_allclose(np.dot(new[:3, 3] - np.array(plane.location), normal), 0.05, atol=1e-5)
+        np.testing.assert_allclose(new[:3, 2] / np.linalg.norm(new[:3, 2]), normal, atol=1e-5)
+        # A pure turn of the old axes, about the axis square to the old Z and the normal.
+        turn = new[:3, :3] @ np.linalg.inv(old[:3, :3])
+        np.testing.assert_allclose(turn @ turn.T, np.eye(3), atol=1e-5)
+        axis = np.cross(old[:3, 2], normal)
+        np.testing.assert_allclose(turn @ axis, axis, atol=1e-5)
+    select_only(bpy, objects[0])
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap_origins(target="Slope", use_align_normal=True,
+                                                                       target_element='EDGES'),
+                     "Align to Normal needs the target's faces")
 
 
 def test_measure_statistics_and_attribute_match_the_oracle(bpy, scene):
