@@ -64,6 +64,7 @@ def _parser():
     measure.add_argument("--legend", metavar="FILE", help="write the heatmap legend and histogram as PNG")
     cursor = command("cursor", "move the 3D cursor onto the target surface")
     cursor.add_argument("--offset", type=float, default=0.0, help="distance to keep along the surface normal")
+    cursor.add_argument("--align-normal", action="store_true", help="also turn the cursor's Z axis along the surface normal")
     origins = command("origins", "move the selected objects' origins onto the target surface")
     origins.add_argument("--offset", type=float, default=0.0, help="distance to keep along the surface normal")
     origins.add_argument("--max-distance", type=_non_negative, help="leave objects farther than this")
@@ -130,7 +131,7 @@ def _operator_call(args):
             iterations=args.iterations, use_principal_axes=args.coarse,
         )
     if args.command == "cursor":
-        return bpy.ops.closest_surface.snap_cursor, dict(common, offset=args.offset)
+        return bpy.ops.closest_surface.snap_cursor, dict(common, offset=args.offset, use_align_normal=args.align_normal)
     return bpy.ops.closest_surface.snap_origins, dict(common, offset=args.offset, use_align_normal=args.align_normal)
 
 

@@ -2,7 +2,8 @@
 
 Blender keeps the 3D cursor where it is across undo by design, so an undone "Cursor to
 Surface" would leave the cursor moved. Each cursor move records (before, after) under
-an id stored in the scene; the undo and redo handlers put the cursor back accordingly.
+an id stored in the scene; the undo and redo handlers put the cursor back accordingly,
+its location and its rotation.
 """
 
 import uuid
@@ -15,12 +16,27 @@ _moves = {}
 _undoing = {"step": ""}
 
 
-def move_cursor(scene, location):
-    """Move the scene's cursor to ``location`` as one undoable step."""
+def move_cursor(scene, location, rotation=None):
+    """Move the scene's cursor to ``location`` and, if given, turn it to ``rotation``
+    (a 3x3 ``mathutils.Matrix``), as one undoable step."""
     step = uuid.uuid4().hex
-    _moves[step] = (tuple(scene.cursor.location), tuple(location))
-    scene.closest_surface.cursor_step = step
+    before = _state(scene.cursor)
+    if rotation is not None:
+        matrix = rotation.to_4x4()
+        matrix.translation = location
+        scene.cursor.matrix = matrix  # the rotation in the cursor's own rotation mode
     scene.cursor.location = location
+    _moves[step] = (before, _state(scene.cursor))
+    scene.closest_surface.cursor_step = step
+
+
+def _state(cursor):
+    return (tuple(cursor.location), tuple(cursor.rotation_euler), tuple(cursor.rotation_quaternion),
+            tuple(cursor.rotation_axis_angle))
+
+
+def _put(cursor, state):
+    cursor.location, cursor.rotation_euler, cursor.rotation_quaternion, cursor.rotation_axis_angle = state
 
 
 @persistent
@@ -32,14 +48,14 @@ def _on_undo_pre(scene, *_args):
 def _on_undo_post(scene, *_args):
     step = _undoing["step"]
     if step in _moves and scene.closest_surface.cursor_step != step:
-        scene.cursor.location = _moves[step][0]
+        _put(scene.cursor, _moves[step][0])
 
 
 @persistent
 def _on_redo_post(scene, *_args):
     step = scene.closest_surface.cursor_step
     if step in _moves:
-        scene.cursor.location = _moves[step][1]
+        _put(scene.cursor, _moves[step][1])
 
 
 _handlers = (("undo_pre", _on_undo_pre), ("undo_post", _on_undo_post), ("redo_post", _on_redo_post))

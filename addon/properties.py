@@ -4,7 +4,9 @@ Every property is SKIP_SAVE: a call from a script or the command line gets exact
 values it passes (or the defaults), never ones left over from an earlier call.
 """
 
+import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+from mathutils import Vector
 
 from .. import core
 from .settings import ELEMENT_ITEMS
@@ -61,3 +63,20 @@ class OffsetProperties:
         description="Distance to keep from the surface along its interpolated normal "
         "(from edges and points: away from them, towards where the point was)",
     )
+
+
+class AlignNormalProperties:
+    use_align_normal: BoolProperty(
+        options={'SKIP_SAVE'}, name="Align to Normal", default=False,
+        description="Also turn the cursor or each object so that its Z axis points along the surface normal "
+        "there (by the smallest turn from where it points now)",
+    )
+
+    def _turned(self, matrix, normal):
+        """The 3x3 part of ``matrix`` turned by the smallest turn that takes its Z axis
+        along ``normal``; as it was where either direction is undefined (a flat Z scale,
+        a normal blended to nothing)."""
+        linear = matrix.to_3x3()
+        if linear.col[2].length == 0 or not np.any(normal):
+            return linear
+        return linear.col[2].rotation_difference(Vector(normal)).to_matrix() @ linear

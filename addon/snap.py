@@ -5,14 +5,13 @@ import time
 import bpy
 import numpy as np
 from bpy.props import BoolProperty, FloatProperty, StringProperty
-from mathutils import Vector
 
 from . import overlay
 from .common import UserError, check_editable
 from .cursor_undo import move_cursor
 from .operator_base import STEP_POINTS, ReportingOperator, SteppedOperator, poll_modes
 from .progress import Progress
-from .properties import LimitProperties, OffsetProperties, TargetProperties
+from .properties import AlignNormalProperties, LimitProperties, OffsetProperties, TargetProperties
 from .sources import resolve_sources
 from .surface import closest_in_slices, closest_on_surfaces, resolve_targets
 
@@ -89,7 +88,8 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
         return self._finish(context, message, moved=moved, left=far, sources=[s.obj.name for s in sources])
 
 
-class CLOSEST_SURFACE_OT_snap_cursor(ReportingOperator, TargetProperties, OffsetProperties, bpy.types.Operator):
+class CLOSEST_SURFACE_OT_snap_cursor(ReportingOperator, TargetProperties, OffsetProperties, AlignNormalProperties,
+                                     bpy.types.Operator):
     """Move the 3D cursor onto the closest point of the target surface"""
 
     bl_idname = "closest_surface.snap_cursor"
@@ -102,27 +102,25 @@ class CLOSEST_SURFACE_OT_snap_cursor(ReportingOperator, TargetProperties, Offset
 
     def _run(self, context):
         cursor = context.scene.cursor
+        if self.use_align_normal:
+            self._need_faces(context, "Align to Normal")
         targets, surfaces = self._surfaces(context)
         matches = closest_on_surfaces(surfaces, np.array([cursor.location[:]]))
         point = matches.points[0] + self.offset * matches.normals[0]
         distance = matches.distances[0]
-        move_cursor(context.scene, point.tolist())
+        move_cursor(context.scene, point.tolist(),
+                    self._turned(cursor.matrix, matches.normals[0]) if self.use_align_normal else None)
         name = targets[matches.surface[0]].name
         return self._finish(context, f"Cursor moved {distance:.6g} onto '{name}'", location=point.tolist(), distance=float(distance))
 
 
-class CLOSEST_SURFACE_OT_snap_origins(ReportingOperator, TargetProperties, LimitProperties, OffsetProperties, bpy.types.Operator):
+class CLOSEST_SURFACE_OT_snap_origins(ReportingOperator, TargetProperties, LimitProperties, OffsetProperties,
+                                      AlignNormalProperties, bpy.types.Operator):
     """Move the selected objects so that their origins lie on the closest point of the target surface"""
 
     bl_idname = "closest_surface.snap_origins"
     bl_label = "Origins to Surface"
     bl_options = {'REGISTER', 'UNDO'}
-
-    use_align_normal: BoolProperty(
-        options={'SKIP_SAVE'}, name="Align to Normal", default=False,
-        description="Also turn each object so that its local Z axis points along the surface normal there "
-        "(by the smallest turn from where it points now)",
-    )
 
     @classmethod
     def poll(cls, context):
@@ -145,9 +143,8 @@ class CLOSEST_SURFACE_OT_snap_origins(ReportingOperator, TargetProperties, Limit
         for obj, found, point, normal in zip(objects, matches.found, goal, matches.normals):
             if found:
                 matrix = obj.matrix_world.copy()
-                # (No turn where either direction is undefined: a flat Z scale, a normal blended to nothing.)
-                if self.use_align_normal and matrix.col[2].xyz.length > 0 and np.any(normal):
-                    matrix = matrix.col[2].xyz.rotation_difference(Vector(normal)).to_matrix().to_4x4() @ matrix
+                if self.use_align_normal:
+                    matrix = self._turned(matrix, normal).to_4x4()
                 matrix.translation = point.tolist()
                 obj.matrix_world = matrix
                 moved += 1

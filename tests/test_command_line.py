@@ -160,3 +160,13 @@ def test_origins_align_normal_in_process(bpy, scene):
     bpy.context.view_layer.update()
     normal = np.array(bpy.data.objects["Slope"].matrix_world)[:3, 2]
     np.testing.assert_allclose(np.array(cone.matrix_world)[:3, 2], normal / np.linalg.norm(normal), atol=1e-5)
+
+
+def test_cursor_align_normal_in_process(bpy, scene):
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    bpy.ops.mesh.primitive_plane_add(size=20.0, rotation=(0.4, 0.2, 0.0))
+    bpy.context.object.name = "Slope"
+    bpy.context.scene.cursor.location = (0.5, 1.0, 2.0)
+    assert command_line.run(["cursor", "--target", "Slope", "--align-normal"]) == 0
+    normal = np.array(bpy.data.objects["Slope"].matrix_world)[:3, 2]
+    np.testing.assert_allclose(np.array(bpy.context.scene.cursor.matrix)[:3, 2], normal, atol=1e-5)

@@ -126,15 +126,19 @@ def test_measure_in_slices_equals_the_oracle(bpy, scene, driven, small_steps):
     np.testing.assert_allclose(np.abs(stored), expected, rtol=1e-5, atol=1e-6)
 
 
-@pytest.mark.parametrize("tool", ["snap", "measure", "align"])
-def test_esc_cancels_and_changes_nothing(bpy, scene, driven, small_steps, tool):
+def _scene_for(bpy, tool):
+    """A scene for ``tool``; returns the target's name."""
     if tool == "align":
         scan_scene(bpy)
-        target = "Model"
-    else:
-        add_target(bpy)
-        select_only(bpy, add_source(bpy, subdivisions=4))
-        target = "Target"
+        return "Model"
+    add_target(bpy)
+    select_only(bpy, add_source(bpy, subdivisions=4))
+    return "Target"
+
+
+@pytest.mark.parametrize("tool", ["snap", "measure", "align"])
+def test_esc_cancels_and_changes_nothing(bpy, scene, driven, small_steps, tool):
+    target = _scene_for(bpy, tool)
     before = scene_state(bpy)
     # Looking around passes through; clicks and keys wait; Esc stops.
     script["events"] = ['TIMER', 'WHEELUPMOUSE', 'LEFTMOUSE', 'X', 'TIMER', 'ESC']
@@ -147,13 +151,7 @@ def test_esc_cancels_and_changes_nothing(bpy, scene, driven, small_steps, tool):
 
 @pytest.mark.parametrize("tool", ["snap", "align"])
 def test_stopped_by_blender_changes_nothing(bpy, scene, driven, small_steps, tool):
-    if tool == "align":
-        scan_scene(bpy)
-        target = "Model"
-    else:
-        add_target(bpy)
-        select_only(bpy, add_source(bpy, subdivisions=4))
-        target = "Target"
+    target = _scene_for(bpy, tool)
     before = scene_state(bpy)
     script["events"] = ['TIMER', 'TIMER', "STOPPED BY BLENDER"]
     assert getattr(driven, tool)(target=target) == {'CANCELLED'}

@@ -163,13 +163,18 @@ def test_poll_outside_object_and_edit_mode(bpy, scene):
         bpy.ops.closest_surface.snap(target="Source")
 
 
-def test_undo_redo_cursor(bpy, scene):
+@pytest.mark.parametrize("align", [False, True], ids=["moved", "moved and turned"])
+def test_undo_redo_cursor(bpy, scene, align):
     add_target(bpy)
-    bpy.context.scene.cursor.location = (2.0, 1.0, 0.5)
+    cursor = bpy.context.scene.cursor
+    cursor.location, cursor.rotation_euler = (2.0, 1.0, 0.5), (0.2, 0.4, -0.3)
+    rotation = tuple(cursor.rotation_euler)
     undo_redo_check(
-        bpy, lambda: bpy.ops.closest_surface.snap_cursor('EXEC_DEFAULT', True, target="Target"),
-        lambda: tuple(bpy.context.scene.cursor.location),
+        bpy, lambda: bpy.ops.closest_surface.snap_cursor('EXEC_DEFAULT', True, target="Target", use_align_normal=align),
+        lambda: (tuple(cursor.location), tuple(cursor.rotation_euler)),
     )
+    # Moved only, the cursor keeps its rotation bit for bit.
+    assert (tuple(cursor.rotation_euler) != rotation) == align
 
 
 def test_undo_redo_origins(bpy, scene):

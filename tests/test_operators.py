@@ -185,6 +185,26 @@ def test_snap_cursor_lands_on_the_surface(bpy, scene):
     np.testing.assert_allclose(bpy.context.scene.cursor.location[:], expected[0], atol=1e-5)
 
 
+@pytest.mark.parametrize("mode", ['XYZ', 'QUATERNION', 'AXIS_ANGLE'])
+def test_snap_cursor_turned_to_the_normal_in_its_rotation_mode(bpy, scene, mode):
+    bpy.ops.mesh.primitive_plane_add(size=20.0, rotation=(0.5, -0.3, 0.2))
+    bpy.context.object.name = "Slope"
+    normal = np.array(bpy.context.object.matrix_world)[:3, 2]
+    cursor = bpy.context.scene.cursor
+    cursor.rotation_mode = mode
+    cursor.location, cursor.rotation_euler, cursor.rotation_quaternion = (1.0, 2.0, 3.0), (1.0, 0.2, 0.4), (0.8, 0.2, 0.5, 0.1)
+    cursor.rotation_axis_angle = (0.7, 0.3, 0.9, 0.1)
+    old = np.array(cursor.matrix)[:3, :3]
+    assert bpy.ops.closest_surface.snap_cursor(target="Slope", use_align_normal=True) == {'FINISHED'}
+    new = np.array(cursor.matrix)[:3, :3]
+    np.testing.assert_allclose(new[:, 2], normal, atol=1e-5)
+    # The smallest turn: about the axis square to the old Z and the normal.
+    axis = np.cross(old[:, 2], normal)
+    np.testing.assert_allclose(new @ old.T @ axis, axis, atol=1e-5)
+    np.testing.assert_allclose(np.dot(np.array(cursor.location) - np.array(bpy.context.object.location), normal), 0.0,
+                               atol=1e-5)
+
+
 def test_snap_origins_moves_objects_not_meshes(bpy, scene):
     # An empty and its child mesh, both selected: each origin goes to its own closest
     # point, the child's wherever its parent went.
