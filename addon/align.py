@@ -6,7 +6,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from mathutils import Matrix
 
 from .. import core
-from .common import UserError, check_editable, check_evaluated, mesh_object
+from .common import UserError, check_editable, check_evaluated, mesh_object, put_transform, transform_state
 from .operator_base import SteppedOperator, poll_modes
 from .progress import Progress
 from .properties import LimitProperties, TargetProperties
@@ -80,7 +80,7 @@ class CLOSEST_SURFACE_OT_align(SteppedOperator, TargetProperties, LimitPropertie
                                   progress=progress.update, **self._options())
                 return self._apply(context, target, source, result)
             # From a click: a few iterations per timer event, the object shown where they put it.
-            start_matrix, start_transform = source.matrix_world.copy(), _transform_of(source)
+            start_matrix, start_transform = source.matrix_world.copy(), transform_state(source)
             result, done = None, 0
             try:
                 while True:
@@ -95,7 +95,8 @@ class CLOSEST_SURFACE_OT_align(SteppedOperator, TargetProperties, LimitPropertie
                         break
                     yield
             finally:
-                _restore(context, source, start_transform)  # cancelled, failed, or to be applied once
+                put_transform(source, start_transform)  # cancelled, failed, or to be applied once
+                context.view_layer.update()  # matrix_world with it
         return self._apply(context, target, source, result)
 
     def _apply(self, context, target, source, result):
@@ -111,19 +112,6 @@ class CLOSEST_SURFACE_OT_align(SteppedOperator, TargetProperties, LimitPropertie
         return self._finish(context, message, transform=result.transform.tolist(), rms_before=result.rms_before,
                             rms_after=result.rms_after, iterations=result.iterations,
                             inlier_fraction=result.inlier_fraction, warnings=result.warnings)
-
-
-def _transform_of(obj):
-    """Copies of what an object's transform is made of (setting ``matrix_world`` back
-    would round it anew)."""
-    return (obj.location.copy(), obj.rotation_euler.copy(), obj.rotation_quaternion.copy(),
-            tuple(obj.rotation_axis_angle), obj.scale.copy())
-
-
-def _restore(context, obj, transform):
-    """Put back a transform from :func:`_transform_of`, ``matrix_world`` with it."""
-    obj.location, obj.rotation_euler, obj.rotation_quaternion, obj.rotation_axis_angle, obj.scale = transform
-    context.view_layer.update()
 
 
 def _aligned(points, structure, **options):

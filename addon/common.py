@@ -71,6 +71,21 @@ def check_editable(obj):
             )
 
 
+# What a transform is made of, as an object or the 3D cursor stores it (the cursor has no scale).
+_TRANSFORM = ("location", "rotation_euler", "rotation_quaternion", "rotation_axis_angle", "scale")
+
+
+def transform_state(owner):
+    """Copies of what ``owner``'s transform is made of: putting them back with
+    :func:`put_transform` restores it bit for bit (setting a matrix would round it anew)."""
+    return {name: tuple(getattr(owner, name)) for name in _TRANSFORM if hasattr(owner, name)}
+
+
+def put_transform(owner, state):
+    for name, value in state.items():
+        setattr(owner, name, value)
+
+
 def redraw_all(context):
     """Tag every 3D viewport for redraw (no-op without a window)."""
     screen = context.screen

@@ -10,7 +10,7 @@ import uuid
 
 from bpy.app.handlers import persistent
 
-from .common import add_handlers, remove_handlers
+from .common import add_handlers, put_transform, remove_handlers, transform_state
 
 _moves = {}
 _undoing = {"step": ""}
@@ -20,23 +20,14 @@ def move_cursor(scene, location, rotation=None):
     """Move the scene's cursor to ``location`` and, if given, turn it to ``rotation``
     (a 3x3 ``mathutils.Matrix``), as one undoable step."""
     step = uuid.uuid4().hex
-    before = _state(scene.cursor)
+    before = transform_state(scene.cursor)
     if rotation is not None:
         matrix = rotation.to_4x4()
         matrix.translation = location
         scene.cursor.matrix = matrix  # the rotation in the cursor's own rotation mode
     scene.cursor.location = location
-    _moves[step] = (before, _state(scene.cursor))
+    _moves[step] = (before, transform_state(scene.cursor))
     scene.closest_surface.cursor_step = step
-
-
-def _state(cursor):
-    return (tuple(cursor.location), tuple(cursor.rotation_euler), tuple(cursor.rotation_quaternion),
-            tuple(cursor.rotation_axis_angle))
-
-
-def _put(cursor, state):
-    cursor.location, cursor.rotation_euler, cursor.rotation_quaternion, cursor.rotation_axis_angle = state
 
 
 @persistent
@@ -48,14 +39,14 @@ def _on_undo_pre(scene, *_args):
 def _on_undo_post(scene, *_args):
     step = _undoing["step"]
     if step in _moves and scene.closest_surface.cursor_step != step:
-        _put(scene.cursor, _moves[step][0])
+        put_transform(scene.cursor, _moves[step][0])
 
 
 @persistent
 def _on_redo_post(scene, *_args):
     step = scene.closest_surface.cursor_step
     if step in _moves:
-        _put(scene.cursor, _moves[step][1])
+        put_transform(scene.cursor, _moves[step][1])
 
 
 _handlers = (("undo_pre", _on_undo_pre), ("undo_post", _on_undo_post), ("redo_post", _on_redo_post))
