@@ -46,6 +46,9 @@ class Layout:
     def label(self, **kwargs):
         self.calls.append(("label", kwargs.get("text", "")))
 
+    def separator(self, **kwargs):
+        self.calls.append(("separator", ""))
+
     def template_color_ramp(self, data, name, **kwargs):
         assert name in data.bl_rna.properties
         self.calls.append(("ramp", name))
@@ -80,3 +83,19 @@ def test_every_panel_draws_with_real_names(bpy, scene, panels):
     labels = [text for kind, text in drawn["CLOSEST_SURFACE_PT_results"] if kind == "label"]
     assert any(text.startswith("Hausdorff") for text in labels)
     assert any("CovarianceTree" in text for kind, text in drawn["CLOSEST_SURFACE_PT_main"] if kind == "label")
+
+
+def test_the_snap_menu_lists_the_snapping_tools_until_unregistered(bpy, scene):
+    import addon_utils
+
+    menus = sys.modules[blender_env.MODULE].addon.menus
+    assert menus.draw_snap_menu in bpy.types.VIEW3D_MT_snap._dyn_ui_initialize()
+    calls = []
+    menus.draw_snap_menu(types.SimpleNamespace(layout=Layout(bpy, calls)), bpy.context)
+    assert [name for kind, name in calls if kind == "operator"] == [
+        "closest_surface.snap", "closest_surface.snap_cursor", "closest_surface.snap_origins"]
+    addon_utils.disable(blender_env.MODULE, default_set=True)
+    try:
+        assert menus.draw_snap_menu not in bpy.types.VIEW3D_MT_snap._dyn_ui_initialize()
+    finally:
+        addon_utils.enable(blender_env.MODULE, default_set=True)
