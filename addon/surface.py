@@ -209,23 +209,25 @@ def _partly_facing(surfaces, points, max_distance, normals, progress, workers):
     return matches
 
 
-def closest_in_slices(surfaces, points, slice_size=None, normals=None, progress=None, **options):
-    """:func:`closest_on_surfaces` (same options) over slices of ``slice_size`` points,
-    all at once without; a generator that yields after each slice and returns the
-    :class:`Matches`. ``progress(done, total)`` counts over all the points."""
+def closest_in_slices(surfaces, points, slice_size=None, normals=None, progress=None, workers=1, **options):
+    """:func:`closest_on_surfaces` (same options) over slices of ``slice_size`` points per
+    worker, all at once without; a generator that yields after each slice and returns
+    the :class:`Matches`. ``progress(done, total)`` counts over all the points."""
     points = np.asarray(points, dtype=np.float64)
-    if slice_size is None or slice_size >= len(points):
+    # Each worker needs blocks of its own in a slice, or the threads would have nothing to share.
+    size = None if slice_size is None else slice_size * max(workers, 1)
+    if size is None or size >= len(points):
         parts = [slice(None)]
     else:
         # Slices of neighbours: in a random order they cost 1.3-1.4 times as much at 1M triangles.
         order = core.query_order(points)
-        parts = [order[start:start + slice_size] for start in range(0, len(points), slice_size)]
+        parts = [order[start:start + size] for start in range(0, len(points), size)]
     matches = Matches(surfaces, len(points))
     start = 0
     for part in parts:
         count = len(part) if isinstance(part, np.ndarray) else len(points)
         matches.assign(part, closest_on_surfaces(
-            surfaces, points[part], normals=None if normals is None else normals[part], **options,
+            surfaces, points[part], normals=None if normals is None else normals[part], workers=workers, **options,
             progress=None if progress is None else (lambda done, total, start=start, count=count: progress(
                 start + done * count // max(total, 1), len(points)))))
         start += count

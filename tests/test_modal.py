@@ -88,16 +88,19 @@ def _timer_steps():
     return sum(1 for entry in log if entry[0] == "TIMER")
 
 
-def test_snap_in_slices_equals_the_oracle(bpy, scene, driven, small_steps):
+@pytest.mark.parametrize("threads, slices", [(1, 13), (2, 7)])
+def test_snap_in_slices_equals_the_oracle(bpy, scene, driven, small_steps, threads, slices):
     target = add_target(bpy)
     source = add_source(bpy, subdivisions=4)
     select_only(bpy, source)
     before = world_positions(source)
     expected, _ = expected_snap(bpy, before, [target])
+    # Each thread gets its own points in a slice: two threads, slices twice as large.
+    scene.closest_surface.threads = threads
     assert driven.snap(target="Target") == {'FINISHED'}
     # 642 vertices in 13 slices take 13 timer events: invoke runs the first slice, each
     # event the next, and the last event writes.
-    assert len(before) == 642 and _timer_steps() == 13 and log[-1] == ("TIMER", {'FINISHED'})
+    assert len(before) == 642 and _timer_steps() == slices and log[-1] == ("TIMER", {'FINISHED'})
     assert log[-2] == "stopped"
     np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
 
