@@ -21,8 +21,8 @@ _VIEW_EVENTS = {
     'MIDDLEMOUSE', 'WHEELUPMOUSE', 'WHEELDOWNMOUSE', 'MOUSEMOVE', 'INBETWEEN_MOUSEMOVE', 'TRACKPADPAN',
     'TRACKPADZOOM', 'MOUSEROTATE', 'MOUSESMARTZOOM', 'NDOF_MOTION',
 }
-# Points searched per timer event when a tool runs from a click: 0.1-0.2 s at 1M
-# triangles, so that Esc is answered soon.
+# Points searched per timer event (and thread) when a tool runs from a click: 0.07-0.16 s
+# at 1M triangles (100k took 0.45 s near the surface, 0.99 s spread), so Esc is answered soon.
 STEP_POINTS = 16384
 
 
