@@ -216,21 +216,19 @@ def closest_in_slices(surfaces, points, slice_size=None, normals=None, progress=
     points = np.asarray(points, dtype=np.float64)
     # Each worker needs blocks of its own in a slice, or the threads would have nothing to share.
     size = None if slice_size is None else slice_size * max(workers, 1)
-    if size is None or size >= len(points):
-        parts = [slice(None)]
-    else:
-        # Slices of neighbours: in a random order they cost 1.3-1.4 times as much at 1M triangles.
-        order = core.query_order(points)
-        parts = [order[start:start + size] for start in range(0, len(points), size)]
+    if size is None or size >= len(points):  # one call, its matches as they come
+        matches = closest_on_surfaces(surfaces, points, normals=normals, progress=progress, workers=workers, **options)
+        yield
+        return matches
+    # Slices of neighbours: in a random order they cost 1.3-1.4 times as much at 1M triangles.
+    order = core.query_order(points)
     matches = Matches(surfaces, len(points))
-    start = 0
-    for part in parts:
-        count = len(part) if isinstance(part, np.ndarray) else len(points)
+    for start in range(0, len(points), size):
+        part = order[start:start + size]
         matches.assign(part, closest_on_surfaces(
             surfaces, points[part], normals=None if normals is None else normals[part], workers=workers, **options,
-            progress=None if progress is None else (lambda done, total, start=start, count=count: progress(
+            progress=None if progress is None else (lambda done, total, start=start, count=len(part): progress(
                 start + done * count // max(total, 1), len(points)))))
-        start += count
         yield
     return matches
 
