@@ -54,9 +54,11 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
             source.check_writable()
         targets, surfaces = self._surfaces(context, targets)
         per_source = []
+        unfiltered = 0  # vertices in no face: Facing Only cannot apply to them
         with Progress(context, "Snapping") as progress:
             for source in sources:
                 normals = source.vertex_normals() if self.use_facing else None
+                unfiltered += 0 if normals is None else int(np.isnan(normals[:, 0]).sum())
                 per_source.append((source, (yield from closest_in_slices(
                     surfaces, source.world, STEP_POINTS if interactive else None, normals, progress.update,
                     max_distance=self.limit(), workers=context.scene.closest_surface.threads))))
@@ -85,7 +87,11 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
             message += f"; {far} {what} left in place" + (" (now selected)" if sources[0].edit_mode else "")
         if with_modifiers:
             self.report({'WARNING'}, f"Modifiers of {', '.join(with_modifiers)} were not applied; their base vertices moved")
-        return self._finish(context, message, moved=moved, left=far, sources=[s.obj.name for s in sources])
+        if unfiltered:
+            self.report({'WARNING'}, f"Facing Only: {unfiltered} vertices in no face have no normal of their own "
+                        "and took the nearest face")
+        return self._finish(context, message, moved=moved, left=far, sources=[s.obj.name for s in sources],
+                            facing_unfiltered=unfiltered)
 
 
 class CLOSEST_SURFACE_OT_snap_cursor(ReportingOperator, TargetProperties, OffsetProperties, AlignNormalProperties,

@@ -123,6 +123,8 @@ def test_snap_facing_leaves_vertices_in_no_face_unfiltered(bpy, scene, mode):
     expected = np.array(points)
     expected[:, 2] = [1.1, 1.1, 1.1, 1.0, 1.0, 1.0]
     np.testing.assert_allclose(world_positions(mixed), expected, atol=1e-6)
+    # Reported, with the count in the result (the command line's --json).
+    assert sys.modules[blender_env.MODULE].addon.operator_base.last_result["facing_unfiltered"] == 3
 
 
 def test_snap_onto_a_collection_takes_the_closest_over_all(bpy, scene):
