@@ -62,7 +62,7 @@ class SphereOctree(SphereAccess, SearchStructure):
 
     def _lower_bound(self, px, py, pz, nodes, slack):
         box = np.sqrt(squared_box_distance(px, py, pz, self._boxes, nodes, slack))
-        gap = np.maximum(box - gather(self._max_radius32, nodes), np.float32(0.0))
+        gap = np.maximum(box - gather(self._max_radius32, nodes), np.zeros_like(box))
         return gap * gap
 
     def _node_box_frames(self, depth):

@@ -42,7 +42,7 @@ class SphereSearch(SphereAccess, SearchStructure):
         dy = py - gather(self._centre[1], nodes)
         dz = pz - gather(self._centre[2], nodes)
         distance = np.sqrt(dx * dx + dy * dy + dz * dz)
-        gap = np.maximum(distance - gather(self._radius, nodes) - np.float32(slack), np.float32(0.0))
+        gap = np.maximum(distance - gather(self._radius, nodes) - np.float32(slack), np.zeros_like(distance))
         return gap * gap
 
     def _query_block(self):

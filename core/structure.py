@@ -436,8 +436,11 @@ def squared_box_distance(px, py, pz, table, nodes, slack):
     g = gather(table, nodes, axis=1)
     total = None
     slack = np.float32(slack)
+    # Against an array of zeros: against the scalar 0, np.maximum takes 3 times as long
+    # (numpy 1.26 and 2.x).
+    zero = np.zeros(len(nodes), dtype=np.float32)
     for k, p in enumerate((px, py, pz)):
-        gap = np.maximum(np.maximum(g[k] - p, p - g[k + 3]) - slack, np.float32(0.0))
+        gap = np.maximum(np.maximum(g[k] - p, p - g[k + 3]) - slack, zero)
         total = gap * gap if total is None else total + gap * gap
     return total
 
