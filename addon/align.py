@@ -45,12 +45,14 @@ class CLOSEST_SURFACE_OT_align(SteppedOperator, TargetProperties, LimitPropertie
         return poll_modes(cls, context, {'OBJECT'}, "Works in Object Mode")
 
     def _prepare(self, context):
+        """The target, the source, the target's structure and the source's points: a
+        generator, which yields while the structure is built."""
         if self.method == 'point_to_plane':
             self._need_faces(context, "Point to Plane (the default method)")
         targets = resolve_single_target(self, context)
         source = self._source(context, targets[0])
         check_editable(source)
-        _, surfaces = self._surfaces(context, targets)
+        _, surfaces = yield from self._surface_steps(context, targets)
         points = _world_points(source, context.evaluated_depsgraph_get())
         return targets[0], source, surfaces[0].structure, points
 
@@ -73,7 +75,7 @@ class CLOSEST_SURFACE_OT_align(SteppedOperator, TargetProperties, LimitPropertie
     cancel_label = "Alignment cancelled"
 
     def _steps(self, context, interactive):
-        target, source, structure, points = self._prepare(context)
+        target, source, structure, points = yield from self._prepare(context)
         with Progress(context, "Aligning") as progress:
             if not interactive:
                 result = _aligned(points, structure, max_iterations=self.iterations, principal_axes=self.use_principal_axes,

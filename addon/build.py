@@ -2,11 +2,11 @@
 
 import bpy
 
-from .operator_base import ReportingOperator
+from .operator_base import SteppedOperator
 from .properties import TargetProperties
 
 
-class CLOSEST_SURFACE_OT_build_tree(ReportingOperator, TargetProperties, bpy.types.Operator):
+class CLOSEST_SURFACE_OT_build_tree(SteppedOperator, TargetProperties, bpy.types.Operator):
     """Build the search structure over the target's evaluated surface (modifiers applied, world space) so that later snaps and measurements start at once"""
 
     bl_idname = "closest_surface.build_tree"
@@ -17,8 +17,10 @@ class CLOSEST_SURFACE_OT_build_tree(ReportingOperator, TargetProperties, bpy.typ
     def poll(cls, context):
         return context.scene is not None
 
-    def _run(self, context):
-        targets, surfaces = self._surfaces(context)
+    cancel_label = "Build cancelled"
+
+    def _steps(self, context, interactive):
+        targets, surfaces = yield from self._surface_steps(context)
         parts = []
         for surface in surfaces:
             s = surface.structure

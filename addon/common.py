@@ -3,6 +3,15 @@
 import bpy
 
 
+def run_through(steps):
+    """Run the generator ``steps`` to its end and return its value."""
+    while True:
+        try:
+            next(steps)
+        except StopIteration as stop:
+            return stop.value
+
+
 class UserError(Exception):
     """A problem with the user's input; its text goes into the operator report."""
 

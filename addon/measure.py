@@ -16,7 +16,7 @@ from .progress import Progress
 from .properties import LimitProperties, TargetProperties
 from .settings import scene_settings
 from .sources import resolve_sources
-from .surface import closest_in_slices, resolve_targets, target_surfaces
+from .surface import closest_in_slices, resolve_targets, target_surface_steps
 
 ATTRIBUTE = "surface_distance"
 CLOSEST_ATTRIBUTE = "surface_closest"
@@ -86,7 +86,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
             check_editable(source.obj)
             if self.use_store_closest and source.has_zero_scale():
                 raise UserError(f"'{source.obj.name}' has a zero scale: its own space cannot hold the closest points")
-        targets, surfaces = self._surfaces(context, targets)
+        targets, surfaces = yield from self._surface_steps(context, targets)
         sign = self.sign_method if self.use_signed else None
         per_source = []
         with Progress(context, "Measuring") as progress:
@@ -103,7 +103,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
             sign_method=sign, max_distance=self.limit(), histogram={"counts": counts.tolist(), "edges": edges.tolist()},
         )
         if self.use_hausdorff:
-            summary["hausdorff"] = self._hausdorff(context, sources, surfaces)
+            summary["hausdorff"] = yield from self._hausdorff(context, sources, surfaces)
         last_measurement["rows"] = []
         for source, matches in per_source:
             overlay.store_matches(source.obj.name, source.world, matches.points, matches.distances)
@@ -134,10 +134,11 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
         return (self.heatmap_min, self.heatmap_max) if self.heatmap_range == 'FIXED' else (None, None)
 
     def _hausdorff(self, context, sources, surfaces):
-        """Two-way Hausdorff between each source's surface and the one target."""
+        """Two-way Hausdorff between each source's surface and the one target (a
+        generator, which yields while the source's structure is built)."""
         result = {}
         for source in sources:
-            own = target_surfaces(context, [source.obj], element="FACES", role="source")[0].structure
+            own = (yield from target_surface_steps(context, [source.obj], element="FACES", role="source"))[0].structure
             h = core.hausdorff(own, surfaces[0].structure)
             result[source.obj.name] = {"forward": h.forward, "backward": h.backward, "symmetric": h.symmetric}
         return result

@@ -1,8 +1,9 @@
 """What every Closest Surface operator shares: reports, targets, the poll for modes."""
 
-from .common import NothingToSearch, UserError, redraw_all
+from .common import NothingToSearch, UserError, redraw_all, run_through
+from .progress import Progress, progress_part
 from .settings import scene_settings
-from .surface import resolve_targets, target_surfaces
+from .surface import resolve_targets, target_surface_steps
 
 #: What the last operator found, for the command line's --json (message plus details).
 last_result = {}
@@ -47,21 +48,30 @@ class ReportingOperator:
     def _surfaces(self, context, targets=None):
         """The target objects (resolved unless given) and their cached surfaces. Of several
         targets (a collection), those without the element searched are skipped and reported."""
+        return run_through(self._surface_steps(context, targets))
+
+    def _surface_steps(self, context, targets=None):
+        """:meth:`_surfaces` as a generator that yields after each stage of a build, with
+        its progress shown (see :func:`target_surface_steps`)."""
         if targets is None:
             targets = resolve_targets(context, self.target, self.target_collection)
         structure, leaf_size = self.structure_choice()
         element = self.element(context)
-        if len(targets) == 1:
-            return targets, target_surfaces(context, targets, structure, leaf_size, element)
-        kept, surfaces, skipped = [], [], []
-        for obj in targets:
-            try:
-                surfaces += target_surfaces(context, [obj], structure, leaf_size, element)
-            except NothingToSearch as error:
-                skipped.append(obj.name)
-                what = error.what
-                continue
-            kept.append(obj)
+        with Progress(context, "Building the search tree") as progress:
+            if len(targets) == 1:
+                return targets, (yield from target_surface_steps(
+                    context, targets, structure, leaf_size, element, progress=progress.update))
+            kept, surfaces, skipped = [], [], []
+            for number, obj in enumerate(targets):
+                try:
+                    surfaces += yield from target_surface_steps(
+                        context, [obj], structure, leaf_size, element,
+                        progress=progress_part(progress.update, number, len(targets)))
+                except NothingToSearch as error:
+                    skipped.append(obj.name)
+                    what = error.what
+                    continue
+                kept.append(obj)
         if not kept:
             raise UserError(f"None of the {len(targets)} targets has {what}: pick others, or set Target Element")
         if skipped:
@@ -86,12 +96,7 @@ class SteppedOperator(ReportingOperator):
     cancel_label = "Cancelled"
 
     def _run(self, context):
-        steps = self._steps(context, False)
-        while True:
-            try:
-                next(steps)
-            except StopIteration as stop:
-                return stop.value
+        return run_through(self._steps(context, False))
 
     def invoke(self, context, event):
         self._stepping = self._steps(context, True)

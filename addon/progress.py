@@ -10,6 +10,11 @@ import bpy
 command_line = False
 
 
+def progress_part(progress, number, count):
+    """``progress(done, total)`` for part ``number`` of ``count`` equal parts of the work."""
+    return lambda done, total: progress(number * total + done, count * total)
+
+
 class Progress:
     """Context manager reporting ``update(done, total)`` calls.
 

@@ -52,7 +52,7 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
         sources = resolve_sources(context, targets, self.source, self.vertex_group)
         for source in sources:
             source.check_writable()
-        targets, surfaces = self._surfaces(context, targets)
+        targets, surfaces = yield from self._surface_steps(context, targets)
         per_source = []
         unfiltered = 0  # vertices in no face: Facing Only cannot apply to them
         with Progress(context, "Snapping") as progress:

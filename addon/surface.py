@@ -15,8 +15,9 @@ import bpy
 import numpy as np
 
 from .. import core
-from .common import NothingToSearch, UserError, check_evaluated, is_target_type, target_object
+from .common import NothingToSearch, UserError, check_evaluated, is_target_type, run_through, target_object
 from .mesh_data import read_corner_vertices, read_point_positions, read_vertices, to_world
+from .progress import progress_part
 from .settings import scene_settings, structure_options
 
 _cache = {}
@@ -185,7 +186,7 @@ def closest_on_surfaces(surfaces, points, max_distance=None, normals=None, progr
         else:
             result = surface.structure.closest_points(
                 points, max_distance=bound, normals=normals, workers=workers,
-                progress=None if progress is None else _sub_progress(progress, number, len(surfaces)),
+                progress=None if progress is None else progress_part(progress, number, len(surfaces)),
             )
         better = result.found & (np.abs(result.distances) < np.abs(matches.distances))
         for name in ("points", "distances", "indices"):
@@ -205,7 +206,7 @@ def _partly_facing(surfaces, points, max_distance, normals, progress, workers):
     for number, (part, part_normals) in enumerate(((~free, normals[~free]), (free, None))):
         matches.assign(part, closest_on_surfaces(
             surfaces, points[part], max_distance, part_normals, workers=workers,
-            progress=None if progress is None else _sub_progress(progress, number, 2)))
+            progress=None if progress is None else progress_part(progress, number, 2)))
     return matches
 
 
@@ -231,10 +232,6 @@ def closest_in_slices(surfaces, points, slice_size=None, normals=None, progress=
                 start + done * count // max(total, 1), len(points)))))
         yield
     return matches
-
-
-def _sub_progress(progress, number, count):
-    return lambda done, total: progress(number * total + done, count * total)
 
 
 def resolve_targets(context, target="", collection=""):
@@ -264,12 +261,23 @@ def resolve_targets(context, target="", collection=""):
 def target_surfaces(context, objects, structure="", leaf_size=0, element="", role="target"):
     """The cached :class:`TargetSurface` of each object (structure settings and target
     element from the panel unless given; ``role`` names the objects in messages)."""
+    return run_through(target_surface_steps(context, objects, structure, leaf_size, element, role))
+
+
+def target_surface_steps(context, objects, structure="", leaf_size=0, element="", role="target", progress=None):
+    """:func:`target_surfaces` as a generator that yields after each stage of a build
+    (not at all when the cache is up to date) and returns the surfaces, so that a tool
+    answers Esc while a large tree is built; ``progress(done, total)`` follows the builds."""
     settings = scene_settings(context)
     structure = structure or settings.structure
     options = structure_options(structure, leaf_size or settings.leaf_size)
     depsgraph = context.evaluated_depsgraph_get()
     element = element or settings.target_element
-    return [target_surface(obj, depsgraph, structure, options, element, role) for obj in objects]
+    surfaces = []
+    for number, obj in enumerate(objects):
+        part = None if progress is None else progress_part(progress, number, len(objects))
+        surfaces.append((yield from _target_surface_steps(obj, depsgraph, structure, options, element, role, part)))
+    return surfaces
 
 
 def read_surface(obj, depsgraph, element="FACES"):
@@ -426,8 +434,10 @@ def check_positions(owner, world):
         raise UserError(f"{owner} has vertices beyond +-{core.COORDINATE_LIMIT:g} in world space: scale it down")
 
 
-def target_surface(obj, depsgraph, structure_name, options, element="FACES", role="target"):
-    """The cached :class:`TargetSurface` of ``obj``'s ``element``, rebuilt when anything changed."""
+def _target_surface_steps(obj, depsgraph, structure_name, options, element, role, progress):
+    """The cached :class:`TargetSurface` of ``obj``'s ``element``, rebuilt when anything
+    changed: a generator that yields after each stage of a build (see
+    :func:`target_surface_steps`)."""
     check_evaluated(obj, depsgraph, role)
     owner = f"The {role} '{obj.name}'"
     # Faces need the inverse transform for their normals; edges and points do not.
@@ -459,9 +469,23 @@ def target_surface(obj, depsgraph, structure_name, options, element="FACES", rol
     existing = {o.name_full for o in bpy.data.objects}
     for name in [name for name in _cache if name not in existing]:
         del _cache[name]
-    start = time.perf_counter()
-    structure = core.STRUCTURES[structure_name](vertices, triangles, **options)
-    surface = TargetSurface(obj, element, vertices, triangles, corner_normals, structure, time.perf_counter() - start)
+    steps = core.STRUCTURES[structure_name].build_in_steps(vertices, triangles, **options)
+    seconds = 0.0  # in the build's own stages, not the waits between them
+    while True:
+        start = time.perf_counter()
+        try:
+            fraction = next(steps)
+        except StopIteration as built:
+            structure = built.value
+            seconds += time.perf_counter() - start
+            break
+        seconds += time.perf_counter() - start
+        if progress is not None:
+            progress(int(1000 * fraction), 1000)
+        yield
+    if progress is not None:
+        progress(1000, 1000)
+    surface = TargetSurface(obj, element, vertices, triangles, corner_normals, structure, seconds)
     _cache[obj.name_full] = (key, surface)
     return surface
 

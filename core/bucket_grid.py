@@ -45,6 +45,7 @@ class BucketGrid(SearchStructure):
         extent = float((high - low).max()) or 1.0  # all items at one point: one cell
         code = morton_codes(list(sum(corners) / len(corners)), low, extent)
         order = _stable_order(code)
+        yield 0.5  # the Morton order found
         code = code[order]
         levels = self._choose_levels(code, items.count)
         self.resolution = 1 << levels

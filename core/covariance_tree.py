@@ -148,7 +148,8 @@ class CovarianceTree(SearchStructure):
                 split_offsets[-1][divide] = plane
             return x >= np.repeat(plane, owned), 2, splits
 
-        tree, order = build_tree(sort, split)
+        expected_depth = int(np.ceil(np.log2(max(items.count / leaf_size, 1))))
+        tree, order = yield from build_tree(sort, split, expected_depth=expected_depth)
         rotation = np.concatenate(frames)
         self._set_split_planes(tree, rotation, np.concatenate(split_offsets))
         self._rotation = rotation  # until _finish_build gives the leaves theirs

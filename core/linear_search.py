@@ -34,6 +34,7 @@ class LinearSearch(SearchStructure):
                 item_count=np.r_[m, np.minimum(starts + _CHUNK, m) - starts],
                 level_start=np.array([0, 1, 1 + leaves]),
             )
+        yield 1.0  # the tree, in one stage
         return tree, np.arange(m, dtype=np.int64)
 
     def _fit_bounds(self, refit=False):

@@ -47,7 +47,8 @@ class SphereOctree(SphereAccess, SearchStructure):
                          for k, c in enumerate(coords))
             return labels, 8, splits
 
-        tree, order = build_tree(list(centres), split)
+        expected_depth = int(np.ceil(np.log(max(items.count / min_count, 1)) / np.log(8)))
+        tree, order = yield from build_tree(list(centres), split, expected_depth=expected_depth)
         # The first fit takes these in leaf order instead of computing them again.
         self._built_spheres = gather(centres, order, axis=1), gather(radii, order)
         return tree, order

@@ -29,6 +29,7 @@ class SphereSearch(SphereAccess, SearchStructure):
             item_count=np.r_[m, np.ones(m, dtype=np.int64)],
             level_start=np.array([0, 1, 1 + m]),
         )
+        yield 1.0  # the tree, in one stage
         return tree, np.arange(m, dtype=np.int64)
 
     def _fit_bounds(self, refit=False):

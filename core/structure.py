@@ -65,6 +65,34 @@ class SearchStructure:
     defaults = {}
 
     def __init__(self, vertices, triangles=None, **options):
+        for _ in self._construct(vertices, triangles, options):
+            pass
+
+    @classmethod
+    def build_in_steps(cls, vertices, triangles=None, **options):
+        """Build the structure a stage at a time, for callers that must stay responsive
+        (an interactive tool answering Esc): ``cls(vertices, triangles, **options)``
+        built as a generator that yields the estimated fraction done (a float from 0
+        to 1, rising) after each stage (each level of a tree, then three for the items
+        and bounds, the longest of which, fitting the bounds, takes about a quarter of
+        a covariance tree's build) and returns the structure. Closing it stops the build.
+
+        Examples
+        --------
+        >>> steps = CovarianceTree.build_in_steps(vertices, triangles)
+        >>> while True:
+        ...     try:
+        ...         fraction = next(steps)  # answer the user, show the fraction
+        ...     except StopIteration as built:
+        ...         tree = built.value
+        ...         break
+        """
+        structure = cls.__new__(cls)
+        yield from structure._construct(vertices, triangles, options)
+        return structure
+
+    def _construct(self, vertices, triangles, options):
+        """The build, as a generator (see :meth:`build_in_steps`)."""
         _settle_allocator()
         unknown = sorted(set(options) - set(self.defaults))
         if unknown:
@@ -84,11 +112,11 @@ class SearchStructure:
         self.origin = (columns.min(axis=1) + columns.max(axis=1)) / 2.0
         local = shifted(vertices, -self.origin)
         self._extent = largest_magnitude(local)
-        self.tree, self._order = self._build(self._make_items(local, None))
+        self.tree, self._order = yield from _rescaled(self._build(self._make_items(local, None)), 0.0, _TREE_SHARE)
         self._inverse = np.empty_like(self._order)  # the permutation inverted, in O(m)
         self._inverse[self._order] = np.arange(len(self._order))
         self._items = self._make_items(local, self._order)
-        self._prepare_items(built=True)
+        yield from _rescaled(self._prepare_items(built=True), _TREE_SHARE, 1.0)
 
     @property
     def is_mesh(self):
@@ -274,7 +302,8 @@ class SearchStructure:
         else:
             self._items = self._make_items(local, self._order)
             self._cloud = vertices
-        self._prepare_items(refit=not tight)
+        for _ in self._prepare_items(refit=not tight):
+            pass
 
     def face_normals(self, indices):
         """Unit normals of triangles ``indices`` (mesh only), shape (k, 3).
@@ -324,7 +353,9 @@ class SearchStructure:
         pass
 
     def _build(self, items):
-        """Return ``(FlatTree, order)`` for the items (input order)."""
+        """A generator that yields the fraction of its work done (rising, from 0 to 1)
+        after each stage (a level of the tree) and returns ``(FlatTree, order)`` for
+        the items (input order)."""
         raise NotImplementedError
 
     def _finish_build(self):
@@ -358,11 +389,14 @@ class SearchStructure:
     # Shared machinery.
     def _prepare_items(self, refit=False, built=False):
         """What queries need from the items (leaf order): their kernels' tables and the
-        bounds; ``built`` right after ``_build``, which ``_finish_build`` completes."""
+        bounds; ``built`` right after ``_build``, which ``_finish_build`` completes. A
+        generator: yields the fraction of this work done after each stage."""
         with self._items.holding_corners():
             if built:
                 self._finish_build()
+                yield 0.25
             self._items.prepare()
+            yield 0.45
             self._fit_bounds(refit)
         self._anchors = node_anchors(self.tree, self._items)
 
@@ -503,6 +537,21 @@ def _spread_bits(v):
     v = (v | (v << np.uint64(4))) & np.uint64(0x030C30C3)
     v = (v | (v << np.uint64(2))) & np.uint64(0x09249249)
     return v
+
+
+# The share of a build's progress that the tree's levels take (the rest: items and bounds;
+# 48% of a covariance tree's build at 1M triangles, 50% at 16k).
+_TREE_SHARE = 0.5
+
+
+def _rescaled(steps, low, high):
+    """``yield from steps``, its fractions (0 to 1) mapped onto ``low`` to ``high``."""
+    while True:
+        try:
+            fraction = next(steps)
+        except StopIteration as done:
+            return done.value
+        yield low + (high - low) * fraction
 
 
 # glibc's malloc hands the free memory at the top of its heap back to the system once

@@ -139,8 +139,10 @@ def segment_chunks(counts, size):
     return chunks
 
 
-def build_tree(fields, split, max_depth=48):
-    """Build a :class:`FlatTree` over items, level by level.
+def build_tree(fields, split, max_depth=48, expected_depth=1):
+    """Build a :class:`FlatTree` over items, level by level: a generator that yields,
+    after each level, the estimated fraction built (levels done over
+    ``expected_depth + 1``, kept below 1) and returns ``(tree, order)``.
 
     Parameters
     ----------
@@ -161,6 +163,8 @@ def build_tree(fields, split, max_depth=48):
         node order, once for every node.
     max_depth : int
         Nodes at this depth become leaves (whatever ``split`` says).
+    expected_depth : int
+        The depth the leaves are expected at, for the fractions yielded.
 
     Returns
     -------
@@ -213,6 +217,7 @@ def build_tree(fields, split, max_depth=48):
         levels.append((starts, counts, child_counts))
         if not moved:
             break
+        yield min((depth + 1) / (expected_depth + 1), 0.99)
         moved = np.concatenate(moved)
         active = [gather(a, moved) for a in active]
         starts, counts = np.concatenate(child_starts), np.concatenate(child_sizes)

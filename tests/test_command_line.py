@@ -149,6 +149,19 @@ def test_progress_line_on_the_command_line(bpy, scene, capfd):
     assert "Snapping:  50.0% (5/10)" in err and "Snapping: 100.0% (10/10)" in err
 
 
+def test_a_build_shows_its_progress_on_the_command_line(bpy, scene, capfd, monkeypatch):
+    addon = sys.modules[blender_env.MODULE].addon
+    monkeypatch.setattr(addon.progress.Progress.__init__, "__defaults__", (0.0,))  # no delay
+    add_target(bpy)
+    assert addon.command_line.run(["build", "--target", "Target"]) == 0
+    lines = capfd.readouterr().err.split("\r")
+    built = [line for line in lines if line.startswith("Building the search tree:")]
+    # The first stage's line (then one per half second at most), and the end's.
+    percents = [float(line.split(":")[1].split("%")[0]) for line in built]
+    assert len(percents) >= 2 and 0 < percents[0] < 100 and percents == sorted(percents)
+    assert built[-1].startswith("Building the search tree: 100.0% (1000/1000)\n")
+
+
 def test_origins_align_normal_in_process(bpy, scene):
     command_line = sys.modules[blender_env.MODULE].addon.command_line
     bpy.ops.mesh.primitive_plane_add(size=20.0, rotation=(0.4, 0.2, 0.0))

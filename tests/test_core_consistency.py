@@ -372,3 +372,50 @@ def test_build_options_keep_results_exact(structure_cls, options):
         assert structure.tree.node_count < default.tree.node_count
     if options.get("resolution") == 1:
         assert structure.tree.depth == 0
+
+
+@pytest.mark.parametrize("cloud", [False, True], ids=["mesh", "cloud"])
+def test_build_in_steps_yields_rising_fractions_and_builds_an_exact_structure(structure_cls, cloud):
+    rng = np.random.default_rng(17)
+    vertices, triangles = random_mesh(rng, 1000, 3000)
+    triangles = None if cloud else triangles
+    points = rng.normal(size=(400, 3)) * 1.5
+    steps = structure_cls.build_in_steps(vertices, triangles)
+    fractions = []
+    while True:
+        try:
+            fractions.append(next(steps))
+        except StopIteration as built:
+            structure = built.value
+            break
+    assert isinstance(structure, structure_cls)
+    assert all(isinstance(f, float) for f in fractions)
+    assert fractions == sorted(fractions) and 0.0 < fractions[0] and fractions[-1] < 1.0
+    # The trees built level by level yield after each level but the last, every
+    # structure after its tree (the bucket grid after its sort), then after the items.
+    levels = structure.tree.depth if structure_cls in (core.CovarianceTree, core.SphereOctree) else 1
+    assert len(fractions) >= levels + 2
+    result = structure.closest_points(points)
+    if cloud:
+        d = np.linalg.norm(points[:, None] - vertices[None], axis=2)
+        np.testing.assert_allclose(result.distances, d.min(axis=1), rtol=1e-13, atol=1e-15)
+    else:
+        _, distances, _ = closest_on_mesh(points, vertices, triangles)
+        np.testing.assert_allclose(result.distances, distances, rtol=1e-12, atol=1e-12)
+    # The same structure as a build in one call.
+    one_go = structure_cls(vertices, triangles).closest_points(points)
+    for field in ("distances", "indices", "points"):
+        np.testing.assert_array_equal(getattr(result, field), getattr(one_go, field))
+
+
+def test_build_in_steps_stops_when_closed_and_checks_input_at_the_first_step(structure_cls):
+    rng = np.random.default_rng(18)
+    vertices, triangles = random_mesh(rng, 300, 600)
+    steps = structure_cls.build_in_steps(vertices, triangles)
+    next(steps)
+    steps.close()
+    with pytest.raises(StopIteration):
+        next(steps)
+    bad = structure_cls.build_in_steps(vertices, triangles + len(vertices))
+    with pytest.raises(ValueError, match="triangles"):
+        next(bad)

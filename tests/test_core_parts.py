@@ -596,6 +596,16 @@ def test_principal_frames_agree_with_eigh_and_survive_degenerate_sets(k):
     np.testing.assert_allclose(np.abs(frames[2, 2]), [0.0, 0.0, 1.0], atol=1e-12)
 
 
+def run_steps(steps):
+    """Everything a generator yields, and the value it returns."""
+    yielded = []
+    while True:
+        try:
+            yielded.append(next(steps))
+        except StopIteration as stop:
+            return yielded, stop.value
+
+
 def test_build_tree_calls_split_for_every_node_and_stops_at_max_depth():
     from core.tree import build_tree
 
@@ -610,8 +620,11 @@ def test_build_tree_calls_split_for_every_node_and_stops_at_max_depth():
         labels[np.cumsum(counts[splits]) - counts[splits]] = 0
         return labels, 2, splits
 
-    tree, order = build_tree([np.arange(40.0)], peel_one, max_depth=6)
+    steps = build_tree([np.arange(40.0)], peel_one, max_depth=6, expected_depth=6)
+    fractions, (tree, order) = run_steps(steps)
     assert tree.depth == 6 and sum(calls) == tree.node_count
+    # A fraction after every level that divided (depths 0 to 5), of the 7 expected.
+    assert fractions == [k / 7 for k in range(1, 7)]
     assert sorted(order.tolist()) == list(range(40))
     leaves = np.flatnonzero(tree.child_count == 0)
     spans = sorted(zip(tree.item_start[leaves], tree.item_count[leaves]))

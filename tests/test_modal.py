@@ -64,7 +64,8 @@ def driven(bpy):
     addon = sys.modules[blender_env.MODULE].addon
     classes = [_driven(addon.snap.CLOSEST_SURFACE_OT_snap, "snap"),
                _driven(addon.measure.CLOSEST_SURFACE_OT_measure, "measure"),
-               _driven(addon.align.CLOSEST_SURFACE_OT_align, "align")]
+               _driven(addon.align.CLOSEST_SURFACE_OT_align, "align"),
+               _driven(addon.build.CLOSEST_SURFACE_OT_build_tree, "build_tree")]
     for cls in classes:
         bpy.utils.register_class(cls)
     yield bpy.ops.closest_surface_test
@@ -84,8 +85,18 @@ def small_steps(bpy, monkeypatch):
     script["events"] = []
 
 
+def cached_surface(name):
+    return sys.modules[blender_env.MODULE].addon.surface.cached_surface(name)
+
+
 def _timer_steps():
     return sum(1 for entry in log if entry[0] == "TIMER")
+
+
+def _built(bpy, target):
+    """Build ``target``'s tree first: the driven tool's steps are then its slices only."""
+    assert bpy.ops.closest_surface.build_tree(target=target) == {'FINISHED'}
+    log.clear()
 
 
 @pytest.mark.parametrize("threads, slices", [(1, 13), (2, 7)])
@@ -97,6 +108,7 @@ def test_snap_in_slices_equals_the_oracle(bpy, scene, driven, small_steps, threa
     expected, _ = expected_snap(bpy, before, [target])
     # Each thread gets its own points in a slice: two threads, slices twice as large.
     scene.closest_surface.threads = threads
+    _built(bpy, "Target")
     assert driven.snap(target="Target") == {'FINISHED'}
     # 642 vertices in 13 slices take 13 timer events: invoke runs the first slice, each
     # event the next, and the last event writes.
@@ -113,6 +125,7 @@ def test_edit_mode_snap_in_slices_moves_the_selection_only(bpy, scene, driven, s
     edit_with_selection(bpy, source, chosen)
     expected = before.copy()
     expected[chosen] = expected_snap(bpy, before[chosen], [target])[0]
+    _built(bpy, "Target")
     assert driven.snap(target="Target") == {'FINISHED'}
     assert _timer_steps() == 10  # 481 selected vertices in 10 slices
     bpy.ops.object.mode_set(mode='OBJECT')
@@ -181,6 +194,7 @@ def test_bad_input_is_refused_before_any_step(bpy, scene, driven, small_steps):
 def test_an_align_that_fails_on_a_later_step_changes_nothing(bpy, scene, driven, small_steps):
     _, scan = scan_scene(bpy)
     before = [tuple(r) for r in scan.matrix_world]
+    _built(bpy, "Model")
     with pytest.raises(RuntimeError, match="Alignment of 'Scan' failed: did not converge in 12 iterations"):
         driven.align(target="Model", method='point_to_point', iterations=12)
     # Six slices of two: the first in invoke, the last with the report on the fifth timer event.
@@ -199,3 +213,34 @@ def test_a_failure_on_a_later_step_removes_the_timer(bpy, scene, driven, small_s
     with pytest.raises(RuntimeError, match="planted failure"):
         driven.snap(target="Target")
     assert log[-1] == "stopped"
+
+
+def test_a_click_builds_the_tree_in_steps_before_the_slices(bpy, scene, driven, small_steps):
+    target = add_target(bpy)
+    source = add_source(bpy, subdivisions=4)
+    select_only(bpy, source)
+    before = world_positions(source)
+    expected, _ = expected_snap(bpy, before, [target])
+    assert driven.snap(target="Target") == {'FINISHED'}
+    # A timer event per stage of the build (each level of the tree but its last, then
+    # the items and the bounds), then one per slice (13 of 50 vertices).
+    tree = cached_surface("Target").structure.tree
+    assert _timer_steps() == tree.depth + 2 + 13 and tree.depth >= 5
+    np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+
+
+@pytest.mark.parametrize("tool", ["snap", "measure", "align", "build_tree"])
+def test_esc_during_the_build_changes_nothing_and_keeps_no_tree(bpy, scene, driven, small_steps, tool):
+    target = _scene_for(bpy, tool)
+    before = scene_state(bpy)
+    script["events"] = ['TIMER', 'MIDDLEMOUSE', 'TIMER', 'ESC']
+    assert getattr(driven, tool)(target=target) == {'CANCELLED'}
+    assert log[1:] == [("TIMER", {'RUNNING_MODAL'}), ("MIDDLEMOUSE", {'PASS_THROUGH'}), ("TIMER", {'RUNNING_MODAL'}),
+                       "stopped", ("ESC", {'CANCELLED'})]
+    assert cached_surface(target) is None
+    bpy.context.view_layer.update()
+    assert scene_state(bpy) == before
+    # The next click builds the tree afresh, to its end.
+    script["events"] = []
+    assert driven.build_tree(target=target) == {'FINISHED'}
+    assert cached_surface(target).structure.tree.depth >= 5
