@@ -71,10 +71,11 @@ class TargetSurface:
         self.build_seconds = build_seconds
         self.revision = next(_revisions)
 
-    def follow(self, obj, vertices, triangles, corner_normals):
+    def follow(self, obj, vertices, triangles, corner_normals, progress=None):
         """Take the object's current geometry if the counts stayed and at most
         ``REFIT_SHARE`` of the vertices and of the triangles differ from those the
-        structure was built for, refitting it; False otherwise (it needs a new one)."""
+        structure was built for, refitting it; False otherwise (it needs a new one). A
+        generator that yields after each stage of the refit (see :func:`_timed_steps`)."""
         if len(vertices) != len(self.vertices) or _count(triangles) != _count(self.triangles):
             return False
         same_triangles = triangles is None or np.array_equal(triangles, self.triangles)
@@ -87,10 +88,10 @@ class TargetSurface:
         changed = 0 if same_triangles else np.count_nonzero((triangles != built_triangles).any(axis=1))
         if moved > REFIT_SHARE * len(vertices) or changed > REFIT_SHARE * _count(triangles):
             return False
-        start = time.perf_counter()
-        self.structure.refit(vertices, None if same_triangles else triangles, tight=True)
+        _, seconds = yield from _timed_steps(
+            self.structure.refit_in_steps(vertices, None if same_triangles else triangles, tight=True), progress)
         self.triangles = triangles
-        self._take(obj, vertices, corner_normals, time.perf_counter() - start)
+        self._take(obj, vertices, corner_normals, seconds)
         self.refitted = True
         return True
 
@@ -457,37 +458,45 @@ def _target_surface_steps(obj, depsgraph, structure_name, options, element, role
     check_positions(owner, vertices)
     key = (structure_name, tuple(sorted(options.items())), element)
     cached = _cache.get(obj.name_full)
-    if (
-        cached is not None
-        and cached[0] == key
-        and cached[1].follow(obj, vertices, triangles, corner_normals)
-    ):
-        return cached[1]
+    if cached is not None and cached[0] == key:
+        try:
+            followed = yield from cached[1].follow(obj, vertices, triangles, corner_normals, progress)
+        except BaseException:  # Esc or a failure during a refit: that tree is neither old nor new
+            del _cache[obj.name_full]
+            raise
+        if followed:
+            return cached[1]
     # The stale tree, and those of objects deleted or renamed since, go before the build:
     # they would add to its peak memory (some 300 MB per tree at 1M triangles).
     _cache.pop(obj.name_full, None)
     existing = {o.name_full for o in bpy.data.objects}
     for name in [name for name in _cache if name not in existing]:
         del _cache[name]
-    steps = core.STRUCTURES[structure_name].build_in_steps(vertices, triangles, **options)
-    seconds = 0.0  # in the build's own stages, not the waits between them
+    structure, seconds = yield from _timed_steps(
+        core.STRUCTURES[structure_name].build_in_steps(vertices, triangles, **options), progress)
+    surface = TargetSurface(obj, element, vertices, triangles, corner_normals, structure, seconds)
+    _cache[obj.name_full] = (key, surface)
+    return surface
+
+
+def _timed_steps(steps, progress):
+    """``yield from`` the generator ``steps`` of a core build or refit, which yields the
+    fraction done, telling ``progress(done, total)`` (if any) of each; returns its value
+    and the seconds spent in its own stages, not in the waits between them."""
+    seconds = 0.0
     while True:
         start = time.perf_counter()
         try:
             fraction = next(steps)
-        except StopIteration as built:
-            structure = built.value
+        except StopIteration as finished:
             seconds += time.perf_counter() - start
-            break
+            if progress is not None:
+                progress(1000, 1000)
+            return finished.value, seconds
         seconds += time.perf_counter() - start
         if progress is not None:
             progress(int(1000 * fraction), 1000)
         yield
-    if progress is not None:
-        progress(1000, 1000)
-    surface = TargetSurface(obj, element, vertices, triangles, corner_normals, structure, seconds)
-    _cache[obj.name_full] = (key, surface)
-    return surface
 
 
 def cached_surface(name):

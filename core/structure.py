@@ -105,6 +105,7 @@ class SearchStructure:
         vertices = check_range("vertices", as_points("vertices", vertices, allow_empty=False))
         self._triangles = None if triangles is None else as_triangles(triangles, len(vertices))
         self.vertex_count = len(vertices)
+        self._refit_done = True  # False while a refit is under way (see refit_in_steps)
         # Cloud answers are input points, returned exactly as given.
         self._cloud = None if self._triangles is not None else vertices
         # Reduced along contiguous rows: min(axis=0) over (n, 3) rows takes 40 times as long.
@@ -178,6 +179,7 @@ class SearchStructure:
         """Generalised winding number of the mesh at each point, shape (n,)."""
         from .signed import winding_numbers
 
+        self._check_complete()
         return winding_numbers(self, as_points("points", points))
 
     def _closest_with_features(self, points, max_distance):
@@ -187,6 +189,7 @@ class SearchStructure:
     def _search(self, points, max_distance, normals, progress, workers=1, features=False):
         """The :class:`ClosestPoints` of the nearest items, and with ``features`` (meshes)
         the corner pair of the feature each closest point lies on (see TriangleFrames.closest)."""
+        self._check_complete()
         if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
             raise ValueError(f"workers must be a whole number >= 1; got {workers!r}")
         points = check_range("points", as_points("points", points))
@@ -271,6 +274,15 @@ class SearchStructure:
             than some 10k (62k triangles) to 100k (248k) queries follow a refit,
             ``tight=True`` pays for itself.
         """
+        for _ in self.refit_in_steps(vertices, triangles, tight):
+            pass
+
+    def refit_in_steps(self, vertices, triangles=None, tight=False):
+        """:meth:`refit` a stage at a time (see :meth:`build_in_steps`): a generator that
+        yields the estimated fraction done after the triangles' tables are made (at
+        1M triangles the bounds' fit after them took about 0.3 s). The input is checked
+        before anything changes, at the first step. A refit closed part-way leaves the
+        structure half-way, so that its searches raise until it is refitted again."""
         if not isinstance(tight, (bool, np.bool_)):
             raise TypeError(f"tight must be True or False; got {tight!r}")
         vertices = check_range("vertices", as_points("vertices", vertices, allow_empty=False))
@@ -289,6 +301,7 @@ class SearchStructure:
                     f"got {len(triangles)}. Build a new structure when the topology changes."
                 )
         local = shifted(vertices, -self.origin)
+        self._refit_done = False  # until the bounds fit the new items
         self._extent = largest_magnitude(local)
         if triangles is not None:
             self._triangles = triangles
@@ -302,8 +315,12 @@ class SearchStructure:
         else:
             self._items = self._make_items(local, self._order)
             self._cloud = vertices
-        for _ in self._prepare_items(refit=not tight):
-            pass
+        yield from self._prepare_items(refit=not tight)
+        self._refit_done = True
+
+    def _check_complete(self):
+        if not self._refit_done:
+            raise RuntimeError(f"This {type(self).__name__}'s refit was stopped part-way: refit it again, or build a new one")
 
     def face_normals(self, indices):
         """Unit normals of triangles ``indices`` (mesh only), shape (k, 3).
@@ -333,6 +350,7 @@ class SearchStructure:
             ``i`` choosing the low or high side along the box's local x, y, z axes
             (oriented for the covariance tree). Empty (0, 8, 3) beyond the deepest level.
         """
+        self._check_complete()
         rotation, low, high = self._node_box_frames(int(depth))
         bits = (np.arange(8)[:, None] >> np.arange(3)) & 1  # (8, 3)
         local = np.where(bits[None], high[:, None, :], low[:, None, :])  # (k, 8, 3)

@@ -419,3 +419,29 @@ def test_build_in_steps_stops_when_closed_and_checks_input_at_the_first_step(str
     bad = structure_cls.build_in_steps(vertices, triangles + len(vertices))
     with pytest.raises(ValueError, match="triangles"):
         next(bad)
+
+
+def test_refit_in_steps_stops_part_way_and_is_refused_until_refitted(structure_cls):
+    rng = np.random.default_rng(19)
+    vertices, triangles = random_mesh(rng, 400, 800)
+    moved = vertices + rng.normal(size=vertices.shape) * 0.05
+    points = rng.normal(size=(300, 3)) * 1.5
+    structure = structure_cls(vertices, triangles)
+    # Bad input is refused at the first step, before anything changes.
+    with pytest.raises(ValueError, match="same number of vertices"):
+        next(structure.refit_in_steps(moved[:-1]))
+    _, distances, _ = closest_on_mesh(points, vertices, triangles)
+    np.testing.assert_allclose(structure.closest_points(points).distances, distances, rtol=1e-12, atol=1e-12)
+    steps = structure.refit_in_steps(moved, tight=True)
+    fraction = next(steps)
+    assert isinstance(fraction, float) and 0.0 < fraction < 1.0
+    steps.close()
+    for search in (lambda: structure.closest_points(points), lambda: structure.node_boxes(1),
+                   lambda: structure.winding_numbers(points)):
+        with pytest.raises(RuntimeError, match="refit was stopped part-way: refit it again, or build a new one"):
+            search()
+    # Run to its end, a refit makes it whole again.
+    fractions = list(structure.refit_in_steps(moved))
+    assert fractions == sorted(fractions) and all(0.0 < f < 1.0 for f in fractions)
+    _, distances, _ = closest_on_mesh(points, moved, triangles)
+    np.testing.assert_allclose(structure.closest_points(points).distances, distances, rtol=1e-12, atol=1e-12)

@@ -244,3 +244,38 @@ def test_esc_during_the_build_changes_nothing_and_keeps_no_tree(bpy, scene, driv
     script["events"] = []
     assert driven.build_tree(target=target) == {'FINISHED'}
     assert cached_surface(target).structure.tree.depth >= 5
+
+
+def _edit_a_vertex(bpy, target):
+    """Move one base vertex: a few vertices of the subdivided surface move, so the
+    cached tree is refitted, not built again."""
+    target.data.vertices[0].co.z += 0.05
+    target.data.update()
+    bpy.context.view_layer.update()
+
+
+def test_a_click_refits_the_tree_in_steps_and_esc_then_keeps_no_tree(bpy, scene, driven, small_steps):
+    target = add_target(bpy)
+    source = add_source(bpy, subdivisions=4)
+    select_only(bpy, source)
+    _built(bpy, "Target")
+    _edit_a_vertex(bpy, target)
+    before = scene_state(bpy)
+    script["events"] = ['ESC']
+    assert driven.snap(target="Target") == {'CANCELLED'}
+    assert log == [("invoke", {'RUNNING_MODAL'}), "stopped", ("ESC", {'CANCELLED'})]
+    # Stopped half-way, the refitted tree is neither the old one nor the new: it goes.
+    assert cached_surface("Target") is None
+    bpy.context.view_layer.update()
+    assert scene_state(bpy) == before
+    # Run to its end, the same kind of edit refits the tree: a timer event after the
+    # refit's first stage, then one per slice.
+    _built(bpy, "Target")
+    structure = cached_surface("Target").structure
+    _edit_a_vertex(bpy, target)
+    script["events"] = []
+    expected, _ = expected_snap(bpy, world_positions(source), [target])
+    assert driven.snap(target="Target") == {'FINISHED'}
+    assert cached_surface("Target").structure is structure and cached_surface("Target").refitted
+    assert _timer_steps() == 1 + 13
+    np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
