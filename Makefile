@@ -11,6 +11,10 @@ STAMP2 := $(VENV2)/.installed-$(shell cksum < requirements-numpy2.txt | cut -d' 
 CORE_TESTS := tests/test_core_consistency.py tests/test_core_parts.py tests/test_core_validation.py \
 	tests/test_align.py tests/test_signed.py
 
+# A test still running after 10 minutes (each takes seconds) prints every thread's stack,
+# so that a hang shows where it is.
+HANG_REPORT := -o faulthandler_timeout=600
+
 .PHONY: test demo dist bench system-packages clean
 
 $(STAMP): requirements.txt
@@ -30,8 +34,8 @@ system-packages:
 	@sh tools/system_packages.sh
 
 test: $(STAMP) $(STAMP2) system-packages
-	$(PY) -m pytest tests $(PYTEST_ARGS)
-	$(VENV2)/bin/python -m pytest $(CORE_TESTS) $(PYTEST_ARGS)
+	$(PY) -m pytest tests $(HANG_REPORT) $(PYTEST_ARGS)
+	$(VENV2)/bin/python -m pytest $(CORE_TESTS) $(HANG_REPORT) $(PYTEST_ARGS)
 
 demo: $(STAMP) system-packages
 	$(PY) tools/demo.py --output demo_output
