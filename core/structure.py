@@ -73,9 +73,10 @@ class SearchStructure:
         """Build the structure a stage at a time, for callers that must stay responsive
         (an interactive tool answering Esc): ``cls(vertices, triangles, **options)``
         built as a generator that yields the estimated fraction done (a float from 0
-        to 1, rising) after each stage (each level of a tree, then three for the items
-        and bounds, the longest of which, fitting the bounds, takes about a quarter of
-        a covariance tree's build) and returns the structure. Closing it stops the build.
+        to 1, rising) after each stage (each level of a tree, then the leaves' frames
+        and the items' tables; the last stage, fitting the bounds, is the longest, about
+        a quarter of a covariance tree's build) and returns the structure. Closing it
+        stops the build.
 
         Examples
         --------
