@@ -17,6 +17,16 @@ STRUCTURES = list(core.STRUCTURES.values())
 REL = 1e-12
 
 
+def run_steps(steps):
+    """Everything a generator yields, and the value it returns."""
+    yielded = []
+    while True:
+        try:
+            yielded.append(next(steps))
+        except StopIteration as stop:
+            return yielded, stop.value
+
+
 def size_of(vertices):
     return float(np.ptp(vertices, axis=0).max()) or 1.0
 
@@ -380,14 +390,7 @@ def test_build_in_steps_yields_rising_fractions_and_builds_an_exact_structure(st
     vertices, triangles = random_mesh(rng, 1000, 3000)
     triangles = None if cloud else triangles
     points = rng.normal(size=(400, 3)) * 1.5
-    steps = structure_cls.build_in_steps(vertices, triangles)
-    fractions = []
-    while True:
-        try:
-            fractions.append(next(steps))
-        except StopIteration as built:
-            structure = built.value
-            break
+    fractions, structure = run_steps(structure_cls.build_in_steps(vertices, triangles))
     assert isinstance(structure, structure_cls)
     assert all(isinstance(f, float) for f in fractions)
     assert fractions == sorted(fractions) and 0.0 < fractions[0] and fractions[-1] < 1.0
@@ -408,14 +411,21 @@ def test_build_in_steps_yields_rising_fractions_and_builds_an_exact_structure(st
         np.testing.assert_array_equal(getattr(result, field), getattr(one_go, field))
 
 
-def test_build_in_steps_stops_when_closed_and_checks_input_at_the_first_step(structure_cls):
+def test_build_in_steps_stops_when_closed_and_checks_input_at_the_first_step(structure_cls, monkeypatch):
     rng = np.random.default_rng(18)
     vertices, triangles = random_mesh(rng, 300, 600)
+    fits = []
+    fit_bounds = structure_cls._fit_bounds
+    monkeypatch.setattr(structure_cls, "_fit_bounds", lambda self, refit=False: fits.append(refit) or fit_bounds(self, refit))
     steps = structure_cls.build_in_steps(vertices, triangles)
     next(steps)
     steps.close()
+    # Closed after its first stage, the build never reached its last one.
+    assert fits == []
     with pytest.raises(StopIteration):
         next(steps)
+    structure_cls(vertices, triangles)
+    assert fits == [False]
     bad = structure_cls.build_in_steps(vertices, triangles + len(vertices))
     with pytest.raises(ValueError, match="triangles"):
         next(bad)

@@ -12,7 +12,7 @@ import pytest
 
 import core
 from oracle import closest_on_mesh, closest_on_triangles, exact_squared_distance
-from test_core_consistency import STRUCTURES, random_mesh, sphere_mesh
+from test_core_consistency import STRUCTURES, random_mesh, run_steps, sphere_mesh
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -594,16 +594,6 @@ def test_principal_frames_agree_with_eigh_and_survive_degenerate_sets(k):
     np.testing.assert_allclose(variance[:, 2] / scale[:, 0], values[:, 0] / scale[:, 0], atol=1e-8)
     np.testing.assert_allclose(np.abs(frames[1, 0]), [1.0, 0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(np.abs(frames[2, 2]), [0.0, 0.0, 1.0], atol=1e-12)
-
-
-def run_steps(steps):
-    """Everything a generator yields, and the value it returns."""
-    yielded = []
-    while True:
-        try:
-            yielded.append(next(steps))
-        except StopIteration as stop:
-            return yielded, stop.value
 
 
 def test_build_tree_calls_split_for_every_node_and_stops_at_max_depth():
