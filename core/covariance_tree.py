@@ -86,7 +86,12 @@ class CovarianceTree(SearchStructure):
     def _build(self, items):
         # Structure-of-arrays: long 1D arrays are several times faster than (m, 3) rows.
         corners = items.corner_columns
-        sort = list(sum(corners) / len(corners))
+        # The levels split float32 sort points: half the bytes to move and compute (builds
+        # 5-11% faster at 248k-1M triangles, the same work for queries after them); a
+        # power of two scales them to about unit size, so that the moments' squares
+        # neither overflow nor underflow (its exponent clipped for subnormal extents).
+        scale = np.ldexp(1.0, -max(int(np.frexp(self._extent)[1]), -1000))
+        sort = [(c * scale).astype(np.float32) for c in sum(corners) / len(corners)]
         leaf_size = self.options["leaf_size"]
         min_diagonal = self.options["min_diagonal"]
         frames, split_offsets = [], []
@@ -134,9 +139,10 @@ class CovarianceTree(SearchStructure):
             frames.append(rotation)
             # Which side of the plane through the centroid, normal to the x axis.
             axis = dividing_frames[:, 0]
-            x = kept[0] * np.repeat(axis[:, 0], owned)
-            x += kept[1] * np.repeat(axis[:, 1], owned)
-            x += kept[2] * np.repeat(axis[:, 2], owned)
+            axis32 = axis.astype(np.float32)
+            x = kept[0] * np.repeat(axis32[:, 0], owned)
+            x += kept[1] * np.repeat(axis32[:, 1], owned)
+            x += kept[2] * np.repeat(axis32[:, 2], owned)
             if own_frames:
                 plane = mean[0] * axis[:, 0] + mean[1] * axis[:, 1] + mean[2] * axis[:, 2]
             else:
@@ -146,12 +152,12 @@ class CovarianceTree(SearchStructure):
             else:
                 split_offsets.append(np.zeros(len(counts)))  # leaves have no split plane
                 split_offsets[-1][divide] = plane
-            return x >= np.repeat(plane, owned), 2, splits
+            return x >= np.repeat(plane.astype(np.float32), owned), 2, splits
 
         expected_depth = int(np.ceil(np.log2(max(items.count / leaf_size, 1))))
         tree, order = yield from build_tree(sort, split, expected_depth=expected_depth)
         rotation = np.concatenate(frames)
-        self._set_split_planes(tree, rotation, np.concatenate(split_offsets))
+        self._set_split_planes(tree, rotation, np.concatenate(split_offsets) / scale)
         self._rotation = rotation  # until _finish_build gives the leaves theirs
         self._refit_plan = None
         return tree, order

@@ -209,6 +209,17 @@ def test_scales_and_far_from_origin(structure_cls, scale, offset):
 
 
 @pytest.mark.filterwarnings("error")
+def test_largest_coordinates_exact(structure_cls):
+    # Coordinates near COORDINATE_LIMIT: their squares, summed over a node's items in
+    # float32, would overflow (float32 copies must be scaled first).
+    rng = np.random.default_rng(13)
+    vertices, triangles = sphere_mesh(16)
+    vertices = vertices * core.COORDINATE_LIMIT
+    points = np.clip(rng.normal(size=(6, 3)) * 0.6, -1, 1) * core.COORDINATE_LIMIT
+    check_exact(structure_cls, vertices, triangles, np.vstack([points, vertices[:3]]))
+
+
+@pytest.mark.filterwarnings("error")
 def test_subnormal_scale_builds_without_overflow(structure_cls):
     # Extents near 1e-310: the reciprocal of the extent overflows, so no scale factor may
     # use it. (Squared distances underflow to 0 there, so only sanity can be asserted.)
