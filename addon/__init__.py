@@ -1,9 +1,10 @@
 """Everything that needs Blender: settings, operators, panel, drawing, command line."""
 
 from . import (align, build, command_line, cursor_undo, file_handlers, legend, measure, menus, overlay, panel, settings, snap,
-               surface)
+               surface, undo_state)
 
-_modules = (settings, file_handlers, cursor_undo, overlay, legend, build, snap, measure, align, panel, menus, command_line)
+_modules = (settings, file_handlers, cursor_undo, undo_state, overlay, legend, build, snap, measure, align, panel, menus,
+            command_line)
 
 
 def register():

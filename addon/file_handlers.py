@@ -3,7 +3,7 @@
 import bpy
 from bpy.app.handlers import persistent
 
-from . import legend, measure, overlay, surface
+from . import overlay, surface, undo_state
 from .common import add_handlers, remove_handlers
 
 
@@ -11,8 +11,7 @@ from .common import add_handlers, remove_handlers
 def _on_load_pre(*_args):
     overlay.set_enabled(False)
     overlay.clear()
-    legend.hide()
-    measure.last_measurement.update(rows=[], summary=None)
+    undo_state.clear()
     surface.clear_cache()
 
 

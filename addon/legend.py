@@ -4,6 +4,7 @@ while a heatmap is shown, and offscreen for the command line's --legend PNG."""
 import bpy
 import numpy as np
 
+from . import undo_state
 from .offscreen import draw_pixels, pixel_projection
 
 _state = {"handle": None, "data": None}
@@ -96,6 +97,9 @@ def hide():
 
 def current():
     return _state["data"]
+
+
+undo_state.add_part("legend", lambda data: hide() if data is None else show(data))
 
 
 def render_offscreen(data, width=400, height=360):

@@ -9,7 +9,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from bpy_extras.io_utils import ExportHelper
 
 from .. import core
-from . import heatmap, legend, overlay
+from . import heatmap, legend, overlay, undo_state
 from .common import UserError, check_editable
 from .operator_base import STEP_POINTS, SteppedOperator, poll_modes
 from .progress import Progress
@@ -20,8 +20,9 @@ from .surface import closest_in_slices, resolve_targets, target_surface_steps
 
 ATTRIBUTE = "surface_distance"
 CLOSEST_ATTRIBUTE = "surface_closest"
-#: The last measurement, per source: what the CSV export writes.
+#: The last measurement, per source: what the CSV export writes (as undo_state shows it).
 last_measurement = {"rows": [], "summary": None}
+undo_state.add_part("measurement", lambda shown: last_measurement.update(shown or {"rows": [], "summary": None}))
 
 
 class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitProperties, bpy.types.Operator):
@@ -104,29 +105,29 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
         )
         if self.use_hausdorff:
             summary["hausdorff"] = yield from self._hausdorff(context, sources, surfaces)
-        last_measurement["rows"] = []
+        rows = []
         for source, matches in per_source:
-            overlay.store_matches(source.obj.name, source.world, matches.points, matches.distances)
             source.store_attribute(ATTRIBUTE, matches.distances)
             if self.use_store_closest:
                 source.store_position_attribute(CLOSEST_ATTRIBUTE, matches.points)
-            last_measurement["rows"].append((source.obj.name, source.indices, source.world, matches))
+            rows.append((source.obj.name, source.indices, source.world, matches))
             if self.use_heatmap:
                 heatmap.apply(source, matches.distances, bool(sign), low, high, clamp=self.heatmap_clamp)
             if self.use_select_beyond:
                 source.select(~(np.abs(matches.distances) <= self.tolerance))
-        if not self.use_heatmap:
-            legend.hide()
-        else:
+        legend_data = None
+        if self.use_heatmap:
             texture = heatmap.ramp_texture(bool(sign))
             labels = [_length(context, v) for v in (low, (low + high) / 2, high)]
-            legend.show(legend.LegendData(heatmap.ramp_lut(texture), low, high, counts,
-                                          "Signed distance" if sign else "Distance", labels))
+            legend_data = legend.LegendData(heatmap.ramp_lut(texture), low, high, counts,
+                                           "Signed distance" if sign else "Distance", labels)
             heatmap.show_attribute_colours(context)
         if self.use_select_beyond:
             summary["selected_beyond_tolerance"] = int((np.abs(distances) > self.tolerance).sum())
         summary["seconds"] = time.perf_counter() - start
-        last_measurement["summary"] = summary
+        drawn = {source.obj.name: (source.world, m.points, m.distances) for source, m in per_source}
+        undo_state.record(context.scene, matches=overlay.matches_with(drawn), legend=legend_data,
+                          measurement={"rows": rows, "summary": summary})
         scene_settings(context).last_measure = json.dumps(summary)
         return self._finish(context, format_summary(summary), statistics=summary)
 

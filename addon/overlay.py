@@ -12,6 +12,7 @@ import numpy as np
 from mathutils import Matrix
 
 from .. import core
+from . import undo_state
 from .common import is_target_type
 from .offscreen import draw_pixels
 from .settings import scene_settings
@@ -20,20 +21,36 @@ from .surface import cached_surface
 geometry = core.overlay_geometry
 
 _state = {"handle": None, "key": None, "batches": None, "note": ""}
-# Last matches per source object: (source points, closest points, distances), world space.
+# Last matches per source object: (source points, closest points, distances), world
+# space, as undo_state shows them.
 _matches = {"version": 0, "sets": {}}
 
 
-def store_matches(name, sources, closest, distances):
-    """Remember a snap's or measurement's matches for drawing."""
-    _matches["sets"][name] = (np.array(sources), np.array(closest), np.array(distances))
+def store_matches(scene, matches):
+    """Remember a snap's matches for drawing, as part of ``scene``'s undo step (see
+    :func:`matches_with`)."""
+    undo_state.record(scene, matches=matches_with(matches))
+
+
+def matches_with(matches):
+    """The matches drawn, ``{source name: (source points, closest points, distances)}``,
+    with those of ``matches`` replacing the ones of the same sources: the "matches" part
+    of undo_state."""
+    kept = dict(undo_state.current("matches") or {})
+    kept.update({name: tuple(np.array(a) for a in arrays) for name, arrays in matches.items()})
+    return kept
+
+
+def _show_matches(sets):
+    _matches["sets"] = dict(sets or {})
     _matches["version"] += 1
+
+
+undo_state.add_part("matches", _show_matches)
 
 
 def clear():
-    """Forget matches and batches (file load, unregister)."""
-    _matches["sets"].clear()
-    _matches["version"] += 1
+    """Forget the batches (file load, unregister)."""
     _state.update(key=None, batches=None, note="")
 
 

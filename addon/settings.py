@@ -78,6 +78,10 @@ class ClosestSurfaceSettings(bpy.types.PropertyGroup):
         name="Cursor Step", options={'HIDDEN', 'SKIP_SAVE'},
         description="Internal: the cursor move this undo state belongs to",
     )
+    state_step: StringProperty(
+        name="State Step", options={'HIDDEN', 'SKIP_SAVE'},
+        description="Internal: the matches, measurement and legend shown in this undo state",
+    )
     last_report: StringProperty(name="Last Result", description="Summary of the last operation")
     last_measure: StringProperty(
         name="Last Measurement", description="Statistics of the last measurement, as JSON",

@@ -65,8 +65,8 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
         # Nothing is written until every vertex has its match: a cancel changes nothing.
         moved = far = 0
         with_modifiers = []
+        overlay.store_matches(context.scene, {s.obj.name: (s.world, m.points, m.distances) for s, m in per_source})
         for source, matches in per_source:
-            overlay.store_matches(source.obj.name, source.world, matches.points, matches.distances)
             found = matches.found
             goal = matches.points[found] + self.offset * matches.normals[found]
             step = (self.influence * source.weights[found])[:, None]

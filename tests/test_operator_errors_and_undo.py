@@ -7,6 +7,7 @@ import sys
 import numpy as np
 import pytest
 
+import blender_env
 from scenes import add_source, add_target, edit_with_selection, local_positions, select_only, undo_redo_check
 
 
@@ -204,3 +205,62 @@ def test_undo_redo_measure_attribute(bpy, scene, mode):
         return None if attribute is None else np.array([d.value for d in attribute.data]).tobytes()
 
     undo_redo_check(bpy, lambda: bpy.ops.closest_surface.measure('EXEC_DEFAULT', True, target="Target"), read)
+
+
+def test_undo_redo_what_is_shown_beside_the_scene(bpy, scene):
+    # The overlay's matches, the measurement Export Measurement writes and the heatmap's
+    # legend live outside Blender's data: undo and redo must take them back and forth too.
+    addon = sys.modules[blender_env.MODULE].addon
+    add_target(bpy)
+    source = add_source(bpy)
+    select_only(bpy, source)
+    corners = local_positions(bpy, "Source")
+
+    def shown():
+        matches, legend = addon.overlay._matches["sets"], addon.legend.current()
+        summary = addon.measure.last_measurement["summary"]
+        return (tuple(sorted(matches)), tuple(m[2].tobytes() for m in matches.values()),
+                None if legend is None else (legend.low, legend.high, legend.counts.tobytes()),
+                None if summary is None else (summary["count"], summary["mean"]),
+                bpy.ops.closest_surface.export_measurement.poll())
+
+    nothing = shown()
+    assert nothing == ((), (), None, None, False)
+    measure = lambda **options: bpy.ops.closest_surface.measure('EXEC_DEFAULT', True, target="Target", **options)
+    undo_redo_check(bpy, lambda: measure(use_heatmap=True), shown)
+    heatmap = shown()
+    assert heatmap[0] == ("Source",) and heatmap[2] is not None and heatmap[4]
+    # A second measurement: to the target's edges, without the heatmap.
+    undo_redo_check(bpy, lambda: measure(use_heatmap=False, target_element='EDGES'), shown)
+    plain = shown()
+    assert plain[2] is None and plain[1] != heatmap[1] and plain[3] != heatmap[3]
+    # Undone step by step, each state comes back as it was shown; a snap's matches too.
+    bpy.ops.ed.undo()
+    assert shown() == heatmap
+    undo_redo_check(bpy, lambda: bpy.ops.closest_surface.snap('EXEC_DEFAULT', True, target="Target", target_element='POINTS'),
+                    shown)
+    assert shown()[1] != heatmap[1] and shown()[2:] == heatmap[2:]
+    for _ in range(6):  # back through the steps pushed before each call, to before the first
+        bpy.ops.ed.undo()
+        if shown() != heatmap:
+            break
+    assert shown() == nothing
+    np.testing.assert_array_equal(local_positions(bpy, "Source"), corners)
+
+
+def test_states_beside_the_scene_are_kept_for_the_undo_steps_only(bpy, scene):
+    # Each kept state holds its matches and measurement arrays: as many as Blender keeps
+    # undo steps, plus the one shown.
+    undo_state = sys.modules[blender_env.MODULE].addon.undo_state
+    add_target(bpy)
+    select_only(bpy, add_source(bpy))
+    edit = bpy.context.preferences.edit
+    steps = edit.undo_steps
+    edit.undo_steps = 2
+    try:
+        for _ in range(5):
+            assert bpy.ops.closest_surface.measure('EXEC_DEFAULT', True, target="Target") == {'FINISHED'}
+        assert len(undo_state._history) == 3
+        assert bpy.context.scene.closest_surface.state_step in undo_state._history
+    finally:
+        edit.undo_steps = steps
