@@ -104,7 +104,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
             sign_method=sign, max_distance=self.limit(), histogram={"counts": counts.tolist(), "edges": edges.tolist()},
         )
         if self.use_hausdorff:
-            summary["hausdorff"] = yield from self._hausdorff(context, sources, surfaces)
+            summary["hausdorff"] = yield from self._hausdorff(context, sources, surfaces, interactive)
         rows = []
         for source, matches in per_source:
             source.store_attribute(ATTRIBUTE, matches.distances)
@@ -134,13 +134,22 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
     def _fixed_range(self):
         return (self.heatmap_min, self.heatmap_max) if self.heatmap_range == 'FIXED' else (None, None)
 
-    def _hausdorff(self, context, sources, surfaces):
+    def _hausdorff(self, context, sources, surfaces, interactive):
         """Two-way Hausdorff between each source's surface and the one target (a
-        generator, which yields while the source's structure is built)."""
+        generator, which yields while the source's structure is built and between the
+        searches' slices)."""
         result = {}
+        step, workers = STEP_POINTS if interactive else None, context.scene.closest_surface.threads
         for source in sources:
-            own = (yield from target_surface_steps(context, [source.obj], element="FACES", role="source"))[0].structure
-            h = core.hausdorff(own, surfaces[0].structure)
+            own = (yield from target_surface_steps(context, [source.obj], element="FACES", role="source"))[0]
+            a, b = core.hausdorff_samples(own.structure), core.hausdorff_samples(surfaces[0].structure)
+            total = len(a) + len(b)
+            with Progress(context, "Hausdorff distance") as progress:
+                forward = yield from closest_in_slices(surfaces[:1], a, step, workers=workers,
+                                                       progress=lambda done, _: progress.update(done, total))
+                backward = yield from closest_in_slices([own], b, step, workers=workers,
+                                                        progress=lambda done, _: progress.update(len(a) + done, total))
+            h = core.HausdorffResult.from_distances(a, forward.distances, b, backward.distances)
             result[source.obj.name] = {"forward": h.forward, "backward": h.backward, "symmetric": h.symmetric}
         return result
 

@@ -12,7 +12,7 @@ from ._checks import COORDINATE_LIMIT
 from .align import AlignResult, align
 from .bucket_grid import BucketGrid
 from . import heatmap
-from .hausdorff import HausdorffResult, hausdorff
+from .hausdorff import HausdorffResult, hausdorff, hausdorff_samples
 from .covariance_tree import CovarianceTree
 from .linear_search import LinearSearch
 from . import overlay_geometry
@@ -31,7 +31,7 @@ STRUCTURES = {
 DEFAULT_STRUCTURE = CovarianceTree
 
 __all__ = [
-    "AlignResult", "BucketGrid", "COORDINATE_LIMIT", "HausdorffResult", "hausdorff", "heatmap", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "LinearSearch",
+    "AlignResult", "BucketGrid", "COORDINATE_LIMIT", "HausdorffResult", "hausdorff", "hausdorff_samples", "heatmap", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "LinearSearch",
     "STRUCTURES", "SearchStructure", "overlay_geometry", "SphereOctree", "SphereSearch", "TrianglePoints",
     "align", "bounding_spheres", "closest_points_on_triangles", "distance_statistics", "query_order",
 ]

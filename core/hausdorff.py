@@ -29,6 +29,15 @@ class HausdorffResult:
     forward_point: np.ndarray
     backward_point: np.ndarray
 
+    @classmethod
+    def from_distances(cls, samples_a, forward, samples_b, backward):
+        """The result from each sample's distance to the other surface (``forward``
+        (k,) for ``samples_a`` (k, 3), ``backward`` for ``samples_b``), found by any
+        search: what :func:`hausdorff` returns for the same distances."""
+        i, j = int(np.argmax(forward)), int(np.argmax(backward))
+        return cls(float(forward[i]), float(backward[j]), float(max(forward[i], backward[j])),
+                   samples_a[i], samples_b[j])
+
 
 def hausdorff(structure_a, structure_b, samples_a=None, samples_b=None):
     """Two-way Hausdorff distance between the surfaces of two mesh structures.
@@ -51,15 +60,18 @@ def hausdorff(structure_a, structure_b, samples_a=None, samples_b=None):
     for name, structure in (("structure_a", structure_a), ("structure_b", structure_b)):
         if not getattr(structure, "is_mesh", False):
             raise TypeError(f"{name} must be a mesh search structure (built with triangles)")
-    a = _samples(structure_a) if samples_a is None else as_points("samples_a", samples_a, allow_empty=False)
-    b = _samples(structure_b) if samples_b is None else as_points("samples_b", samples_b, allow_empty=False)
-    forward = structure_b.closest_points(a).distances
-    backward = structure_a.closest_points(b).distances
-    i, j = int(np.argmax(forward)), int(np.argmax(backward))
-    return HausdorffResult(float(forward[i]), float(backward[j]), float(max(forward[i], backward[j])), a[i], b[j])
+    a = hausdorff_samples(structure_a) if samples_a is None else as_points("samples_a", samples_a, allow_empty=False)
+    b = hausdorff_samples(structure_b) if samples_b is None else as_points("samples_b", samples_b, allow_empty=False)
+    return HausdorffResult.from_distances(a, structure_b.closest_points(a).distances,
+                                          b, structure_a.closest_points(b).distances)
 
 
-def _samples(structure):
+def hausdorff_samples(structure):
+    """The default samples of :func:`hausdorff`: the vertices a mesh structure's
+    triangles use, then its triangles' centroids, shape (k, 3), float64 (in the space
+    the structure was built in). For searching them in slices of one's own."""
+    if not getattr(structure, "is_mesh", False):
+        raise TypeError("hausdorff_samples needs a mesh search structure (built with triangles)")
     items = structure._items
-    vertices = items.vertices[np.unique(items.triangles)] + structure.origin  # the vertices triangles use
+    vertices = items.vertices[np.unique(items.triangles)] + structure.origin
     return np.vstack([vertices, structure.surface_samples()[0]])

@@ -4,13 +4,16 @@ The bpy wheel has no event loop, so each tool is driven here by a test subclass 
 ``execute`` calls the tool's own ``invoke`` and ``modal`` with the events a user's
 session would send (only the timer and the modal handler are left out)."""
 
+import json
 import sys
 
 import numpy as np
 import pytest
 
 import blender_env
-from scenes import add_source, add_target, edit_with_selection, expected_snap, float32_tolerance, select_only, world_positions
+from oracle import closest_on_mesh
+from scenes import (add_source, add_target, edit_with_selection, evaluated_surface, expected_snap, float32_tolerance,
+                    select_only, world_positions)
 from test_align_operator import scan_scene
 from test_operator_errors_and_undo import scene_state
 
@@ -140,6 +143,49 @@ def test_measure_in_slices_equals_the_oracle(bpy, scene, driven, small_steps):
     assert driven.measure(target="Target", use_signed=True) == {'FINISHED'}
     stored = np.array([d.value for d in source.data.attributes["surface_distance"].data])
     np.testing.assert_allclose(np.abs(stored), expected, rtol=1e-5, atol=1e-6)
+
+
+def _hausdorff_samples(bpy, obj):
+    """The Hausdorff distance's samples of ``obj``: the vertices its triangles use, then
+    their centroids (world space), with its vertices and triangles."""
+    co, tris, _ = evaluated_surface(bpy, obj)
+    return np.vstack([co[np.unique(tris)], co[tris].mean(axis=1)]), co, tris
+
+
+def _measure_scene_with_trees(bpy):
+    """Target and source, both trees built (the Hausdorff distance searches both)."""
+    target = add_target(bpy)
+    source = add_source(bpy, subdivisions=4)
+    assert bpy.ops.closest_surface.build_tree(target="Source") == {'FINISHED'}
+    select_only(bpy, source)
+    _built(bpy, "Target")
+    return target, source
+
+
+def test_hausdorff_in_slices_equals_the_oracle(bpy, scene, driven, small_steps):
+    target, source = _measure_scene_with_trees(bpy)
+    assert driven.measure(target="Target", use_hausdorff=True) == {'FINISHED'}
+    own, co, tris = _hausdorff_samples(bpy, source)
+    other, target_co, target_tris = _hausdorff_samples(bpy, target)
+    # The measure's 13 slices of 642 vertices, then each way's samples in slices of 50.
+    assert _timer_steps() == 13 + -(-len(own) // 50) + -(-len(other) // 50)
+    h = json.loads(scene.closest_surface.last_measure)["hausdorff"]["Source"]
+    forward = closest_on_mesh(own, target_co, target_tris)[1].max()
+    backward = closest_on_mesh(other, co, tris)[1].max()
+    assert h["forward"] == pytest.approx(forward, rel=1e-5)
+    assert h["backward"] == pytest.approx(backward, rel=1e-5)
+    assert h["symmetric"] == max(h["forward"], h["backward"])
+
+
+def test_esc_during_the_hausdorff_distance_changes_nothing(bpy, scene, driven, small_steps):
+    _measure_scene_with_trees(bpy)
+    before = scene_state(bpy)
+    # Past the measure's 13 slices: in the Hausdorff distance's.
+    script["events"] = ['TIMER'] * 20 + ['ESC']
+    assert driven.measure(target="Target", use_hausdorff=True) == {'CANCELLED'}
+    assert log[-2:] == ["stopped", ("ESC", {'CANCELLED'})] and _timer_steps() == 20
+    bpy.context.view_layer.update()
+    assert scene_state(bpy) == before
 
 
 def _scene_for(bpy, tool):

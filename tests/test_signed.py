@@ -157,4 +157,10 @@ def test_two_way_hausdorff_against_brute_force():
     assert closest_on_mesh(result.forward_point[None], vb, tb)[1][0] == pytest.approx(forward, rel=1e-12)
     with pytest.raises(TypeError, match="structure_b must be a mesh search structure"):
         core.hausdorff(core.CovarianceTree(va, ta), core.CovarianceTree(vb))
+    # The samples it takes, for searches in slices of one's own (any order).
+    samples = core.hausdorff_samples(core.BucketGrid(vb, tb))
+    by_row = lambda rows: rows[np.lexsort(rows.T)]
+    np.testing.assert_allclose(by_row(samples), by_row(samples_b), rtol=0, atol=1e-15)
+    with pytest.raises(TypeError, match="hausdorff_samples needs a mesh search structure"):
+        core.hausdorff_samples(core.CovarianceTree(vb))
 
