@@ -106,7 +106,7 @@ class TriangleItems:
         # Corner k of triangle i turned by t is flat corner 3 i + TURNS[t, k], its input
         # corner gathered by table (an integer % costs 3 ns an item).
         turns = self._turns.astype(np.intp)
-        flat = self.triangles.ravel().astype(np.intp)
+        flat = np.asarray(self.triangles, dtype=np.intp).ravel()  # int64 already: no copy
         rows = 3 * np.arange(self.count)
         turned = [gather(self.vertex_columns, gather(flat, rows + gather(corner, turns)), axis=1) for corner in TURNS.T]
         frames = TriangleFrames(*turned, turns=self._turns)
