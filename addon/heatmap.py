@@ -9,6 +9,7 @@ import bpy
 import numpy as np
 
 from .. import core
+from . import undo_state
 
 COLOR_ATTRIBUTE = "surface_distance_color"
 _RAMPS = {
@@ -54,11 +55,46 @@ def apply(source, distances, signed, low=None, high=None, clamp=True):
 
 
 def show_attribute_colours(context):
-    """Switch every 3D viewport's Solid shading to attribute colours."""
-    screen = context.screen
-    if screen is None:
-        return
-    for area in screen.areas:
-        for space in area.spaces:
-            if space.type == 'VIEW_3D':
+    """Switch every 3D viewport of the screen to attribute colours in Solid shading.
+
+    Returns the value for the undo state's "shading" part: the viewports switched, by
+    this call or by earlier states still shown, each by pointer with the colour type
+    it had before (the screens are not part of Blender's undo, so undo gives these back).
+    """
+    switched = dict(undo_state.current("shading") or {})
+    if context.screen is not None:
+        for space in _viewports([context.screen]):
+            if space.shading.color_type != 'VERTEX':
+                switched.setdefault(space.as_pointer(), space.shading.color_type)
                 space.shading.color_type = 'VERTEX'
+    return switched
+
+
+def _show_shading(switched):
+    """Show the "shading" part of an undo state: the viewports it switched show
+    attribute colours; those an earlier shown state switched and this one did not get
+    their colour type back, unless changed by hand since. Viewports are looked up among
+    the screens there are, never kept: an area closed since is simply not found."""
+    global _applied
+    switched = switched or {}
+    for space in _viewports(bpy.data.screens):
+        pointer = space.as_pointer()
+        if pointer in switched and pointer not in _applied:  # redone
+            space.shading.color_type = 'VERTEX'
+        elif pointer in _applied and pointer not in switched and space.shading.color_type == 'VERTEX':  # undone
+            space.shading.color_type = _applied[pointer]
+    _applied = switched
+
+
+def _viewports(screens):
+    """The 3D viewports' spaces of ``screens``."""
+    for screen in screens:
+        for area in screen.areas:
+            for space in area.spaces:
+                if space.type == 'VIEW_3D':
+                    yield space
+
+
+# The "shading" part shown now.
+_applied = {}
+undo_state.add_part("shading", _show_shading)

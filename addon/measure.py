@@ -121,13 +121,14 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
             labels = [_length(context, v) for v in (low, (low + high) / 2, high)]
             legend_data = legend.LegendData(heatmap.ramp_lut(texture), low, high, counts,
                                            "Signed distance" if sign else "Distance", labels)
-            heatmap.show_attribute_colours(context)
         if self.use_select_beyond:
             summary["selected_beyond_tolerance"] = int((np.abs(distances) > self.tolerance).sum())
         summary["seconds"] = time.perf_counter() - start
         drawn = {source.obj.name: (source.world, m.points, m.distances) for source, m in per_source}
-        undo_state.record(context.scene, matches=overlay.matches_with(drawn), legend=legend_data,
-                          measurement={"rows": rows, "summary": summary})
+        shown = dict(matches=overlay.matches_with(drawn), legend=legend_data, measurement={"rows": rows, "summary": summary})
+        if self.use_heatmap:
+            shown["shading"] = heatmap.show_attribute_colours(context)
+        undo_state.record(context.scene, **shown)
         scene_settings(context).last_measure = json.dumps(summary)
         return self._finish(context, format_summary(summary), statistics=summary)
 

@@ -1,8 +1,8 @@
 """What the add-on shows from outside Blender's data, following undo and redo: the
-overlay's last matches, the last measurement (which Export Measurement writes) and the
-heatmap's legend.
+overlay's last matches, the last measurement (which Export Measurement writes), the
+heatmap's legend and the viewports it switched to attribute colours.
 
-Blender's undo restores its own data only, so these would keep showing an operation
+Blender's undo restores its own data only (not the screens), so these would keep showing an operation
 that was undone. Each change of them is recorded as a whole state under a fresh id kept
 in the scene, which undo and redo restore with the rest of it; after either, the state
 recorded under the scene's id is shown again (nothing where none was: a file just

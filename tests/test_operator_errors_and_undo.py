@@ -248,6 +248,45 @@ def test_undo_redo_what_is_shown_beside_the_scene(bpy, scene):
     np.testing.assert_array_equal(local_positions(bpy, "Source"), corners)
 
 
+def test_undo_gives_the_viewports_their_colours_back(bpy, scene):
+    # The heatmap switches the screen's viewports to attribute colours; Blender's undo
+    # leaves screens alone, so the add-on gives each its colour type back, unless it
+    # was changed by hand since.
+    add_target(bpy)
+    select_only(bpy, add_source(bpy))
+    screen = bpy.data.screens["Layout"]
+    view = next(space for area in screen.areas for space in area.spaces if space.type == 'VIEW_3D')
+    other = next(space for area in bpy.data.screens["Shading"].areas for space in area.spaces if space.type == 'VIEW_3D')
+    view.shading.color_type, other.shading.color_type = 'OBJECT', 'TEXTURE'
+
+    def measure(**options):
+        with bpy.context.temp_override(screen=screen):
+            assert bpy.ops.closest_surface.measure('EXEC_DEFAULT', True, target="Target", **options) == {'FINISHED'}
+
+    bpy.ops.ed.undo_push(message="before the heatmap")
+    measure(use_heatmap=True)
+    assert (view.shading.color_type, other.shading.color_type) == ('VERTEX', 'TEXTURE')  # this screen's only
+    bpy.ops.ed.undo()
+    assert view.shading.color_type == 'OBJECT'
+    assert "surface_distance_color" not in bpy.data.objects["Source"].data.attributes
+    bpy.ops.ed.redo()
+    assert view.shading.color_type == 'VERTEX'
+    # A later step that shows no heatmap of its own keeps it; undoing that step too.
+    bpy.ops.ed.undo_push(message="before the plain measurement")
+    measure(use_heatmap=False)
+    assert view.shading.color_type == 'VERTEX'
+    bpy.ops.ed.undo()
+    assert view.shading.color_type == 'VERTEX'
+    # Changed by hand since: left as the user set it when the heatmap is undone.
+    view.shading.color_type = 'SINGLE'
+    for _ in range(3):
+        bpy.ops.ed.undo()
+        if "surface_distance_color" not in bpy.data.objects["Source"].data.attributes:
+            break
+    assert "surface_distance_color" not in bpy.data.objects["Source"].data.attributes
+    assert view.shading.color_type == 'SINGLE'
+
+
 def test_states_beside_the_scene_are_kept_for_the_undo_steps_only(bpy, scene):
     # Each kept state holds its matches and measurement arrays: as many as Blender keeps
     # undo steps, plus the one shown.
