@@ -34,6 +34,10 @@ class HausdorffResult:
         """The result from each sample's distance to the other surface (``forward``
         (k,) for ``samples_a`` (k, 3), ``backward`` for ``samples_b``), found by any
         search: what :func:`hausdorff` returns for the same distances."""
+        samples_a = as_points("samples_a", samples_a, allow_empty=False)
+        samples_b = as_points("samples_b", samples_b, allow_empty=False)
+        forward, backward = (_distances(name, d, len(s)) for name, d, s in
+                             (("forward", forward, samples_a), ("backward", backward, samples_b)))
         i, j = int(np.argmax(forward)), int(np.argmax(backward))
         return cls(float(forward[i]), float(backward[j]), float(max(forward[i], backward[j])),
                    samples_a[i], samples_b[j])
@@ -75,3 +79,11 @@ def hausdorff_samples(structure):
     items = structure._items
     vertices = items.vertices[np.unique(items.triangles)] + structure.origin
     return np.vstack([vertices, structure.surface_samples()[0]])
+
+
+def _distances(name, values, count):
+    """``values`` as float64 distances, one per sample (a clear error otherwise)."""
+    values = np.asarray(values, dtype=np.float64)
+    if values.shape != (count,):
+        raise ValueError(f"{name} must hold one distance per sample ({count}); got shape {values.shape}")
+    return values

@@ -163,4 +163,10 @@ def test_two_way_hausdorff_against_brute_force():
     np.testing.assert_allclose(by_row(samples), by_row(samples_b), rtol=0, atol=1e-15)
     with pytest.raises(TypeError, match="hausdorff_samples needs a mesh search structure"):
         core.hausdorff_samples(core.CovarianceTree(vb))
+    # From distances found by any search: the same result, and a clear error for a miscount.
+    found = core.HausdorffResult.from_distances(samples_a, closest_on_mesh(samples_a, vb, tb)[1],
+                                                samples_b, closest_on_mesh(samples_b, va, ta)[1])
+    assert (found.forward, found.backward) == (forward, backward)
+    with pytest.raises(ValueError, match=r"backward must hold one distance per sample \(%d\); got shape \(3,\)" % len(samples_b)):
+        core.HausdorffResult.from_distances(samples_a, np.zeros(len(samples_a)), samples_b, np.zeros(3))
 
