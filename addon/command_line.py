@@ -55,6 +55,9 @@ def _parser():
     measure.add_argument("--winding-number", action="store_true",
                          help="decide inside by the winding number (open meshes, holes); implies --signed")
     measure.add_argument("--hausdorff", action="store_true", help="also the two-way Hausdorff distance")
+    measure.add_argument("--hausdorff-subdivisions", type=_positive_int, default=1, metavar="N",
+                         help="samples for --hausdorff: vertices, centroids and a lattice cutting each triangle "
+                         "into N*N (default 1: none); the JSON gives the surfaces' own distance's upper bound")
     measure.add_argument("--heatmap", action="store_true", help="colour the source's vertices by distance")
     measure.add_argument("--range", nargs=2, type=float, metavar=("LOW", "HIGH"), help="fixed heatmap range")
     measure.add_argument("--tolerance", type=_non_negative, help="select the vertices farther than this")
@@ -118,7 +121,8 @@ def _operator_call(args):
     if args.command == "measure":
         options = dict(common, source=args.source, use_signed=args.signed or args.winding_number,
                        sign_method='winding_number' if args.winding_number else 'pseudonormal',
-                       use_hausdorff=args.hausdorff, use_heatmap=args.heatmap or bool(args.legend),
+                       use_hausdorff=args.hausdorff, hausdorff_subdivisions=args.hausdorff_subdivisions,
+                       use_heatmap=args.heatmap or bool(args.legend),
                        use_store_closest=args.store_closest)
         if args.range:
             options.update(heatmap_range='FIXED', heatmap_min=args.range[0], heatmap_max=args.range[1])

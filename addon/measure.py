@@ -42,6 +42,12 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
     )
     use_hausdorff: BoolProperty(options={'SKIP_SAVE'}, name="Hausdorff", default=False,
                                 description="Also the two-way Hausdorff distance between the source and target surfaces")
+    hausdorff_subdivisions: IntProperty(
+        options={'SKIP_SAVE'}, name="Hausdorff Subdivisions", default=1, min=1, max=64,
+        description="The Hausdorff distance's samples: each surface's vertices and triangle centroids, and above 1 "
+        "the points that cut each triangle into this many times as many similar ones; more samples narrow the range "
+        "the surfaces' own distance lies in (the report gives its upper end)",
+    )
     use_heatmap: BoolProperty(options={'SKIP_SAVE'}, name="Heatmap", default=False,
                               description="Colour the vertices by distance (attribute 'surface_distance_color') and show a legend")
     heatmap_range: EnumProperty(
@@ -143,15 +149,20 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
         step, workers = STEP_POINTS if interactive else None, context.scene.closest_surface.threads
         for source in sources:
             own = (yield from target_surface_steps(context, [source.obj], element="FACES", role="source"))[0]
-            a, b = core.hausdorff_samples(own.structure), core.hausdorff_samples(surfaces[0].structure)
+            (a, covering_a), (b, covering_b) = (core.hausdorff_samples(surface.structure, self.hausdorff_subdivisions)
+                                                for surface in (own, surfaces[0]))
             total = len(a) + len(b)
             with Progress(context, "Hausdorff distance") as progress:
                 forward = yield from closest_in_slices(surfaces[:1], a, step, workers=workers,
                                                        progress=lambda done, _: progress.update(done, total))
                 backward = yield from closest_in_slices([own], b, step, workers=workers,
                                                         progress=lambda done, _: progress.update(len(a) + done, total))
-            h = core.HausdorffResult.from_distances(a, forward.distances, b, backward.distances)
-            result[source.obj.name] = {"forward": h.forward, "backward": h.backward, "symmetric": h.symmetric}
+            h = core.HausdorffResult.from_distances(a, forward.distances, b, backward.distances, covering_a, covering_b)
+            result[source.obj.name] = {
+                "forward": h.forward, "backward": h.backward, "symmetric": h.symmetric, "forward_bound": h.forward_bound,
+                "backward_bound": h.backward_bound, "symmetric_bound": h.symmetric_bound,
+                "subdivisions": self.hausdorff_subdivisions,
+            }
         return result
 
 
@@ -174,7 +185,8 @@ def format_summary(summary):
     if summary["max_distance"] is not None:
         text += f"; {summary['beyond']} beyond {summary['max_distance']:g}"
     for name, h in summary.get("hausdorff", {}).items():
-        text += f"; Hausdorff '{name}' {h['symmetric']:.6g} (to target {h['forward']:.6g}, back {h['backward']:.6g})"
+        text += (f"; Hausdorff '{name}' {h['symmetric']:.6g} (to target {h['forward']:.6g}, back {h['backward']:.6g};"
+                 f" the surfaces' own at most {h['symmetric_bound']:.6g})")
     return text
 
 

@@ -93,6 +93,8 @@ class CLOSEST_SURFACE_PT_results(SubPanel, bpy.types.Panel):
             for name, h in summary.get("hausdorff", {}).items():
                 grid.label(text=f"Hausdorff {name}")
                 grid.label(text=f"{h['symmetric']:.6g}")
+                grid.label(text="Surfaces' at most")
+                grid.label(text=f"{h['symmetric_bound']:.6g}")
 
 
 class CLOSEST_SURFACE_PT_overlay(SubPanel, bpy.types.Panel):

@@ -1,15 +1,26 @@
 """Two-way Hausdorff distance between two triangle meshes."""
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
-from ._checks import as_points
+from ._checks import as_points, check_count
+
+# Every point of a triangle lies within its longest edge over sqrt(3) of one of its
+# corners (the equilateral triangle's circumradius is the worst case; an obtuse one's
+# is at most half its longest edge).
+_COVERING = 1.0 / np.sqrt(3.0)
 
 
 @dataclass
 class HausdorffResult:
     """Directed and symmetric Hausdorff distances, with where they are attained.
+
+    The sampled values bound the surfaces' own from below; where the samples are the
+    default ones (see :func:`hausdorff_samples`), the bounds bound them from above:
+    the surface-to-surface distance from A to B lies between ``forward`` and
+    ``forward_bound``.
 
     Attributes
     ----------
@@ -21,6 +32,9 @@ class HausdorffResult:
         ``max(forward, backward)``.
     forward_point, backward_point : ndarray, shape (3,)
         The samples (of A and of B) where the directed distances are attained.
+    forward_bound, backward_bound, symmetric_bound : float or None
+        Upper bounds of the surfaces' own directed and symmetric Hausdorff distances
+        (each value plus its samples' covering radius); None for samples given without one.
     """
 
     forward: float
@@ -28,34 +42,44 @@ class HausdorffResult:
     symmetric: float
     forward_point: np.ndarray
     backward_point: np.ndarray
+    forward_bound: Optional[float] = None
+    backward_bound: Optional[float] = None
+    symmetric_bound: Optional[float] = None
 
     @classmethod
-    def from_distances(cls, samples_a, forward, samples_b, backward):
+    def from_distances(cls, samples_a, forward, samples_b, backward, covering_a=None, covering_b=None):
         """The result from each sample's distance to the other surface (``forward``
         (k,) for ``samples_a`` (k, 3), ``backward`` for ``samples_b``), found by any
-        search: what :func:`hausdorff` returns for the same distances."""
+        search: what :func:`hausdorff` returns for the same distances. ``covering_a``
+        and ``covering_b`` are the samples' covering radii (as :func:`hausdorff_samples`
+        returns), for the upper bounds."""
         samples_a = as_points("samples_a", samples_a, allow_empty=False)
         samples_b = as_points("samples_b", samples_b, allow_empty=False)
         forward, backward = (_distances(name, d, len(s)) for name, d, s in
                              (("forward", forward, samples_a), ("backward", backward, samples_b)))
         i, j = int(np.argmax(forward)), int(np.argmax(backward))
+        bounds = [None if covering is None else float(value + covering)
+                  for value, covering in ((forward[i], covering_a), (backward[j], covering_b))]
+        symmetric_bound = None if None in bounds else max(bounds)
         return cls(float(forward[i]), float(backward[j]), float(max(forward[i], backward[j])),
-                   samples_a[i], samples_b[j])
+                   samples_a[i], samples_b[j], *bounds, symmetric_bound)
 
 
-def hausdorff(structure_a, structure_b, samples_a=None, samples_b=None):
+def hausdorff(structure_a, structure_b, samples_a=None, samples_b=None, subdivisions=1):
     """Two-way Hausdorff distance between the surfaces of two mesh structures.
 
     Each direction takes the largest exact distance from the samples of one mesh to the
-    other surface; the samples default to each mesh's vertices and triangle centroids
-    (pass denser ``samples_a`` / ``samples_b`` arrays to bound the surface-to-surface
-    value more tightly: it can be attained inside a triangle).
+    other surface: by default those of :func:`hausdorff_samples` with ``subdivisions``
+    (then the result also bounds the surfaces' own distances from above), or the
+    ``samples_a`` / ``samples_b`` arrays you pass.
 
     Parameters
     ----------
     structure_a, structure_b : SearchStructure
         Mesh structures (``triangles`` given).
     samples_a, samples_b : array_like, shape (k, 3), optional
+    subdivisions : int, default 1
+        See :func:`hausdorff_samples`.
 
     Returns
     -------
@@ -64,21 +88,52 @@ def hausdorff(structure_a, structure_b, samples_a=None, samples_b=None):
     for name, structure in (("structure_a", structure_a), ("structure_b", structure_b)):
         if not getattr(structure, "is_mesh", False):
             raise TypeError(f"{name} must be a mesh search structure (built with triangles)")
-    a = hausdorff_samples(structure_a) if samples_a is None else as_points("samples_a", samples_a, allow_empty=False)
-    b = hausdorff_samples(structure_b) if samples_b is None else as_points("samples_b", samples_b, allow_empty=False)
+    check_count("subdivisions", subdivisions)
+    (a, covering_a), (b, covering_b) = (
+        hausdorff_samples(structure, subdivisions) if samples is None
+        else (as_points(name, samples, allow_empty=False), None)
+        for name, samples, structure in (("samples_a", samples_a, structure_a), ("samples_b", samples_b, structure_b)))
     return HausdorffResult.from_distances(a, structure_b.closest_points(a).distances,
-                                          b, structure_a.closest_points(b).distances)
+                                          b, structure_a.closest_points(b).distances, covering_a, covering_b)
 
 
-def hausdorff_samples(structure):
-    """The default samples of :func:`hausdorff`: the vertices a mesh structure's
-    triangles use, then its triangles' centroids, shape (k, 3), float64 (in the space
-    the structure was built in). For searching them in slices of one's own."""
+def hausdorff_samples(structure, subdivisions=1):
+    """The default samples of :func:`hausdorff` on a mesh structure, and how densely
+    they cover its surface.
+
+    The samples are the vertices its triangles use, each triangle's centroid and, with
+    ``subdivisions`` s > 1, the points that cut each triangle into s * s triangles
+    similar to it (those that divide its edges into s equal parts, and the lattice
+    between them): (s + 1)(s + 2) / 2 - 3 more per triangle.
+
+    Returns
+    -------
+    samples : ndarray, shape (k, 3), float64
+        In the space the structure was built in.
+    covering_radius : float
+        Every point of the surface lies within this distance of a sample: the longest
+        edge over s sqrt(3), plus a margin for the samples' rounding. The distance to
+        the other surface changes by at most as much as the point moves, so the
+        surfaces' own directed Hausdorff distance is at most the sampled one plus this.
+    """
     if not getattr(structure, "is_mesh", False):
         raise TypeError("hausdorff_samples needs a mesh search structure (built with triangles)")
+    check_count("subdivisions", subdivisions)
+    s = subdivisions
     items = structure._items
-    vertices = items.vertices[np.unique(items.triangles)] + structure.origin
-    return np.vstack([vertices, structure.surface_samples()[0]])
+    a, b, c = items.corners
+    # Barycentric weights of the lattice points but the corners, and the centroid
+    # where it is not one of them.
+    weights = [(i / s, j / s, (s - i - j) / s) for i in range(s + 1) for j in range(s + 1 - i) if max(i, j, s - i - j) < s]
+    if s % 3:
+        weights.append((1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0))
+    on_triangles = np.concatenate([wa * a + wb * b + wc * c for wa, wb, wc in weights])
+    vertices = items.vertices[np.unique(items.triangles)]
+    longest = np.sqrt(max(float(np.max(np.sum((p - q) ** 2, axis=1))) for p, q in ((a, b), (b, c), (c, a))))
+    # The samples are rounded to their world coordinates' last places.
+    rounding = 8 * np.finfo(np.float64).eps * (float(np.abs(items.vertices).max()) + float(np.abs(structure.origin).max()))
+    samples = np.vstack([vertices, on_triangles]) + structure.origin
+    return samples, longest * _COVERING / s + rounding
 
 
 def _distances(name, values, count):

@@ -111,3 +111,21 @@ def exact_closest_on_mesh(points, vertices, triangles):
         distances.append(float(low) ** 0.5)
         winners.append({i for i, s in enumerate(sq) if s == low})
     return np.array(distances), winners
+
+
+def hausdorff_samples(vertices, triangles, s):
+    """The Hausdorff distance's samples, built point by point: the vertices the triangles
+    use, each triangle's barycentric lattice of s steps per edge but its corners, and
+    the centroids where the lattice does not hold them; with the samples' covering
+    radius, each triangle's longest edge over s sqrt(3) at most."""
+    points = [vertices[np.unique(triangles)]]
+    for a, b, c in vertices[triangles]:
+        for i in range(s + 1):
+            for j in range(s + 1 - i):
+                if max(i, j, s - i - j) < s:
+                    points.append([(i * a + j * b + (s - i - j) * c) / s])
+        if s % 3:
+            points.append([(a + b + c) / 3])
+    corners = vertices[triangles]
+    longest = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max()
+    return np.concatenate(points), longest / (s * np.sqrt(3))

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import blender_env
-from oracle import closest_on_mesh, closest_on_triangles
+from oracle import closest_on_mesh, closest_on_triangles, hausdorff_samples
 from scenes import (edit_with_selection, evaluated_surface, float32_tolerance, geometry_nodes, select_only,
                     world_positions)
 from test_operator_errors_and_undo import assert_cancelled
@@ -68,6 +68,29 @@ def test_signed_measure_and_hausdorff(bpy, scene, ball_scale):
     assert h["backward"] == pytest.approx(backward, rel=1e-5)
     assert h["symmetric"] == pytest.approx(max(forward, backward), rel=1e-5)
     assert "Hausdorff 'Probe'" in bpy.context.scene.closest_surface.last_report
+
+
+def test_hausdorff_subdivisions_narrow_the_range(bpy, scene):
+    ball, probe = ball_and_probe(bpy)
+    co, tris, _ = evaluated_surface(bpy, ball)
+    pco, ptris, _ = evaluated_surface(bpy, probe)
+    previous = None
+    for n in (1, 4):
+        assert bpy.ops.closest_surface.measure(target="Ball", use_hausdorff=True, hausdorff_subdivisions=n) == {'FINISHED'}
+        h = json.loads(scene.closest_surface.last_measure)["hausdorff"]["Probe"]
+        samples_probe, covering_probe = hausdorff_samples(pco, ptris, n)
+        samples_ball, covering_ball = hausdorff_samples(co, tris, n)
+        forward = closest_on_mesh(samples_probe, co, tris)[1].max()
+        backward = closest_on_mesh(samples_ball, pco, ptris)[1].max()
+        assert h["subdivisions"] == n
+        assert h["forward"] == pytest.approx(forward, rel=1e-5) and h["backward"] == pytest.approx(backward, rel=1e-5)
+        assert h["forward_bound"] == pytest.approx(forward + covering_probe, rel=1e-5)
+        assert h["backward_bound"] == pytest.approx(backward + covering_ball, rel=1e-5)
+        assert h["symmetric_bound"] == max(h["forward_bound"], h["backward_bound"])
+        if previous is not None:  # the denser samples' range lies within the sparser one's
+            assert previous["symmetric"] <= h["symmetric"] <= h["symmetric_bound"] < previous["symmetric_bound"]
+        previous = h
+    assert f"the surfaces' own at most {h['symmetric_bound']:.6g}" in scene.closest_surface.last_report
 
 
 @pytest.mark.parametrize("signed", [False, True])
@@ -217,7 +240,7 @@ def test_command_line_writes_csv_json_and_legend(bpy, scene, tmp_path):
         [sys.executable, str(ROOT / "tools" / "blender.py"), "-b", str(path), "-c", "closest_surface", "measure",
          "--source", "Probe", "--target", "Ball", "--signed", "--heatmap", "--csv", str(out),
          "--legend", str(tmp_path / "legend.png"), "--json", str(tmp_path / "result.json"), "--store-closest",
-         "--save", str(tmp_path / "measured.blend")],
+         "--hausdorff", "--hausdorff-subdivisions", "2", "--save", str(tmp_path / "measured.blend")],
         capture_output=True, text=True, timeout=300,
     )
     assert run.returncode == 0, run.stderr
@@ -225,7 +248,10 @@ def test_command_line_writes_csv_json_and_legend(bpy, scene, tmp_path):
         rows = list(csv.DictReader(f))
     np.testing.assert_allclose(np.abs([float(r["distance"]) for r in rows]), distances, rtol=1e-5, atol=1e-6)
     assert json.loads((tmp_path / "deviation.json").read_text())["signed"] is True
-    assert json.loads((tmp_path / "result.json").read_text())["statistics"]["count"] == len(distances)
+    statistics = json.loads((tmp_path / "result.json").read_text())["statistics"]
+    assert statistics["count"] == len(distances)
+    h = statistics["hausdorff"]["Probe"]
+    assert h["subdivisions"] == 2 and h["symmetric"] < h["symmetric_bound"]
     image = bpy.data.images.load(str(tmp_path / "legend.png"))
     assert tuple(image.size) == (400, 360)
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "measured.blend"))

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import core
-from oracle import closest_on_mesh
+from oracle import closest_on_mesh, hausdorff_samples as oracle_samples
 from core.signed import METHODS as SIGN_METHODS
 from test_core_consistency import STRUCTURES, sphere_mesh
 
@@ -157,10 +157,8 @@ def test_two_way_hausdorff_against_brute_force():
     assert closest_on_mesh(result.forward_point[None], vb, tb)[1][0] == pytest.approx(forward, rel=1e-12)
     with pytest.raises(TypeError, match="structure_b must be a mesh search structure"):
         core.hausdorff(core.CovarianceTree(va, ta), core.CovarianceTree(vb))
-    # The samples it takes, for searches in slices of one's own (any order).
-    samples = core.hausdorff_samples(core.BucketGrid(vb, tb))
-    by_row = lambda rows: rows[np.lexsort(rows.T)]
-    np.testing.assert_allclose(by_row(samples), by_row(samples_b), rtol=0, atol=1e-15)
+    # Samples passed: no bound on the surfaces' own distances.
+    assert core.hausdorff(core.CovarianceTree(va, ta), core.BucketGrid(vb, tb), samples_a=samples_a).forward_bound is None
     with pytest.raises(TypeError, match="hausdorff_samples needs a mesh search structure"):
         core.hausdorff_samples(core.CovarianceTree(vb))
     # From distances found by any search: the same result, and a clear error for a miscount.
@@ -170,3 +168,55 @@ def test_two_way_hausdorff_against_brute_force():
     with pytest.raises(ValueError, match=r"backward must hold one distance per sample \(%d\); got shape \(3,\)" % len(samples_b)):
         core.HausdorffResult.from_distances(samples_a, np.zeros(len(samples_a)), samples_b, np.zeros(3))
 
+
+
+def _assert_same_points(rows, expected):
+    """The same points in any order (each within rounding of one of the others)."""
+    assert rows.shape == expected.shape
+    gaps = np.sqrt(((rows[:, None] - expected[None]) ** 2).sum(axis=2))
+    assert gaps.min(axis=1).max() < 1e-14 and gaps.min(axis=0).max() < 1e-14
+
+
+@pytest.mark.parametrize("subdivisions", [1, 2, 3, 4])
+def test_hausdorff_bounds_the_surfaces_own_distance(subdivisions):
+    # Coarse spheres: between samples the surfaces lie farther apart than at them.
+    va, ta = sphere_mesh(6)
+    vb, tb = sphere_mesh(8)
+    vb = vb * [1.3, 0.8, 1.0] + [0.2, 0.0, -0.1]
+    result = core.hausdorff(core.CovarianceTree(va, ta), core.CovarianceTree(vb, tb), subdivisions=subdivisions)
+    samples, expected_covering = oracle_samples(va, ta, subdivisions)
+    own, covering = core.hausdorff_samples(core.CovarianceTree(va, ta), subdivisions)
+    _assert_same_points(own, samples)
+    assert covering == pytest.approx(expected_covering, rel=1e-12)
+    forward = closest_on_mesh(samples, vb, tb)[1].max()
+    assert result.forward == pytest.approx(forward, rel=1e-12)
+    # The lattice of 12 steps holds these samples: its value lies between the sampled
+    # one and the bound (the surfaces' own lies there too).
+    dense = closest_on_mesh(oracle_samples(va, ta, 12)[0], vb, tb)[1].max()
+    assert result.forward <= dense <= result.forward_bound
+    assert result.forward_bound == pytest.approx(result.forward + covering, rel=1e-12)
+    assert result.symmetric_bound == max(result.forward_bound, result.backward_bound)
+
+
+@pytest.mark.parametrize("corners", [
+    [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, np.sqrt(0.75), 0.0]],  # equilateral: the worst case
+    [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.45, 0.08, 0.0]],  # obtuse
+    [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],  # right-angled
+    [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.3, 0.002, 0.0]],  # a needle
+], ids=["equilateral", "obtuse", "right", "needle"])
+@pytest.mark.parametrize("subdivisions", [1, 2, 5])
+def test_hausdorff_samples_cover_each_triangle(corners, subdivisions):
+    corners = np.array(corners) * 3.0 + [10.0, -4.0, 2.0]
+    triangle = core.CovarianceTree(corners, np.array([[0, 1, 2]]))
+    samples, covering = core.hausdorff_samples(triangle, subdivisions)
+    # Random points on the triangle, and their distance to the nearest sample.
+    rng = np.random.default_rng(subdivisions)
+    r1, r2 = np.sqrt(rng.random(20000)), rng.random(20000)
+    points = (1 - r1)[:, None] * corners[0] + (r1 * (1 - r2))[:, None] * corners[1] + (r1 * r2)[:, None] * corners[2]
+    farthest = np.sqrt(((points[:, None] - samples[None]) ** 2).sum(axis=2).min(axis=1)).max()
+    assert farthest <= covering
+    equilateral = np.allclose(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1), 3.0)
+    if equilateral and subdivisions == 2:  # the centres of its corner sub-triangles are that far
+        assert farthest >= 0.97 * covering
+    with pytest.raises(ValueError, match="subdivisions must be a whole number >= 1"):
+        core.hausdorff_samples(triangle, 0)
