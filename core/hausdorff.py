@@ -103,8 +103,8 @@ def hausdorff_samples(structure, subdivisions=1):
 
     The samples are the vertices its triangles use, each triangle's centroid and, with
     ``subdivisions`` s > 1, the points that cut each triangle into s * s triangles
-    similar to it (those that divide its edges into s equal parts, and the lattice
-    between them): (s + 1)(s + 2) / 2 - 3 more per triangle.
+    similar to it: s - 1 on each edge (once per edge, however many triangles share it)
+    and (s - 1)(s - 2) / 2 inside each triangle.
 
     Returns
     -------
@@ -122,17 +122,22 @@ def hausdorff_samples(structure, subdivisions=1):
     s = subdivisions
     items = structure._items
     a, b, c = items.corners
-    # Barycentric weights of the lattice points but the corners, and the centroid
-    # where it is not one of them.
-    weights = [(i / s, j / s, (s - i - j) / s) for i in range(s + 1) for j in range(s + 1 - i) if max(i, j, s - i - j) < s]
-    if s % 3:
-        weights.append((1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0))
-    on_triangles = np.concatenate([wa * a + wb * b + wc * c for wa, wb, wc in weights])
-    vertices = items.vertices[np.unique(items.triangles)]
+    vertices, triangles = items.vertices, items.triangles
+    # Points on edges once per edge, not once per triangle that has it (a third fewer
+    # samples): each edge as its vertex pair in ascending order, as one integer key.
+    pairs = np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1)
+    edges = np.unique(pairs[:, 0] * len(vertices) + pairs[:, 1])
+    start, end = vertices[edges // len(vertices)], vertices[edges % len(vertices)]
+    on_edges = [((s - t) * start + t * end) / s for t in range(1, s)]
+    # Inside each triangle: the lattice points off its edges, and the centroid where it
+    # is not one of them.
+    weights = [(i, j, s - i - j) for i in range(1, s) for j in range(1, s - i)]
+    inside = [(i * a + j * b + k * c) / s for i, j, k in weights] + ([(a + b + c) / 3] if s % 3 else [])
+    used = vertices[np.unique(triangles)]
     longest = np.sqrt(max(float(np.max(np.sum((p - q) ** 2, axis=1))) for p, q in ((a, b), (b, c), (c, a))))
     # The samples are rounded to their world coordinates' last places.
     rounding = 8 * np.finfo(np.float64).eps * (float(np.abs(items.vertices).max()) + float(np.abs(structure.origin).max()))
-    samples = np.vstack([vertices, on_triangles]) + structure.origin
+    samples = np.vstack([used, *on_edges, *inside]) + structure.origin
     return samples, longest * _COVERING / s + rounding
 
 

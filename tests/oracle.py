@@ -115,15 +115,18 @@ def exact_closest_on_mesh(points, vertices, triangles):
 
 def hausdorff_samples(vertices, triangles, s):
     """The Hausdorff distance's samples, built point by point: the vertices the triangles
-    use, each triangle's barycentric lattice of s steps per edge but its corners, and
-    the centroids where the lattice does not hold them; with the samples' covering
-    radius, each triangle's longest edge over s sqrt(3) at most."""
+    use, the points dividing each edge (once per edge) into s equal parts, each
+    triangle's barycentric lattice of s steps inside it, and the centroids where the
+    lattice does not hold them; with the samples' covering radius, each triangle's
+    longest edge over s sqrt(3) at most."""
     points = [vertices[np.unique(triangles)]]
+    edges = {tuple(sorted((int(u), int(v)))) for row in triangles for u, v in zip(row, np.roll(row, -1))}
+    for u, v in sorted(edges):
+        points += [[((s - t) * vertices[u] + t * vertices[v]) / s] for t in range(1, s)]
     for a, b, c in vertices[triangles]:
-        for i in range(s + 1):
-            for j in range(s + 1 - i):
-                if max(i, j, s - i - j) < s:
-                    points.append([(i * a + j * b + (s - i - j) * c) / s])
+        for i in range(1, s):
+            for j in range(1, s - i):
+                points.append([(i * a + j * b + (s - i - j) * c) / s])
         if s % 3:
             points.append([(a + b + c) / 3])
     corners = vertices[triangles]
