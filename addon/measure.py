@@ -25,6 +25,11 @@ last_measurement = {"rows": [], "summary": None}
 undo_state.add_part("measurement", lambda shown: last_measurement.update(shown or {"rows": [], "summary": None}))
 
 
+# Samples of one surface a Hausdorff distance may search: some 0.5 GB of them, and
+# minutes of searching at a million triangles.
+MAX_HAUSDORFF_SAMPLES = 20_000_000
+
+
 class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitProperties, bpy.types.Operator):
     """Measure the distance from vertices (Edit Mode: the selected ones; Object Mode: all of the selected objects') to the target surface, and store it in the 'surface_distance' attribute. Esc cancels"""
 
@@ -43,10 +48,10 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
     use_hausdorff: BoolProperty(options={'SKIP_SAVE'}, name="Hausdorff", default=False,
                                 description="Also the two-way Hausdorff distance between the source and target surfaces")
     hausdorff_subdivisions: IntProperty(
-        options={'SKIP_SAVE'}, name="Hausdorff Subdivisions", default=1, min=1, max=64,
+        options={'SKIP_SAVE'}, name="Hausdorff Subdivisions", default=1, min=1, max=32,
         description="The Hausdorff distance's samples: each surface's vertices and triangle centroids, and above 1 "
-        "the points that cut each triangle into this many times as many similar ones; more samples narrow the range "
-        "the surfaces' own distance lies in (the report gives its upper end)",
+        "the lattice that cuts each triangle into n x n similar ones; more samples narrow the range the surfaces' "
+        "own distance lies in (the report gives its upper end)",
     )
     use_heatmap: BoolProperty(options={'SKIP_SAVE'}, name="Heatmap", default=False,
                               description="Colour the vertices by distance (attribute 'surface_distance_color') and show a legend")
@@ -94,6 +99,8 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
             if self.use_store_closest and source.has_zero_scale():
                 raise UserError(f"'{source.obj.name}' has a zero scale: its own space cannot hold the closest points")
         targets, surfaces = yield from self._surface_steps(context, targets)
+        if self.use_hausdorff:  # refused before the searches; the sources' own surfaces when they are built
+            self._check_hausdorff_samples(targets[0].name, surfaces[0].structure)
         sign = self.sign_method if self.use_signed else None
         per_source = []
         with Progress(context, "Measuring") as progress:
@@ -149,6 +156,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
         step, workers = STEP_POINTS if interactive else None, context.scene.closest_surface.threads
         for source in sources:
             own = (yield from target_surface_steps(context, [source.obj], element="FACES", role="source"))[0]
+            self._check_hausdorff_samples(source.obj.name, own.structure)
             (a, covering_a), (b, covering_b) = (core.hausdorff_samples(surface.structure, self.hausdorff_subdivisions)
                                                 for surface in (own, surfaces[0]))
             total = len(a) + len(b)
@@ -164,6 +172,16 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
                 "subdivisions": self.hausdorff_subdivisions,
             }
         return result
+
+
+    def _check_hausdorff_samples(self, name, structure):
+        """A :class:`UserError` where the Hausdorff distance's samples of a surface would
+        be more than MAX_HAUSDORFF_SAMPLES (counted as if no two triangles shared an edge)."""
+        n = self.hausdorff_subdivisions
+        count = structure.vertex_count + structure.item_count * (3 * (n - 1) + (n - 1) * (n - 2) // 2 + 1)
+        if count > MAX_HAUSDORFF_SAMPLES:
+            raise UserError(f"The Hausdorff distance at {n} subdivisions would search up to {count:,} samples of "
+                            f"'{name}' (at most {MAX_HAUSDORFF_SAMPLES:,}): lower Hausdorff Subdivisions")
 
 
 def _length(context, value):

@@ -248,6 +248,23 @@ def test_undo_redo_what_is_shown_beside_the_scene(bpy, scene):
     np.testing.assert_array_equal(local_positions(bpy, "Source"), corners)
 
 
+def test_hausdorff_with_too_many_samples_is_refused(bpy, scene, monkeypatch):
+    # At 2 subdivisions a surface's samples are counted as its vertices and 4 per
+    # triangle: the target's 42 + 4 * 80 = 362, the source's 642 + 4 * 1280 = 5762.
+    add_source(bpy, name="Small", subdivisions=2, location=(3.0, 0.0, 0.0))
+    select_only(bpy, add_source(bpy, subdivisions=4))
+    measure = sys.modules[blender_env.MODULE].addon.measure
+    call = lambda: bpy.ops.closest_surface.measure(target="Small", use_hausdorff=True, hausdorff_subdivisions=2)
+    monkeypatch.setattr(measure, "MAX_HAUSDORFF_SAMPLES", 361)
+    assert_cancelled(bpy, call, r"The Hausdorff distance at 2 subdivisions would search up to 362 samples of 'Small' "
+                                r"\(at most 361\): lower Hausdorff Subdivisions")
+    # The source's, when its own surface is built (after the measurement: nothing written yet).
+    monkeypatch.setattr(measure, "MAX_HAUSDORFF_SAMPLES", 5761)
+    assert_cancelled(bpy, call, r"would search up to 5,762 samples of 'Source' \(at most 5,761\)")
+    monkeypatch.setattr(measure, "MAX_HAUSDORFF_SAMPLES", 5762)
+    assert call() == {'FINISHED'}
+
+
 def test_undo_gives_the_viewports_their_colours_back(bpy, scene):
     # The heatmap switches the screen's viewports to attribute colours; Blender's undo
     # leaves screens alone, so the add-on gives each its colour type back, unless it
