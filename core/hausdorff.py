@@ -5,7 +5,7 @@ from typing import Optional
 
 import numpy as np
 
-from ._checks import as_points, check_count
+from ._checks import as_points, check_count, check_length
 
 # Every point of a triangle lies within its longest edge over sqrt(3) of one of its
 # corners (the equilateral triangle's circumradius is the worst case; an obtuse one's
@@ -57,6 +57,9 @@ class HausdorffResult:
         samples_b = as_points("samples_b", samples_b, allow_empty=False)
         forward, backward = (_distances(name, d, len(s)) for name, d, s in
                              (("forward", forward, samples_a), ("backward", backward, samples_b)))
+        for name, covering in (("covering_a", covering_a), ("covering_b", covering_b)):
+            if covering is not None:
+                check_length(name, covering)
         i, j = int(np.argmax(forward)), int(np.argmax(backward))
         bounds = [None if covering is None else float(value + covering)
                   for value, covering in ((forward[i], covering_a), (backward[j], covering_b))]

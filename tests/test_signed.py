@@ -167,6 +167,8 @@ def test_two_way_hausdorff_against_brute_force():
     assert (found.forward, found.backward) == (forward, backward)
     with pytest.raises(ValueError, match=r"backward must hold one distance per sample \(%d\); got shape \(3,\)" % len(samples_b)):
         core.HausdorffResult.from_distances(samples_a, np.zeros(len(samples_a)), samples_b, np.zeros(3))
+    with pytest.raises(ValueError, match="covering_b must be a number >= 0; got -1.0"):
+        core.HausdorffResult.from_distances(samples_a, np.zeros(len(samples_a)), samples_b, np.zeros(len(samples_b)), 0.1, -1.0)
 
 
 
