@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import blender_env
-from oracle import closest_on_mesh
+from oracle import closest_on_mesh, hausdorff_samples
 from scenes import (add_source, add_target, edit_with_selection, evaluated_surface, expected_snap, float32_tolerance,
                     select_only, world_positions)
 from test_align_operator import scan_scene
@@ -145,13 +145,6 @@ def test_measure_in_slices_equals_the_oracle(bpy, scene, driven, small_steps):
     np.testing.assert_allclose(np.abs(stored), expected, rtol=1e-5, atol=1e-6)
 
 
-def _hausdorff_samples(bpy, obj):
-    """The Hausdorff distance's samples of ``obj``: the vertices its triangles use, then
-    their centroids (world space), with its vertices and triangles."""
-    co, tris, _ = evaluated_surface(bpy, obj)
-    return np.vstack([co[np.unique(tris)], co[tris].mean(axis=1)]), co, tris
-
-
 def _measure_scene_with_trees(bpy):
     """Target and source, both trees built (the Hausdorff distance searches both)."""
     target = add_target(bpy)
@@ -165,8 +158,9 @@ def _measure_scene_with_trees(bpy):
 def test_hausdorff_in_slices_equals_the_oracle(bpy, scene, driven, small_steps):
     target, source = _measure_scene_with_trees(bpy)
     assert driven.measure(target="Target", use_hausdorff=True) == {'FINISHED'}
-    own, co, tris = _hausdorff_samples(bpy, source)
-    other, target_co, target_tris = _hausdorff_samples(bpy, target)
+    co, tris, _ = evaluated_surface(bpy, source)
+    target_co, target_tris, _ = evaluated_surface(bpy, target)
+    own, other = hausdorff_samples(co, tris, 1)[0], hausdorff_samples(target_co, target_tris, 1)[0]
     # The measure's 13 slices of 642 vertices, then each way's samples in slices of 50.
     assert _timer_steps() == 13 + -(-len(own) // 50) + -(-len(other) // 50)
     h = json.loads(scene.closest_surface.last_measure)["hausdorff"]["Source"]
