@@ -169,6 +169,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
             result[source.obj.name] = {
                 "forward": h.forward, "backward": h.backward, "symmetric": h.symmetric, "forward_bound": h.forward_bound,
                 "backward_bound": h.backward_bound, "symmetric_bound": h.symmetric_bound,
+                "closest_approach": h.closest_approach, "closest_approach_bound": h.closest_approach_bound,
                 "subdivisions": self.hausdorff_subdivisions,
             }
         return result
@@ -204,7 +205,8 @@ def format_summary(summary):
         text += f"; {summary['beyond']} beyond {summary['max_distance']:g}"
     for name, h in summary.get("hausdorff", {}).items():
         text += (f"; Hausdorff '{name}' {h['symmetric']:.6g} (to target {h['forward']:.6g}, back {h['backward']:.6g};"
-                 f" the surfaces' own at most {h['symmetric_bound']:.6g})")
+                 f" the surfaces' own at most {h['symmetric_bound']:.6g}); closest approach {h['closest_approach']:.6g}"
+                 f" (at least {h['closest_approach_bound']:.6g})")
     return text
 
 

@@ -35,6 +35,13 @@ class HausdorffResult:
     forward_bound, backward_bound, symmetric_bound : float or None
         Upper bounds of the surfaces' own directed and symmetric Hausdorff distances
         (each value plus its samples' covering radius); None for samples given without one.
+    closest_approach : float
+        Smallest distance from a sample of either mesh to the other surface: the
+        surfaces come at least this close.
+    closest_approach_bound : float or None
+        A lower bound of how close the surfaces come (0 where they may touch): each
+        direction's smallest distance less its samples' covering radius, the larger
+        of the two; None for samples given without any covering radius.
     """
 
     forward: float
@@ -45,6 +52,8 @@ class HausdorffResult:
     forward_bound: Optional[float] = None
     backward_bound: Optional[float] = None
     symmetric_bound: Optional[float] = None
+    closest_approach: float = np.inf
+    closest_approach_bound: Optional[float] = None
 
     @classmethod
     def from_distances(cls, samples_a, forward, samples_b, backward, covering_a=None, covering_b=None):
@@ -64,8 +73,13 @@ class HausdorffResult:
         bounds = [None if covering is None else float(value + covering)
                   for value, covering in ((forward[i], covering_a), (backward[j], covering_b))]
         symmetric_bound = None if None in bounds else max(bounds)
+        nearest = (float(forward.min()), float(backward.min()))
+        # Every point lies within the covering radius of a sample, whose distance is at
+        # least the smallest: so each direction bounds the approach from below.
+        below = [value - covering for value, covering in zip(nearest, (covering_a, covering_b)) if covering is not None]
+        approach_bound = max(0.0, *below) if below else None
         return cls(float(forward[i]), float(backward[j]), float(max(forward[i], backward[j])),
-                   samples_a[i], samples_b[j], *bounds, symmetric_bound)
+                   samples_a[i], samples_b[j], *bounds, symmetric_bound, min(nearest), approach_bound)
 
 
 def hausdorff(structure_a, structure_b, samples_a=None, samples_b=None, subdivisions=1):

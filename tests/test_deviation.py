@@ -87,10 +87,16 @@ def test_hausdorff_subdivisions_narrow_the_range(bpy, scene):
         assert h["forward_bound"] == pytest.approx(forward + covering_probe, rel=1e-5)
         assert h["backward_bound"] == pytest.approx(backward + covering_ball, rel=1e-5)
         assert h["symmetric_bound"] == max(h["forward_bound"], h["backward_bound"])
+        nearest = (closest_on_mesh(samples_probe, co, tris)[1].min(), closest_on_mesh(samples_ball, pco, ptris)[1].min())
+        assert h["closest_approach"] == pytest.approx(min(nearest), rel=1e-5, abs=1e-6)
+        assert h["closest_approach_bound"] == pytest.approx(
+            max(0.0, nearest[0] - covering_probe, nearest[1] - covering_ball), rel=1e-5, abs=1e-6)
         if previous is not None:  # the denser samples' range lies within the sparser one's
             assert previous["symmetric"] <= h["symmetric"] <= h["symmetric_bound"] < previous["symmetric_bound"]
         previous = h
-    assert f"the surfaces' own at most {h['symmetric_bound']:.6g}" in scene.closest_surface.last_report
+    report = scene.closest_surface.last_report
+    assert f"the surfaces' own at most {h['symmetric_bound']:.6g}" in report
+    assert f"closest approach {h['closest_approach']:.6g} (at least {h['closest_approach_bound']:.6g})" in report
 
 
 @pytest.mark.parametrize("signed", [False, True])

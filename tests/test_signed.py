@@ -200,6 +200,27 @@ def test_hausdorff_bounds_the_surfaces_own_distance(subdivisions):
     assert result.symmetric_bound == max(result.forward_bound, result.backward_bound)
 
 
+@pytest.mark.parametrize("gap", [0.6, -0.4], ids=["apart", "crossing"])
+@pytest.mark.parametrize("subdivisions", [1, 3])
+def test_closest_approach_lies_in_its_range(gap, subdivisions):
+    # Spheres of radius 1 and 0.6 (faceted), their centres 1.6 + gap apart.
+    va, ta = sphere_mesh(6)
+    vb, tb = sphere_mesh(7)
+    vb = vb * 0.6 + [1.6 + gap, 0.0, 0.0]
+    result = core.hausdorff(core.CovarianceTree(va, ta), core.CovarianceTree(vb, tb), subdivisions=subdivisions)
+    own, other = oracle_samples(va, ta, subdivisions)[0], oracle_samples(vb, tb, subdivisions)[0]
+    sampled = min(closest_on_mesh(own, vb, tb)[1].min(), closest_on_mesh(other, va, ta)[1].min())
+    assert result.closest_approach == pytest.approx(sampled, rel=1e-12)
+    # The 12-step lattices come closer (they hold these samples), and no closer than the bound.
+    dense = min(closest_on_mesh(oracle_samples(va, ta, 12)[0], vb, tb)[1].min(),
+                closest_on_mesh(oracle_samples(vb, tb, 12)[0], va, ta)[1].min())
+    assert result.closest_approach_bound <= dense <= result.closest_approach * (1 + 1e-12)
+    if gap > 0:
+        assert result.closest_approach_bound > 0.3  # the surfaces stay some 0.6 apart
+    else:  # they cross: the bound cannot say more than that they may touch
+        assert result.closest_approach_bound == 0.0
+
+
 @pytest.mark.parametrize("corners", [
     [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, np.sqrt(0.75), 0.0]],  # equilateral: the worst case
     [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.45, 0.08, 0.0]],  # obtuse
