@@ -96,7 +96,7 @@ class CLOSEST_SURFACE_PT_results(SubPanel, bpy.types.Panel):
                 grid.label(text="Surfaces' at most")
                 grid.label(text=f"{h['symmetric_bound']:.6g}")
                 grid.label(text="Closest approach")
-                grid.label(text=f"{h['closest_approach_bound']:.6g} - {h['closest_approach']:.6g}")
+                grid.label(text=f"{h['closest_approach_bound']:.6g} to {h['closest_approach']:.6g}")
 
 
 class CLOSEST_SURFACE_PT_overlay(SubPanel, bpy.types.Panel):

@@ -153,7 +153,7 @@ def hausdorff_samples(structure, subdivisions=1):
     used = vertices[np.unique(triangles)]
     longest = np.sqrt(max(float(np.max(np.sum((p - q) ** 2, axis=1))) for p, q in ((a, b), (b, c), (c, a))))
     # The samples are rounded to their world coordinates' last places.
-    rounding = 8 * np.finfo(np.float64).eps * (float(np.abs(items.vertices).max()) + float(np.abs(structure.origin).max()))
+    rounding = 8 * np.finfo(np.float64).eps * (float(np.abs(vertices).max()) + float(np.abs(structure.origin).max()))
     samples = np.vstack([used, *on_edges, *inside]) + structure.origin
     return samples, longest * _COVERING / s + rounding
 
