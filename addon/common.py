@@ -48,6 +48,19 @@ def mesh_object(name, role):
     return obj
 
 
+# What a source can be: its vertices, or its points, are moved or measured.
+SOURCE_TYPES = {'MESH', 'POINTCLOUD'}
+
+
+def source_object(name, role="source"):
+    """The mesh or point cloud object called ``name``, whose vertices or points are worked on."""
+    obj = _named_object(name, role)
+    if obj.type not in SOURCE_TYPES:
+        raise UserError(f"The {role} '{name}' is a {obj.type.lower()}, not a mesh or point cloud: "
+                        "pick a mesh or point cloud object")
+    return obj
+
+
 def target_object(name, role="target"):
     """The object called ``name`` if it can be searched: a mesh, curve, surface, text,
     metaball or point cloud object."""

@@ -35,6 +35,12 @@ def read_point_positions(pointcloud):
     return co.reshape(-1, 3).astype(np.float64)
 
 
+def write_point_positions(pointcloud, local):
+    """Set every point position of a point cloud from a (n, 3) array and tag it changed."""
+    pointcloud.attributes["position"].data.foreach_set("vector", np.ascontiguousarray(local, dtype=np.float32).ravel())
+    pointcloud.update_tag()
+
+
 def read_corner_vertices(mesh):
     """The vertex of every face corner, (corners,) int32: one attribute array, at 1M
     triangles 0.16 s faster than the triangles' "vertices", looked up one by one. In

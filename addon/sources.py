@@ -1,15 +1,21 @@
 """The vertices an operator moves or measures: selected ones in edit mode, all (or a
-vertex group's) in object mode, read and written in bulk, in world space."""
+vertex group's) in object mode, read and written in bulk, in world space; or all the
+points of a point cloud."""
 
 import numpy as np
 
-from .common import UserError, check_editable, check_evaluated, mesh_object
-from .mesh_data import EditMeshAccess, read_corner_vertices, read_vertices, to_local, to_world, world_matrix, write_vertices
+from .common import SOURCE_TYPES, UserError, check_editable, check_evaluated, source_object
+from .mesh_data import (EditMeshAccess, read_corner_vertices, read_point_positions, read_vertices, to_local, to_world,
+                        world_matrix, write_point_positions, write_vertices)
+
+# What a source can be: its vertices or points are moved or measured.
+SOURCE_TYPES = {'MESH', 'POINTCLOUD'}
 from .surface import check_positions
 
 
 class SourceVertices:
-    """Chosen vertices of one mesh object.
+    """Chosen vertices of one mesh object, or the points of a point cloud object (in
+    Object Mode: all of them).
 
     Attributes
     ----------
@@ -27,7 +33,13 @@ class SourceVertices:
         self.matrix = world_matrix(obj)
         mesh = obj.data
         self._key = None
-        if edit_mode:
+        self._cloud = obj.type == 'POINTCLOUD'
+        if self._cloud:
+            if vertex_group:
+                raise UserError(f"'{obj.name}' is a point cloud, which has no vertex groups: clear Vertex Group")
+            local = read_point_positions(mesh)
+            indices = np.arange(len(local))
+        elif edit_mode:
             self._edit = EditMeshAccess(obj)
             local, selected = self._edit.read()
             indices = np.flatnonzero(selected)
@@ -57,8 +69,11 @@ class SourceVertices:
 
     def vertex_normals(self):
         """World-space unit vertex normals of the chosen vertices (the base mesh's); NaN
-        rows for vertices in no face, whose normal Blender makes up (along their position)."""
+        rows for vertices in no face, whose normal Blender makes up (along their position),
+        and for every point of a point cloud."""
         mesh = self.obj.data
+        if self._cloud:
+            return np.full((len(self.indices), 3), np.nan)
         normals = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
         mesh.vertex_normals.foreach_get("vector", normals)
         normals = normals.reshape(-1, 3)[self.indices].astype(np.float64) @ np.linalg.inv(self.matrix[:3, :3])
@@ -89,7 +104,9 @@ class SourceVertices:
             self._edit.write(changed, local[changed])
             return
         mesh = self.obj.data
-        if self._key is not None:
+        if self._cloud:
+            write_point_positions(mesh, local)
+        elif self._key is not None:
             self._key.data.foreach_set("co", local.astype(np.float32).ravel())
             if self._key == mesh.shape_keys.reference_key:
                 write_vertices(mesh, local)
@@ -117,7 +134,8 @@ class SourceVertices:
         full = np.tile(np.array(fill, dtype=np.float32), (self.vertex_count, 1))
         full[self.indices] = rgba
         attribute = self._store(self.obj.data.color_attributes, name, 'FLOAT_COLOR', "float_color", "color", full)
-        self.obj.data.color_attributes.active_color = attribute
+        if not self._cloud:  # a point cloud has no displayed colour attribute to choose
+            self.obj.data.color_attributes.active_color = attribute
 
     def _store(self, attributes, name, data_type, layer_kind, field, values):
         """Create (or retype) a point attribute and fill it, through the BMesh in edit mode."""
@@ -132,7 +150,7 @@ class SourceVertices:
             self._edit.store_layer(layer_kind, name, values)
         else:
             attribute.data.foreach_set(field, values.ravel())
-            self.obj.data.update()
+            self._updated()
         return attributes.get(name)
 
     def select(self, mask):
@@ -142,22 +160,32 @@ class SourceVertices:
             return
         flags = np.zeros(self.vertex_count, dtype=bool)
         flags[self.indices[mask]] = True
+        if self._cloud:  # the points' selection is an attribute (all selected without it)
+            self._store(self.obj.data.attributes, ".selection", 'BOOLEAN', "bool", "value", flags)
+            return
         self.obj.data.vertices.foreach_set("select", flags)
         self.obj.data.update()
+
+    def _updated(self):
+        """Tag the data changed: a mesh recomputes what depends on it, a point cloud is re-evaluated."""
+        if self._cloud:
+            self.obj.data.update_tag()
+        else:
+            self.obj.data.update()
 
 
 def resolve_sources(context, targets, source="", vertex_group="", allow_target=False):
     """The vertices to work on: ``source``'s, edit mode's selection, or the selected objects'."""
     if source:
-        objects, edit_mode = [mesh_object(source, "source")], False
+        objects, edit_mode = [source_object(source, "source")], False
         check_evaluated(objects[0], context.evaluated_depsgraph_get(), "source")
     elif context.mode == 'EDIT_MESH':
         objects, edit_mode = list(context.objects_in_mode_unique_data), True
     else:
-        objects = [o for o in context.selected_objects if o.type == 'MESH' and o not in targets]
+        objects = [o for o in context.selected_objects if o.type in SOURCE_TYPES and o not in targets]
         edit_mode = False
         if not objects:
-            raise UserError("Nothing selected: select the mesh objects to work on (other than the target)")
+            raise UserError("Nothing selected: select the mesh or point cloud objects to work on (other than the target)")
     _check_own_meshes(objects)
     if not allow_target:
         for obj in objects:
@@ -179,9 +207,10 @@ def _check_own_meshes(objects):
     for obj in objects:
         first = owners.setdefault(obj.data.name_full, obj)
         if first is not obj:
+            kind = "point cloud" if obj.type == 'POINTCLOUD' else "mesh"
             raise UserError(
-                f"'{first.name}' and '{obj.name}' share the mesh '{obj.data.name}', which holds one set of "
-                "vertices for both: select only one of them, or give each its own mesh "
+                f"'{first.name}' and '{obj.name}' share the {kind} '{obj.data.name}', which holds one set of "
+                f"vertices for both: select only one of them, or give each its own {kind} "
                 "(Object > Relations > Make Single User > Object & Data)"
             )
 

@@ -10,8 +10,9 @@ from oracle import closest_on_mesh
 
 
 def world_positions(obj, key=None):
-    """World-space positions of a mesh's vertices (or of a shape key's points)."""
-    data = key.data if key is not None else obj.data.vertices
+    """World-space positions of a mesh's vertices (or of a shape key's points, or of a
+    point cloud's points)."""
+    data = key.data if key is not None else obj.data.points if obj.type == 'POINTCLOUD' else obj.data.vertices
     co = np.array([v.co[:] for v in data], dtype=np.float64)
     m = np.array(obj.matrix_world)
     return co @ m[:3, :3].T + m[:3, 3]
@@ -158,6 +159,8 @@ def select_only(bpy, *objects):
 
 def local_positions(bpy, name):
     obj = bpy.data.objects[name]
+    if obj.type == 'POINTCLOUD':
+        return np.array([p.co[:] for p in obj.data.points])
     if obj.mode == 'EDIT':
         obj.update_from_editmode()
     return np.array([v.co[:] for v in obj.data.vertices])

@@ -16,7 +16,7 @@ def scene_state(bpy):
     state = {"cursor": tuple(bpy.context.scene.cursor.location)}
     for obj in bpy.data.objects:
         state[obj.name] = (tuple(map(tuple, obj.matrix_world)),)
-        if obj.type == 'MESH':
+        if obj.type in {'MESH', 'POINTCLOUD'}:
             state[obj.name] += (local_positions(bpy, obj.name).tobytes(), tuple(sorted(a.name for a in obj.data.attributes)))
     return state
 

@@ -1,0 +1,114 @@
+"""Point cloud objects as sources: their points are snapped and measured like a mesh's
+vertices in Object Mode, against the brute-force oracle, in one undo step."""
+
+import sys
+
+import numpy as np
+
+import blender_env
+from oracle import closest_on_mesh
+from scenes import (add_source, add_target, evaluated_surface, expected_snap, float32_tolerance, local_positions,
+                    select_only, undo_redo_check, world_positions)
+from test_operator_errors_and_undo import assert_cancelled
+
+
+def add_cloud(bpy, name="Cloud"):
+    """The usual source sphere (rotated, non-uniformly scaled), converted to a point cloud."""
+    add_source(bpy, name=name, subdivisions=3)
+    bpy.ops.object.convert(target='POINTCLOUD')
+    cloud = bpy.context.object
+    assert cloud.type == 'POINTCLOUD' and len(cloud.data.points) == 162
+    return cloud
+
+
+def point_values(cloud, name):
+    attribute = cloud.data.attributes[name]
+    assert attribute.domain == 'POINT'
+    return np.array([d.value for d in attribute.data])
+
+
+def test_snap_moves_every_point_onto_the_evaluated_world_surface(bpy, scene):
+    target = add_target(bpy)
+    cloud = add_cloud(bpy)
+    select_only(bpy, cloud)
+    expected, _ = expected_snap(bpy, world_positions(cloud), [target])
+    assert bpy.ops.closest_surface.snap(target="Target") == {'FINISHED'}
+    np.testing.assert_allclose(world_positions(cloud), expected, atol=float32_tolerance(expected))
+
+
+def test_snap_by_name_is_one_undo_step_and_redo_reapplies(bpy, scene):
+    add_target(bpy)
+    add_cloud(bpy)
+    select_only(bpy)
+    undo_redo_check(bpy, lambda: bpy.ops.closest_surface.snap('EXEC_DEFAULT', True, target="Target", source="Cloud"),
+                    lambda: local_positions(bpy, "Cloud").tobytes())
+
+
+def test_snap_beside_a_mesh_source_and_beyond_a_limit(bpy, scene):
+    target = add_target(bpy)
+    cloud = add_cloud(bpy)
+    mesh = add_source(bpy, name="Mesh", location=(0.1, 0.3, -0.2))
+    select_only(bpy, cloud, mesh)
+    before = {obj.name: (world_positions(obj), local_positions(bpy, obj.name)) for obj in (cloud, mesh)}
+    limit = 0.3
+    assert bpy.ops.closest_surface.snap(target="Target", use_max_distance=True, max_distance=limit) == {'FINISHED'}
+    for obj in (cloud, mesh):
+        world, local = before[obj.name]
+        expected, distances = expected_snap(bpy, world, [target])
+        near = distances <= limit
+        assert 0 < near.sum() < len(near)
+        np.testing.assert_allclose(world_positions(obj)[near], expected[near], atol=float32_tolerance(expected))
+        # The points beyond the limit keep their stored coordinates bit for bit.
+        np.testing.assert_array_equal(local_positions(bpy, obj.name)[~near], local[~near])
+
+
+def test_facing_only_takes_the_nearest_face_for_points_and_says_so(bpy, scene):
+    target = add_target(bpy)
+    cloud = add_cloud(bpy)
+    select_only(bpy, cloud)
+    expected, _ = expected_snap(bpy, world_positions(cloud), [target])
+    assert bpy.ops.closest_surface.snap(target="Target", use_facing=True) == {'FINISHED'}
+    np.testing.assert_allclose(world_positions(cloud), expected, atol=float32_tolerance(expected))
+    assert sys.modules[blender_env.MODULE].addon.operator_base.last_result["facing_unfiltered"] == len(expected)
+
+
+def test_measure_stores_distances_closest_points_colours_and_the_points_beyond(bpy, scene):
+    target = add_target(bpy)
+    cloud = add_cloud(bpy)
+    select_only(bpy, cloud)
+    points = world_positions(cloud)
+    co, tris, _ = evaluated_surface(bpy, target)
+    closest, distances, _ = closest_on_mesh(points, co, tris)
+    tolerance = float(np.median(distances))
+    undo_redo_check(bpy, lambda: bpy.ops.closest_surface.measure(
+        'EXEC_DEFAULT', True, target="Target", use_store_closest=True, use_heatmap=True, use_select_beyond=True,
+        tolerance=tolerance), lambda: sorted(a.name for a in bpy.data.objects["Cloud"].data.attributes))
+    cloud = bpy.data.objects["Cloud"]  # undo and redo made new objects
+    np.testing.assert_allclose(point_values(cloud, "surface_distance"), distances, rtol=1e-5, atol=1e-6)
+    stored = np.array([d.vector[:] for d in cloud.data.attributes["surface_closest"].data])
+    m = np.array(cloud.matrix_world)
+    np.testing.assert_allclose(stored @ m[:3, :3].T + m[:3, 3], closest, atol=float32_tolerance(closest))
+    np.testing.assert_array_equal(point_values(cloud, ".selection"), distances > tolerance)
+    # The colours are the ones a mesh with these vertices gets (the mesh path's own tests check those).
+    twin = add_source(bpy, name="Twin", subdivisions=3)
+    select_only(bpy, twin)
+    np.testing.assert_array_equal(world_positions(twin), points)
+    assert bpy.ops.closest_surface.measure(target="Target", use_heatmap=True) == {'FINISHED'}
+    colours = [np.array([d.color[:] for d in obj.data.color_attributes["surface_distance_color"].data])
+               for obj in (cloud, twin)]
+    assert colours[0].shape == (len(points), 4) and np.ptp(colours[0], axis=0).max() > 0.5
+    np.testing.assert_array_equal(*colours)
+
+
+def test_point_cloud_sources_refuse_what_they_lack(bpy, scene):
+    add_target(bpy)
+    cloud = add_cloud(bpy)
+    select_only(bpy, cloud)
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target", vertex_group="Group"),
+                     "'Cloud' is a point cloud, which has no vertex groups: clear Vertex Group")
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.measure(target="Target", use_hausdorff=True),
+                     "The source 'Cloud' has no faces")
+    bpy.ops.object.camera_add()
+    bpy.context.object.name = "Camera"
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target", source="Camera"),
+                     "The source 'Camera' is a camera, not a mesh or point cloud: pick a mesh or point cloud object")
