@@ -1,4 +1,4 @@
-"""Align an object onto the target surface by ICP (moves its matrix, not its vertices)."""
+"""Align a mesh or point cloud object onto the target surface by ICP (moves its matrix, not its vertices)."""
 
 import bpy
 import numpy as np
@@ -6,7 +6,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from mathutils import Matrix
 
 from .. import core
-from .common import UserError, check_editable, check_evaluated, mesh_object, put_transform, transform_state
+from .common import SOURCE_TYPES, UserError, check_editable, check_evaluated, put_transform, source_object, transform_state
 from .operator_base import SteppedOperator, poll_modes
 from .progress import Progress
 from .properties import LimitProperties, TargetProperties
@@ -58,13 +58,13 @@ class CLOSEST_SURFACE_OT_align(SteppedOperator, TargetProperties, LimitPropertie
 
     def _source(self, context, target):
         if self.source:
-            obj = mesh_object(self.source, "source")
+            obj = source_object(self.source, "source")
         else:
             active = context.active_object
-            candidates = [o for o in context.selected_objects if o.type == 'MESH' and o != target]
+            candidates = [o for o in context.selected_objects if o.type in SOURCE_TYPES and o != target]
             obj = active if active in candidates else (candidates[0] if candidates else None)
             if obj is None:
-                raise UserError("Nothing to align: select the mesh object to move (other than the target)")
+                raise UserError("Nothing to align: select the mesh or point cloud object to move (other than the target)")
         if obj == target:
             raise UserError(f"'{obj.name}' is the target itself: choose another object to align")
         return obj
@@ -143,9 +143,7 @@ def resolve_single_target(operator, context):
 
 
 def _world_points(obj, depsgraph):
-    """The evaluated vertices of ``obj`` in world space (a spread subset of large meshes)."""
-    if obj.type != 'MESH':
-        raise UserError(f"'{obj.name}' is not a mesh: only meshes can be aligned")
+    """The evaluated vertices (or points) of ``obj`` in world space (a spread subset of large ones)."""
     check_evaluated(obj, depsgraph, "source")
     vertices, _, _ = read_surface(obj, depsgraph, "POINTS")
     if len(vertices) < 3:

@@ -40,14 +40,6 @@ def _named_object(name, role):
     return obj
 
 
-def mesh_object(name, role):
-    """The mesh object called ``name``; ``role`` names it in messages ("source")."""
-    obj = _named_object(name, role)
-    if obj.type != 'MESH':
-        raise UserError(f"The {role} '{name}' is a {obj.type.lower()}, not a mesh: pick a mesh object")
-    return obj
-
-
 # What a source can be: its vertices, or its points, are moved or measured.
 SOURCE_TYPES = {'MESH', 'POINTCLOUD'}
 

@@ -112,3 +112,16 @@ def test_point_cloud_sources_refuse_what_they_lack(bpy, scene):
     bpy.context.object.name = "Camera"
     assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target", source="Camera"),
                      "The source 'Camera' is a camera, not a mesh or point cloud: pick a mesh or point cloud object")
+
+
+def test_align_moves_a_point_cloud_scan_onto_its_model(bpy, scene):
+    from test_align_operator import scan_scene
+
+    target, scan = scan_scene(bpy)
+    moved = np.array(scan.matrix_world)
+    bpy.ops.object.convert(target='POINTCLOUD')
+    scan = bpy.data.objects["Scan"]
+    assert scan.type == 'POINTCLOUD'
+    np.testing.assert_array_equal(np.array(scan.matrix_world), moved)
+    assert bpy.ops.closest_surface.align('EXEC_DEFAULT', True, target="Model") == {'FINISHED'}
+    np.testing.assert_allclose(np.array(scan.matrix_world), np.array(target.matrix_world), atol=1e-5)
