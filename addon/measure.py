@@ -77,7 +77,8 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
 
     @classmethod
     def poll(cls, context):
-        return poll_modes(cls, context, {'OBJECT', 'EDIT_MESH'}, "Works in Object Mode or mesh Edit Mode")
+        return poll_modes(cls, context, {'OBJECT', 'EDIT_MESH', 'EDIT_POINTCLOUD'},
+                          "Works in Object Mode, or Edit Mode of meshes or point clouds")
 
     cancel_label = "Measurement cancelled"
 

@@ -35,6 +35,17 @@ def read_point_positions(pointcloud):
     return co.reshape(-1, 3).astype(np.float64)
 
 
+def read_point_selection(pointcloud):
+    """A point cloud's selected points, (n,) bool: its ".selection" attribute (a float one
+    selects where above 0), every point where it has none."""
+    attribute = pointcloud.attributes.get(".selection")
+    if attribute is None or attribute.domain != 'POINT' or not len(pointcloud.points):
+        return np.ones(len(pointcloud.points), dtype=bool)
+    values = np.empty(len(pointcloud.points), dtype=bool if attribute.data_type == 'BOOLEAN' else np.float32)
+    attribute.data.foreach_get("value", values)
+    return values > 0
+
+
 def write_point_positions(pointcloud, local):
     """Set every point position of a point cloud from a (n, 3) array and tag it changed."""
     pointcloud.attributes["position"].data.foreach_set("vector", np.ascontiguousarray(local, dtype=np.float32).ravel())

@@ -17,7 +17,7 @@ from .surface import closest_in_slices, closest_on_surfaces, resolve_targets
 
 
 class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties, OffsetProperties, bpy.types.Operator):
-    """Move vertices onto the closest point of the target surface (Edit Mode: the selected vertices; Object Mode: every vertex or point of the selected meshes and point clouds). Esc cancels"""
+    """Move vertices onto the closest point of the target surface (Edit Mode: the selected vertices or points; Object Mode: every vertex or point of the selected meshes and point clouds). Esc cancels"""
 
     bl_idname = "closest_surface.snap"
     bl_label = "Snap to Surface"
@@ -40,7 +40,8 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
 
     @classmethod
     def poll(cls, context):
-        return poll_modes(cls, context, {'OBJECT', 'EDIT_MESH'}, "Works in Object Mode or mesh Edit Mode")
+        return poll_modes(cls, context, {'OBJECT', 'EDIT_MESH', 'EDIT_POINTCLOUD'},
+                          "Works in Object Mode, or Edit Mode of meshes or point clouds")
 
     cancel_label = "Snap cancelled"
 

@@ -5,8 +5,8 @@ points of a point cloud."""
 import numpy as np
 
 from .common import SOURCE_TYPES, UserError, check_editable, check_evaluated, source_object
-from .mesh_data import (EditMeshAccess, read_corner_vertices, read_point_positions, read_vertices, to_local, to_world,
-                        world_matrix, write_point_positions, write_vertices)
+from .mesh_data import (EditMeshAccess, read_corner_vertices, read_point_positions, read_point_selection, read_vertices,
+                        to_local, to_world, world_matrix, write_point_positions, write_vertices)
 
 # What a source can be: its vertices or points are moved or measured.
 SOURCE_TYPES = {'MESH', 'POINTCLOUD'}
@@ -14,8 +14,7 @@ from .surface import check_positions
 
 
 class SourceVertices:
-    """Chosen vertices of one mesh object, or the points of a point cloud object (in
-    Object Mode: all of them).
+    """Chosen vertices of one mesh object, or chosen points of a point cloud object.
 
     Attributes
     ----------
@@ -38,7 +37,7 @@ class SourceVertices:
             if vertex_group:
                 raise UserError(f"'{obj.name}' is a point cloud, which has no vertex groups: clear Vertex Group")
             local = read_point_positions(mesh)
-            indices = np.arange(len(local))
+            indices = np.flatnonzero(read_point_selection(mesh)) if edit_mode else np.arange(len(local))
         elif edit_mode:
             self._edit = EditMeshAccess(obj)
             local, selected = self._edit.read()
@@ -100,12 +99,11 @@ class SourceVertices:
         local = self._local.copy()
         changed = self.indices[moved]
         local[changed] = to_local(world[moved], self.matrix)
-        if self.edit_mode:
-            self._edit.write(changed, local[changed])
-            return
         mesh = self.obj.data
-        if self._cloud:
+        if self._cloud:  # in Edit Mode too: a point cloud's edit mode works on its own data
             write_point_positions(mesh, local)
+        elif self.edit_mode:
+            self._edit.write(changed, local[changed])
         elif self._key is not None:
             self._key.data.foreach_set("co", local.astype(np.float32).ravel())
             if self._key == mesh.shape_keys.reference_key:
@@ -146,7 +144,7 @@ class SourceVertices:
         if attribute is None:
             attribute = attributes.new(name, data_type, 'POINT')
         name = attribute.name
-        if self.edit_mode:
+        if self.edit_mode and not self._cloud:
             self._edit.store_layer(layer_kind, name, values)
         else:
             attribute.data.foreach_set(field, values.ravel())
@@ -155,13 +153,13 @@ class SourceVertices:
 
     def select(self, mask):
         """Select exactly the chosen vertices under ``mask`` (edit mode through the BMesh)."""
-        if self.edit_mode:
-            self._edit.select_only(self.indices[mask])
-            return
         flags = np.zeros(self.vertex_count, dtype=bool)
         flags[self.indices[mask]] = True
         if self._cloud:  # the points' selection is an attribute (all selected without it)
             self._store(self.obj.data.attributes, ".selection", 'BOOLEAN', "bool", "value", flags)
+            return
+        if self.edit_mode:
+            self._edit.select_only(self.indices[mask])
             return
         self.obj.data.vertices.foreach_set("select", flags)
         self.obj.data.update()
@@ -179,7 +177,7 @@ def resolve_sources(context, targets, source="", vertex_group="", allow_target=F
     if source:
         objects, edit_mode = [source_object(source, "source")], False
         check_evaluated(objects[0], context.evaluated_depsgraph_get(), "source")
-    elif context.mode == 'EDIT_MESH':
+    elif context.mode in {'EDIT_MESH', 'EDIT_POINTCLOUD'}:
         objects, edit_mode = list(context.objects_in_mode_unique_data), True
     else:
         objects = [o for o in context.selected_objects if o.type in SOURCE_TYPES and o not in targets]

@@ -160,7 +160,7 @@ def test_poll_outside_object_and_edit_mode(bpy, scene):
     source = add_source(bpy)
     select_only(bpy, source)
     bpy.ops.object.mode_set(mode='SCULPT')
-    with pytest.raises(RuntimeError, match="Works in Object Mode or mesh Edit Mode"):
+    with pytest.raises(RuntimeError, match="Works in Object Mode, or Edit Mode of meshes or point clouds"):
         bpy.ops.closest_surface.snap(target="Source")
 
 

@@ -125,3 +125,54 @@ def test_align_moves_a_point_cloud_scan_onto_its_model(bpy, scene):
     np.testing.assert_array_equal(np.array(scan.matrix_world), moved)
     assert bpy.ops.closest_surface.align('EXEC_DEFAULT', True, target="Model") == {'FINISHED'}
     np.testing.assert_allclose(np.array(scan.matrix_world), np.array(target.matrix_world), atol=1e-5)
+
+
+def cloud_in_edit_mode(bpy, chosen):
+    """The cloud in Point Cloud Edit Mode with exactly the points ``chosen`` selected."""
+    cloud = add_cloud(bpy)
+    select_only(bpy, cloud)
+    bpy.ops.object.mode_set(mode='EDIT')
+    assert bpy.context.mode == 'EDIT_POINTCLOUD'
+    bpy.ops.pointcloud.select_all(action='DESELECT')
+    flags = np.zeros(len(cloud.data.points), dtype=bool)
+    flags[chosen] = True
+    for value, flag in zip(cloud.data.attributes[".selection"].data, flags):
+        value.value = bool(flag)
+    return cloud
+
+
+def test_edit_mode_snaps_only_the_selected_points_and_selects_those_beyond_the_limit(bpy, scene):
+    target = add_target(bpy)
+    chosen = np.arange(0, 162, 3)
+    cloud = cloud_in_edit_mode(bpy, chosen)
+    before, local = world_positions(cloud), local_positions(bpy, "Cloud")
+    expected, distances = expected_snap(bpy, before[chosen], [target])
+    limit = float(np.median(distances))
+    assert bpy.ops.closest_surface.snap(target="Target", use_max_distance=True, max_distance=limit) == {'FINISHED'}
+    near = distances <= limit
+    after = world_positions(cloud)
+    np.testing.assert_allclose(after[chosen[near]], expected[near], atol=float32_tolerance(expected))
+    unmoved = np.setdiff1d(np.arange(162), chosen[near])
+    np.testing.assert_array_equal(local_positions(bpy, "Cloud")[unmoved], local[unmoved])
+    # The chosen points left in place become the selection.
+    selection = point_values(cloud, ".selection")
+    np.testing.assert_array_equal(np.flatnonzero(selection), chosen[~near])
+
+
+def test_edit_mode_snap_is_one_undo_step_and_redo_reapplies(bpy, scene):
+    add_target(bpy)
+    cloud_in_edit_mode(bpy, np.arange(0, 162, 2))
+    undo_redo_check(bpy, lambda: bpy.ops.closest_surface.snap('EXEC_DEFAULT', True, target="Target"),
+                    lambda: local_positions(bpy, "Cloud").tobytes())
+
+
+def test_edit_mode_measures_the_selected_points(bpy, scene):
+    target = add_target(bpy)
+    chosen = np.arange(1, 162, 4)
+    cloud = cloud_in_edit_mode(bpy, chosen)
+    co, tris, _ = evaluated_surface(bpy, target)
+    _, distances, _ = closest_on_mesh(world_positions(cloud)[chosen], co, tris)
+    assert bpy.ops.closest_surface.measure(target="Target") == {'FINISHED'}
+    stored = point_values(cloud, "surface_distance")
+    np.testing.assert_allclose(stored[chosen], distances, rtol=1e-5, atol=1e-6)
+    assert np.isnan(np.delete(stored, chosen)).all()
