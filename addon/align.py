@@ -6,7 +6,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from mathutils import Matrix
 
 from .. import core
-from .common import SOURCE_TYPES, UserError, check_editable, check_evaluated, put_transform, source_object, transform_state
+from .common import UserError, check_editable, check_evaluated, put_transform, source_object, transform_state
 from .operator_base import SteppedOperator, poll_modes
 from .progress import Progress
 from .properties import LimitProperties, TargetProperties
@@ -14,6 +14,9 @@ from .surface import read_surface
 
 # Points used from the source: more only slow the fit down.
 _MAX_POINTS = 200_000
+# Objects whose points are their shape: a curves object is drawn through or near its
+# control points, not at them, so fitting those would fit another shape.
+_ALIGNED_TYPES = ('MESH', 'POINTCLOUD')
 # ICP iterations per timer event when run from a click.
 _ITERATIONS_PER_STEP = 5
 
@@ -58,10 +61,10 @@ class CLOSEST_SURFACE_OT_align(SteppedOperator, TargetProperties, LimitPropertie
 
     def _source(self, context, target):
         if self.source:
-            obj = source_object(self.source, "source")
+            obj = source_object(self.source, "source", _ALIGNED_TYPES)
         else:
             active = context.active_object
-            candidates = [o for o in context.selected_objects if o.type in SOURCE_TYPES and o != target]
+            candidates = [o for o in context.selected_objects if o.type in _ALIGNED_TYPES and o != target]
             obj = active if active in candidates else (candidates[0] if candidates else None)
             if obj is None:
                 raise UserError("Nothing to align: select the mesh or point cloud object to move (other than the target)")

@@ -42,14 +42,14 @@ def _parser():
 
     command("build", "build the search structure over the target and report it")
     snap = command("snap", "move the source's vertices onto the target surface")
-    snap.add_argument("--source", default="", help="mesh or point cloud object to move (default: the selected objects)")
+    snap.add_argument("--source", default="", help="mesh, point cloud or curves object to move (default: the selected objects)")
     snap.add_argument("--vertex-group", default="", help="only move this vertex group, weighted")
     snap.add_argument("--offset", type=float, default=0.0, help="distance to keep along the surface normal")
     snap.add_argument("--max-distance", type=_non_negative, help="leave vertices farther than this")
     snap.add_argument("--influence", type=_fraction, default=1.0, help="fraction of the way to move, 0 to 1")
     snap.add_argument("--facing", action="store_true", help="ignore target faces pointing away from the vertex normal")
     measure = command("measure", "measure distances from the source's vertices to the target")
-    measure.add_argument("--source", default="", help="mesh or point cloud object to measure (default: the selected objects)")
+    measure.add_argument("--source", default="", help="mesh, point cloud or curves object to measure (default: the selected objects)")
     measure.add_argument("--max-distance", type=_non_negative, help="count vertices beyond this separately")
     measure.add_argument("--signed", action="store_true", help="signed distances: negative inside the target")
     measure.add_argument("--winding-number", action="store_true",

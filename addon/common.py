@@ -40,16 +40,17 @@ def _named_object(name, role):
     return obj
 
 
-# What a source can be: its vertices, or its points, are moved or measured.
-SOURCE_TYPES = {'MESH', 'POINTCLOUD'}
+# What a source can be, in the words messages use: its vertices, or its points, are moved or measured.
+SOURCE_KINDS = {'MESH': "mesh", 'POINTCLOUD': "point cloud", 'CURVES': "curves object"}
 
 
-def source_object(name, role="source"):
-    """The mesh or point cloud object called ``name``, whose vertices or points are worked on."""
+def source_object(name, role="source", types=tuple(SOURCE_KINDS)):
+    """The object called ``name`` if its vertices or points can be worked on: a mesh,
+    point cloud or curves object (or one of ``types``)."""
     obj = _named_object(name, role)
-    if obj.type not in SOURCE_TYPES:
-        raise UserError(f"The {role} '{name}' is a {obj.type.lower()}, not a mesh or point cloud: "
-                        "pick a mesh or point cloud object")
+    if obj.type not in types:
+        kinds = " or ".join(", ".join(SOURCE_KINDS[t] for t in types).rsplit(", ", 1))
+        raise UserError(f"The {role} '{name}' is a {obj.type.lower()}, not a {kinds}: pick a {kinds}")
     return obj
 
 

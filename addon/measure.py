@@ -31,13 +31,13 @@ MAX_HAUSDORFF_SAMPLES = 20_000_000
 
 
 class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitProperties, bpy.types.Operator):
-    """Measure the distance from vertices (Edit Mode: the selected ones; Object Mode: all of the selected meshes' and point clouds') to the target surface, and store it in the 'surface_distance' attribute. Esc cancels"""
+    """Measure the distance from vertices (Edit Mode: the selected ones; Object Mode: all of the selected meshes', point clouds' and curves objects') to the target surface, and store it in the 'surface_distance' attribute. Esc cancels"""
 
     bl_idname = "closest_surface.measure"
     bl_label = "Measure Distances"
     bl_options = {'REGISTER', 'UNDO'}
 
-    source: StringProperty(options={'SKIP_SAVE'}, name="Source", description="Mesh or point cloud object to measure; empty uses the selection")
+    source: StringProperty(options={'SKIP_SAVE'}, name="Source", description="Mesh, point cloud or curves object to measure; empty uses the selection")
     use_signed: BoolProperty(options={'SKIP_SAVE'}, name="Signed", default=False,
                              description="Negative inside the target, positive outside")
     sign_method: EnumProperty(
@@ -77,8 +77,8 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
 
     @classmethod
     def poll(cls, context):
-        return poll_modes(cls, context, {'OBJECT', 'EDIT_MESH', 'EDIT_POINTCLOUD'},
-                          "Works in Object Mode, or Edit Mode of meshes or point clouds")
+        return poll_modes(cls, context, {'OBJECT', 'EDIT_MESH', 'EDIT_POINTCLOUD', 'EDIT_CURVES'},
+                          "Works in Object Mode, or Edit Mode of meshes, point clouds or curves")
 
     cancel_label = "Measurement cancelled"
 

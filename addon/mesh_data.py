@@ -27,29 +27,67 @@ def read_vertices(mesh):
     return co.reshape(-1, 3).astype(np.float64)
 
 
-def read_point_positions(pointcloud):
-    """A point cloud's local point positions, (n, 3) float64."""
-    co = np.empty(len(pointcloud.points) * 3, dtype=np.float32)
+def read_point_positions(geometry):
+    """Local point positions of a point cloud or curves data (a curve's control points),
+    (n, 3) float64."""
+    co = np.empty(len(geometry.points) * 3, dtype=np.float32)
     if len(co):
-        pointcloud.attributes["position"].data.foreach_get("vector", co)
+        geometry.attributes["position"].data.foreach_get("vector", co)
     return co.reshape(-1, 3).astype(np.float64)
 
 
-def read_point_selection(pointcloud):
-    """A point cloud's selected points, (n,) bool: its ".selection" attribute (a float one
-    selects where above 0), every point where it has none."""
-    attribute = pointcloud.attributes.get(".selection")
-    if attribute is None or attribute.domain != 'POINT' or not len(pointcloud.points):
-        return np.ones(len(pointcloud.points), dtype=bool)
-    values = np.empty(len(pointcloud.points), dtype=bool if attribute.data_type == 'BOOLEAN' else np.float32)
+def read_point_selection(geometry):
+    """The selected points of a point cloud or curves data, (n,) bool: its ".selection"
+    attribute (a float one selects where above 0; on curves, whole curves' points where it
+    selects curves), every point where it has none."""
+    attribute = geometry.attributes.get(".selection")
+    if attribute is None or not len(geometry.points):
+        return np.ones(len(geometry.points), dtype=bool)
+    values = np.empty(len(attribute.data), dtype=bool if attribute.data_type == 'BOOLEAN' else np.float32)
     attribute.data.foreach_get("value", values)
+    if attribute.domain == 'CURVE':
+        return np.repeat(values > 0, np.diff(_curve_offsets(geometry)))
     return values > 0
 
 
-def write_point_positions(pointcloud, local):
-    """Set every point position of a point cloud from a (n, 3) array and tag it changed."""
-    pointcloud.attributes["position"].data.foreach_set("vector", np.ascontiguousarray(local, dtype=np.float32).ravel())
-    pointcloud.update_tag()
+def write_point_selection(geometry, flags):
+    """Select exactly the points ``flags`` (n,) bool of a point cloud or curves data; curves
+    that select whole curves (their selection domain) select those holding any of them."""
+    domain = getattr(geometry, "selection_domain", 'POINT')
+    if domain == 'CURVE':
+        sizes = np.diff(_curve_offsets(geometry))
+        flags = np.add.reduceat(flags, np.cumsum(sizes) - sizes) > 0 if len(flags) else flags
+        flags &= sizes > 0  # reduceat gives an empty curve its next point's flag
+    attributes = geometry.attributes
+    attribute = attributes.get(".selection")
+    if attribute is not None and (attribute.domain != domain or attribute.data_type != 'BOOLEAN'):
+        attributes.remove(attribute)
+        attribute = None
+    if attribute is None:
+        attribute = attributes.new(".selection", 'BOOLEAN', domain)
+    attribute.data.foreach_set("value", flags)
+    geometry.update_tag()
+
+
+def write_point_positions(geometry, local, previous):
+    """Set every point position of a point cloud or curves data from a (n, 3) array, each
+    Bezier handle moved as far as its point (from ``previous``), and tag it changed."""
+    for name in ("handle_left", "handle_right"):
+        handles = geometry.attributes.get(name)
+        if handles is not None and handles.domain == 'POINT' and len(local):
+            co = np.empty(len(local) * 3, dtype=np.float32)
+            handles.data.foreach_get("vector", co)
+            moved = co.reshape(-1, 3).astype(np.float64) + (local - previous)
+            handles.data.foreach_set("vector", moved.astype(np.float32).ravel())
+    geometry.attributes["position"].data.foreach_set("vector", np.ascontiguousarray(local, dtype=np.float32).ravel())
+    geometry.update_tag()
+
+
+def _curve_offsets(curves):
+    """The first point of every curve, and the point count at the end, (curves + 1,) int."""
+    offsets = np.empty(len(curves.curves) + 1, dtype=np.int32)
+    curves.curve_offset_data.foreach_get("value", offsets)
+    return offsets
 
 
 def read_corner_vertices(mesh):

@@ -17,13 +17,13 @@ from .surface import closest_in_slices, closest_on_surfaces, resolve_targets
 
 
 class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties, OffsetProperties, bpy.types.Operator):
-    """Move vertices onto the closest point of the target surface (Edit Mode: the selected vertices or points; Object Mode: every vertex or point of the selected meshes and point clouds). Esc cancels"""
+    """Move vertices onto the closest point of the target surface (Edit Mode: the selected vertices or points; Object Mode: every vertex or point of the selected meshes, point clouds and curves objects). Esc cancels"""
 
     bl_idname = "closest_surface.snap"
     bl_label = "Snap to Surface"
     bl_options = {'REGISTER', 'UNDO'}
 
-    source: StringProperty(options={'SKIP_SAVE'}, name="Source", description="Mesh or point cloud object whose vertices or points move; empty uses the selection")
+    source: StringProperty(options={'SKIP_SAVE'}, name="Source", description="Mesh, point cloud or curves object whose vertices or points move; empty uses the selection")
     vertex_group: StringProperty(
         options={'SKIP_SAVE'}, name="Vertex Group", description="Only move this group's vertices, each weighted by its weight",
     )
@@ -34,14 +34,14 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
     use_facing: BoolProperty(
         options={'SKIP_SAVE'}, name="Facing Only", default=False,
         description="Ignore target faces whose normal points away from the vertex normal, "
-        "so thin shells do not snap through to their back side (vertices in no face and the points of point clouds "
+        "so thin shells do not snap through to their back side (vertices in no face and points of point clouds or curves "
         "have no normal of their own and take the nearest face)",
     )
 
     @classmethod
     def poll(cls, context):
-        return poll_modes(cls, context, {'OBJECT', 'EDIT_MESH', 'EDIT_POINTCLOUD'},
-                          "Works in Object Mode, or Edit Mode of meshes or point clouds")
+        return poll_modes(cls, context, {'OBJECT', 'EDIT_MESH', 'EDIT_POINTCLOUD', 'EDIT_CURVES'},
+                          "Works in Object Mode, or Edit Mode of meshes, point clouds or curves")
 
     cancel_label = "Snap cancelled"
 
@@ -89,7 +89,7 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
         if with_modifiers:
             self.report({'WARNING'}, f"Modifiers of {', '.join(with_modifiers)} were not applied; their base vertices moved")
         if unfiltered:
-            self.report({'WARNING'}, f"Facing Only: {unfiltered} vertices in no face or points of point clouds have no normal of their own "
+            self.report({'WARNING'}, f"Facing Only: {unfiltered} vertices in no face or points of point clouds or curves have no normal of their own "
                         "and took the nearest face")
         return self._finish(context, message, moved=moved, left=far, sources=[s.obj.name for s in sources],
                             facing_unfiltered=unfiltered)

@@ -1,44 +1,99 @@
-"""The vertices an operator moves or measures: selected ones in edit mode, all (or a
-vertex group's) in object mode, read and written in bulk, in world space; or all the
-points of a point cloud."""
+"""What an operator moves or measures: a mesh's vertices (selected ones in Edit Mode, all
+or a vertex group's in Object Mode) or the points of a point cloud or curves object
+(selected ones in their Edit Mode, all in Object Mode), read and written in bulk, in
+world space."""
 
 import numpy as np
 
-from .common import SOURCE_TYPES, UserError, check_editable, check_evaluated, source_object
+from .common import SOURCE_KINDS, UserError, check_editable, check_evaluated, source_object
 from .mesh_data import (EditMeshAccess, read_corner_vertices, read_point_positions, read_point_selection, read_vertices,
-                        to_local, to_world, world_matrix, write_point_positions, write_vertices)
-
-# What a source can be: its vertices or points are moved or measured.
-SOURCE_TYPES = {'MESH', 'POINTCLOUD'}
+                        to_local, to_world, world_matrix, write_point_positions, write_point_selection, write_vertices)
 from .surface import check_positions
 
-
-class SourceVertices:
-    """Chosen vertices of one mesh object, or chosen points of a point cloud object.
+class _Source:
+    """Chosen points of one object, with the attributes written back onto them.
 
     Attributes
     ----------
     indices : ndarray, shape (k,), int64
-        Vertex indices chosen.
+        Indices of the vertices (or points) chosen.
     world : ndarray, shape (k, 3), float64
-        Their world-space positions (the active shape key's, if the mesh has keys).
+        Their world-space positions.
     weights : ndarray, shape (k,), float64
-        Vertex-group weight of each (1 without a group).
+        Weight of each (a vertex group's; 1 without one).
     """
 
-    def __init__(self, obj, edit_mode, vertex_group=""):
+    def __init__(self, obj, edit_mode, local, indices, weights):
         self.obj = obj
         self.edit_mode = edit_mode
         self.matrix = world_matrix(obj)
+        self._local = local
+        self.indices = indices
+        self.weights = weights[indices]
+        self.world = to_world(local[indices], self.matrix)
+        check_positions(f"The source '{obj.name}'", self.world)
+
+    @property
+    def vertex_count(self):
+        return len(self._local)
+
+    def has_zero_scale(self):
+        """Its transform has no inverse: world-space points have no place in its own space."""
+        return abs(np.linalg.det(self.matrix[:3, :3])) < 1e-30
+
+    def check_writable(self):
+        check_editable(self.obj)
+        if self.has_zero_scale():
+            raise UserError(f"'{self.obj.name}' has a zero scale: its vertices cannot be placed in world space")
+
+    def _moved_local(self, world, moved):
+        """All local positions, the chosen ones under ``moved`` at ``world``, and the indices moved."""
+        local = self._local.copy()
+        changed = self.indices[moved]
+        local[changed] = to_local(world[moved], self.matrix)
+        return local, changed
+
+    def store_attribute(self, name, values, fill=np.nan):
+        """Write a float point attribute: ``values`` for the chosen vertices, ``fill`` elsewhere."""
+        full = np.full(self.vertex_count, fill, dtype=np.float32)
+        full[self.indices] = values
+        self._store(self.obj.data.attributes, name, 'FLOAT', "float", "value", full)
+
+    def store_position_attribute(self, name, world):
+        """Write a vector point attribute of positions in the object's own space: ``world``
+        (k, 3) for the chosen vertices, the others' own positions (moved there, they stay put)."""
+        full = self._local.astype(np.float32)
+        full[self.indices] = to_local(world, self.matrix)
+        self._store(self.obj.data.attributes, name, 'FLOAT_VECTOR', "float_vector", "vector", full)
+
+    def store_colour_attribute(self, name, rgba, fill=(0.5, 0.5, 0.5, 1.0)):
+        """Write a point colour attribute (for a mesh, made the displayed one): ``rgba``
+        for the chosen vertices, ``fill`` elsewhere."""
+        full = np.tile(np.array(fill, dtype=np.float32), (self.vertex_count, 1))
+        full[self.indices] = rgba
+        return self._store(self.obj.data.color_attributes, name, 'FLOAT_COLOR', "float_color", "color", full)
+
+    def _store(self, attributes, name, data_type, layer_kind, field, values):
+        """Create (or retype) a point attribute and fill it."""
+        attribute = attributes.get(name)
+        if attribute is not None and (attribute.domain != 'POINT' or attribute.data_type != data_type):
+            attributes.remove(attribute)
+            attribute = None
+        if attribute is None:
+            attribute = attributes.new(name, data_type, 'POINT')
+        name = attribute.name
+        self._fill(attribute, layer_kind, field, values)
+        return attributes.get(name)
+
+
+class SourceVertices(_Source):
+    """Chosen vertices of one mesh object (the active shape key's positions, if the mesh
+    has keys)."""
+
+    def __init__(self, obj, edit_mode, vertex_group=""):
         mesh = obj.data
         self._key = None
-        self._cloud = obj.type == 'POINTCLOUD'
-        if self._cloud:
-            if vertex_group:
-                raise UserError(f"'{obj.name}' is a point cloud, which has no vertex groups: clear Vertex Group")
-            local = read_point_positions(mesh)
-            indices = np.flatnonzero(read_point_selection(mesh)) if edit_mode else np.arange(len(local))
-        elif edit_mode:
+        if edit_mode:
             self._edit = EditMeshAccess(obj)
             local, selected = self._edit.read()
             indices = np.flatnonzero(selected)
@@ -56,23 +111,12 @@ class SourceVertices:
                 )
             weights = _group_weights(mesh, group.index)
             indices = indices[weights[indices] > 0]
-        self._local = local
-        self.indices = indices
-        self.weights = weights[indices]
-        self.world = to_world(local[indices], self.matrix)
-        check_positions(f"The source '{obj.name}'", self.world)
-
-    @property
-    def vertex_count(self):
-        return len(self._local)
+        super().__init__(obj, edit_mode, local, indices, weights)
 
     def vertex_normals(self):
         """World-space unit vertex normals of the chosen vertices (the base mesh's); NaN
-        rows for vertices in no face, whose normal Blender makes up (along their position),
-        and for every point of a point cloud."""
+        rows for vertices in no face, whose normal Blender makes up (along their position)."""
         mesh = self.obj.data
-        if self._cloud:
-            return np.full((len(self.indices), 3), np.nan)
         normals = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
         mesh.vertex_normals.foreach_get("vector", normals)
         normals = normals.reshape(-1, 3)[self.indices].astype(np.float64) @ np.linalg.inv(self.matrix[:3, :3])
@@ -82,29 +126,17 @@ class SourceVertices:
         normals[~in_face[self.indices]] = np.nan
         return normals
 
-    def has_zero_scale(self):
-        """Its transform has no inverse: world-space points have no place in its own space."""
-        return abs(np.linalg.det(self.matrix[:3, :3])) < 1e-30
-
-    def check_writable(self):
-        check_editable(self.obj)
-        if self.has_zero_scale():
-            raise UserError(f"'{self.obj.name}' has a zero scale: its vertices cannot be placed in world space")
-
     def write(self, world, moved):
         """Move the chosen vertices under ``moved`` (k,) bool to ``world`` (k, 3).
 
         The others keep their stored coordinates bit for bit.
         """
-        local = self._local.copy()
-        changed = self.indices[moved]
-        local[changed] = to_local(world[moved], self.matrix)
-        mesh = self.obj.data
-        if self._cloud:  # in Edit Mode too: a point cloud's edit mode works on its own data
-            write_point_positions(mesh, local)
-        elif self.edit_mode:
+        local, changed = self._moved_local(world, moved)
+        if self.edit_mode:
             self._edit.write(changed, local[changed])
-        elif self._key is not None:
+            return
+        mesh = self.obj.data
+        if self._key is not None:
             self._key.data.foreach_set("co", local.astype(np.float32).ravel())
             if self._key == mesh.shape_keys.reference_key:
                 write_vertices(mesh, local)
@@ -113,63 +145,62 @@ class SourceVertices:
         else:
             write_vertices(mesh, local)
 
-    def store_attribute(self, name, values, fill=np.nan):
-        """Write a float point attribute: ``values`` for the chosen vertices, ``fill`` elsewhere."""
-        full = np.full(self.vertex_count, fill, dtype=np.float32)
-        full[self.indices] = values
-        self._store(self.obj.data.attributes, name, 'FLOAT', "float", "value", full)
-
-    def store_position_attribute(self, name, world):
-        """Write a vector point attribute of positions in the object's own space: ``world``
-        (k, 3) for the chosen vertices, the others' own positions (moved there, they stay put)."""
-        full = self._local.astype(np.float32)
-        full[self.indices] = to_local(world, self.matrix)
-        self._store(self.obj.data.attributes, name, 'FLOAT_VECTOR', "float_vector", "vector", full)
-
     def store_colour_attribute(self, name, rgba, fill=(0.5, 0.5, 0.5, 1.0)):
-        """Write a point colour attribute, made the displayed one: ``rgba`` for the chosen
-        vertices, ``fill`` elsewhere."""
-        full = np.tile(np.array(fill, dtype=np.float32), (self.vertex_count, 1))
-        full[self.indices] = rgba
-        attribute = self._store(self.obj.data.color_attributes, name, 'FLOAT_COLOR', "float_color", "color", full)
-        if not self._cloud:  # a point cloud has no displayed colour attribute to choose
-            self.obj.data.color_attributes.active_color = attribute
+        attribute = super().store_colour_attribute(name, rgba, fill)
+        self.obj.data.color_attributes.active_color = attribute
+        return attribute
 
-    def _store(self, attributes, name, data_type, layer_kind, field, values):
-        """Create (or retype) a point attribute and fill it, through the BMesh in edit mode."""
-        attribute = attributes.get(name)
-        if attribute is not None and (attribute.domain != 'POINT' or attribute.data_type != data_type):
-            attributes.remove(attribute)
-            attribute = None
-        if attribute is None:
-            attribute = attributes.new(name, data_type, 'POINT')
-        name = attribute.name
-        if self.edit_mode and not self._cloud:
-            self._edit.store_layer(layer_kind, name, values)
+    def _fill(self, attribute, layer_kind, field, values):
+        """Fill a point attribute, through the BMesh in edit mode."""
+        if self.edit_mode:
+            self._edit.store_layer(layer_kind, attribute.name, values)
         else:
             attribute.data.foreach_set(field, values.ravel())
-            self._updated()
-        return attributes.get(name)
+            self.obj.data.update()
 
     def select(self, mask):
         """Select exactly the chosen vertices under ``mask`` (edit mode through the BMesh)."""
-        flags = np.zeros(self.vertex_count, dtype=bool)
-        flags[self.indices[mask]] = True
-        if self._cloud:  # the points' selection is an attribute (all selected without it)
-            self._store(self.obj.data.attributes, ".selection", 'BOOLEAN', "bool", "value", flags)
-            return
         if self.edit_mode:
             self._edit.select_only(self.indices[mask])
             return
+        flags = np.zeros(self.vertex_count, dtype=bool)
+        flags[self.indices[mask]] = True
         self.obj.data.vertices.foreach_set("select", flags)
         self.obj.data.update()
 
-    def _updated(self):
-        """Tag the data changed: a mesh recomputes what depends on it, a point cloud is re-evaluated."""
-        if self._cloud:
-            self.obj.data.update_tag()
-        else:
-            self.obj.data.update()
+
+class SourcePoints(_Source):
+    """Chosen points of a point cloud or curves object: all of them in Object Mode, the
+    selected ones in its Edit Mode, which works on the object's own data (a curves
+    object's points are its control points, a Bezier point's handles moving with it)."""
+
+    def __init__(self, obj, edit_mode, vertex_group=""):
+        if vertex_group:
+            raise UserError(f"'{obj.name}' is a {SOURCE_KINDS[obj.type]}, which has no vertex groups: clear Vertex Group")
+        local = read_point_positions(obj.data)
+        indices = np.flatnonzero(read_point_selection(obj.data)) if edit_mode else np.arange(len(local))
+        super().__init__(obj, edit_mode, local, indices, np.ones(len(local)))
+
+    def vertex_normals(self):
+        """NaN rows: points have no normal of their own."""
+        return np.full((len(self.indices), 3), np.nan)
+
+    def write(self, world, moved):
+        """Move the chosen points under ``moved`` (k,) bool to ``world`` (k, 3); the others
+        keep their stored coordinates bit for bit."""
+        local, _ = self._moved_local(world, moved)
+        write_point_positions(self.obj.data, local, self._local)
+
+    def _fill(self, attribute, layer_kind, field, values):
+        attribute.data.foreach_set(field, values.ravel())
+        self.obj.data.update_tag()
+
+    def select(self, mask):
+        """Select exactly the chosen points under ``mask`` (for curves selected by whole
+        curves, the curves holding any of them)."""
+        flags = np.zeros(self.vertex_count, dtype=bool)
+        flags[self.indices[mask]] = True
+        write_point_selection(self.obj.data, flags)
 
 
 def resolve_sources(context, targets, source="", vertex_group="", allow_target=False):
@@ -177,19 +208,21 @@ def resolve_sources(context, targets, source="", vertex_group="", allow_target=F
     if source:
         objects, edit_mode = [source_object(source, "source")], False
         check_evaluated(objects[0], context.evaluated_depsgraph_get(), "source")
-    elif context.mode in {'EDIT_MESH', 'EDIT_POINTCLOUD'}:
+    elif context.mode in {'EDIT_MESH', 'EDIT_POINTCLOUD', 'EDIT_CURVES'}:
         objects, edit_mode = list(context.objects_in_mode_unique_data), True
     else:
-        objects = [o for o in context.selected_objects if o.type in SOURCE_TYPES and o not in targets]
+        objects = [o for o in context.selected_objects if o.type in SOURCE_KINDS and o not in targets]
         edit_mode = False
         if not objects:
-            raise UserError("Nothing selected: select the mesh or point cloud objects to work on (other than the target)")
-    _check_own_meshes(objects)
+            raise UserError("Nothing selected: select the mesh, point cloud or curves objects to work on "
+                            "(other than the target)")
+    _check_own_data(objects)
     if not allow_target:
         for obj in objects:
             if obj in targets or any(obj.data == t.data for t in targets):
                 raise UserError(f"'{obj.name}' is the target itself: choose another mesh as the source")
-    sources = [SourceVertices(obj, edit_mode and obj.mode == 'EDIT', vertex_group) for obj in objects]
+    sources = [(SourceVertices if obj.type == 'MESH' else SourcePoints)(obj, edit_mode and obj.mode == 'EDIT', vertex_group)
+               for obj in objects]
     if sum(len(s.indices) for s in sources) == 0:
         if vertex_group:
             raise UserError(f"Nothing to do: no vertex is in the group '{vertex_group}'")
@@ -198,14 +231,15 @@ def resolve_sources(context, targets, source="", vertex_group="", allow_target=F
     return sources
 
 
-def _check_own_meshes(objects):
-    """A :class:`UserError` if two of the objects share one mesh: it holds one set of
-    vertices and attributes, so what is written for one would be overwritten for the other."""
+def _check_own_data(objects):
+    """A :class:`UserError` if two of the objects share one mesh (or point cloud, ...): it
+    holds one set of vertices and attributes, so what is written for one would be
+    overwritten for the other."""
     owners = {}
     for obj in objects:
         first = owners.setdefault(obj.data.name_full, obj)
         if first is not obj:
-            kind = "point cloud" if obj.type == 'POINTCLOUD' else "mesh"
+            kind = SOURCE_KINDS[obj.type]
             raise UserError(
                 f"'{first.name}' and '{obj.name}' share the {kind} '{obj.data.name}', which holds one set of "
                 f"vertices for both: select only one of them, or give each its own {kind} "

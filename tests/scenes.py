@@ -161,6 +161,8 @@ def local_positions(bpy, name):
     obj = bpy.data.objects[name]
     if obj.type == 'POINTCLOUD':
         return np.array([p.co[:] for p in obj.data.points])
+    if obj.type == 'CURVES':
+        return np.array([p.position[:] for p in obj.data.points])
     if obj.mode == 'EDIT':
         obj.update_from_editmode()
     return np.array([v.co[:] for v in obj.data.vertices])

@@ -16,7 +16,7 @@ def scene_state(bpy):
     state = {"cursor": tuple(bpy.context.scene.cursor.location)}
     for obj in bpy.data.objects:
         state[obj.name] = (tuple(map(tuple, obj.matrix_world)),)
-        if obj.type in {'MESH', 'POINTCLOUD'}:
+        if obj.type in {'MESH', 'POINTCLOUD', 'CURVES'}:
             state[obj.name] += (local_positions(bpy, obj.name).tobytes(), tuple(sorted(a.name for a in obj.data.attributes)))
     return state
 
@@ -160,7 +160,7 @@ def test_poll_outside_object_and_edit_mode(bpy, scene):
     source = add_source(bpy)
     select_only(bpy, source)
     bpy.ops.object.mode_set(mode='SCULPT')
-    with pytest.raises(RuntimeError, match="Works in Object Mode, or Edit Mode of meshes or point clouds"):
+    with pytest.raises(RuntimeError, match="Works in Object Mode, or Edit Mode of meshes, point clouds or curves"):
         bpy.ops.closest_surface.snap(target="Source")
 
 

@@ -111,7 +111,8 @@ def test_point_cloud_sources_refuse_what_they_lack(bpy, scene):
     bpy.ops.object.camera_add()
     bpy.context.object.name = "Camera"
     assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target", source="Camera"),
-                     "The source 'Camera' is a camera, not a mesh or point cloud: pick a mesh or point cloud object")
+                     "The source 'Camera' is a camera, not a mesh, point cloud or curves object: pick a mesh, point cloud "
+                     "or curves object")
 
 
 def test_align_moves_a_point_cloud_scan_onto_its_model(bpy, scene):
