@@ -1,7 +1,6 @@
 """Align a mesh or point cloud object onto the target surface by ICP (moves its matrix, not its vertices)."""
 
 import bpy
-import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from mathutils import Matrix
 

@@ -1,7 +1,7 @@
-"""Moving mesh data between Blender and numpy, in world space, without per-vertex loops."""
+"""Moving mesh, point cloud and curves data between Blender and numpy, in world space,
+without per-vertex loops."""
 
 import bmesh
-import bpy
 import numpy as np
 
 

@@ -11,9 +11,12 @@ from oracle import closest_on_mesh
 
 def world_positions(obj, key=None):
     """World-space positions of a mesh's vertices (or of a shape key's points, or of a
-    point cloud's points)."""
-    data = key.data if key is not None else obj.data.points if obj.type == 'POINTCLOUD' else obj.data.vertices
-    co = np.array([v.co[:] for v in data], dtype=np.float64)
+    point cloud's or curves object's points)."""
+    if obj.type == 'CURVES':
+        co = np.array([p.position[:] for p in obj.data.points], dtype=np.float64)
+    else:
+        data = key.data if key is not None else obj.data.points if obj.type == 'POINTCLOUD' else obj.data.vertices
+        co = np.array([v.co[:] for v in data], dtype=np.float64)
     m = np.array(obj.matrix_world)
     return co @ m[:3, :3].T + m[:3, 3]
 
@@ -147,6 +150,39 @@ def add_source(bpy, name="Source", subdivisions=2, radius=1.5, location=(0.4, 0.
     source.scale = (1.0, 1.3, 0.8)
     bpy.context.view_layer.update()
     return source
+
+
+def add_cloud(bpy, name="Cloud"):
+    """The source sphere of :func:`add_source` (162 vertices) converted to a point cloud."""
+    add_source(bpy, name=name, subdivisions=3)
+    bpy.ops.object.convert(target='POINTCLOUD')
+    cloud = bpy.context.object
+    assert cloud.type == 'POINTCLOUD' and len(cloud.data.points) == 162
+    return cloud
+
+
+# Points per curve of :func:`add_curves`.
+CURVE_SIZES = [5, 3, 7, 4, 6]
+
+
+def add_curves(bpy, name="Hair", bezier=False):
+    """Curves (hair data) wandering around the target, under a rotated, scaled transform;
+    ``bezier`` makes them Bezier curves with free handles off their points."""
+    curves = bpy.data.hair_curves.new(name)
+    curves.add_curves(CURVE_SIZES)
+    rng = np.random.default_rng(7)
+    points = rng.uniform(-1.4, 1.4, (sum(CURVE_SIZES), 3)).astype(np.float32)
+    curves.attributes["position"].data.foreach_set("vector", points.ravel())
+    if bezier:
+        curves.set_types(type='BEZIER')
+        for side, shift in (("handle_left", -0.05), ("handle_right", 0.07)):
+            curves.attributes.new(side, 'FLOAT_VECTOR', 'POINT').data.foreach_set("vector", (points + shift).ravel())
+    obj = bpy.data.objects.new(name, curves)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.rotation_euler = (0.2, -0.4, 0.3)
+    obj.scale = (1.1, 0.9, 1.2)
+    bpy.context.view_layer.update()
+    return obj
 
 
 def select_only(bpy, *objects):

@@ -6,30 +6,9 @@ import numpy as np
 import pytest
 
 from oracle import closest_on_mesh
-from scenes import add_target, evaluated_surface, expected_snap, float32_tolerance, select_only, undo_redo_check
+from scenes import (CURVE_SIZES, add_curves, add_target, evaluated_surface, expected_snap, float32_tolerance, select_only,
+                    undo_redo_check, world_positions)
 from test_operator_errors_and_undo import assert_cancelled
-
-SIZES = [5, 3, 7, 4, 6]  # points per curve
-
-
-def add_curves(bpy, name="Hair", bezier=False):
-    """Curves wandering around the target, under a rotated, scaled transform."""
-    curves = bpy.data.hair_curves.new(name)
-    curves.add_curves(SIZES)
-    rng = np.random.default_rng(7)
-    points = rng.uniform(-1.4, 1.4, (sum(SIZES), 3)).astype(np.float32)
-    curves.attributes["position"].data.foreach_set("vector", points.ravel())
-    if bezier:
-        curves.set_types(type='BEZIER')
-        for side, shift in (("handle_left", -0.05), ("handle_right", 0.07)):
-            curves.attributes.new(side, 'FLOAT_VECTOR', 'POINT').data.foreach_set("vector", (points + shift).ravel())
-    obj = bpy.data.objects.new(name, curves)
-    bpy.context.scene.collection.objects.link(obj)
-    obj.rotation_euler = (0.2, -0.4, 0.3)
-    obj.scale = (1.1, 0.9, 1.2)
-    bpy.context.view_layer.update()
-    return obj
-
 
 def local_points(obj, name="position"):
     """Per-element access, independent of the add-on's bulk reads (the positions through
@@ -39,13 +18,8 @@ def local_points(obj, name="position"):
     return np.array([d.vector[:] for d in obj.data.attributes[name].data])
 
 
-def world_points(obj):
-    m = np.array(obj.matrix_world)
-    return local_points(obj) @ m[:3, :3].T + m[:3, 3]
-
-
 def curve_of_point():
-    return np.repeat(np.arange(len(SIZES)), SIZES)
+    return np.repeat(np.arange(len(CURVE_SIZES)), CURVE_SIZES)
 
 
 def edit_with_selection(bpy, obj, domain, chosen):
@@ -61,29 +35,20 @@ def edit_with_selection(bpy, obj, domain, chosen):
         value.value = index in set(chosen)
 
 
-def test_object_mode_snaps_every_control_point(bpy, scene):
-    target = add_target(bpy)
-    hair = add_curves(bpy)
-    select_only(bpy, hair)
-    expected, _ = expected_snap(bpy, world_points(hair), [target])
-    assert bpy.ops.closest_surface.snap(target="Target") == {'FINISHED'}
-    np.testing.assert_allclose(world_points(hair), expected, atol=float32_tolerance(expected))
-
-
 @pytest.mark.parametrize("domain", ["POINT", "CURVE"])
 def test_edit_mode_snaps_the_selected_points_or_curves_and_selects_what_stayed(bpy, scene, domain):
     target = add_target(bpy)
     hair = add_curves(bpy)
-    chosen = [1, 3] if domain == "CURVE" else list(range(0, sum(SIZES), 3))
+    chosen = [1, 3] if domain == "CURVE" else list(range(0, sum(CURVE_SIZES), 3))
     edit_with_selection(bpy, hair, domain, chosen)
     points = np.flatnonzero(np.isin(curve_of_point(), chosen)) if domain == "CURVE" else np.array(chosen)
-    before, local = world_points(hair), local_points(hair)
+    before, local = world_positions(hair), local_points(hair)
     expected, distances = expected_snap(bpy, before[points], [target])
     limit = float(np.median(distances))
     assert bpy.ops.closest_surface.snap(target="Target", use_max_distance=True, max_distance=limit) == {'FINISHED'}
     near = distances <= limit
-    np.testing.assert_allclose(world_points(hair)[points[near]], expected[near], atol=float32_tolerance(expected))
-    unmoved = np.setdiff1d(np.arange(sum(SIZES)), points[near])
+    np.testing.assert_allclose(world_positions(hair)[points[near]], expected[near], atol=float32_tolerance(expected))
+    unmoved = np.setdiff1d(np.arange(sum(CURVE_SIZES)), points[near])
     np.testing.assert_array_equal(local_points(hair)[unmoved], local[unmoved])
     selection = np.array([d.value for d in hair.data.attributes[".selection"].data])
     stayed = points[~near]
@@ -96,7 +61,7 @@ def test_edit_mode_snaps_the_selected_points_or_curves_and_selects_what_stayed(b
 def test_edit_mode_snap_is_one_undo_step_and_redo_reapplies(bpy, scene):
     add_target(bpy)
     hair = add_curves(bpy)
-    edit_with_selection(bpy, hair, "POINT", list(range(0, sum(SIZES), 2)))
+    edit_with_selection(bpy, hair, "POINT", list(range(0, sum(CURVE_SIZES), 2)))
     undo_redo_check(bpy, lambda: bpy.ops.closest_surface.snap('EXEC_DEFAULT', True, target="Target"),
                     lambda: local_points(bpy.data.objects["Hair"]).tobytes())
 
@@ -116,11 +81,11 @@ def test_measure_stores_point_distances(bpy, scene):
     hair = add_curves(bpy)
     select_only(bpy, hair)
     co, tris, _ = evaluated_surface(bpy, target)
-    _, distances, _ = closest_on_mesh(world_points(hair), co, tris)
+    _, distances, _ = closest_on_mesh(world_positions(hair), co, tris)
     assert bpy.ops.closest_surface.measure(target="Target", use_heatmap=True) == {'FINISHED'}
     stored = np.array([d.value for d in hair.data.attributes["surface_distance"].data])
     np.testing.assert_allclose(stored, distances, rtol=1e-5, atol=1e-6)
-    assert len(hair.data.color_attributes["surface_distance_color"].data) == sum(SIZES)
+    assert len(hair.data.color_attributes["surface_distance_color"].data) == sum(CURVE_SIZES)
 
 
 def test_curves_refuse_vertex_groups_and_alignment(bpy, scene):

@@ -1,7 +1,5 @@
 """Bad input is reported and changes nothing; undo restores every change bit for bit."""
 
-import json
-import subprocess
 import sys
 
 import numpy as np

@@ -7,33 +7,15 @@ import numpy as np
 
 import blender_env
 from oracle import closest_on_mesh
-from scenes import (add_source, add_target, evaluated_surface, expected_snap, float32_tolerance, local_positions,
+from scenes import (add_cloud, add_source, add_target, evaluated_surface, expected_snap, float32_tolerance, local_positions,
                     select_only, undo_redo_check, world_positions)
 from test_operator_errors_and_undo import assert_cancelled
-
-
-def add_cloud(bpy, name="Cloud"):
-    """The usual source sphere (rotated, non-uniformly scaled), converted to a point cloud."""
-    add_source(bpy, name=name, subdivisions=3)
-    bpy.ops.object.convert(target='POINTCLOUD')
-    cloud = bpy.context.object
-    assert cloud.type == 'POINTCLOUD' and len(cloud.data.points) == 162
-    return cloud
 
 
 def point_values(cloud, name):
     attribute = cloud.data.attributes[name]
     assert attribute.domain == 'POINT'
     return np.array([d.value for d in attribute.data])
-
-
-def test_snap_moves_every_point_onto_the_evaluated_world_surface(bpy, scene):
-    target = add_target(bpy)
-    cloud = add_cloud(bpy)
-    select_only(bpy, cloud)
-    expected, _ = expected_snap(bpy, world_positions(cloud), [target])
-    assert bpy.ops.closest_surface.snap(target="Target") == {'FINISHED'}
-    np.testing.assert_allclose(world_positions(cloud), expected, atol=float32_tolerance(expected))
 
 
 def test_snap_by_name_is_one_undo_step_and_redo_reapplies(bpy, scene):

@@ -4,13 +4,14 @@ with a modifier, against a brute-force oracle in world space, in one undo step."
 import numpy as np
 import pytest
 
-from scenes import (add_source, add_target, edit_with_selection, expected_snap, float32_tolerance,
+from scenes import (add_cloud, add_curves, add_source, add_target, edit_with_selection, expected_snap, float32_tolerance,
                     local_positions, select_only, undo_redo_check, world_positions)
 
 
-def test_object_mode_snaps_every_vertex_onto_evaluated_world_surface(bpy, scene):
+@pytest.mark.parametrize("make_source", [add_source, add_cloud, add_curves], ids=["mesh", "point cloud", "curves"])
+def test_object_mode_snaps_every_vertex_onto_evaluated_world_surface(bpy, scene, make_source):
     target = add_target(bpy)
-    source = add_source(bpy)
+    source = make_source(bpy)
     select_only(bpy, source)
     expected, _ = expected_snap(bpy, world_positions(source), [target])
     assert bpy.ops.closest_surface.snap(target="Target") == {'FINISHED'}
