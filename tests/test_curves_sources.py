@@ -88,11 +88,8 @@ def test_measure_stores_point_distances(bpy, scene):
     assert len(hair.data.color_attributes["surface_distance_color"].data) == sum(CURVE_SIZES)
 
 
-def test_curves_refuse_vertex_groups_and_alignment(bpy, scene):
+def test_curves_are_not_aligned(bpy, scene):
     add_target(bpy)
-    hair = add_curves(bpy)
-    select_only(bpy, hair)
-    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target", vertex_group="Roots"),
-                     "'Hair' is a curves object, which has no vertex groups: clear Vertex Group")
+    select_only(bpy, add_curves(bpy))
     assert_cancelled(bpy, lambda: bpy.ops.closest_surface.align(target="Target", source="Hair"),
                      "The source 'Hair' is a curves, not a mesh or point cloud: pick a mesh or point cloud")

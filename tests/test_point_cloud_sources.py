@@ -4,10 +4,11 @@ vertices in Object Mode, against the brute-force oracle, in one undo step."""
 import sys
 
 import numpy as np
+import pytest
 
 import blender_env
 from oracle import closest_on_mesh
-from scenes import (add_cloud, add_source, add_target, evaluated_surface, expected_snap, float32_tolerance, local_positions,
+from scenes import (add_cloud, add_curves, add_source, add_target, evaluated_surface, expected_snap, float32_tolerance, local_positions,
                     select_only, undo_redo_check, world_positions)
 from test_operator_errors_and_undo import assert_cancelled
 
@@ -82,12 +83,19 @@ def test_measure_stores_distances_closest_points_colours_and_the_points_beyond(b
     np.testing.assert_array_equal(*colours)
 
 
+@pytest.mark.parametrize("make_source, kind", [(add_cloud, "point cloud"), (add_curves, "curves object")],
+                         ids=["point cloud", "curves"])
+def test_points_have_no_vertex_groups(bpy, scene, make_source, kind):
+    add_target(bpy)
+    source = make_source(bpy)
+    select_only(bpy, source)
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target", vertex_group="Group"),
+                     f"'{source.name}' is a {kind}, which has no vertex groups: clear Vertex Group")
+
+
 def test_point_cloud_sources_refuse_what_they_lack(bpy, scene):
     add_target(bpy)
-    cloud = add_cloud(bpy)
-    select_only(bpy, cloud)
-    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target", vertex_group="Group"),
-                     "'Cloud' is a point cloud, which has no vertex groups: clear Vertex Group")
+    select_only(bpy, add_cloud(bpy))
     assert_cancelled(bpy, lambda: bpy.ops.closest_surface.measure(target="Target", use_hausdorff=True),
                      "The source 'Cloud' has no faces")
     bpy.ops.object.camera_add()
