@@ -53,11 +53,9 @@ def read_point_selection(geometry):
 def write_point_selection(geometry, flags):
     """Select exactly the points ``flags`` (n,) bool of a point cloud or curves data; curves
     that select whole curves (their selection domain) select those holding any of them."""
-    domain = getattr(geometry, "selection_domain", 'POINT')
-    if domain == 'CURVE':
-        sizes = np.diff(_curve_offsets(geometry))
-        flags = np.add.reduceat(flags, np.cumsum(sizes) - sizes) > 0 if len(flags) else flags
-        flags &= sizes > 0  # reduceat gives an empty curve its next point's flag
+    domain = getattr(geometry, "selection_domain", 'POINT')  # point clouds select points
+    if domain == 'CURVE' and len(flags):  # every curve has a point (Blender's rule)
+        flags = np.logical_or.reduceat(flags, _curve_offsets(geometry)[:-1])
     attributes = geometry.attributes
     attribute = attributes.get(".selection")
     if attribute is not None and (attribute.domain != domain or attribute.data_type != 'BOOLEAN'):

@@ -10,6 +10,7 @@ from .mesh_data import (EditMeshAccess, read_corner_vertices, read_point_positio
                         to_local, to_world, world_matrix, write_point_positions, write_point_selection, write_vertices)
 from .surface import check_positions
 
+
 class _Source:
     """Chosen points of one object, with the attributes written back onto them.
 
@@ -74,7 +75,7 @@ class _Source:
         return self._store(self.obj.data.color_attributes, name, 'FLOAT_COLOR', "float_color", "color", full)
 
     def _store(self, attributes, name, data_type, layer_kind, field, values):
-        """Create (or retype) a point attribute and fill it."""
+        """Create (or retype) a point attribute and fill it (by the kind's ``_fill``)."""
         attribute = attributes.get(name)
         if attribute is not None and (attribute.domain != 'POINT' or attribute.data_type != data_type):
             attributes.remove(attribute)
@@ -232,14 +233,14 @@ def resolve_sources(context, targets, source="", vertex_group="", allow_target=F
 
 
 def _check_own_data(objects):
-    """A :class:`UserError` if two of the objects share one mesh (or point cloud, ...): it
-    holds one set of vertices and attributes, so what is written for one would be
-    overwritten for the other."""
+    """A :class:`UserError` if two of the objects share one mesh (or point cloud or curves
+    data): it holds one set of vertices and attributes, so what is written for one would
+    be overwritten for the other."""
     owners = {}
     for obj in objects:
-        first = owners.setdefault(obj.data.name_full, obj)
+        first = owners.setdefault(obj.data.as_pointer(), obj)
         if first is not obj:
-            kind = SOURCE_KINDS[obj.type]
+            kind = "mesh" if obj.type == 'MESH' else "data"
             raise UserError(
                 f"'{first.name}' and '{obj.name}' share the {kind} '{obj.data.name}', which holds one set of "
                 f"vertices for both: select only one of them, or give each its own {kind} "

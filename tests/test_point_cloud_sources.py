@@ -95,7 +95,13 @@ def test_points_have_no_vertex_groups(bpy, scene, make_source, kind):
 
 def test_point_cloud_sources_refuse_what_they_lack(bpy, scene):
     add_target(bpy)
-    select_only(bpy, add_cloud(bpy))
+    cloud = add_cloud(bpy)
+    twin = bpy.data.objects.new("Twin", cloud.data)
+    bpy.context.scene.collection.objects.link(twin)
+    select_only(bpy, cloud, twin)
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target"),
+                     "'Cloud' and 'Twin' share the data 'Cloud', which holds one set of vertices for both")
+    select_only(bpy, cloud)
     assert_cancelled(bpy, lambda: bpy.ops.closest_surface.measure(target="Target", use_hausdorff=True),
                      "The source 'Cloud' has no faces")
     bpy.ops.object.camera_add()
