@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import blender_env
-from scenes import add_source, add_target, expected_snap, float32_tolerance, select_only, world_positions
+from scenes import (add_cloud, add_curves, add_source, add_target, expected_snap, float32_tolerance, select_only,
+                    world_positions)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -22,10 +23,11 @@ def launch(*args, timeout=300):
 
 
 @pytest.fixture
-def saved_scene(bpy, scene, tmp_path):
-    """A saved .blend with a target and a source, and the oracle's answers for it."""
+def saved_scene(bpy, scene, tmp_path, request):
+    """A saved .blend with a target and a source (a mesh, or made by the test's
+    parameter), and the oracle's answers for it."""
     target = add_target(bpy)
-    source = add_source(bpy)
+    source = getattr(request, "param", add_source)(bpy, name="Source")
     points = world_positions(source)
     expected, distances = expected_snap(bpy, points, [target])
     path = tmp_path / "scene.blend"
@@ -50,6 +52,8 @@ def test_measure_json_matches_the_oracle(saved_scene, tmp_path):
     assert "vertices: min" in run.stdout
 
 
+@pytest.mark.parametrize("saved_scene", [add_source, add_cloud, add_curves], ids=["mesh", "point cloud", "curves"],
+                         indirect=True)
 def test_snap_save_writes_the_snapped_positions(bpy, saved_scene, tmp_path):
     path, expected, _ = saved_scene
     out = tmp_path / "snapped.blend"
