@@ -89,8 +89,8 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
         if with_modifiers:
             self.report({'WARNING'}, f"Modifiers of {', '.join(with_modifiers)} were not applied; their base vertices moved")
         if unfiltered:
-            self.report({'WARNING'}, f"Facing Only: {unfiltered} vertices in no face or points of point clouds or curves have no normal of their own "
-                        "and took the nearest face")
+            self.report({'WARNING'}, f"Facing Only: {unfiltered} vertices in no face or points of point clouds or curves "
+                        "have no normal of their own and took the nearest face")
         return self._finish(context, message, moved=moved, left=far, sources=[s.obj.name for s in sources],
                             facing_unfiltered=unfiltered)
 

@@ -177,7 +177,8 @@ class SourcePoints(_Source):
 
     def __init__(self, obj, edit_mode, vertex_group=""):
         if vertex_group:
-            raise UserError(f"'{obj.name}' is a {SOURCE_KINDS[obj.type]}, which has no vertex groups: clear Vertex Group")
+            raise UserError(f"'{obj.name}' is a {SOURCE_KINDS[obj.type]}, which has no vertex groups: "
+                            "clear Vertex Group")
         local = read_point_positions(obj.data)
         indices = np.flatnonzero(read_point_selection(obj.data)) if edit_mode else np.arange(len(local))
         super().__init__(obj, edit_mode, local, indices, np.ones(len(local)))
@@ -222,8 +223,8 @@ def resolve_sources(context, targets, source="", vertex_group="", allow_target=F
         for obj in objects:
             if obj in targets or any(obj.data == t.data for t in targets):
                 raise UserError(f"'{obj.name}' is the target itself: choose another mesh as the source")
-    sources = [(SourceVertices if obj.type == 'MESH' else SourcePoints)(obj, edit_mode and obj.mode == 'EDIT', vertex_group)
-               for obj in objects]
+    kinds = [SourceVertices if obj.type == 'MESH' else SourcePoints for obj in objects]
+    sources = [kind(obj, edit_mode and obj.mode == 'EDIT', vertex_group) for kind, obj in zip(kinds, objects)]
     if sum(len(s.indices) for s in sources) == 0:
         if vertex_group:
             raise UserError(f"Nothing to do: no vertex is in the group '{vertex_group}'")

@@ -1,5 +1,6 @@
-"""Point cloud objects as sources: their points are snapped and measured like a mesh's
-vertices in Object Mode, against the brute-force oracle, in one undo step."""
+"""Point cloud objects as sources: their points are snapped, measured and aligned like a
+mesh's vertices, all of them in Object Mode and the selected ones in Point Cloud Edit
+Mode, against the brute-force oracle, in one undo step."""
 
 import sys
 
@@ -8,8 +9,8 @@ import pytest
 
 import blender_env
 from oracle import closest_on_mesh
-from scenes import (add_cloud, add_curves, add_source, add_target, evaluated_surface, expected_snap, float32_tolerance, local_positions,
-                    select_only, undo_redo_check, world_positions)
+from scenes import (add_cloud, add_curves, add_source, add_target, evaluated_surface, expected_snap, float32_tolerance,
+                    local_positions, select_only, undo_redo_check, world_positions)
 from test_operator_errors_and_undo import assert_cancelled
 
 
@@ -107,8 +108,8 @@ def test_point_cloud_sources_refuse_what_they_lack(bpy, scene):
     bpy.ops.object.camera_add()
     bpy.context.object.name = "Camera"
     assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target", source="Camera"),
-                     "The source 'Camera' is a camera, not a mesh, point cloud or curves object: pick a mesh, point cloud "
-                     "or curves object")
+                     "The source 'Camera' is a camera, not a mesh, point cloud or curves object: "
+                     "pick a mesh, point cloud or curves object")
 
 
 def test_align_moves_a_point_cloud_scan_onto_its_model(bpy, scene):
