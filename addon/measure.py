@@ -142,6 +142,11 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
         shown = dict(matches=overlay.matches_with(drawn), legend=legend_data, measurement={"rows": rows, "summary": summary})
         if self.use_heatmap:
             shown["shading"] = heatmap.show_attribute_colours(context)
+            unshown = [f"'{s.obj.name}'" for s in sources if s.obj.type != 'MESH']
+            if unshown:
+                self.report({'WARNING'}, f"Heatmap: Solid shading shows attribute colours on meshes only; the points of "
+                            f"{', '.join(unshown)} hold theirs in the attribute '{heatmap.COLOR_ATTRIBUTE}' "
+                            "(for a material's Attribute node)")
         undo_state.record(context.scene, **shown)
         scene_settings(context).last_measure = json.dumps(summary)
         return self._finish(context, format_summary(summary), statistics=summary)

@@ -56,7 +56,7 @@ def test_facing_only_takes_the_nearest_face_for_points_and_says_so(bpy, scene):
     assert sys.modules[blender_env.MODULE].addon.operator_base.last_result["facing_unfiltered"] == len(expected)
 
 
-def test_measure_stores_distances_closest_points_colours_and_the_points_beyond(bpy, scene):
+def test_measure_stores_distances_closest_points_colours_and_the_points_beyond(bpy, scene, capfd):
     target = add_target(bpy)
     cloud = add_cloud(bpy)
     select_only(bpy, cloud)
@@ -68,6 +68,9 @@ def test_measure_stores_distances_closest_points_colours_and_the_points_beyond(b
         'EXEC_DEFAULT', True, target="Target", use_store_closest=True, use_heatmap=True, use_select_beyond=True,
         tolerance=tolerance), lambda: sorted(a.name for a in bpy.data.objects["Cloud"].data.attributes))
     cloud = bpy.data.objects["Cloud"]  # undo and redo made new objects
+    # Solid shading leaves a point cloud grey whatever its colours: the warning says where they are.
+    assert ("Heatmap: Solid shading shows attribute colours on meshes only; the points of 'Cloud' hold theirs in the "
+            "attribute 'surface_distance_color'") in capfd.readouterr().out
     np.testing.assert_allclose(point_values(cloud, "surface_distance"), distances, rtol=1e-5, atol=1e-6)
     stored = np.array([d.vector[:] for d in cloud.data.attributes["surface_closest"].data])
     m = np.array(cloud.matrix_world)
@@ -78,6 +81,7 @@ def test_measure_stores_distances_closest_points_colours_and_the_points_beyond(b
     select_only(bpy, twin)
     np.testing.assert_array_equal(world_positions(twin), points)
     assert bpy.ops.closest_surface.measure(target="Target", use_heatmap=True) == {'FINISHED'}
+    assert "Heatmap: Solid shading" not in capfd.readouterr().out  # a mesh shows its colours
     colours = [np.array([d.color[:] for d in obj.data.color_attributes["surface_distance_color"].data])
                for obj in (cloud, twin)]
     assert colours[0].shape == (len(points), 4) and np.ptp(colours[0], axis=0).max() > 0.5
