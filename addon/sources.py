@@ -194,6 +194,7 @@ class SourcePoints(_Source):
         write_point_positions(self.obj.data, local, self._local)
 
     def _fill(self, attribute, layer_kind, field, values):
+        """Fill a point attribute: in Edit Mode too, on the object's own data."""
         attribute.data.foreach_set(field, values.ravel())
         self.obj.data.update_tag()
 
