@@ -22,6 +22,7 @@ from .sphere_search import SphereSearch
 from .statistics import distance_statistics
 from .structure import ClosestPoints, SearchStructure, query_order
 from .triangles import TrianglePoints, closest_points_on_triangles
+from .version import __version__
 
 #: Every search structure, by name.
 STRUCTURES = {
@@ -33,5 +34,5 @@ DEFAULT_STRUCTURE = CovarianceTree
 __all__ = [
     "AlignResult", "BucketGrid", "COORDINATE_LIMIT", "HausdorffResult", "hausdorff", "hausdorff_samples", "heatmap", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "LinearSearch",
     "STRUCTURES", "SearchStructure", "overlay_geometry", "SphereOctree", "SphereSearch", "TrianglePoints",
-    "align", "bounding_spheres", "closest_points_on_triangles", "distance_statistics", "query_order",
+    "__version__", "align", "bounding_spheres", "closest_points_on_triangles", "distance_statistics", "query_order",
 ]

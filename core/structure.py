@@ -11,6 +11,7 @@ from ._checks import as_max_distance, as_points, as_triangles, check_range, larg
 from .items import PointItems, TriangleItems
 from .tree import QUERY_BLOCK, nearest, node_anchors, segment_positions
 from .vectors import gather, shifted
+from .version import __version__
 
 
 @dataclass
@@ -119,6 +120,21 @@ class SearchStructure:
         self._inverse[self._order] = np.arange(len(self._order))
         self._items = self._make_items(local, self._order)
         yield from _rescaled(self._prepare_items(built=True), _TREE_SHARE, 1.0)
+
+    def __getstate__(self):
+        # Pickled as the arrays it holds, marked with the release that laid them out.
+        return {**self.__dict__, _PICKLED_BY: __version__}
+
+    def __setstate__(self, state):
+        state = dict(state)
+        version = state.pop(_PICKLED_BY, None)
+        if version != __version__:
+            by = f"Closest Surface {version}" if version else "a release that did not record its version"
+            raise ValueError(
+                f"this {type(self).__name__} was pickled by {by} and this is {__version__}, "
+                "whose structures may hold other arrays: build it again from the mesh"
+            )
+        self.__dict__.update(state)
 
     @property
     def is_mesh(self):
@@ -557,6 +573,9 @@ def _spread_bits(v):
     v = (v | (v << np.uint64(2))) & np.uint64(0x09249249)
     return v
 
+
+# The key under which a pickled structure records the release that pickled it.
+_PICKLED_BY = "closest_surface_version"
 
 # The share of a build's progress that the tree's levels take (the rest: items and bounds;
 # 48% of a covariance tree's build at 1M triangles, 50% at 16k).

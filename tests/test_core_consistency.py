@@ -5,6 +5,8 @@ indices equal except at exact ties (where the oracle's distance to our triangle 
 equal its minimum).
 """
 
+import pickle
+
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -370,6 +372,49 @@ def test_workers_give_identical_results(structure_cls):
     np.testing.assert_allclose(two.points[sample], expected_points, rtol=0, atol=1e-9)
     with pytest.raises(ValueError, match="workers must be a whole number >= 1"):
         structure.closest_points(points[:3], workers=0)
+
+
+def brute_force_distances(points, vertices, triangles):
+    """Distances to the mesh, or to the nearest cloud point when ``triangles`` is None."""
+    if triangles is None:
+        return np.linalg.norm(points[:, None] - vertices[None], axis=2).min(axis=1)
+    return closest_on_mesh(points, vertices, triangles)[1]
+
+
+@pytest.mark.parametrize("cloud", [False, True], ids=["mesh", "cloud"])
+def test_pickled_structure_answers_as_built_and_refits(structure_cls, cloud):
+    rng = np.random.default_rng(21)
+    vertices, triangles = random_mesh(rng, 300, 500)
+    triangles = None if cloud else triangles
+    points = rng.normal(size=(1500, 3)) * 1.5
+    structure = structure_cls(vertices, triangles)
+    structure.refit(vertices)  # a covariance tree keeps its refit plan: that travels too
+    loaded = pickle.loads(pickle.dumps(structure))
+    original, answer = structure.closest_points(points), loaded.closest_points(points)
+    for field in ("distances", "indices", "points", "barycentric"):
+        np.testing.assert_array_equal(getattr(answer, field), getattr(original, field))
+    np.testing.assert_allclose(answer.distances, brute_force_distances(points, vertices, triangles), rtol=1e-12, atol=1e-12)
+    # The loaded copy is a structure of its own: refitting it leaves the original as it was.
+    moved = vertices + rng.normal(scale=0.05, size=vertices.shape)
+    loaded.refit(moved)
+    np.testing.assert_allclose(loaded.closest_points(points).distances, brute_force_distances(points, moved, triangles),
+                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(structure.closest_points(points).distances, original.distances)
+
+
+def test_pickle_of_another_release_is_refused(structure_cls, monkeypatch):
+    from core import structure as structure_module
+
+    vertices, triangles = random_mesh(np.random.default_rng(22), 50, 80)
+    monkeypatch.setattr(structure_module, "__version__", "0.0.1")
+    old = pickle.dumps(structure_cls(vertices, triangles))
+    monkeypatch.undo()
+    with pytest.raises(ValueError, match=rf"this {structure_cls.__name__} was pickled by Closest Surface 0\.0\.1 "
+                                         rf"and this is {core.__version__}.*build it again"):
+        pickle.loads(old)
+    unmarked = structure_cls(vertices, triangles).__dict__.copy()
+    with pytest.raises(ValueError, match="a release that did not record its version"):
+        structure_cls.__new__(structure_cls).__setstate__(unmarked)
 
 
 @pytest.mark.parametrize(

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+import core
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -28,6 +30,7 @@ def test_manifest_says_what_the_extension_is():
     assert manifest["id"] == "closest_surface"
     assert manifest["name"] == "Closest Surface"
     assert manifest["blender_version_min"] == "5.0.0"
+    assert manifest["version"] == core.__version__  # a pickled structure records the core's
     assert manifest["license"] == ["SPDX:GPL-3.0-or-later"]
     assert len(manifest["tagline"]) <= 64 and not manifest["tagline"].endswith(".")
     assert set(manifest.get("permissions", {})) <= {"files"}
