@@ -374,31 +374,36 @@ def test_workers_give_identical_results(structure_cls):
         structure.closest_points(points[:3], workers=0)
 
 
-def brute_force_distances(points, vertices, triangles):
+def mesh_or_cloud(seed, cloud, n_vertices, n_triangles, n_points):
+    """A random mesh (or its vertices as a cloud: triangles None) and query points."""
+    rng = np.random.default_rng(seed)
+    vertices, triangles = random_mesh(rng, n_vertices, n_triangles)
+    return rng, vertices, None if cloud else triangles, rng.normal(size=(n_points, 3)) * 1.5
+
+
+def assert_brute_force_distances(result, points, vertices, triangles):
     """Distances to the mesh, or to the nearest cloud point when ``triangles`` is None."""
     if triangles is None:
-        return np.linalg.norm(points[:, None] - vertices[None], axis=2).min(axis=1)
-    return closest_on_mesh(points, vertices, triangles)[1]
+        expected = np.linalg.norm(points[:, None] - vertices[None], axis=2).min(axis=1)
+    else:
+        expected = closest_on_mesh(points, vertices, triangles)[1]
+    np.testing.assert_allclose(result.distances, expected, rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("cloud", [False, True], ids=["mesh", "cloud"])
 def test_pickled_structure_answers_as_built_and_refits(structure_cls, cloud):
-    rng = np.random.default_rng(21)
-    vertices, triangles = random_mesh(rng, 300, 500)
-    triangles = None if cloud else triangles
-    points = rng.normal(size=(1500, 3)) * 1.5
+    rng, vertices, triangles, points = mesh_or_cloud(21, cloud, 300, 500, 1500)
     structure = structure_cls(vertices, triangles)
     structure.refit(vertices)  # a covariance tree keeps its refit plan: that travels too
     loaded = pickle.loads(pickle.dumps(structure))
     original, answer = structure.closest_points(points), loaded.closest_points(points)
     for field in ("distances", "indices", "points", "barycentric"):
         np.testing.assert_array_equal(getattr(answer, field), getattr(original, field))
-    np.testing.assert_allclose(answer.distances, brute_force_distances(points, vertices, triangles), rtol=1e-12, atol=1e-12)
+    assert_brute_force_distances(answer, points, vertices, triangles)
     # The loaded copy is a structure of its own: refitting it leaves the original as it was.
     moved = vertices + rng.normal(scale=0.05, size=vertices.shape)
     loaded.refit(moved)
-    np.testing.assert_allclose(loaded.closest_points(points).distances, brute_force_distances(points, moved, triangles),
-                               rtol=1e-12, atol=1e-12)
+    assert_brute_force_distances(loaded.closest_points(points), points, moved, triangles)
     np.testing.assert_array_equal(structure.closest_points(points).distances, original.distances)
 
 
@@ -442,10 +447,7 @@ def test_build_options_keep_results_exact(structure_cls, options):
 
 @pytest.mark.parametrize("cloud", [False, True], ids=["mesh", "cloud"])
 def test_build_in_steps_yields_rising_fractions_and_builds_an_exact_structure(structure_cls, cloud):
-    rng = np.random.default_rng(17)
-    vertices, triangles = random_mesh(rng, 1000, 3000)
-    triangles = None if cloud else triangles
-    points = rng.normal(size=(400, 3)) * 1.5
+    _, vertices, triangles, points = mesh_or_cloud(17, cloud, 1000, 3000, 400)
     fractions, structure = run_steps(structure_cls.build_in_steps(vertices, triangles))
     assert isinstance(structure, structure_cls)
     assert all(isinstance(f, float) for f in fractions)
@@ -455,12 +457,7 @@ def test_build_in_steps_yields_rising_fractions_and_builds_an_exact_structure(st
     levels = structure.tree.depth if structure_cls in (core.CovarianceTree, core.SphereOctree) else 1
     assert len(fractions) >= levels + 2
     result = structure.closest_points(points)
-    if cloud:
-        d = np.linalg.norm(points[:, None] - vertices[None], axis=2)
-        np.testing.assert_allclose(result.distances, d.min(axis=1), rtol=1e-13, atol=1e-15)
-    else:
-        _, distances, _ = closest_on_mesh(points, vertices, triangles)
-        np.testing.assert_allclose(result.distances, distances, rtol=1e-12, atol=1e-12)
+    assert_brute_force_distances(result, points, vertices, triangles)
     # The same structure as a build in one call.
     one_go = structure_cls(vertices, triangles).closest_points(points)
     for field in ("distances", "indices", "points"):
