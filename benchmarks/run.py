@@ -12,7 +12,7 @@ ratios to BVHTree is printed and written to ``benchmarks/results/`` as JSON and 
 log-log PNG.
 
 Usage: python benchmarks/run.py [--levels 0 1 2 3 4 5] [--structures CovarianceTree ...]
-                                [--queries 100000] [--quick] [--operator] [--workers]
+                                [--queries 100000] [--quick] [--operator] [--workers] [--range]
 """
 
 import argparse
@@ -181,6 +181,54 @@ def workers_rows(cls, vertices, triangles, points, repeat):
     return {"one_thread": one, "two_threads": two, "speedup": one / two}
 
 
+# within_distance against BVHTree.find_nearest_range: this many near queries, with the
+# reach in mean edge lengths (pairs per query then stay alike across the sizes).
+RANGE_QUERIES = 10_000
+RANGE_EDGES = (1.0, 4.0)
+
+
+def bvh_range(find_range, listed, reach):
+    """What a script does with BVHTree to collect every pair within reach: one
+    ``find_nearest_range`` call per point, keeping each pair's index and distance.
+    Returns the pairs per point."""
+    counts, indices, distances = [], [], []
+    for p in listed:
+        found = find_range(p, reach)
+        counts.append(len(found))
+        for _, _, index, distance in found:
+            indices.append(index)
+            distances.append(distance)
+    return np.array(counts)
+
+
+def range_rows(cls, vertices, triangles, points, repeat):
+    """Every triangle within a reach: ``within_distance`` (in no particular order, as
+    BVHTree gives them, and nearest first) against a ``find_nearest_range`` loop, both
+    building nothing (their trees are made first), and the pair counts compared."""
+    v64 = vertices.astype(np.float64)
+    edges = np.linalg.norm(v64[triangles] - v64[np.roll(triangles, 1, axis=1)], axis=2)
+    structure = cls(v64, triangles)
+    find_range = BVHTree.FromPolygons(vertices.tolist(), triangles.tolist()).find_nearest_range
+    points = points[:RANGE_QUERIES]
+    listed = points.tolist()
+    rows = []
+    for edge_lengths in RANGE_EDGES:
+        reach = edge_lengths * float(edges.mean())
+        timed = taking_turns(repeat, {
+            "BVHTree": partial(bvh_range, find_range, listed, reach),
+            "ours": partial(structure.within_distance, points, reach),
+            "nearest first": partial(structure.within_distance, points, reach, nearest_first=True),
+        })
+        (bvh, bvh_counts), (ours, result), (sorted_ours, _) = timed["BVHTree"], timed["ours"], timed["nearest first"]
+        # float32 against float64: only pairs at the reach itself may differ.
+        differ = int(np.count_nonzero(bvh_counts != result.counts))
+        assert differ <= max(1, len(points) // 1000), f"{differ} queries found other counts than BVHTree's"
+        rows.append({"reach_edges": edge_lengths, "pairs": int(result.offsets[-1]), "bvh": bvh, "ours": ours,
+                     "ratio": bvh / ours, "nearest_first": sorted_ours, "nearest_first_ratio": bvh / sorted_ours,
+                     "queries_differing": differ})
+    return rows
+
+
 def operator_row(repeat):
     """End to end: bpy.ops.closest_surface.snap of 100k vertices onto the 991k-triangle Suzanne."""
     blender_env.enable_from_source()
@@ -337,6 +385,8 @@ def main():
     parser.add_argument("--operator", action="store_true", help="also time bpy.ops.closest_surface.snap end to end at 991k")
     parser.add_argument("--workers", action="store_true", help="also measure two threads against one")
     parser.add_argument("--overlay", action="store_true", help="also time drawing the overlay at 991k triangles")
+    parser.add_argument("--range", action="store_true",
+                        help=f"also time within_distance against BVHTree.find_nearest_range ({RANGE_QUERIES} near queries)")
     parser.add_argument("--pair-budget", type=float, default=2e8,
                         help="(point, triangle) pairs the linear searches may test per row; they run on fewer queries")
     parser.add_argument("--output", type=Path, default=HERE / "results")
@@ -360,6 +410,8 @@ def main():
                  "agreement_between_structures": agreement(rows[1:], size), "rows": rows}
         if args.workers:
             entry["workers"] = workers_rows(core.DEFAULT_STRUCTURE, vertices, triangles, queries["near"], args.repeat)
+        if args.range:
+            entry["range"] = range_rows(core.DEFAULT_STRUCTURE, vertices, triangles, queries["near"], args.repeat)
         for row in rows[1:]:
             for key in ("near", "spread"):
                 assert row[f"{key}_error_vs_bvh"] < 1e-5, f"{row['structure']} disagrees with BVHTree on {key}"
@@ -377,6 +429,10 @@ def main():
         if "workers" in entry:
             w = entry["workers"]
             print(f"{entry['triangles']:>9} triangles: 2 threads {w['speedup']:.2f}x one thread (near queries)")
+        for r in entry.get("range", []):
+            print(f"{entry['triangles']:>9} triangles: within {r['reach_edges']:g} mean edge(s), {r['pairs'] / RANGE_QUERIES:.1f} "
+                  f"pairs per query: {r['ours']:.3f} s ({r['nearest_first']:.3f} s nearest first) against "
+                  f"BVHTree.find_nearest_range's {r['bvh']:.3f} s = {r['ratio']:.2f}x ({r['nearest_first_ratio']:.2f}x)")
     if "operator" in results:
         op = results["operator"]
         print(f"snap operator end to end: {op['operator_total']:.2f} s for {op['source_vertices']} vertices onto "

@@ -193,3 +193,7 @@ class PointItems:
     def points_on(self, items):
         """The points ``items``, shape (3, k)."""
         return gather(self.corner_columns[0], items, axis=1)
+
+    def closest(self, px, py, pz, items):
+        """As ``TriangleItems.closest``: the points themselves, no weights, squared distances."""
+        return self.points_on(items), None, self.squared_distances(px, py, pz, items)

@@ -9,7 +9,7 @@ import numpy as np
 
 from ._checks import as_max_distance, as_points, as_triangles, check_range, largest_magnitude
 from .items import PointItems, TriangleItems
-from .tree import QUERY_BLOCK, nearest, node_anchors, segment_positions
+from .tree import QUERY_BLOCK, nearest, node_anchors, segment_positions, within
 from .vectors import gather, shifted
 from .version import __version__
 
@@ -42,6 +42,44 @@ class ClosestPoints:
     def found(self):
         """Boolean mask, shape (n,): a closest point lies within ``max_distance``."""
         return self.indices >= 0
+
+
+@dataclass
+class ItemsWithin:
+    """Result of :meth:`SearchStructure.within_distance` for ``n`` query points: ``k``
+    (point, item) pairs, point by point.
+
+    Attributes
+    ----------
+    offsets : ndarray, shape (n + 1,), int64
+        The pairs of point ``i`` are ``offsets[i]:offsets[i + 1]``, in no particular
+        order, or nearest first (equal distances by lower index) when asked for.
+    indices : ndarray, shape (k,), int64
+        Triangle (or cloud point) index of each pair.
+    distances : ndarray, shape (k,), float64
+        Distance from the point to the item.
+    points : ndarray, shape (k, 3), float64
+        The closest point on the triangle (or the cloud point itself).
+    barycentric : ndarray, shape (k, 3), float64, or None
+        Weights of the triangle's corners (in the order the triangle lists them) that
+        give ``points``; None for point clouds.
+    """
+
+    offsets: np.ndarray
+    indices: np.ndarray
+    distances: np.ndarray
+    points: np.ndarray
+    barycentric: Optional[np.ndarray]
+
+    @property
+    def counts(self):
+        """Pairs per query point, shape (n,), int64."""
+        return np.diff(self.offsets)
+
+    @property
+    def queries(self):
+        """The query point of each pair, shape (k,), int64."""
+        return np.repeat(np.arange(len(self.offsets) - 1), self.counts)
 
 
 class SearchStructure:
@@ -233,16 +271,11 @@ class SearchStructure:
 
         def search(block):
             px, py, pz = gather(local, block, axis=1)
-            # Bounds and distances are screened in float32; the slack and the screen's
-            # error cover its rounding for these points.
-            point_bound = max(largest_magnitude(c) for c in (px, py, pz))
-            slack = 4e-6 * (point_bound + self._extent)
-            coords32 = tuple(c.astype(np.float32) for c in (px, py, pz))
+            lower_bound, coords32, error = self._screening(px, py, pz)
             block_normals = None if normals is None else tuple(np.ascontiguousarray(normals[block, k]) for k in range(3))
             best_sq, best_id = nearest(
-                self.tree, self._items, self._order, partial(self._lower_bound, slack=slack), px, py, pz,
-                limit_sq[block], block_normals, self._seed_side, coords32, self._anchors,
-                self._items.screen_error(point_bound, self._extent),
+                self.tree, self._items, self._order, lower_bound, px, py, pz,
+                limit_sq[block], block_normals, self._seed_side, coords32, self._anchors, error,
             )
             # Answered while the block is in cache: 12-22% less time than answering all
             # points at the end.
@@ -264,6 +297,83 @@ class SearchStructure:
             if workers > 1 and len(blocks) >= 2:
                 pool.shutdown(cancel_futures=True)
         return (result, pairs) if features else result
+
+    def within_distance(self, points, max_distance, nearest_first=False, progress=None):
+        """Every triangle (or cloud point) within ``max_distance`` of each query point.
+
+        Parameters
+        ----------
+        points : array_like, shape (n, 3)
+            Query points.
+        max_distance : float or array_like, shape (n,)
+            The reach (inclusive): one value for all points or one per point; ``inf``
+            takes every item. The pairs found are what memory must hold: some 64 bytes
+            each.
+        nearest_first : bool, default False
+            Each point's pairs by distance, equal distances by lower index; by default
+            they come in no particular order (still point by point), as
+            ``BVHTree.find_nearest_range`` gives them: the sort took 1.3-2.2 times as
+            long in all where points had some 70-200 pairs each.
+        progress : callable, optional
+            Called as ``progress(done, total)`` after each block of queries; it may
+            raise an exception to cancel the search.
+
+        Returns
+        -------
+        ItemsWithin
+        """
+        self._check_complete()
+        points = check_range("points", as_points("points", points))
+        if max_distance is None:
+            raise TypeError("within_distance needs max_distance, the reach within which items count "
+                            "(a scalar or one per point); for the nearest item alone use closest_points")
+        limit_sq = as_max_distance(max_distance, len(points))
+        local = np.subtract(points.T, self.origin[:, None], order="C")
+        n = len(points)
+        order = _morton_order(local)
+        step = self._query_block()
+        blocks = []  # per block: its queries, their pair counts, and the pairs' ids, distances, points, weights
+        for start in range(0, n, step):
+            block = order[start:start + step]
+            px, py, pz = gather(local, block, axis=1)
+            lower_bound, coords32, error = self._screening(px, py, pz)
+            iq, pos, sq, closest, weights = within(self.tree, self._items, lower_bound, px, py, pz, limit_sq[block],
+                                                   coords32, error)
+            ids, distances = gather(self._order, pos), np.sqrt(sq)
+            by = _nearest_first(iq, distances, ids, len(block)) if nearest_first else _by_query(iq, len(block))
+            iq, ids, distances = (gather(a, by) for a in (iq, ids, distances))
+            if self._cloud is not None:  # the input points themselves
+                closest = gather(self._cloud, ids, axis=0)
+            else:
+                closest, weights = (gather(closest, by, axis=1) + self.origin[:, None]).T, gather(weights, by, axis=1).T
+            blocks.append((block, np.bincount(iq, minlength=len(block)), ids, distances, closest, weights))
+            if progress is not None:
+                progress(min(start + step, n), n)
+        counts = np.zeros(n, dtype=np.int64)
+        for block, block_counts, *_ in blocks:
+            counts[block] = block_counts
+        offsets = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(counts, out=offsets[1:])
+        k = int(offsets[-1])
+        result = ItemsWithin(offsets=offsets, indices=np.empty(k, dtype=np.int64), distances=np.empty(k),
+                             points=np.empty((k, 3)), barycentric=None if self._cloud is not None else np.empty((k, 3)))
+        # Each block's pairs, grouped by point, go where their points' runs start.
+        for block, block_counts, ids, distances, closest, weights in blocks:
+            to = np.arange(len(ids)) + np.repeat(offsets[block] - (np.cumsum(block_counts) - block_counts), block_counts)
+            result.indices[to], result.distances[to], result.points[to] = ids, distances, closest
+            if weights is not None:
+                result.barycentric[to] = weights
+        return result
+
+    def _screening(self, px, py, pz):
+        """For a block of queries (local coordinates): the float32 lower bound on node
+        distances, the float32 coordinates it takes, and the error of the items'
+        float32 screen (None where items are measured exactly at once); the slack and
+        the error cover float32's rounding for these points."""
+        point_bound = max(largest_magnitude(c) for c in (px, py, pz))
+        slack = 4e-6 * (point_bound + self._extent)
+        coords32 = tuple(c.astype(np.float32) for c in (px, py, pz))
+        return partial(self._lower_bound, slack=slack), coords32, self._items.screen_error(point_bound, self._extent)
 
     def refit(self, vertices, triangles=None, tight=False):
         """Move the vertices (same count) and update the bounds.
@@ -482,6 +592,28 @@ class SearchStructure:
         low = np.minimum.reduceat(np.minimum.reduce(corners), seg, axis=0)
         high = np.maximum.reduceat(np.maximum.reduce(corners), seg, axis=0)
         return nodes, low, high
+
+
+def _by_query(query, count, first=None):
+    """A stable order of pairs (after ``first``, an order of them) by their ``query``
+    in ``0..count-1``: by radix where the queries fit 16 bits."""
+    key = query if first is None else gather(query, first)
+    by = np.argsort(key.astype(np.uint16 if count <= 1 << 16 else np.int64), kind="stable")
+    return by if first is None else gather(first, by)
+
+
+def _nearest_first(query, distances, ids, count):
+    """The order of (query, item) pairs by query (``0..count-1``), then distance, then
+    id: by distance, then stably by query, and the runs of equal distances by id: a
+    third of the time of ``np.lexsort`` on the three."""
+    by = _by_query(query, count, np.argsort(distances))  # ties are ordered below
+    q, d = gather(query, by), gather(distances, by)
+    tied = (q[1:] == q[:-1]) & (d[1:] == d[:-1])
+    if tied.any():
+        run = np.cumsum(np.concatenate([[True], ~tied]))  # a label per run of equal (query, distance)
+        at = np.flatnonzero(np.concatenate([[False], tied]) | np.concatenate([tied, [False]]))
+        by[at] = gather(by, gather(at, np.lexsort((gather(ids, gather(by, at)), gather(run, at)))))
+    return by
 
 
 def outward_float32(low, high):

@@ -4,10 +4,12 @@ A :class:`FlatTree` stores nodes breadth-first in flat arrays: the children of a
 are contiguous, every node owns a contiguous range of items (in leaf order), and the
 nodes of depth ``d`` are ``level_start[d]:level_start[d + 1]``. A structure is then a
 builder (which items go to which child) plus a lower bound on the distance from a
-point to anything under a node; :func:`nearest` does the rest for all of them.
+point to anything under a node; :func:`nearest` (and :func:`within` for every item
+within reach) does the rest for all of them.
 """
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -364,9 +366,13 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
 
     # Seed every query with a good upper bound: descend to the leaf whose key is
     # smallest at each step and test that leaf, so that pruning starts at once.
+    if screen is not None:
+        visit = partial(screen.add, items)
+    else:
+        visit = partial(_measure, items, item_ids, px=px, py=py, pz=pz, state=state)
     guide = ("side", seed_side) if seed_side is not None else ("key", lower_bound)
     seed, passed = _descend(tree, is_leaf, n, guide, bx, by, bz)
-    _visit_leaves(tree, items, item_ids, np.arange(n, dtype=np.int64), seed, px, py, pz, normals, state, screen)
+    _visit_leaves(tree, items, np.arange(n, dtype=np.int64), seed, normals, visit)
     # What pairs are pruned against: the best found, or less where an anchor is nearer.
     prune_sq = _found_sq(state, screen).copy()
 
@@ -396,7 +402,7 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
         inner = np.flatnonzero(keep & ~leaf)
         q, nodes = gather(q, inner), gather(nodes, inner)
         if leaves and (waiting >= LEAF_WAIT * n or not (q.size or depth < len(passed))):
-            _visit_waiting_leaves(tree, items, item_ids, leaves, prune_sq, px, py, pz, normals, state, screen)
+            _visit_waiting_leaves(tree, items, leaves, prune_sq, normals, visit, state, screen)
             leaves, waiting = [], 0
         if anchors is not None and depth % ANCHOR_EVERY == 0 and q.size:
             _tighten_by_anchors(items, anchors, q, nodes, px, py, pz, normals, prune_sq)
@@ -405,6 +411,68 @@ def nearest(tree, items, item_ids, lower_bound, px, py, pz, limit_sq, normals=No
     if screen is not None:
         screen.measure(items, item_ids, px, py, pz, state)
     return best_sq, np.where(best_id == _NO_ITEM, -1, best_id)
+
+
+def within(tree, items, lower_bound, px, py, pz, limit_sq, bound_coords, screen_error=None):
+    """Every (query, item) pair within each query's distance limit, exact.
+
+    The traversal of :func:`nearest` with a bound that never tightens: a (query, node)
+    pair is dropped when the node lies beyond the query's limit, the items of the
+    leaves kept are screened in float32 (with ``screen_error``) and the pairs that may
+    lie within the limit are measured exactly.
+
+    Parameters
+    ----------
+    tree, items, lower_bound, px, py, pz, limit_sq, bound_coords, screen_error
+        As for :func:`nearest` (``bound_coords`` required).
+
+    Returns
+    -------
+    iq : ndarray, shape (k,), int64
+        The query of each pair.
+    pos : ndarray, shape (k,), int64
+        The leaf-order position of its item.
+    sq : ndarray, shape (k,), float64
+        Their squared distance, at most the query's ``limit_sq``.
+    closest : ndarray, shape (3, k), float64
+        The closest point on the item (local coordinates).
+    weights : ndarray, shape (3, k), float64, or None
+        Its barycentric weights (triangles, corners in input order).
+    """
+    bx, by, bz = bound_coords
+    is_leaf = tree.child_count == 0
+    # The screened distance of an item within the limit is within the error of its own;
+    # the second error covers the rounding of the sum.
+    reach = None if screen_error is None else np.sqrt(limit_sq) + 2 * screen_error
+    found = []
+
+    def measure(iq, pos):
+        if reach is not None:
+            may = np.flatnonzero(items.screen_distances(gather(bx, iq), gather(by, iq), gather(bz, iq), pos)
+                                 <= gather(reach, iq))
+            iq, pos = gather(iq, may), gather(pos, may)
+        # The closest points with the exact distances: measured once.
+        closest, weights, sq = items.closest(gather(px, iq), gather(py, iq), gather(pz, iq), pos)[:3]
+        inside = np.flatnonzero(sq <= gather(limit_sq, iq))
+        found.append((gather(iq, inside), gather(pos, inside), gather(sq, inside), gather(closest, inside, axis=1),
+                      None if weights is None else gather(weights, inside, axis=1)))
+
+    q = np.arange(len(px), dtype=np.int64)
+    nodes = np.zeros(len(px), dtype=np.int64)
+    while q.size:
+        keep = lower_bound(gather(bx, q), gather(by, q), gather(bz, q), nodes) <= gather(limit_sq, q)
+        leaf = gather(is_leaf, nodes)
+        fresh = np.flatnonzero(keep & leaf)
+        if fresh.size:
+            _visit_leaves(tree, items, gather(q, fresh), gather(nodes, fresh), None, measure)
+        inner = np.flatnonzero(keep & ~leaf)
+        q, nodes = _expand(gather(q, inner), gather(nodes, inner), tree)
+    if not found:
+        weights = None if not items.is_mesh else np.empty((3, 0))
+        return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64), np.empty(0), np.empty((3, 0)), weights
+    iq, pos, sq, closest, weights = zip(*found)
+    return (np.concatenate(iq), np.concatenate(pos), np.concatenate(sq), np.concatenate(closest, axis=1),
+            None if weights[0] is None else np.concatenate(weights, axis=1))
 
 
 def node_anchors(tree, items):
@@ -506,7 +574,7 @@ def _expand(q, nodes, tree):
     return np.repeat(q, counts), segment_positions(gather(tree.first_child, nodes), counts)
 
 
-def _visit_waiting_leaves(tree, items, item_ids, leaves, prune_sq, px, py, pz, normals, state, screen):
+def _visit_waiting_leaves(tree, items, leaves, prune_sq, normals, visit, state, screen):
     """Visit the ``(query, leaf, lower bound)`` pairs the traversal kept, in one batch,
     but the ones that the bounds found since have pruned; then tighten ``prune_sq``."""
     if len(leaves) == 1:  # kept against the current bounds: nothing to drop or join
@@ -515,7 +583,7 @@ def _visit_waiting_leaves(tree, items, item_ids, leaves, prune_sq, px, py, pz, n
         q, nodes, bound = (np.concatenate(column) for column in zip(*leaves))
         still = np.flatnonzero(bound <= gather(prune_sq, q))
         q, nodes = gather(q, still), gather(nodes, still)
-    _visit_leaves(tree, items, item_ids, q, nodes, px, py, pz, normals, state, screen)
+    _visit_leaves(tree, items, q, nodes, normals, visit)
     np.minimum(prune_sq, _found_sq(state, screen), out=prune_sq)
 
 
@@ -524,9 +592,9 @@ def _found_sq(state, screen):
     return state[0] if screen is None else np.minimum(state[0], screen.upper_sq())
 
 
-def _visit_leaves(tree, items, item_ids, q, leaves, px, py, pz, normals, state, screen=None):
-    """Test every item of the given (query, leaf) pairs (in any order) and keep each
-    query's best, or with a :class:`_Screen` screen them for it to measure later."""
+def _visit_leaves(tree, items, q, leaves, normals, visit):
+    """``visit(iq, pos)`` the (query, leaf-order item) pairs of the given (query, leaf)
+    pairs (in any order), in batches, but the items not facing a query's normal."""
     counts = gather(tree.item_count, leaves)
     if not counts.all():  # empty leaves would give zero-length segments below
         q, leaves, counts = q[counts > 0], leaves[counts > 0], counts[counts > 0]
@@ -542,12 +610,8 @@ def _visit_leaves(tree, items, item_ids, q, leaves, px, py, pz, normals, state, 
         if normals is not None:
             facing = np.flatnonzero(items.facing(pos, *(gather(n, iq) for n in normals)))
             iq, pos = gather(iq, facing), gather(pos, facing)
-        if not iq.size:
-            continue
-        if screen is not None:
-            screen.add(items, iq, pos)
-        else:
-            _measure(items, item_ids, iq, pos, px, py, pz, state)
+        if iq.size:
+            visit(iq, pos)
 
 
 class _Screen:

@@ -132,3 +132,21 @@ def hausdorff_samples(vertices, triangles, s):
     corners = vertices[triangles]
     longest = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max()
     return np.concatenate(points), longest / (s * np.sqrt(3))
+
+
+def all_pairs(points, vertices, triangles=None, exact=False):
+    """Brute force over every (point, item) pair: distances (n, m) and closest points
+    (n, m, 3), to every triangle, or to every vertex when ``triangles`` is None. With
+    ``exact`` the distances to triangles are the rational ones (rounded once) and the
+    closest points None."""
+    points, vertices = np.asarray(points, dtype=np.float64), np.asarray(vertices, dtype=np.float64)
+    n = len(points)
+    if exact and triangles is not None:
+        return np.array([[float(exact_squared_distance(p, *vertices[t])) ** 0.5 for t in triangles] for p in points]), None
+    if triangles is None:
+        closest = np.broadcast_to(vertices, (n,) + vertices.shape)
+        return np.linalg.norm(points[:, None] - closest, axis=2), closest
+    m = len(triangles)
+    corners = [np.tile(vertices[triangles[:, k]], (n, 1)) for k in range(3)]
+    closest, sq = closest_on_triangles(np.repeat(points, m, axis=0), *corners)
+    return np.sqrt(sq).reshape(n, m), closest.reshape(n, m, 3)

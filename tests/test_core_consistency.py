@@ -13,7 +13,7 @@ from hypothesis import given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 
 import core
-from oracle import closest_on_mesh, closest_on_triangles, exact_closest_on_mesh
+from oracle import all_pairs, closest_on_mesh, closest_on_triangles, exact_closest_on_mesh
 
 STRUCTURES = list(core.STRUCTURES.values())
 REL = 1e-12
@@ -405,6 +405,117 @@ def test_pickled_structure_answers_as_built_and_refits(structure_cls, cloud):
     loaded.refit(moved)
     assert_brute_force_distances(loaded.closest_points(points), points, moved, triangles)
     np.testing.assert_array_equal(structure.closest_points(points).distances, original.distances)
+
+
+_ALL_PAIRS = {}
+
+
+def check_within(structure, points, max_distance, vertices, triangles, exact=False, nearest_first=True):
+    """``within_distance`` against every (point, item) pair (``exact``: by the rational
+    oracle): the items clearly within reach found, none clearly beyond it, point by
+    point (nearest first, ties by index, unless ``nearest_first`` is False), the
+    distances the oracle's, the closest points its too (float oracle) and at those
+    distances on those triangles."""
+    result = structure.within_distance(points, max_distance, nearest_first=nearest_first)
+    key = (exact,) + tuple(None if a is None else np.asarray(a).tobytes() for a in (points, vertices, triangles))
+    if key not in _ALL_PAIRS:  # the rational oracle takes seconds: once per case, not per structure
+        _ALL_PAIRS[key] = all_pairs(points, vertices, triangles, exact)
+    distances, closest = _ALL_PAIRS[key]
+    tol = REL * np.maximum(distances, size_of(vertices)) * 10 + 1e-300
+    reach = np.broadcast_to(np.asarray(max_distance, dtype=np.float64), (len(points),))[:, None]
+    found = np.zeros(distances.shape, dtype=bool)
+    q, i = result.queries, result.indices
+    found[q, i] = True
+    assert len(q) == result.offsets[-1] and found.sum() == len(q), "an item listed twice for a point"
+    assert not (found & (distances > reach + tol)).any(), "an item beyond reach listed"
+    assert (found | (distances > reach - tol)).all(), "an item within reach missed"
+    np.testing.assert_array_less(np.abs(result.distances - distances[q, i]), tol[q, i])
+    # Up to the rounding of world coordinates themselves (a few ulps of their magnitude).
+    point_tol = tol[q, i] * 10 + 8 * np.finfo(float).eps * np.abs(vertices).max()
+    if closest is not None:
+        np.testing.assert_array_less(np.linalg.norm(result.points - closest[q, i], axis=1), point_tol)
+    np.testing.assert_array_less(np.abs(np.linalg.norm(result.points - points[q], axis=1) - result.distances), point_tol)
+    same = q[1:] == q[:-1]
+    later = (result.distances[1:] > result.distances[:-1]) | ((result.distances[1:] == result.distances[:-1]) & (i[1:] > i[:-1]))
+    assert (later | ~same).all() or not nearest_first, "a point's pairs out of order"
+    assert (np.diff(q) >= 0).all()
+    if triangles is None:
+        assert result.barycentric is None
+        np.testing.assert_array_equal(result.points, vertices[i])
+    else:
+        rebuilt = np.einsum("nc,ncj->nj", result.barycentric, vertices[triangles[i]])
+        np.testing.assert_array_less(np.linalg.norm(rebuilt - result.points, axis=1), point_tol)
+    return result
+
+
+@pytest.mark.parametrize("cloud", [False, True], ids=["mesh", "cloud"])
+def test_within_distance_finds_every_item_in_reach(structure_cls, cloud):
+    rng, vertices, triangles, points = mesh_or_cloud(23, cloud, 150, 300, 400)
+    structure = structure_cls(vertices, triangles)
+    found = check_within(structure, points, 0.5, vertices, triangles)
+    unordered = structure.within_distance(points, 0.5)  # the default: point by point, in no particular order
+    np.testing.assert_array_equal(unordered.offsets, found.offsets)
+    for k in range(len(points)):
+        part = slice(found.offsets[k], found.offsets[k + 1])
+        assert sorted(unordered.indices[part]) == sorted(found.indices[part])
+    assert found.counts.min() == 0 and found.counts.max() > 3  # points far from everything, and among several items
+    per_point = rng.uniform(0.0, 1.0, len(points))
+    per_point[:10] = 0.0  # points on nothing find nothing at zero reach, points on items what touches them
+    check_within(structure, np.vstack([points[:-10], vertices[:10]]), per_point, vertices, triangles)
+    # Bounds refitted looser still find everything.
+    moved = vertices + rng.normal(scale=0.1, size=vertices.shape)
+    structure.refit(moved)
+    check_within(structure, points, 0.5, moved, triangles)
+    check_within(structure, points[:20], np.inf, moved, triangles)
+
+
+@pytest.mark.parametrize("case", sorted(ADVERSARIAL))
+def test_within_distance_on_adversarial_meshes(structure_cls, case):
+    vertices, triangles = ADVERSARIAL[case]
+    points = adversarial_queries(vertices, triangles, np.random.default_rng(24))
+    structure = structure_cls(vertices, triangles, **small_leaves(structure_cls))
+    for reach in (0.0, 0.05, 0.5):
+        check_within(structure, points, reach * size_of(vertices), vertices, triangles, exact=True)
+
+
+@pytest.mark.parametrize("scale, offset", [(1e-6, 0.0), (1e6, 0.0), (1.0, 1e6), (1e-3, 1e6)])
+def test_within_distance_scales_and_far_from_origin(structure_cls, scale, offset):
+    rng = np.random.default_rng(25)
+    vertices, triangles = sphere_mesh(8)
+    vertices = vertices * scale + offset
+    points = np.vstack([rng.normal(size=(15, 3)) * scale * 1.3 + offset, vertices[:5]])
+    check_within(structure_cls(vertices, triangles, **small_leaves(structure_cls)), points, 0.3 * scale, vertices, triangles,
+                 exact=True)
+
+
+def test_within_distance_checks_its_input_and_reports_progress(structure_cls):
+    from core.tree import QUERY_BLOCK
+
+    rng, vertices, triangles, _ = mesh_or_cloud(26, False, 100, 150, 0)
+    structure = structure_cls(vertices, triangles)
+    with pytest.raises(TypeError, match="within_distance needs max_distance"):
+        structure.within_distance(vertices[:3], None)
+    with pytest.raises(ValueError, match="max_distance must be >= 0"):
+        structure.within_distance(vertices[:3], [0.1, -1.0, 0.2])
+    with pytest.raises(ValueError, match="points row 1"):
+        structure.within_distance([[0.0, 0, 0], [np.nan, 0, 0]], 0.1)
+    points = rng.normal(size=(2 * QUERY_BLOCK + 5, 3))
+    calls = []
+    result = structure.within_distance(points, 0.2, nearest_first=True,
+                                       progress=lambda done, total: calls.append((done, total)))
+    steps = -(-len(points) // structure._query_block())
+    assert calls == [(min((k + 1) * structure._query_block(), len(points)), len(points)) for k in range(steps)]
+    sample = rng.choice(len(points), 40, replace=False)
+    part = check_within(structure, points[sample], 0.2, vertices, triangles)
+    for j, k in enumerate(sample):  # the same pairs point by point as in the whole batch
+        np.testing.assert_array_equal(part.indices[part.offsets[j]:part.offsets[j + 1]],
+                                      result.indices[result.offsets[k]:result.offsets[k + 1]])
+
+    def stop(done, total):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        structure.within_distance(points, 0.2, progress=stop)
 
 
 def test_pickle_of_another_release_is_refused(structure_cls, monkeypatch):
