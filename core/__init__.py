@@ -6,6 +6,8 @@ many times through the same interface::
     tree = CovarianceTree(vertices, triangles)
     result = tree.closest_points(points, max_distance=0.5)
     result.points, result.distances, result.indices, result.barycentric
+    pairs = tree.within_distance(points, 0.5)   # every triangle within reach of each point
+    pairs.indices[pairs.offsets[i]:pairs.offsets[i + 1]]
 """
 
 from ._checks import COORDINATE_LIMIT
