@@ -323,6 +323,8 @@ class SearchStructure:
         ItemsWithin
         """
         self._check_complete()
+        if not isinstance(nearest_first, (bool, np.bool_)):
+            raise TypeError(f"nearest_first must be True or False; got {nearest_first!r}")
         points = check_range("points", as_points("points", points))
         if max_distance is None:
             raise TypeError("within_distance needs max_distance, the reach within which items count "

@@ -499,6 +499,8 @@ def test_within_distance_checks_its_input_and_reports_progress(structure_cls):
         structure.within_distance(vertices[:3], [0.1, -1.0, 0.2])
     with pytest.raises(ValueError, match="points row 1"):
         structure.within_distance([[0.0, 0, 0], [np.nan, 0, 0]], 0.1)
+    with pytest.raises(TypeError, match="nearest_first must be True or False; got 'yes'"):
+        structure.within_distance(vertices[:3], 0.1, nearest_first="yes")
     points = rng.normal(size=(2 * QUERY_BLOCK + 5, 3))
     calls = []
     result = structure.within_distance(points, 0.2, nearest_first=True,
