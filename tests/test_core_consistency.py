@@ -459,9 +459,14 @@ def test_within_distance_finds_every_item_in_reach(structure_cls, cloud):
         part = slice(found.offsets[k], found.offsets[k + 1])
         assert sorted(unordered.indices[part]) == sorted(found.indices[part])
     assert found.counts.min() == 0 and found.counts.max() > 3  # points far from everything, and among several items
+    # Per-point reaches, zero for ten random points and for ten at vertices.
     per_point = rng.uniform(0.0, 1.0, len(points))
-    per_point[:10] = 0.0  # points on nothing find nothing at zero reach, points on items what touches them
-    check_within(structure, np.vstack([points[:-10], vertices[:10]]), per_point, vertices, triangles)
+    per_point[:10] = per_point[-10:] = 0.0
+    at_zero = check_within(structure, np.vstack([points[:-10], vertices[:10]]), per_point, vertices, triangles)
+    if cloud:  # a point at a cloud point is at distance 0 from it exactly
+        last = at_zero.offsets[-11:]
+        for k in range(10):
+            assert k in at_zero.indices[last[k]:last[k + 1]]
     # Bounds refitted looser still find everything.
     moved = vertices + rng.normal(scale=0.1, size=vertices.shape)
     structure.refit(moved)
