@@ -195,5 +195,6 @@ class PointItems:
         return gather(self.corner_columns[0], items, axis=1)
 
     def closest(self, px, py, pz, items):
-        """As ``TriangleItems.closest``: the points themselves, no weights, squared distances."""
-        return self.points_on(items), None, self.squared_distances(px, py, pz, items)
+        """As ``TriangleItems.closest``, but the points and weights None: the closest
+        points are the cloud's own, which the caller holds as given."""
+        return None, None, self.squared_distances(px, py, pz, items)

@@ -434,10 +434,9 @@ def within(tree, items, lower_bound, px, py, pz, limit_sq, bound_coords, screen_
         The leaf-order position of its item.
     sq : ndarray, shape (k,), float64
         Their squared distance, at most the query's ``limit_sq``.
-    closest : ndarray, shape (3, k), float64
-        The closest point on the item (local coordinates).
-    weights : ndarray, shape (3, k), float64, or None
-        Its barycentric weights (triangles, corners in input order).
+    closest, weights : ndarray, shape (3, k), float64, or None
+        Triangles: the closest point on each (local coordinates) and its barycentric
+        weights (corners in input order); None for points.
     """
     bx, by, bz = bound_coords
     is_leaf = tree.child_count == 0
@@ -454,8 +453,8 @@ def within(tree, items, lower_bound, px, py, pz, limit_sq, bound_coords, screen_
         # The closest points with the exact distances: measured once.
         closest, weights, sq = items.closest(gather(px, iq), gather(py, iq), gather(pz, iq), pos)[:3]
         inside = np.flatnonzero(sq <= gather(limit_sq, iq))
-        found.append((gather(iq, inside), gather(pos, inside), gather(sq, inside), gather(closest, inside, axis=1),
-                      None if weights is None else gather(weights, inside, axis=1)))
+        found.append((gather(iq, inside), gather(pos, inside), gather(sq, inside),
+                      *(None if rows is None else gather(rows, inside, axis=1) for rows in (closest, weights))))
 
     q = np.arange(len(px), dtype=np.int64)
     nodes = np.zeros(len(px), dtype=np.int64)
@@ -468,11 +467,11 @@ def within(tree, items, lower_bound, px, py, pz, limit_sq, bound_coords, screen_
         inner = np.flatnonzero(keep & ~leaf)
         q, nodes = _expand(gather(q, inner), gather(nodes, inner), tree)
     if not found:
-        weights = None if not items.is_mesh else np.empty((3, 0))
-        return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64), np.empty(0), np.empty((3, 0)), weights
+        rows = np.empty((3, 0)) if items.is_mesh else None
+        return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64), np.empty(0), rows, rows
     iq, pos, sq, closest, weights = zip(*found)
-    return (np.concatenate(iq), np.concatenate(pos), np.concatenate(sq), np.concatenate(closest, axis=1),
-            None if weights[0] is None else np.concatenate(weights, axis=1))
+    return (np.concatenate(iq), np.concatenate(pos), np.concatenate(sq),
+            *(None if rows[0] is None else np.concatenate(rows, axis=1) for rows in (closest, weights)))
 
 
 def node_anchors(tree, items):
