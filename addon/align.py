@@ -36,9 +36,10 @@ class CLOSEST_SURFACE_OT_align(SteppedOperator, TargetProperties, LimitPropertie
     )
     use_scale: BoolProperty(options={'SKIP_SAVE'}, name="Uniform Scale", default=False,
                             description="Also fit a uniform scale (Point to Point)")
-    overlap: FloatProperty(options={'SKIP_SAVE'}, name="Overlap", default=1.0, min=0.05, max=1.0, subtype='FACTOR',
+    overlap: FloatProperty(options={'SKIP_SAVE'}, name="Overlap", default=1.0, soft_min=0.05, soft_max=1.0, subtype='FACTOR',
                            description="Use only this fraction of the closest pairs (for partial scans and outliers)")
-    iterations: IntProperty(options={'SKIP_SAVE'}, name="Iterations", default=100, min=1, max=10000)
+    iterations: IntProperty(options={'SKIP_SAVE'}, name="Iterations", default=100, soft_min=1, soft_max=10000,
+                            description="Most ICP steps to take before giving up")
     use_principal_axes: BoolProperty(options={'SKIP_SAVE'}, name="Coarse Start", default=False,
                                      description="Start from matching principal axes, for misalignments over about 30 degrees")
 

@@ -6,15 +6,15 @@ UI gives; ``--json`` writes the details, ``--save`` the changed scene.
 """
 
 import argparse
-import json
-import os
+import math
 import sys
 from pathlib import Path
 
 import bpy
 
 from .. import core
-from . import operator_base, progress
+from . import operator_base, output_files, progress
+from .common import UserError
 
 COMMAND_ID = "closest_surface"
 _handle = None
@@ -38,13 +38,17 @@ def _parser():
         sub.add_argument("--threads", type=_positive_int, help="threads searching blocks of points at once")
         sub.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
         sub.add_argument("--save", metavar="FILE", help="save the scene to FILE afterwards")
+        sub.add_argument("--overwrite-newer", action="store_true",
+                         help="let --save overwrite a scene saved by a newer Blender (refused otherwise)")
         return sub
 
     command("build", "build the search structure over the target and report it")
     snap = command("snap", "move the source's vertices onto the target surface")
     snap.add_argument("--source", default="", help="mesh, point cloud or curves object to move (default: the selected objects)")
+    snap.add_argument("--objects", nargs="+", metavar="NAME",
+                      help="select these objects first and move their vertices (instead of the selection saved in the file)")
     snap.add_argument("--vertex-group", default="", help="only move this vertex group, weighted")
-    snap.add_argument("--offset", type=float, default=0.0, help="distance to keep along the surface normal")
+    snap.add_argument("--offset", type=_finite, default=0.0, help="distance to keep along the surface normal")
     snap.add_argument("--max-distance", type=_non_negative, help="leave vertices farther than this")
     snap.add_argument("--influence", type=_fraction, default=1.0, help="fraction of the way to move, 0 to 1")
     snap.add_argument("--facing", action="store_true", help="ignore target faces pointing away from the vertex normal")
@@ -59,17 +63,19 @@ def _parser():
                          help="samples for --hausdorff: vertices, centroids and a lattice cutting each triangle "
                          "into N*N (default 1: none); the JSON gives the surfaces' own distance's upper bound")
     measure.add_argument("--heatmap", action="store_true", help="colour the source's vertices by distance")
-    measure.add_argument("--range", nargs=2, type=float, metavar=("LOW", "HIGH"), help="fixed heatmap range")
+    measure.add_argument("--range", nargs=2, type=_finite, metavar=("LOW", "HIGH"), help="fixed heatmap range")
     measure.add_argument("--tolerance", type=_non_negative, help="select the vertices farther than this")
     measure.add_argument("--store-closest", action="store_true",
                          help="also store each vertex's closest point (object space) in the 'surface_closest' attribute")
     measure.add_argument("--csv", metavar="FILE", help="write per-vertex distances as CSV (and a JSON summary beside it)")
     measure.add_argument("--legend", metavar="FILE", help="write the heatmap legend and histogram as PNG")
     cursor = command("cursor", "move the 3D cursor onto the target surface")
-    cursor.add_argument("--offset", type=float, default=0.0, help="distance to keep along the surface normal")
+    cursor.add_argument("--offset", type=_finite, default=0.0, help="distance to keep along the surface normal")
     cursor.add_argument("--align-normal", action="store_true", help="also turn the cursor's Z axis along the surface normal")
     origins = command("origins", "move the selected objects' origins onto the target surface")
-    origins.add_argument("--offset", type=float, default=0.0, help="distance to keep along the surface normal")
+    origins.add_argument("--objects", nargs="+", metavar="NAME",
+                         help="the objects to move (instead of the selection saved in the file)")
+    origins.add_argument("--offset", type=_finite, default=0.0, help="distance to keep along the surface normal")
     origins.add_argument("--max-distance", type=_non_negative, help="leave objects farther than this")
     origins.add_argument("--align-normal", action="store_true", help="also turn each object's Z axis along the surface normal")
     align = command("align", "move the source object onto the target surface by ICP (its transform)")
@@ -90,9 +96,16 @@ def _positive_int(text):
     return value
 
 
-def _non_negative(text):
+def _finite(text):
     value = float(text)
-    if not value >= 0:
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
+    return value
+
+
+def _non_negative(text):
+    value = _finite(text)
+    if value < 0:
         raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
     return value
 
@@ -139,103 +152,168 @@ def _operator_call(args):
     return bpy.ops.closest_surface.snap_origins, dict(common, offset=args.offset, use_align_normal=args.align_normal)
 
 
+# Exit statuses: success, a failure during the work, bad arguments or inputs.
+OK, FAILED, BAD_INPUT = 0, 1, 2
+_OUTPUTS = ("json", "csv", "legend", "save")
+
+
+class _Stop(Exception):
+    """Ends a command early with ``status`` and its message (for stderr and the --json record)."""
+
+    def __init__(self, status, message):
+        super().__init__(message)
+        self.status = status
+
+
 def run(argv):
-    """Run one command; returns the process exit status (0 success, 1 failure, 2 bad arguments)."""
+    """Run one command; returns the process exit status (0 success, 1 a failure during the
+    work, 2 bad arguments or inputs). Errors go to stderr and, with --json, into an error record."""
     try:
         args = _parser().parse_args(argv)
     except SystemExit as stop:
         return int(stop.code or 0)
-    problem = _unwritable_output(args)
-    if problem:  # before the work, which may take minutes, not after it
-        print(f"closest_surface {args.command}: {problem}", file=sys.stderr)
-        return 2
+    paths = {}
+    try:
+        paths = _output_paths(args)
+        _run_checked(args, paths)
+    except _Stop as stop:
+        print(f"closest_surface {args.command}: {stop}", file=sys.stderr)
+        if "json" in paths:
+            record = output_files.summary_record({"status": "error", "exit_status": stop.status, "error": str(stop)},
+                                                 command=args.command)
+            try:
+                output_files.write_summary(paths["json"], record)
+            except OSError as error:
+                print(f"closest_surface: cannot write --json {args.json}: {error.strerror}", file=sys.stderr)
+        return stop.status
+    return OK
+
+
+def _output_paths(args):
+    """Each output option's absolute path, checked (folder there and writable, no two the
+    same file) before the work, which may take minutes."""
+    paths = {}
+    for option in _OUTPUTS:
+        path = getattr(args, option, None)
+        if not path:
+            continue
+        try:
+            paths[option] = output_files.output_path(path, f"--{option}")
+        except UserError as error:
+            raise _Stop(BAD_INPUT, str(error)) from None
+    named = {}
+    for option, path in paths.items():
+        if path in named:
+            raise _Stop(BAD_INPUT, f"--{named[path]} and --{option} name the same file {path}: give each its own")
+        named[path] = option
+    return paths
+
+
+def _run_checked(args, paths):
     operator, options = _operator_call(args)
+    settings = bpy.context.scene.closest_surface
+    if not (args.target or args.target_collection or settings.target or settings.target_collection):
+        raise _Stop(BAD_INPUT, "no target: give --target NAME or --target-collection NAME")
+    if "save" in paths:
+        _check_save(paths["save"], args)
+    objects = _chosen_objects(args)
     if args.threads:
-        bpy.context.scene.closest_surface.threads = args.threads
+        settings.threads = args.threads
+    if objects is not None:
+        _select(objects)
+    operator_base.last_result.clear()
     progress.command_line = True
     try:
         operator(**options)
     except RuntimeError as error:
-        print(f"closest_surface {args.command}: {str(error).removeprefix('Error: ').strip()}", file=sys.stderr)
-        return 1
+        message = str(error).removeprefix("Error: ").strip()
+        raise _Stop(BAD_INPUT if "error" in operator_base.last_result else FAILED, message) from None
     finally:
         progress.command_line = False
-    result = dict(operator_base.last_result, command=args.command)
+    result = dict(operator_base.last_result)
     print(result["message"])
-    if args.json:
-        try:
-            with open(bpy.path.abspath(args.json), "w", encoding="utf-8") as f:
-                json.dump(result, f, indent=2)
-        except OSError as error:
-            print(f"closest_surface: cannot write --json {args.json}: {error.strerror}", file=sys.stderr)
-            return 1
-    for write in (_write_csv, _write_legend):
-        status = write(args)
-        if status:
-            return status
-    if args.save:
-        try:
-            bpy.ops.wm.save_as_mainfile(filepath=bpy.path.abspath(args.save))
-        except RuntimeError as error:
-            print(f"closest_surface: cannot --save {args.save}: {error}", file=sys.stderr)
-            return 1
-    return 0
+    record = output_files.summary_record(dict(result, status="ok"), command=args.command)
+    _write("json", paths, lambda path: output_files.write_summary(path, record))
+    # The summary beside the CSV is left to --json when both name one file (one schema).
+    _write("csv", paths, lambda path: _write_csv(path, path.with_suffix(".json") != paths.get("json")))
+    _write("legend", paths, _write_legend)
+    _write("save", paths, lambda path: bpy.ops.wm.save_as_mainfile(filepath=str(path)))
 
 
-def _unwritable_output(args):
-    """Why one of the output files cannot be written (its folder is missing or read-only), or None."""
-    for option in ("json", "csv", "legend", "save"):
-        path = getattr(args, option, None)
-        if not path:
-            continue
-        folder = Path(bpy.path.abspath(path)).parent
-        if not folder.is_dir():
-            return f"cannot write --{option} {path}: the folder {folder} does not exist"
-        if not os.access(folder, os.W_OK):
-            return f"cannot write --{option} {path}: the folder {folder} is not writable"
-    return None
+def _write(option, paths, write):
+    if option not in paths:
+        return
+    try:
+        write(paths[option])
+    except (OSError, RuntimeError) as error:
+        reason = getattr(error, "strerror", None) or str(error).removeprefix("Error: ").strip()
+        raise _Stop(FAILED, f"cannot write --{option} {paths[option]}: {reason}") from None
 
 
-def _write_csv(args):
-    if not getattr(args, "csv", None):
-        return 0
+def _check_save(path, args):
+    """Refuse to overwrite a scene from a newer Blender (whose data this one may not
+    keep) unless --overwrite-newer says so."""
+    loaded = tuple(bpy.data.version)
+    if loaded > tuple(bpy.app.version) and not args.overwrite_newer and (
+            path.exists() or Path(bpy.data.filepath) == path):
+        raise _Stop(BAD_INPUT, f"the scene comes from Blender {'.'.join(map(str, loaded))}, newer than this "
+                    f"{bpy.app.version_string}: saving over {path} could lose what this version does not know; "
+                    "save elsewhere, or pass --overwrite-newer")
+
+
+def _chosen_objects(args):
+    """The objects --objects names (checked to exist), or None when not given."""
+    names = getattr(args, "objects", None)
+    if names is None:
+        return None
+    missing = [name for name in names if name not in bpy.data.objects]
+    if missing:
+        raise _Stop(BAD_INPUT, f"--objects: no object named {', '.join(repr(m) for m in missing)}: check the spelling")
+    return [bpy.data.objects[name] for name in names]
+
+
+def _select(objects):
+    """Make ``objects`` the selection (the first one active), as a person would before clicking."""
+    view_layer = bpy.context.view_layer
+    for obj in objects:
+        if obj.name not in view_layer.objects:
+            raise _Stop(BAD_INPUT, f"--objects: '{obj.name}' is not in the scene's view layer, so it cannot be selected")
+    for obj in view_layer.objects:
+        obj.select_set(False)
+    for obj in objects:
+        obj.select_set(True)
+    view_layer.objects.active = objects[0]
+
+
+def _write_csv(path, summary):
     from .measure import write_measurement
 
-    try:
-        for path in write_measurement(bpy.path.abspath(args.csv)):
-            print(f"wrote {path}")
-    except OSError as error:
-        print(f"closest_surface: cannot write --csv {args.csv}: {error.strerror}", file=sys.stderr)
-        return 1
-    return 0
+    for written in write_measurement(path, summary):
+        print(f"wrote {written}")
 
 
-def _write_legend(args):
-    if not getattr(args, "legend", None):
-        return 0
+def _write_legend(path):
     from . import legend
-
     from .offscreen import enable_gpu
 
     try:
         enable_gpu(bpy.context.scene)
         pixels = legend.render_offscreen(legend.current())
     except Exception as error:  # noqa: BLE001 - no GPU: say so and fail
-        print(f"closest_surface: cannot draw --legend without (software) OpenGL: {error}", file=sys.stderr)
-        return 1
+        raise _Stop(FAILED, f"cannot draw --legend without (software) OpenGL: {error}") from None
     image = bpy.data.images.new("closest_surface_legend", pixels.shape[1], pixels.shape[0], alpha=True)
-    try:
-        image.pixels.foreach_set(pixels.ravel())
-        image.filepath_raw = bpy.path.abspath(args.legend)
+
+    def save(temporary):
+        image.filepath_raw = temporary
         image.file_format = 'PNG'
         image.save()
-    except RuntimeError as error:
-        print(f"closest_surface: cannot write --legend {args.legend}: {error}", file=sys.stderr)
-        return 1
+
+    try:
+        image.pixels.foreach_set(pixels.ravel())
+        output_files.write_whole(path, save)
     finally:
         bpy.data.images.remove(image)
-    print(f"wrote {args.legend}")
-    return 0
+    print(f"wrote {path}")
 
 
 def register():

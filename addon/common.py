@@ -25,12 +25,34 @@ class NothingToSearch(UserError):
 
 
 # What a target can be: a mesh, an object Blender makes a mesh of (``Object.to_mesh``),
-# or a point cloud (searched as points).
+# a point cloud (searched as points), or an empty instancing a collection (its meshes
+# searched where the instance draws them).
 TARGET_TYPES = {'MESH', 'CURVE', 'SURFACE', 'FONT', 'META', 'POINTCLOUD'}
 
 
+def is_collection_instance(obj):
+    return obj.type == 'EMPTY' and obj.instance_type == 'COLLECTION' and obj.instance_collection is not None
+
+
 def is_target_type(obj):
-    return obj.type in TARGET_TYPES
+    return obj.type in TARGET_TYPES or is_collection_instance(obj)
+
+
+# Every object type Blender 5.0 has, as messages name it.
+_TYPE_WORDS = {
+    'MESH': "mesh", 'CURVE': "curve", 'SURFACE': "NURBS surface", 'META': "metaball", 'FONT': "text object",
+    'CURVES': "curves object", 'POINTCLOUD': "point cloud", 'VOLUME': "volume", 'GREASEPENCIL': "grease pencil object",
+    'ARMATURE': "armature", 'LATTICE': "lattice", 'EMPTY': "empty", 'LIGHT': "light", 'LIGHT_PROBE': "light probe",
+    'CAMERA': "camera", 'SPEAKER': "speaker",
+}
+
+
+def a_kind(obj):
+    """What ``obj`` is, with its article: "a mesh", "an empty", "a grease pencil object"."""
+    word = _TYPE_WORDS.get(obj.type, obj.type.lower().replace("_", " ") + " object")
+    if obj.type == 'EMPTY' and obj.instance_type == 'COLLECTION' and obj.instance_collection is not None:
+        word = "collection instance"
+    return ("an " if word[0] in "aeiou" else "a ") + word
 
 
 def _named_object(name, role):
@@ -50,17 +72,21 @@ def source_object(name, role="source", types=tuple(SOURCE_KINDS)):
     obj = _named_object(name, role)
     if obj.type not in types:
         kinds = " or ".join(", ".join(SOURCE_KINDS[t] for t in types).rsplit(", ", 1))
-        raise UserError(f"The {role} '{name}' is a {obj.type.lower()}, not a {kinds}: pick a {kinds}")
+        raise UserError(f"The {role} '{name}' is {a_kind(obj)}, not a {kinds}: pick a {kinds}")
     return obj
 
 
 def target_object(name, role="target"):
     """The object called ``name`` if it can be searched: a mesh, curve, surface, text,
     metaball or point cloud object."""
-    obj = _named_object(name, role)
+    return check_target_type(_named_object(name, role), role)
+
+
+def check_target_type(obj, role="target"):
+    """``obj`` if it can be searched, else a :class:`UserError` saying what it is."""
     if not is_target_type(obj):
-        raise UserError(f"The {role} '{name}' is a {obj.type.lower()}, which has nothing to search: "
-                        "pick a mesh, curve, surface, text, metaball or point cloud object")
+        raise UserError(f"The {role} '{obj.name}' is {a_kind(obj)}, which has nothing to search: "
+                        "pick a mesh, curve, surface, text, metaball or point cloud object, or a collection instance")
     return obj
 
 

@@ -2,6 +2,7 @@
 
 import json
 import time
+from pathlib import Path
 
 import bpy
 import numpy as np
@@ -9,7 +10,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from bpy_extras.io_utils import ExportHelper
 
 from .. import core
-from . import heatmap, legend, overlay, undo_state
+from . import heatmap, legend, output_files, overlay, undo_state
 from .common import UserError, check_editable
 from .operator_base import STEP_POINTS, SteppedOperator, poll_modes
 from .progress import Progress
@@ -23,6 +24,37 @@ CLOSEST_ATTRIBUTE = "surface_closest"
 #: The last measurement, per source: what the CSV export writes (as undo_state shows it).
 last_measurement = {"rows": [], "summary": None}
 undo_state.add_part("measurement", lambda shown: last_measurement.update(shown or {"rows": [], "summary": None}))
+
+
+class MeasuredSource:
+    """What the CSV export writes of one source's measurement, kept for undo as long as
+    Blender keeps the step: only these arrays (as the overlay draws them, shared), not
+    the matches' normals and weights nor the target surfaces and their structures.
+
+    Attributes
+    ----------
+    name : str
+    indices : ndarray, shape (k,), int64
+        The vertices (or points) measured.
+    world, points : ndarray, shape (k, 3), float64
+        Their world positions and closest points.
+    distances : ndarray, shape (k,), float64
+    items : ndarray, shape (k,), int64
+        The triangle, edge or vertex matched (-1 for none), of ``targets[target[i]]``.
+    target : ndarray, shape (k,), int32
+        Which of ``targets`` (names) each match lies on.
+    element : str
+        "FACES", "EDGES" or "POINTS".
+    """
+
+    def __init__(self, name, indices, world, matches, targets):
+        self.name, self.indices, self.world = name, indices, world
+        self.points, self.distances, self.items = matches.points, matches.distances, matches.indices
+        self.target = matches.surface.astype(np.int32)
+        self.targets = [t.name for t in targets]
+        self.element = matches.surfaces[0].element
+        for array in (self.indices, self.world, self.points, self.distances, self.items):
+            array.flags.writeable = False  # shared with the overlay's undo states
 
 
 # Samples of one surface a Hausdorff distance may search: some 0.5 GB of them, and
@@ -48,7 +80,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
     use_hausdorff: BoolProperty(options={'SKIP_SAVE'}, name="Hausdorff", default=False,
                                 description="Also the two-way Hausdorff distance between the source and target surfaces")
     hausdorff_subdivisions: IntProperty(
-        options={'SKIP_SAVE'}, name="Hausdorff Subdivisions", default=1, min=1, max=32,
+        options={'SKIP_SAVE'}, name="Hausdorff Subdivisions", default=1, soft_min=1, soft_max=32,
         description="The Hausdorff distance's samples: each surface's vertices and triangle centroids, and above 1 "
         "the lattice that cuts each triangle into n x n similar ones; more samples narrow the range the surfaces' "
         "own distance lies in (the report gives its upper end)",
@@ -66,14 +98,16 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
                                 description="Distances outside the range take the end colours (else grey)")
     use_select_beyond: BoolProperty(options={'SKIP_SAVE'}, name="Select Beyond Tolerance", default=False,
                                     description="Select the vertices farther from the target than Tolerance")
-    tolerance: FloatProperty(options={'SKIP_SAVE'}, name="Tolerance", default=0.01, min=0.0, unit='LENGTH')
+    tolerance: FloatProperty(options={'SKIP_SAVE'}, name="Tolerance", default=0.01, soft_min=0.0,
+                           unit='LENGTH', description="Distance beyond which Select Beyond Tolerance selects vertices")
     use_store_closest: BoolProperty(
         options={'SKIP_SAVE'}, name="Store Closest Points", default=False,
         description="Also store each vertex's closest surface point, in the object's own space, in the "
         "'surface_closest' attribute (a vertex not measured keeps its own position), for Geometry Nodes to snap, blend or offset "
         "without changing the mesh",
     )
-    histogram_bins: IntProperty(options={'SKIP_SAVE'}, name="Histogram Bins", default=20, min=2, max=200)
+    histogram_bins: IntProperty(options={'SKIP_SAVE'}, name="Histogram Bins", default=20, soft_min=2, soft_max=200,
+                                 description="Bars of the legend's histogram and of the summary's")
 
     @classmethod
     def poll(cls, context):
@@ -124,7 +158,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
             source.store_attribute(ATTRIBUTE, matches.distances)
             if self.use_store_closest:
                 source.store_position_attribute(CLOSEST_ATTRIBUTE, matches.points)
-            rows.append((source.obj.name, source.indices, source.world, matches))
+            rows.append(MeasuredSource(source.obj.name, source.indices, source.world, matches, targets))
             if self.use_heatmap:
                 heatmap.apply(source, matches.distances, bool(sign), low, high, clamp=self.heatmap_clamp)
             if self.use_select_beyond:
@@ -138,7 +172,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
         if self.use_select_beyond:
             summary["selected_beyond_tolerance"] = int((np.abs(distances) > self.tolerance).sum())
         summary["seconds"] = time.perf_counter() - start
-        drawn = {source.obj.name: (source.world, m.points, m.distances) for source, m in per_source}
+        drawn = {row.name: (row.world, row.points, row.distances) for row in rows}
         shown = dict(matches=overlay.matches_with(drawn), legend=legend_data, measurement={"rows": rows, "summary": summary})
         if self.use_heatmap:
             shown["shading"] = heatmap.show_attribute_colours(context)
@@ -216,28 +250,40 @@ def format_summary(summary):
     return text
 
 
-def write_measurement(path):
-    """Write the last measurement: per-vertex CSV at ``path`` and its JSON summary beside it.
-
-    With several sources, one CSV per source (``path`` stem plus the source's name).
-    Returns the files written.
-    """
-    from pathlib import Path
-
-    rows, summary = last_measurement["rows"], last_measurement["summary"]
-    if summary is None:
+def measurement_files(path):
+    """The per-vertex CSV files :func:`write_measurement` writes for ``path`` (one per
+    source: with several, ``path``'s stem plus the source's name) and the JSON summary
+    beside them, as ``(csv paths, summary path)``."""
+    rows = last_measurement["rows"]
+    if last_measurement["summary"] is None:
         raise UserError("Nothing measured yet: run Measure Distances first")
     path = Path(path)
-    written = []
-    for name, indices, world, matches in rows:
-        target = path if len(rows) == 1 else path.with_name(f"{path.stem}_{bpy.path.clean_name(name)}{path.suffix}")
-        item_name = {"FACES": "triangle", "EDGES": "edge", "POINTS": "vertex"}[matches.surfaces[0].element]
-        target.write_text(core.heatmap.csv_table(indices, world, matches.points, matches.distances, matches.indices,
-                                                 item_name))
-        written.append(target)
-    summary_path = path.with_suffix(".json")
-    summary_path.write_text(json.dumps(summary, indent=2))
-    return written + [summary_path]
+    tables = [path if len(rows) == 1 else path.with_name(f"{path.stem}_{bpy.path.clean_name(row.name)}{path.suffix}")
+              for row in rows]
+    return tables, path.with_suffix(".json")
+
+
+def measurement_record():
+    """The last measurement as a summary record (the schema ``--json`` writes)."""
+    summary = last_measurement["summary"]
+    return output_files.summary_record({"operator": CLOSEST_SURFACE_OT_measure.bl_idname,
+                                        "message": format_summary(summary), "statistics": summary})
+
+
+def write_measurement(path, summary=True):
+    """Write the last measurement: per-vertex CSV at ``path`` (an absolute path) and, with
+    ``summary``, its summary record as JSON beside it (see :func:`measurement_files`).
+    Returns the files written; each is written whole or not at all."""
+    tables, summary_path = measurement_files(path)
+    for table, row in zip(tables, last_measurement["rows"]):
+        item_name = {"FACES": "triangle", "EDGES": "edge", "POINTS": "vertex"}[row.element]
+        names = np.array(row.targets + [""], dtype=object)[row.target]  # -1, no match: no target
+        output_files.write_text(table, core.heatmap.csv_table(row.indices, row.world, row.points, row.distances,
+                                                              row.items, item_name, names))
+    if not summary:
+        return tables
+    output_files.write_summary(summary_path, measurement_record())
+    return tables + [summary_path]
 
 
 class CLOSEST_SURFACE_OT_export_measurement(bpy.types.Operator, ExportHelper):
@@ -257,7 +303,7 @@ class CLOSEST_SURFACE_OT_export_measurement(bpy.types.Operator, ExportHelper):
 
     def execute(self, context):
         try:
-            files = write_measurement(self.filepath)
+            files = write_measurement(output_files.output_path(self.filepath, "Export Measurement"))
         except (UserError, OSError) as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}

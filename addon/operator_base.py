@@ -2,6 +2,7 @@
 
 from .common import NothingToSearch, UserError, redraw_all, run_through
 from .progress import Progress, progress_part
+from .properties import check_options
 from .settings import scene_settings
 from .surface import resolve_targets, target_surface_steps
 
@@ -32,10 +33,18 @@ class ReportingOperator:
 
     def execute(self, context):
         try:
+            check_options(self)
             return self._run(context)
         except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
+            return self._refuse(error)
+
+    def _refuse(self, error):
+        """Report a :class:`UserError` and cancel (the command line reads ``last_result``'s
+        ``error`` to tell bad input from a failure)."""
+        last_result.clear()
+        last_result.update(operator=self.bl_idname, error=str(error))
+        self.report({'ERROR'}, str(error))
+        return {'CANCELLED'}
 
     def _finish(self, context, message, **details):
         last_result.clear()
@@ -99,6 +108,10 @@ class SteppedOperator(ReportingOperator):
         return run_through(self._steps(context, False))
 
     def invoke(self, context, event):
+        try:
+            check_options(self)
+        except UserError as error:
+            return self._refuse(error)
         self._stepping = self._steps(context, True)
         result = self._next_step(context, started=False)
         if result is None:
@@ -129,8 +142,7 @@ class SteppedOperator(ReportingOperator):
         except StopIteration as stop:
             result = stop.value
         except UserError as error:
-            self.report({'ERROR'}, str(error))
-            result = {'CANCELLED'}
+            result = self._refuse(error)
         except Exception:
             if started:  # a bug: no timer left behind, and Blender shows the traceback
                 self._stop_modal(context)

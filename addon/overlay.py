@@ -35,9 +35,10 @@ def store_matches(scene, matches):
 def matches_with(matches):
     """The matches drawn, ``{source name: (source points, closest points, distances)}``,
     with those of ``matches`` replacing the ones of the same sources: the "matches" part
-    of undo_state."""
+    of undo_state. The arrays are kept as given (not copied: undo states share them), so
+    the caller must not change them afterwards."""
     kept = dict(undo_state.current("matches") or {})
-    kept.update({name: tuple(np.array(a) for a in arrays) for name, arrays in matches.items()})
+    kept.update({name: tuple(np.asarray(a) for a in arrays) for name, arrays in matches.items()})
     return kept
 
 

@@ -2,18 +2,51 @@
 
 Every property is SKIP_SAVE: a call from a script or the command line gets exactly the
 values it passes (or the defaults), never ones left over from an earlier call.
+
+Number options give their valid range as soft limits only: Blender clamps a value beyond
+hard limits without a word (a script's influence of 5 would become 1) and lets NaN
+through, so :func:`check_options` refuses both before any work, naming the option.
 """
+
+import math
 
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from mathutils import Vector
 
 from .. import core
+from .common import UserError
 from .settings import ELEMENT_ITEMS
 
 STRUCTURE_ITEMS = [('PANEL', "Panel Setting", "Use the structure chosen in the Closest Surface panel")] + [
     (name, name, (cls.__doc__ or "").strip().splitlines()[0]) for name, cls in core.STRUCTURES.items()
 ]
+
+
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def check_options(operator):
+    """A :class:`UserError` naming the first number option of ``operator`` that is NaN,
+    infinite or outside its range (the property's soft limits)."""
+    for prop in operator.properties.bl_rna.properties:
+        if prop.type not in {'FLOAT', 'INT'} or prop.is_hidden:
+            continue
+        value = getattr(operator.properties, prop.identifier)
+        for number in (value[:] if prop.array_length else (value,)):
+            # Blender stores float options as float32 and turns inf into its largest value.
+            if not abs(number) < _FLOAT32_MAX:
+                raise UserError(f"{prop.name} is {'NaN' if math.isnan(number) else 'infinite'}: give a finite number")
+            if not prop.soft_min <= number <= prop.soft_max:
+                raise UserError(f"{prop.name} is {number:g}, outside {_range_text(prop)}: give a number in that range")
+
+
+def _range_text(prop):
+    low, high = prop.soft_min, prop.soft_max
+    # An unset limit is the float32 (or int32) extreme.
+    if high >= 1e38 or high >= 2**31 - 1:
+        return f"its range (at least {low:g})"
+    return f"its range ({low:g} to {high:g})"
 
 
 class TargetProperties:
@@ -31,7 +64,7 @@ class TargetProperties:
     )
     structure: EnumProperty(options={'SKIP_SAVE'}, name="Structure", items=STRUCTURE_ITEMS, default='PANEL',
                             description="Search structure built over the target")
-    leaf_size: IntProperty(options={'SKIP_SAVE'}, name="Leaf Size", default=0, min=0, max=256,
+    leaf_size: IntProperty(options={'SKIP_SAVE'}, name="Leaf Size", default=0, soft_min=0, soft_max=256,
                            description="Items per leaf; 0 uses the panel's setting")
 
     def structure_choice(self):
@@ -49,7 +82,7 @@ class LimitProperties:
         description="Leave points farther from the surface than Max Distance alone",
     )
     max_distance: FloatProperty(
-        options={'SKIP_SAVE'}, name="Max Distance", default=1.0, min=0.0, unit='LENGTH', subtype='DISTANCE',
+        options={'SKIP_SAVE'}, name="Max Distance", default=1.0, soft_min=0.0, unit='LENGTH', subtype='DISTANCE',
         description="Points farther than this are left alone and reported",
     )
 
@@ -63,6 +96,15 @@ class OffsetProperties:
         description="Distance to keep from the surface along its interpolated normal "
         "(from edges and points: away from them, towards where the point was)",
     )
+
+    def offset_points(self, points, normals, what):
+        """``points`` (k, 3) moved Offset along ``normals``: a :class:`UserError` where that
+        would put ``what`` (say "the vertices of 'Cube'") beyond the world the tools take."""
+        placed = points + self.offset * normals
+        if placed.size and not np.abs(placed).max() <= core.COORDINATE_LIMIT:  # NaN fails too
+            raise UserError(f"Offset {self.offset:g} would put {what} beyond +-{core.COORDINATE_LIMIT:g} in world space: "
+                            "give a smaller Offset")
+        return placed
 
 
 class AlignNormalProperties:

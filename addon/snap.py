@@ -28,7 +28,7 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
         options={'SKIP_SAVE'}, name="Vertex Group", description="Only move this group's vertices, each weighted by its weight",
     )
     influence: FloatProperty(
-        options={'SKIP_SAVE'}, name="Influence", default=1.0, min=0.0, max=1.0, subtype='FACTOR',
+        options={'SKIP_SAVE'}, name="Influence", default=1.0, soft_min=0.0, soft_max=1.0, subtype='FACTOR',
         description="Fraction of the way to move towards the surface (times the vertex-group weight)",
     )
     use_facing: BoolProperty(
@@ -67,12 +67,16 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
         moved = far = 0
         with_modifiers = []
         overlay.store_matches(context.scene, {s.obj.name: (s.world, m.points, m.distances) for s, m in per_source})
-        for source, matches in per_source:
+        placed = []
+        for source, matches in per_source:  # every new position checked before any is written
             found = matches.found
-            goal = matches.points[found] + self.offset * matches.normals[found]
+            goal = self.offset_points(matches.points[found], matches.normals[found], f"the vertices of '{source.obj.name}'")
             step = (self.influence * source.weights[found])[:, None]
             new = source.world.copy()
             new[found] += step * (goal - source.world[found])
+            placed.append(new)
+        for (source, matches), new in zip(per_source, placed):
+            found = matches.found
             source.write(new, found)
             moved += int(found.sum())
             far += int((~found).sum())
@@ -113,7 +117,7 @@ class CLOSEST_SURFACE_OT_snap_cursor(ReportingOperator, TargetProperties, Offset
             self._need_faces(context, "Align to Normal")
         targets, surfaces = self._surfaces(context)
         matches = closest_on_surfaces(surfaces, np.array([cursor.location[:]]))
-        point = matches.points[0] + self.offset * matches.normals[0]
+        point = self.offset_points(matches.points[:1], matches.normals[:1], "the cursor")[0]
         distance = matches.distances[0]
         move_cursor(context.scene, point.tolist(),
                     self._turned(cursor.matrix, matches.normals[0]) if self.use_align_normal else None)
@@ -145,14 +149,15 @@ class CLOSEST_SURFACE_OT_snap_origins(ReportingOperator, TargetProperties, Limit
         _, surfaces = self._surfaces(context, targets)
         origins = np.array([o.matrix_world.translation[:] for o in objects])
         matches = closest_on_surfaces(surfaces, origins, self.limit())
-        goal = matches.points + self.offset * matches.normals
+        goal = self.offset_points(matches.points[matches.found], matches.normals[matches.found], "the origins")
+        goal = dict(zip(np.flatnonzero(matches.found).tolist(), goal))
         moved = 0
-        for obj, found, point, normal in zip(objects, matches.found, goal, matches.normals):
-            if found:
+        for number, (obj, normal) in enumerate(zip(objects, matches.normals)):
+            if number in goal:
                 matrix = obj.matrix_world.copy()
                 if self.use_align_normal:
                     matrix = self._turned(matrix, normal).to_4x4()
-                matrix.translation = point.tolist()
+                matrix.translation = goal[number].tolist()
                 obj.matrix_world = matrix
                 moved += 1
         message = f"Moved {moved} of {len(objects)} objects onto the surface"

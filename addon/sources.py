@@ -5,7 +5,7 @@ world space."""
 
 import numpy as np
 
-from .common import SOURCE_KINDS, UserError, check_editable, check_evaluated, source_object
+from .common import SOURCE_KINDS, UserError, a_kind, check_editable, check_evaluated, source_object
 from .mesh_data import (EditMeshAccess, read_corner_vertices, read_point_positions, read_point_selection, read_vertices,
                         to_local, to_world, world_matrix, write_point_positions, write_point_selection, write_vertices)
 from .surface import check_positions
@@ -209,21 +209,26 @@ class SourcePoints(_Source):
 def resolve_sources(context, targets, source="", vertex_group="", allow_target=False):
     """The vertices to work on: ``source``'s, edit mode's selection, or the selected objects'."""
     if source:
-        objects, edit_mode = [source_object(source, "source")], False
+        # A source in Edit Mode is read and written through its edit data (its selected
+        # vertices or points, as when clicked there): its mesh is stale and would be replaced on leaving.
+        objects = [source_object(source, "source")]
+        edit_mode = objects[0].mode == 'EDIT'
         check_evaluated(objects[0], context.evaluated_depsgraph_get(), "source")
     elif context.mode in {'EDIT_MESH', 'EDIT_POINTCLOUD', 'EDIT_CURVES'}:
         objects, edit_mode = list(context.objects_in_mode_unique_data), True
     else:
-        objects = [o for o in context.selected_objects if o.type in SOURCE_KINDS and o not in targets]
-        edit_mode = False
-        if not objects:
-            raise UserError("Nothing selected: select the mesh, point cloud or curves objects to work on "
-                            "(other than the target)")
+        objects, edit_mode = _selected_sources(context, targets), False
     _check_own_data(objects)
     if not allow_target:
         for obj in objects:
-            if obj in targets or any(obj.data == t.data for t in targets):
-                raise UserError(f"'{obj.name}' is the target itself: choose another mesh as the source")
+            if obj in targets:
+                raise UserError(f"'{obj.name}' is the target itself: choose another object as the source")
+            shared = next((t for t in targets if obj.data == t.data), None)
+            if shared is not None:
+                raise UserError(
+                    f"'{obj.name}' and the target '{shared.name}' share the {'mesh' if obj.type == 'MESH' else 'data'} "
+                    f"'{obj.data.name}' (linked duplicates): what moves one moves the other; give the source its own "
+                    "(Object > Relations > Make Single User > Object & Data)")
     kinds = [SourceVertices if obj.type == 'MESH' else SourcePoints for obj in objects]
     sources = [kind(obj, edit_mode and obj.mode == 'EDIT', vertex_group) for kind, obj in zip(kinds, objects)]
     if sum(len(s.indices) for s in sources) == 0:
@@ -232,6 +237,26 @@ def resolve_sources(context, targets, source="", vertex_group="", allow_target=F
         what = "no vertices are selected" if edit_mode else "the chosen objects have no vertices"
         raise UserError(f"Nothing to do: {what}")
     return sources
+
+
+def _selected_sources(context, targets):
+    """The selected objects to work on. Members of a target collection that are selected
+    are sources, left out of ``targets`` (changed in place) while other targets remain; a
+    single target stays the target."""
+    selected = [o for o in context.selected_objects if o.type in SOURCE_KINDS]
+    objects = [o for o in selected if o not in targets]
+    members = [o for o in selected if o in targets]
+    if len(targets) > 1 and members and len(members) < len(targets):
+        objects += members
+        targets[:] = [t for t in targets if t not in members]
+    if not objects:
+        others = [o for o in context.selected_objects if o.type not in SOURCE_KINDS]
+        if others:
+            raise UserError(f"'{others[0].name}' is {a_kind(others[0])}, whose shape the tools cannot move or measure: "
+                            "select mesh, point cloud or Curves (hair) objects, or convert it (Object > Convert > Mesh)")
+        raise UserError("Nothing selected: select the mesh, point cloud or curves objects to work on "
+                        "(other than the target)")
+    return objects
 
 
 def _check_own_data(objects):

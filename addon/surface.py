@@ -15,7 +15,8 @@ import bpy
 import numpy as np
 
 from .. import core
-from .common import NothingToSearch, UserError, check_evaluated, is_target_type, run_through, target_object
+from .common import (NothingToSearch, UserError, check_evaluated, check_target_type, is_collection_instance,
+                     is_target_type, run_through, target_object)
 from .mesh_data import read_corner_vertices, read_point_positions, read_vertices, to_world
 from .progress import progress_part
 from .settings import scene_settings, structure_options
@@ -243,19 +244,28 @@ def resolve_targets(context, target="", collection=""):
         group = bpy.data.collections.get(collection)
         if group is None:
             raise UserError(f"No collection named '{collection}' for the targets: check the spelling")
-        # What Blender does not evaluate (disabled in the viewport) is not part of the scene's surface.
+        # What Blender does not evaluate (disabled in the viewport) is not part of the scene's surface,
+        # and a collection outside the scene is drawn (if at all) only where an instance of it puts it.
         depsgraph = context.evaluated_depsgraph_get()
-        objects = [o for o in group.all_objects if is_target_type(o) and o.evaluated_get(depsgraph).is_evaluated]
+        in_scene = context.view_layer.objects
+        members = [o for o in group.all_objects if is_target_type(o)]
+        objects = [o for o in members if o.name in in_scene and o.evaluated_get(depsgraph).is_evaluated]
+        if members and not any(o.name in in_scene for o in members):
+            instancers = [o.name for o in in_scene if is_collection_instance(o) and o.instance_collection == group]
+            raise UserError(f"The target collection '{collection}' is not in the scene, so its objects are not where "
+                            "they are drawn: " + (f"pick its instance '{instancers[0]}' as the target" if instancers
+                                                  else "link it to the scene, or instance it and pick the instance"))
         if not objects:
             raise UserError(f"The target collection '{collection}' holds no objects to search (meshes, curves, "
-                            "surfaces, texts, metaballs, point clouds) enabled in the viewport")
+                            "surfaces, texts, metaballs, point clouds, collection instances) enabled in the viewport")
     else:
         settings = scene_settings(context)
         if settings.target_collection is not None:
             return resolve_targets(context, collection=settings.target_collection.name)
         if settings.target is None:
             raise UserError("No target: set Target in the Closest Surface panel or pass target='Name'")
-        objects = [settings.target]
+        # The panel's field offers targets only, but a script can assign any object.
+        objects = [check_target_type(settings.target)]
     return objects
 
 
@@ -299,6 +309,8 @@ def read_surface(obj, depsgraph, element="FACES"):
     if obj.type == 'POINTCLOUD':
         if element == "POINTS" and not placed:
             placed = [(_read_local(evaluated.data, element), np.array(evaluated.matrix_world, dtype=np.float64)[None])]
+    elif obj.type == 'EMPTY':
+        pass  # a collection instance: its instances are all there is
     elif obj.type != 'MESH':
         # The mesh Blender makes of a curve, text, ...: with Geometry Nodes the depsgraph
         # yields it as one of the object's instances; else (and for a bare curve's wire) to_mesh.

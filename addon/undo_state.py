@@ -7,15 +7,23 @@ that was undone. Each change of them is recorded as a whole state under a fresh 
 in the scene, which undo and redo restore with the rest of it; after either, the state
 recorded under the scene's id is shown again (nothing where none was: a file just
 loaded, or a step older than the states kept).
+
+The states kept are bounded twice: no more than Blender keeps undo steps, and no more
+than ``MAX_BYTES`` of arrays beyond the current state (a measurement of 500k vertices
+holds about 37 MB), the oldest going first; with undo off in the preferences only the
+current state is kept.
 """
 
 import uuid
 
 import bpy
+import numpy as np
 from bpy.app.handlers import persistent
 
 from .common import add_handlers, remove_handlers
 
+#: Bytes of arrays the states of earlier undo steps may hold together.
+MAX_BYTES = 256 * 2**20
 # Part name -> ``show(value)``, called with the part's value, or None for nothing.
 _parts = {}
 _history = {}  # state id -> {part name: value}, oldest first
@@ -33,11 +41,41 @@ def record(scene, **values):
     state = {**_shown, **values}
     step = uuid.uuid4().hex
     _history[step] = state
+    edit = bpy.context.preferences.edit
     # The states of as many undo steps as Blender keeps, and the current one.
-    while len(_history) > bpy.context.preferences.edit.undo_steps + 1:
+    steps = edit.undo_steps if edit.use_global_undo else 0
+    while len(_history) > steps + 1:
+        del _history[next(iter(_history))]
+    current = _array_bytes([state], set())
+    while len(_history) > 1 and _array_bytes(_history.values(), set()) - current > MAX_BYTES:
         del _history[next(iter(_history))]
     scene.closest_surface.state_step = step
     _show(state)
+
+
+def history_bytes():
+    """Bytes of the arrays all kept states hold (each array counted once)."""
+    return _array_bytes(_history.values(), set())
+
+
+def _array_bytes(values, seen):
+    """Bytes of the numpy arrays reachable from ``values`` (in containers and objects'
+    attributes), each buffer counted once across calls sharing ``seen``."""
+    total = 0
+    for value in values:
+        if isinstance(value, np.ndarray):
+            owner = value if value.base is None else value.base
+            if id(owner) not in seen:
+                seen.add(id(owner))
+                total += owner.nbytes if isinstance(owner, np.ndarray) else value.nbytes
+        elif isinstance(value, dict):
+            total += _array_bytes(value.values(), seen)
+        elif isinstance(value, (list, tuple)):
+            total += _array_bytes(value, seen)
+        elif hasattr(value, "__dict__") and id(value) not in seen and not isinstance(value, bpy.types.bpy_struct):
+            seen.add(id(value))
+            total += _array_bytes(vars(value).values(), seen)
+    return total
 
 
 def current(name):

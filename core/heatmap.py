@@ -60,14 +60,25 @@ def histogram(values, low, high, bins=20):
     return counts, edges
 
 
-def csv_table(indices, positions, closest, distances, items, item_name="triangle"):
-    """Per-vertex CSV text: index, world position, closest point, distance, and the index
-    of the item matched, in a column named ``item_name`` (triangle, edge or vertex).
+def csv_table(indices, positions, closest, distances, items, item_name="triangle", targets=None):
+    """Per-vertex CSV text: index, world position, closest point, distance, the index of
+    the item matched, in a column named ``item_name`` (triangle, edge or vertex), and with
+    ``targets`` (n,) a last column naming the target each match lies on.
 
     Floats are written with 17 significant digits, so they read back exactly.
     """
     table = np.column_stack([indices, positions, closest, distances, items])
     buffer = io.StringIO()
-    buffer.write(f"index,x,y,z,closest_x,closest_y,closest_z,distance,{item_name}\n")
-    np.savetxt(buffer, table, delimiter=",", fmt=["%d"] + ["%.17g"] * 7 + ["%d"])
+    header = f"index,x,y,z,closest_x,closest_y,closest_z,distance,{item_name}"
+    formats = ["%d"] + ["%.17g"] * 7 + ["%d"]
+    if targets is None:
+        buffer.write(header + "\n")
+        np.savetxt(buffer, table, delimiter=",", fmt=formats)
+        return buffer.getvalue()
+    buffer.write(header + ",target\n")
+    lines = io.StringIO()
+    np.savetxt(lines, table, delimiter=",", fmt=formats)
+    # Names are quoted, doubled quotes inside, as CSV readers expect.
+    quoted = ['"' + str(name).replace('"', '""') + '"' for name in targets]
+    buffer.writelines(f"{line},{name}\n" for line, name in zip(lines.getvalue().splitlines(), quoted))
     return buffer.getvalue()

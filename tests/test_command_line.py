@@ -80,8 +80,8 @@ def test_build_reports_the_tree(saved_scene, tmp_path):
         (["snap", "--influence", "2"], 2, "must be between 0 and 1"),
         (["snap", "--max-distance", "-1"], 2, "must be a number >= 0"),
         (["measure", "--structure", "KDTree"], 2, "invalid choice: 'KDTree'"),
-        (["snap", "--source", "Source", "--target", "Missing"], 1, "No object named 'Missing' for the target"),
-        (["measure", "--source", "Target", "--target", "Target"], 1, "is the target itself"),
+        (["snap", "--source", "Source", "--target", "Missing"], 2, "No object named 'Missing' for the target"),
+        (["measure", "--source", "Target", "--target", "Target"], 2, "is the target itself"),
     ],
 )
 def test_bad_arguments_exit_non_zero_with_a_message(saved_scene, args, status, message):
@@ -92,7 +92,7 @@ def test_bad_arguments_exit_non_zero_with_a_message(saved_scene, args, status, m
 
 
 def test_launcher_usage_errors(tmp_path):
-    assert launch("-b", tmp_path / "missing.blend", "-c", "closest_surface", "build").returncode == 1
+    assert launch("-b", tmp_path / "missing.blend", "-c", "closest_surface", "build").returncode == 2
     run = launch("-b", "scene.blend")
     assert run.returncode == 2 and "usage" in run.stderr
     run = launch("-c", "other_command")
@@ -105,7 +105,7 @@ def test_the_registered_command_handler_runs_in_process(bpy, scene):
     assert command_line._handle is not None
     add_target(bpy)
     assert command_line.run(["build", "--target", "Target"]) == 0
-    assert command_line.run(["build", "--target", "Nope"]) == 1
+    assert command_line.run(["build", "--target", "Nope"]) == 2
 
 
 @pytest.mark.parametrize("command, option", [("snap", "--json"), ("snap", "--save"), ("measure", "--csv"),
@@ -117,19 +117,20 @@ def test_an_output_in_a_missing_folder_stops_before_any_work(bpy, scene, tmp_pat
     before = world_positions(source)
     missing = tmp_path / "missing" / "out.file"
     assert command_line.run([command, "--source", "Source", "--target", "Target", option, str(missing)]) == 2
-    assert f"cannot write {option} {missing}: the folder {missing.parent} does not exist" in capfd.readouterr().err
+    assert f"Cannot write {option} {missing}: the folder {missing.parent} does not exist" in capfd.readouterr().err
     np.testing.assert_array_equal(world_positions(source), before)
     assert "surface_distance" not in source.data.attributes
 
 
-def test_a_legend_that_cannot_be_written_is_reported(bpy, scene, tmp_path, capfd):
+def test_a_legend_that_cannot_be_written_is_refused_before_any_work(bpy, scene, tmp_path, capfd):
     command_line = sys.modules[blender_env.MODULE].addon.command_line
     add_target(bpy)
-    add_source(bpy)
+    source = add_source(bpy)
     taken = tmp_path / "legend.png"
     taken.mkdir()  # a folder where the file should go
-    assert command_line.run(["measure", "--source", "Source", "--target", "Target", "--legend", str(taken)]) == 1
-    assert f"cannot write --legend {taken}" in capfd.readouterr().err
+    assert command_line.run(["measure", "--source", "Source", "--target", "Target", "--legend", str(taken)]) == 2
+    assert f"Cannot write --legend {taken}: it is a folder" in capfd.readouterr().err
+    assert "surface_distance" not in source.data.attributes
 
 
 def test_outputs_relative_to_the_blend_file(bpy, scene, tmp_path):

@@ -32,13 +32,17 @@ def main(argv):
         return 2
     if files and not os.path.isfile(files[0]):
         print(f"no such .blend file: {files[0]}", file=sys.stderr)
-        return 1
+        return 2
     blender_env.isolate_profile()
     import bpy
 
     blender_env.enable_from_source()
     if files:
-        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(files[0]))
+        try:
+            bpy.ops.wm.open_mainfile(filepath=os.path.abspath(files[0]))
+        except RuntimeError as error:  # not a .blend, or damaged: Blender's own words
+            print(f"cannot open {files[0]}: {str(error).removeprefix('Error: ').strip()}", file=sys.stderr)
+            return 2
     addon = sys.modules[blender_env.MODULE].addon
     return addon.command_line.run(command[1:])
 

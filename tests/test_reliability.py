@@ -1,0 +1,276 @@
+"""Edges where work could be lost or wrong: sources in Edit Mode named by scripts, number
+options that are NaN, infinite or out of range, collection instances as targets, targets
+a script set to anything, linked duplicates and what the messages call things."""
+
+import math
+
+import numpy as np
+import pytest
+
+from oracle import closest_on_mesh
+from scenes import (add_source, add_target, edit_with_selection, expected_snap, float32_tolerance, local_positions,
+                    select_only, world_positions)
+from test_operator_errors_and_undo import assert_cancelled, scene_state
+
+NAN, INF = float("nan"), float("inf")
+
+
+def test_snap_of_a_named_source_in_edit_mode_is_kept_after_leaving_it(bpy, scene):
+    target, source = add_target(bpy), add_source(bpy)
+    chosen = np.arange(0, 42, 3)
+    edit_with_selection(bpy, source, chosen)
+    before = world_positions(source)
+    expected, _ = expected_snap(bpy, before[chosen], [target])
+    assert bpy.ops.closest_surface.snap(target="Target", source="Source") == {'FINISHED'}
+    bpy.ops.object.mode_set(mode='OBJECT')
+    after = world_positions(source)
+    np.testing.assert_allclose(after[chosen], expected, atol=float32_tolerance(expected))
+    others = np.setdiff1d(np.arange(len(before)), chosen)
+    np.testing.assert_array_equal(after[others], before[others])
+
+
+def test_measure_of_a_named_source_in_edit_mode_stores_its_selection(bpy, scene):
+    target, source = add_target(bpy), add_source(bpy)
+    chosen = np.arange(5, 30)
+    edit_with_selection(bpy, source, chosen)
+    _, distances = expected_snap(bpy, world_positions(source)[chosen], [target])
+    assert bpy.ops.closest_surface.measure(target="Target", source="Source") == {'FINISHED'}
+    bpy.ops.object.mode_set(mode='OBJECT')
+    stored = np.array([d.value for d in source.data.attributes["surface_distance"].data])
+    np.testing.assert_allclose(stored[chosen], distances, rtol=1e-5, atol=1e-6)
+    assert np.isnan(np.delete(stored, chosen)).all()
+
+
+def _number_options(bpy):
+    """(operator, option, extra arguments) for every number option of every tool."""
+    cases = []
+    for name in ("snap", "snap_cursor", "snap_origins", "measure", "align", "build_tree"):
+        rna = getattr(bpy.ops.closest_surface, name).get_rna_type()
+        for prop in rna.properties:
+            if prop.type in {'FLOAT', 'INT'} and not prop.is_hidden:
+                cases.append((name, prop))
+    return cases
+
+
+def test_every_number_option_refuses_nan_inf_and_values_out_of_range(bpy, scene):
+    """Walks every number option of every tool: NaN, inf, -inf, below and above its
+    range and a huge value are each refused by name, with the scene as it was."""
+    add_target(bpy)
+    source = add_source(bpy)
+    select_only(bpy, source)
+    cases = _number_options(bpy)
+    assert {(n, p.identifier) for n, p in cases} >= {
+        ("snap", "offset"), ("snap", "influence"), ("snap", "max_distance"), ("measure", "tolerance"),
+        ("measure", "heatmap_min"), ("measure", "hausdorff_subdivisions"), ("align", "overlap"), ("align", "iterations")}
+    checked = 0
+    for name, prop in cases:
+        operator = getattr(bpy.ops.closest_surface, name)
+        bad = [] if prop.type == 'INT' else [NAN, INF, -INF]
+        if prop.soft_min > -1e38:
+            bad.append(prop.soft_min - (1 if prop.type == 'INT' else max(1.0, abs(prop.soft_min))))
+        if prop.soft_max < 1e38 and prop.soft_max < 2**31 - 1:
+            bad.append(prop.soft_max + (1 if prop.type == 'INT' else max(1.0, abs(prop.soft_max))))
+        for value in bad:
+            extra = {"source": "Source"} if name in {"snap", "measure", "align"} else {}
+            assert_cancelled(bpy, lambda: operator(target="Target", **extra, **{prop.identifier: value}),
+                             f"^Error: {prop.name} is ")
+            checked += 1
+    assert checked > 30
+
+
+@pytest.mark.parametrize("operator, options", [
+    ("snap", dict(source="Source", offset=1e30)),
+    ("snap_cursor", dict(offset=-1e30)),
+    ("snap_origins", dict(offset=3e38)),
+])
+def test_an_offset_that_would_leave_the_world_is_refused(bpy, scene, operator, options):
+    add_target(bpy)
+    select_only(bpy, add_source(bpy))
+    assert_cancelled(bpy, lambda: getattr(bpy.ops.closest_surface, operator)(target="Target", **options),
+                     r"Offset .* would put .* beyond \+-1e\+18 in world space: give a smaller Offset")
+
+
+def _instanced_cube(bpy, offset=(0.5, 0.0, 0.0), linked=False):
+    """A cube in its own collection (not linked to the scene unless ``linked``), instanced
+    by a turned, scaled empty; returns the empty and the cube's world vertices and
+    triangles where the instance draws it, worked out by hand."""
+    from mathutils import Matrix
+
+    collection = bpy.data.collections.new("Parts")
+    collection.instance_offset = offset
+    mesh = bpy.data.meshes.new("Cube")
+    corners = [(x, y, z) for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)]
+    faces = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    mesh.from_pydata(corners, [], faces)
+    cube = bpy.data.objects.new("Cube", mesh)
+    cube.location = (0.2, 0.1, -0.3)
+    collection.objects.link(cube)
+    if linked:
+        bpy.context.scene.collection.children.link(collection)
+    empty = bpy.data.objects.new("Instance", None)
+    empty.instance_type = 'COLLECTION'
+    empty.instance_collection = collection
+    empty.location = (3.0, -1.0, 2.0)
+    empty.rotation_euler = (0.3, 0.5, -0.2)
+    empty.scale = (1.5, 0.7, 1.2)
+    bpy.context.scene.collection.objects.link(empty)
+    bpy.context.view_layer.update()
+    matrix = np.array(empty.matrix_world @ Matrix.Translation([-c for c in offset]) @ cube.matrix_world)
+    co = np.array(corners) @ matrix[:3, :3].T + matrix[:3, 3]
+    tris = np.array([(f[0], f[i], f[i + 1]) for f in faces for i in (1, 2)])
+    return empty, co, tris
+
+
+def test_a_collection_instance_is_searched_where_it_is_drawn(bpy, scene):
+    empty, co, tris = _instanced_cube(bpy)
+    points = co.mean(axis=0) + np.random.default_rng(3).normal(scale=1.5, size=(60, 3))
+    mesh = bpy.data.meshes.new("Probe")
+    mesh.from_pydata(points.tolist(), [], [])
+    probe = bpy.data.objects.new("Probe", mesh)
+    bpy.context.scene.collection.objects.link(probe)
+    select_only(bpy, probe)
+    assert bpy.ops.closest_surface.measure(target="Instance") == {'FINISHED'}
+    stored = np.array([d.value for d in probe.data.attributes["surface_distance"].data])
+    np.testing.assert_allclose(stored, closest_on_mesh(points, co, tris)[1], rtol=1e-5, atol=1e-6)
+    # A collection holding only that instance is a target collection too.
+    holder = bpy.data.collections.new("Holder")
+    bpy.context.scene.collection.children.link(holder)
+    holder.objects.link(empty)
+    bpy.context.scene.collection.objects.unlink(empty)
+    assert bpy.ops.closest_surface.snap(target_collection="Holder") == {'FINISHED'}
+    np.testing.assert_allclose(world_positions(probe), closest_on_mesh(points, co, tris)[0], atol=1e-5)
+
+
+def test_a_target_collection_outside_the_scene_is_refused_with_its_instance_named(bpy, scene):
+    _instanced_cube(bpy)
+    select_only(bpy, add_source(bpy))
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target_collection="Parts"),
+                     "The target collection 'Parts' is not in the scene.*pick its instance 'Instance' as the target")
+
+
+def test_a_panel_target_a_script_set_to_a_camera_is_refused(bpy, scene):
+    camera = bpy.data.objects.new("Cam", bpy.data.cameras.new("Cam"))
+    bpy.context.scene.collection.objects.link(camera)
+    bpy.context.scene.closest_surface.target = camera
+    select_only(bpy, add_source(bpy))
+    for operator in ("snap", "measure", "snap_cursor", "build_tree"):
+        assert_cancelled(bpy, getattr(bpy.ops.closest_surface, operator),
+                         "The target 'Cam' is a camera, which has nothing to search")
+
+
+def test_linked_duplicates_are_told_they_share_a_mesh(bpy, scene):
+    target = add_target(bpy)
+    twin = bpy.data.objects.new("Twin", target.data)
+    bpy.context.scene.collection.objects.link(twin)
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target", source="Twin"),
+                     "'Twin' and the target 'Target' share the mesh 'Suzanne' \\(linked duplicates\\)")
+
+
+@pytest.mark.parametrize("kind, words", [
+    ('EMPTY', "an empty"), ('LIGHT', "a light"), ('CAMERA', "a camera"), ('FONT', "a text object"),
+    ('GREASEPENCIL', "a grease pencil object"), ('ARMATURE', "an armature"), ('LATTICE', "a lattice"),
+    ('SPEAKER', "a speaker"), ('VOLUME', "a volume"), ('LIGHT_PROBE', "a light probe"),
+])
+def test_what_messages_call_each_kind_of_object(bpy, scene, kind, words):
+    makers = {'EMPTY': lambda: None, 'LIGHT': lambda: bpy.data.lights.new("X", 'POINT'),
+              'CAMERA': lambda: bpy.data.cameras.new("X"), 'FONT': lambda: bpy.data.curves.new("X", 'FONT'),
+              'GREASEPENCIL': lambda: bpy.data.grease_pencils.new("X"), 'ARMATURE': lambda: bpy.data.armatures.new("X"),
+              'LATTICE': lambda: bpy.data.lattices.new("X"), 'SPEAKER': lambda: bpy.data.speakers.new("X"),
+              'VOLUME': lambda: bpy.data.volumes.new("X"), 'LIGHT_PROBE': lambda: bpy.data.lightprobes.new("X", 'SPHERE')}
+    made = makers[kind]()
+    obj = bpy.data.objects.new("Thing", made)
+    bpy.context.scene.collection.objects.link(obj)
+    assert obj.type == kind
+    select_only(bpy, add_source(bpy))
+    expected = "has nothing to search" if kind != 'FONT' else None
+    if expected:
+        assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Thing"), f"'Thing' is {words}, which {expected}")
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Source", source="Thing"), f"'Thing' is {words}, not a")
+
+
+def test_a_selected_curve_is_named_rather_than_nothing_selected(bpy, scene):
+    add_target(bpy)
+    bpy.ops.curve.primitive_bezier_curve_add()
+    bpy.context.object.name = "Path"
+    select_only(bpy, bpy.data.objects["Path"])
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target"),
+                     "'Path' is a curve, whose shape the tools cannot move or measure")
+
+
+def test_a_selected_member_of_the_target_collection_is_a_source_not_a_target(bpy, scene):
+    group = bpy.data.collections.new("Targets")
+    bpy.context.scene.collection.children.link(group)
+    target, source = add_target(bpy), add_source(bpy)
+    for obj in (target, source):
+        for owner in obj.users_collection:
+            owner.objects.unlink(obj)
+        group.objects.link(obj)
+    select_only(bpy, source)
+    expected, _ = expected_snap(bpy, world_positions(source), [target])
+    assert bpy.ops.closest_surface.snap(target_collection="Targets") == {'FINISHED'}
+    np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+    assert math.isclose(len(local_positions(bpy, "Source")), 42)
+
+
+def test_bad_input_leaves_everything_as_it_was(bpy, scene):
+    """One sweep of scene_state over refusals that reach different stages of a tool."""
+    add_target(bpy)
+    select_only(bpy, add_source(bpy))
+    before = scene_state(bpy)
+    for call in (lambda: bpy.ops.closest_surface.snap(target="Target", influence=NAN),
+                 lambda: bpy.ops.closest_surface.measure(target="Target", use_max_distance=True, max_distance=NAN),
+                 lambda: bpy.ops.closest_surface.measure(target="Target", use_select_beyond=True, tolerance=NAN)):
+        with pytest.raises(RuntimeError):
+            call()
+    assert scene_state(bpy) == before
+
+
+def _undo_state(bpy):
+    import sys
+
+    import blender_env
+
+    return sys.modules[blender_env.MODULE].addon.undo_state
+
+
+def test_memory_stays_bounded_over_repeated_measurements(bpy, scene, monkeypatch):
+    """Numpy reports its buffers to tracemalloc: after the history is full, more calls
+    hold no more memory (here with a 4 MB budget and a 20k-vertex source)."""
+    import tracemalloc
+
+    monkeypatch.setattr(_undo_state(bpy), "MAX_BYTES", 4 * 2**20)
+    add_target(bpy)
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=140, y_subdivisions=140, size=3.0)
+    grid = bpy.context.object
+    assert len(grid.data.vertices) >= 19600
+    tracemalloc.start()
+    try:
+        held = []
+        for call in range(24):
+            assert bpy.ops.closest_surface.measure('EXEC_DEFAULT', True, target="Target", source=grid.name,
+                                                   use_heatmap=True) == {'FINISHED'}
+            if call in (5, 23):
+                held.append(tracemalloc.get_traced_memory()[0])
+    finally:
+        tracemalloc.stop()
+    # One state of 20k vertices holds about 1.5 MB: 18 more calls would hold 27 MB more unbounded.
+    assert held[1] - held[0] < 3 * 2**20, held
+
+
+def test_undo_states_do_not_keep_old_target_structures_alive(bpy, scene):
+    import gc
+    import sys
+    import weakref
+
+    import blender_env
+
+    surface = sys.modules[blender_env.MODULE].addon.surface
+    target = add_target(bpy)
+    select_only(bpy, add_source(bpy))
+    assert bpy.ops.closest_surface.measure('EXEC_DEFAULT', True, target="Target") == {'FINISHED'}
+    old = weakref.ref(surface.cached_surface(target.name_full).structure)
+    target.modifiers["Subdivision"].levels = 2  # other triangles: a new structure
+    bpy.context.view_layer.update()
+    assert bpy.ops.closest_surface.measure('EXEC_DEFAULT', True, target="Target") == {'FINISHED'}
+    gc.collect()
+    assert old() is None
