@@ -10,20 +10,21 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from bpy_extras.io_utils import ExportHelper
 
 from .. import core
-from . import heatmap, legend, output_files, overlay, undo_state
+from . import heatmap, legend, output_files, overlay, undo_state, units
 from .common import UserError, check_editable
 from .operator_base import STEP_POINTS, SteppedOperator, poll_modes
 from .progress import Progress
 from .properties import LimitProperties, TargetProperties
 from .settings import scene_settings
-from .sources import resolve_sources
+from .sources import measured_noun, resolve_sources
 from .surface import closest_in_slices, resolve_targets, target_surface_steps
 
 ATTRIBUTE = "surface_distance"
 CLOSEST_ATTRIBUTE = "surface_closest"
 #: The last measurement, per source: what the CSV export writes (as undo_state shows it).
-last_measurement = {"rows": [], "summary": None}
-undo_state.add_part("measurement", lambda shown: last_measurement.update(shown or {"rows": [], "summary": None}))
+last_measurement = {"rows": [], "summary": None, "message": ""}
+undo_state.add_part("measurement",
+                    lambda shown: last_measurement.update(shown or {"rows": [], "summary": None, "message": ""}))
 
 
 class MeasuredSource:
@@ -166,14 +167,18 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
         legend_data = None
         if self.use_heatmap:
             texture = heatmap.ramp_texture(bool(sign))
-            labels = [_length(context, v) for v in (low, (low + high) / 2, high)]
+            length = units.length_format(context.scene, (low, high))
+            labels = [length(v) for v in (low, (low + high) / 2, high)]
             legend_data = legend.LegendData(heatmap.ramp_lut(texture), low, high, counts,
                                            "Signed distance" if sign else "Distance", labels)
         if self.use_select_beyond:
             summary["selected_beyond_tolerance"] = int((np.abs(distances) > self.tolerance).sum())
         summary["seconds"] = time.perf_counter() - start
         drawn = {row.name: (row.world, row.points, row.distances) for row in rows}
-        shown = dict(matches=overlay.matches_with(drawn), legend=legend_data, measurement={"rows": rows, "summary": summary})
+        message = format_summary(summary, units.length_format(context.scene, [summary.get("max") or 0.0], digits=6),
+                                 measured_noun(sources))
+        shown = dict(matches=overlay.matches_with(drawn), legend=legend_data,
+                     measurement={"rows": rows, "summary": summary, "message": message})
         if self.use_heatmap:
             shown["shading"] = heatmap.show_attribute_colours(context)
             unshown = [f"'{s.obj.name}'" for s in sources if s.obj.type != 'MESH']
@@ -183,7 +188,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
                             "(for a material's Attribute node)")
         undo_state.record(context.scene, **shown)
         scene_settings(context).last_measure = json.dumps(summary)
-        return self._finish(context, format_summary(summary), statistics=summary)
+        return self._finish(context, message, statistics=summary)
 
     def _fixed_range(self):
         return (self.heatmap_min, self.heatmap_max) if self.heatmap_range == 'FIXED' else (None, None)
@@ -225,28 +230,24 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
                             f"'{name}' (at most {MAX_HAUSDORFF_SAMPLES:,}): lower Hausdorff Subdivisions")
 
 
-def _length(context, value):
-    """A length as the scene's unit system writes it."""
-    units = context.scene.unit_settings
-    if units.system == 'NONE':
-        return f"{value:.4g}"
-    return bpy.utils.units.to_string(units.system, 'LENGTH', value * units.scale_length, precision=4)
-
-
-def format_summary(summary):
-    """One line for reports: count, min, mean, RMS, 95th percentile, max, beyond."""
+def format_summary(summary, length=None, noun="vertices"):
+    """One line for reports: count, min, mean, RMS, 95th percentile, max, beyond, with
+    lengths written by ``length`` (a function; plain numbers without) and the measured
+    things called ``noun``."""
+    length = length or (lambda value: f"{value:.6g}")
     if summary["count"] == 0:
-        return f"No vertex within {summary['max_distance']:g} of the target ({summary['beyond']} beyond)"
+        return f"No {noun} within {length(summary['max_distance'])} of the target ({summary['beyond']} beyond)"
     text = (
-        f"{summary['count']} vertices: min {summary['min']:.6g}, mean {summary['mean']:.6g}, "
-        f"median {summary['median']:.6g}, RMS {summary['rms']:.6g}, 95% {summary['p95']:.6g}, max {summary['max']:.6g}"
+        f"{summary['count']} {noun}: min {length(summary['min'])}, mean {length(summary['mean'])}, "
+        f"median {length(summary['median'])}, RMS {length(summary['rms'])}, 95% {length(summary['p95'])}, "
+        f"max {length(summary['max'])}"
     )
     if summary["max_distance"] is not None:
-        text += f"; {summary['beyond']} beyond {summary['max_distance']:g}"
+        text += f"; {summary['beyond']} beyond {length(summary['max_distance'])}"
     for name, h in summary.get("hausdorff", {}).items():
-        text += (f"; Hausdorff '{name}' {h['symmetric']:.6g} (to target {h['forward']:.6g}, back {h['backward']:.6g};"
-                 f" the surfaces' own at most {h['symmetric_bound']:.6g}); closest approach {h['closest_approach']:.6g}"
-                 f" (at least {h['closest_approach_bound']:.6g})")
+        text += (f"; Hausdorff '{name}' {length(h['symmetric'])} (to target {length(h['forward'])}, back "
+                 f"{length(h['backward'])}; between the surfaces themselves at most {length(h['symmetric_bound'])}); "
+                 f"closest approach {length(h['closest_approach'])} (at least {length(h['closest_approach_bound'])})")
     return text
 
 
@@ -267,7 +268,7 @@ def measurement_record():
     """The last measurement as a summary record (the schema ``--json`` writes)."""
     summary = last_measurement["summary"]
     return output_files.summary_record({"operator": CLOSEST_SURFACE_OT_measure.bl_idname,
-                                        "message": format_summary(summary), "statistics": summary})
+                                        "message": last_measurement["message"], "statistics": summary})
 
 
 def write_measurement(path, summary=True):

@@ -4,7 +4,7 @@ import json
 
 import bpy
 
-from . import heatmap, overlay
+from . import heatmap, overlay, units
 from .settings import scene_settings
 from .surface import cached_surface
 
@@ -85,18 +85,19 @@ class CLOSEST_SURFACE_PT_results(SubPanel, bpy.types.Panel):
             layout.label(text=settings.last_report, icon='INFO')
         if settings.last_measure:
             summary = json.loads(settings.last_measure)
+            length = units.length_format(context.scene, [summary.get("max") or 0.0], digits=6)
             grid = layout.grid_flow(columns=2, even_columns=True)
             for key in ("count", "beyond", "min", "max", "mean", "median", "rms", "p95"):
                 value = summary.get(key)
                 grid.label(text=key.upper() if key in ("rms",) else key.title().replace("P95", "95th pct"))
-                grid.label(text="-" if value is None else f"{value:.6g}")
+                grid.label(text="-" if value is None else str(value) if key in ("count", "beyond") else length(value))
             for name, h in summary.get("hausdorff", {}).items():
                 grid.label(text=f"Hausdorff {name}")
-                grid.label(text=f"{h['symmetric']:.6g}")
-                grid.label(text="Surfaces' at most")
-                grid.label(text=f"{h['symmetric_bound']:.6g}")
+                grid.label(text=length(h['symmetric']))
+                grid.label(text="Between the surfaces at most")
+                grid.label(text=length(h['symmetric_bound']))
                 grid.label(text="Closest approach")
-                grid.label(text=f"{h['closest_approach_bound']:.6g} to {h['closest_approach']:.6g}")
+                grid.label(text=f"{length(h['closest_approach_bound'])} to {length(h['closest_approach'])}")
 
 
 class CLOSEST_SURFACE_PT_overlay(SubPanel, bpy.types.Panel):

@@ -115,10 +115,10 @@ class AlignNormalProperties:
     )
 
     def _turned(self, matrix, normal):
-        """The 3x3 part of ``matrix`` turned by the smallest turn that takes its Z axis
-        along ``normal``; as it was where either direction is undefined (a flat Z scale,
-        a normal blended to nothing)."""
+        """The 3x3 ``matrix`` (or the 3x3 part of a 4x4 one) turned by the smallest turn
+        that takes its Z axis along ``normal``; as it was where either direction is
+        undefined (a flat Z scale, a normal blended to nothing)."""
         linear = matrix.to_3x3()
-        if linear.col[2].length == 0 or not np.any(normal):
+        if linear.col[2].length == 0 or not np.any(normal) or Vector(normal).length == 0:
             return linear
         return linear.col[2].rotation_difference(Vector(normal)).to_matrix() @ linear

@@ -5,14 +5,15 @@ import time
 import bpy
 import numpy as np
 from bpy.props import BoolProperty, FloatProperty, StringProperty
+from mathutils import Vector
 
-from . import overlay
+from . import overlay, units
 from .common import UserError, check_editable
 from .cursor_undo import move_cursor
 from .operator_base import STEP_POINTS, ReportingOperator, SteppedOperator, poll_modes
 from .progress import Progress
 from .properties import AlignNormalProperties, LimitProperties, OffsetProperties, TargetProperties
-from .sources import resolve_sources
+from .sources import measured_noun, resolve_sources
 from .surface import closest_in_slices, closest_on_surfaces, resolve_targets
 
 
@@ -85,16 +86,19 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
             if any(m.show_viewport for m in source.obj.modifiers):
                 with_modifiers.append(source.obj.name)
         names = ", ".join(f"'{t.name}'" for t in targets)
-        message = f"Snapped {moved} vertices onto {names} in {time.perf_counter() - start:.2f} s"
+        length = units.length_format(context.scene, [self.max_distance])
+        message = f"Snapped {moved} {measured_noun(sources)} onto {names} in {time.perf_counter() - start:.2f} s"
         if far:
-            what = "facing none of the target's faces" if self.use_facing and not self.use_max_distance else (
-                f"farther than {self.max_distance:g}")
+            what = {(True, False): "facing none of the target's faces",
+                    (False, True): f"farther than {length(self.max_distance)}",
+                    (True, True): f"farther than {length(self.max_distance)} or facing none of the target's faces within it",
+                    }.get((self.use_facing, self.use_max_distance), "with no match")
             message += f"; {far} {what} left in place" + (" (now selected)" if sources[0].edit_mode else "")
         if with_modifiers:
             self.report({'WARNING'}, f"Modifiers of {', '.join(with_modifiers)} were not applied; their base vertices moved")
         if unfiltered:
-            self.report({'WARNING'}, f"Facing Only: {unfiltered} vertices in no face or points of point clouds or curves "
-                        "have no normal of their own and took the nearest face")
+            self.report({'WARNING'}, f"Facing Only: {unfiltered} vertices in no face (or only in faces of no area) or "
+                        "points of point clouds or curves have no normal of their own and took the nearest face")
         return self._finish(context, message, moved=moved, left=far, sources=[s.obj.name for s in sources],
                             facing_unfiltered=unfiltered)
 
@@ -122,7 +126,9 @@ class CLOSEST_SURFACE_OT_snap_cursor(ReportingOperator, TargetProperties, Offset
         move_cursor(context.scene, point.tolist(),
                     self._turned(cursor.matrix, matches.normals[0]) if self.use_align_normal else None)
         name = targets[matches.surface[0]].name
-        return self._finish(context, f"Cursor moved {distance:.6g} onto '{name}'", location=point.tolist(), distance=float(distance))
+        length = units.length_format(context.scene, [distance], digits=6)
+        return self._finish(context, f"Cursor moved {length(distance)} onto '{name}'", location=point.tolist(),
+                            distance=float(distance))
 
 
 class CLOSEST_SURFACE_OT_snap_origins(ReportingOperator, TargetProperties, LimitProperties, OffsetProperties,
@@ -146,24 +152,46 @@ class CLOSEST_SURFACE_OT_snap_origins(ReportingOperator, TargetProperties, Limit
             raise UserError("Nothing selected: select the objects to move (other than the target)")
         for obj in objects:
             check_editable(obj)
+            if abs(obj.matrix_world.to_3x3().determinant()) < 1e-30:
+                raise UserError(f"'{obj.name}' (or a parent of it) has a zero scale: its origin cannot be placed "
+                                "through its own transform; give it and its parents a scale")
         _, surfaces = self._surfaces(context, targets)
         origins = np.array([o.matrix_world.translation[:] for o in objects])
         matches = closest_on_surfaces(surfaces, origins, self.limit())
         goal = self.offset_points(matches.points[matches.found], matches.normals[matches.found], "the origins")
         goal = dict(zip(np.flatnonzero(matches.found).tolist(), goal))
-        moved = 0
-        for number, (obj, normal) in enumerate(zip(objects, matches.normals)):
-            if number in goal:
-                matrix = obj.matrix_world.copy()
-                if self.use_align_normal:
-                    matrix = self._turned(matrix, normal).to_4x4()
-                matrix.translation = goal[number].tolist()
-                obj.matrix_world = matrix
-                moved += 1
+        # Parents first, each placed before its children are read: moving a parent moves them.
+        order = sorted(goal, key=lambda number: _depth(objects[number]))
+        for number in order:
+            self._place(objects[number], goal[number], matches.normals[number])
+            context.view_layer.update()
+        moved = len(goal)
         message = f"Moved {moved} of {len(objects)} objects onto the surface"
         if moved < len(objects):
-            message += f"; {len(objects) - moved} farther than {self.max_distance:g} left in place"
+            length = units.length_format(context.scene, [self.max_distance])
+            message += f"; {len(objects) - moved} farther than {length(self.max_distance)} left in place"
         return self._finish(context, message, moved=moved, objects=[o.name for o in objects])
+
+    def _place(self, obj, location, normal):
+        """Put ``obj``'s origin at ``location`` (world) and, with Align to Normal, its world Z
+        axis along ``normal``, through its own transform (``matrix_basis``): what its parents
+        do to it (non-uniform or negative scale, shear) is undone in their space, where a
+        world matrix set directly would be decomposed and lose the shear."""
+        basis = obj.matrix_basis
+        parent = obj.matrix_world @ basis.inverted_safe()  # everything above the object's own transform
+        linear = basis.to_3x3()
+        if self.use_align_normal:
+            linear = self._turned(linear, parent.to_3x3().inverted_safe() @ Vector(normal))
+        placed = linear.to_4x4()
+        placed.translation = parent.inverted_safe() @ Vector(location)
+        obj.matrix_basis = placed
+
+
+def _depth(obj):
+    depth = 0
+    while obj.parent is not None:
+        obj, depth = obj.parent, depth + 1
+    return depth
 
 
 classes = (CLOSEST_SURFACE_OT_snap, CLOSEST_SURFACE_OT_snap_cursor, CLOSEST_SURFACE_OT_snap_origins)

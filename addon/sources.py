@@ -116,7 +116,8 @@ class SourceVertices(_Source):
 
     def vertex_normals(self):
         """World-space unit vertex normals of the chosen vertices (the base mesh's); NaN
-        rows for vertices in no face, whose normal Blender makes up (along their position)."""
+        rows for vertices in no face, whose normal Blender makes up (along their position),
+        and for those only in faces of no area (a zero normal)."""
         mesh = self.obj.data
         normals = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
         mesh.vertex_normals.foreach_get("vector", normals)
@@ -124,7 +125,8 @@ class SourceVertices(_Source):
         normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
         in_face = np.zeros(len(mesh.vertices), dtype=bool)
         in_face[read_corner_vertices(mesh)] = True
-        normals[~in_face[self.indices]] = np.nan
+        # Only faces of no area meet at a vertex whose normal is zero: it has no direction either.
+        normals[~in_face[self.indices] | ~np.any(normals, axis=1)] = np.nan
         return normals
 
     def write(self, world, moved):
@@ -204,6 +206,12 @@ class SourcePoints(_Source):
         flags = np.zeros(self.vertex_count, dtype=bool)
         flags[self.indices[mask]] = True
         write_point_selection(self.obj.data, flags)
+
+
+def measured_noun(sources):
+    """What reports call the sources' chosen elements: "vertices", "points" or both."""
+    kinds = {"vertices" if s.obj.type == 'MESH' else "points" for s in sources}
+    return " and ".join(sorted(kinds, reverse=True))
 
 
 def resolve_sources(context, targets, source="", vertex_group="", allow_target=False):

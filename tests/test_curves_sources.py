@@ -92,4 +92,4 @@ def test_curves_are_not_aligned(bpy, scene):
     add_target(bpy)
     select_only(bpy, add_curves(bpy))
     assert_cancelled(bpy, lambda: bpy.ops.closest_surface.align(target="Target", source="Hair"),
-                     "The source 'Hair' is a curves, not a mesh or point cloud: pick a mesh or point cloud")
+                     "The source 'Hair' is a curves object, not a mesh or point cloud: pick a mesh or point cloud")

@@ -95,8 +95,8 @@ def test_hausdorff_subdivisions_narrow_the_range(bpy, scene):
             assert previous["symmetric"] <= h["symmetric"] <= h["symmetric_bound"] < previous["symmetric_bound"]
         previous = h
     report = scene.closest_surface.last_report
-    assert f"the surfaces' own at most {h['symmetric_bound']:.6g}" in report
-    assert f"closest approach {h['closest_approach']:.6g} (at least {h['closest_approach_bound']:.6g})" in report
+    assert f"between the surfaces themselves at most {h['symmetric_bound']:.6g} m" in report
+    assert f"closest approach {h['closest_approach']:.6g} m (at least {h['closest_approach_bound']:.6g} m)" in report
 
 
 @pytest.mark.parametrize("signed", [False, True])
@@ -216,7 +216,9 @@ def test_export_csv_and_json_match_the_oracle(bpy, scene, tmp_path):
     bpy.ops.closest_surface.measure(target="Ball")
     assert bpy.ops.closest_surface.export_measurement(filepath=str(tmp_path / "probe.csv")) == {'FINISHED'}
     check_csv(tmp_path / "probe.csv", points, closest, distances, co, tris)
-    summary = json.loads((tmp_path / "probe.json").read_text())
+    record = json.loads((tmp_path / "probe.json").read_text())
+    assert record["schema"] == 1 and record["operator"] == "closest_surface.measure"
+    summary = record["statistics"]
     assert summary["count"] == len(distances) and summary["max"] == pytest.approx(distances.max(), rel=1e-6)
 
 
@@ -253,8 +255,11 @@ def test_command_line_writes_csv_json_and_legend(bpy, scene, tmp_path):
     with open(out) as f:
         rows = list(csv.DictReader(f))
     np.testing.assert_allclose(np.abs([float(r["distance"]) for r in rows]), distances, rtol=1e-5, atol=1e-6)
-    assert json.loads((tmp_path / "deviation.json").read_text())["signed"] is True
-    statistics = json.loads((tmp_path / "result.json").read_text())["statistics"]
+    # The summary beside the CSV and --json's are one schema: the record with its statistics.
+    beside, result = (json.loads((tmp_path / name).read_text()) for name in ("deviation.json", "result.json"))
+    assert beside["schema"] == result["schema"] == 1 and result["command"] == "measure" and result["status"] == "ok"
+    assert beside["statistics"] == result["statistics"] and beside["statistics"]["signed"] is True
+    statistics = result["statistics"]
     assert statistics["count"] == len(distances)
     h = statistics["hausdorff"]["Probe"]
     assert h["subdivisions"] == 2 and h["symmetric"] < h["symmetric_bound"]

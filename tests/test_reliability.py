@@ -274,3 +274,104 @@ def test_undo_states_do_not_keep_old_target_structures_alive(bpy, scene):
     assert bpy.ops.closest_surface.measure('EXEC_DEFAULT', True, target="Target") == {'FINISHED'}
     gc.collect()
     assert old() is None
+
+
+def _tilted_plane(bpy):
+    """A large flat target through (0, 0, -1) with the unit normal returned."""
+    bpy.ops.mesh.primitive_plane_add(size=40.0, location=(0.0, 0.0, -1.0), rotation=(0.3, -0.2, 0.0))
+    plane = bpy.context.object
+    plane.name = "Plane"
+    bpy.context.view_layer.update()
+    normal = np.array(plane.matrix_world.to_3x3().col[2])
+    return plane, normal / np.linalg.norm(normal), np.array(plane.matrix_world.translation)
+
+
+def _empty(bpy, name, parent=None, **transform):
+    obj = bpy.data.objects.new(name, None)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.parent = parent
+    for key, value in transform.items():
+        setattr(obj, key, value)
+    return obj
+
+
+@pytest.mark.parametrize("parent_scale", [(2.0, 1.0, 0.5), (-1.5, 0.7, 1.2), (1.0, 1.0, 1.0)])
+def test_origins_land_and_align_under_any_chain_of_parents(bpy, scene, parent_scale):
+    plane, normal, anchor = _tilted_plane(bpy)
+    top = _empty(bpy, "Top", location=(0.5, 0.4, 1.0), rotation_euler=(0.4, 0.2, 0.9), scale=parent_scale)
+    # A turned child under a non-uniform scale is sheared in world space.
+    middle = _empty(bpy, "Middle", top, location=(0.3, -0.6, 0.8), rotation_euler=(0.7, -0.3, 0.2), scale=(1.0, 0.6, 1.4))
+    bottom = _empty(bpy, "Bottom", middle, location=(0.2, 0.5, -0.4), rotation_euler=(-0.5, 0.6, 0.1))
+    bpy.context.view_layer.update()
+    chain = (top, middle, bottom)
+    starts = [np.array(o.matrix_world.translation) for o in chain]
+    select_only(bpy, *chain)
+    assert bpy.ops.closest_surface.snap_origins(target="Plane", use_align_normal=True, offset=0.25) == {'FINISHED'}
+    bpy.context.view_layer.update()
+    for obj, start in zip(chain, starts):
+        expected = start - np.dot(start - anchor, normal) * normal + 0.25 * normal  # analytic: the plane's foot
+        world = np.array(obj.matrix_world)
+        np.testing.assert_allclose(world[:3, 3], expected, atol=2e-5, err_msg=obj.name)
+        z = world[:3, 2] / np.linalg.norm(world[:3, 2])
+        assert np.dot(z, normal) > 1 - 1e-9, (obj.name, np.degrees(np.arccos(min(1.0, np.dot(z, normal)))))
+
+
+def test_facing_only_moves_vertices_of_faces_without_area_to_the_nearest_face(bpy, scene):
+    plane, normal, anchor = _tilted_plane(bpy)
+    points = anchor + np.array([[0.0, 0.0, 2.0], [0.5, 0.0, 2.0], [1.0, 0.0, 2.0],  # collinear: no area
+                                [0.0, 1.0, 3.0], [1.0, 1.0, 3.0], [0.0, 2.0, 3.0]])
+    mesh = bpy.data.meshes.new("Flat")
+    mesh.from_pydata(points.tolist(), [], [(0, 1, 2), (3, 4, 5)])
+    obj = bpy.data.objects.new("Flat", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    select_only(bpy, obj)
+    assert bpy.ops.closest_surface.snap(target="Plane", use_facing=True) == {'FINISHED'}
+    report = bpy.context.scene.closest_surface.last_report
+    expected = points - ((points - anchor) @ normal)[:, None] * normal
+    moved = world_positions(obj)
+    np.testing.assert_allclose(moved[:3], expected[:3], atol=1e-5)
+    assert report.startswith("Snapped ")
+
+
+def test_a_snap_with_facing_and_max_distance_says_either_may_have_left_a_vertex(bpy, scene):
+    plane, normal, anchor = _tilted_plane(bpy)
+    select_only(bpy, add_source(bpy, location=tuple(anchor + 5 * normal)))
+    assert bpy.ops.closest_surface.snap(target="Plane", use_facing=True, use_max_distance=True,
+                                        max_distance=4.0) == {'FINISHED'}
+    assert "farther than 4 m or facing none of the target's faces within it left in place" in \
+        bpy.context.scene.closest_surface.last_report
+
+
+@pytest.mark.parametrize("system, length_unit, scale, expected", [
+    ('METRIC', 'MILLIMETERS', 0.001, "mm"), ('METRIC', 'ADAPTIVE', 1.0, None), ('IMPERIAL', 'INCHES', 1.0, '"'),
+    ('NONE', None, 1.0, ""),
+])
+def test_legend_labels_and_reports_use_one_unit_of_the_scene(bpy, scene, system, length_unit, scale, expected):
+    import re
+    import sys
+
+    import blender_env
+
+    settings = bpy.context.scene.unit_settings
+    settings.system = system
+    if length_unit:
+        settings.length_unit = length_unit
+    settings.scale_length = scale
+    target = add_target(bpy)
+    select_only(bpy, add_source(bpy))
+    _, distances = expected_snap(bpy, world_positions(bpy.data.objects["Source"]), [target])
+    assert bpy.ops.closest_surface.measure(target="Target", use_heatmap=True) == {'FINISHED'}
+    labels = sys.modules[blender_env.MODULE].addon.legend.current().labels
+    numbers = r"-?[\d.]+(?:e[-+]?\d+)?"
+    suffixes = {re.sub(numbers, "", label).strip() for label in labels}
+    assert len(suffixes) == 1, labels
+    suffix = suffixes.pop()
+    if expected is not None:
+        assert suffix == expected
+    # The top label is the largest distance in that unit (Blender's own conversion).
+    factor = 1.0 if system == 'NONE' else bpy.utils.units.to_value(system, 'LENGTH', "1" + suffix) / scale
+    assert float(re.match(numbers, labels[-1]).group()) * factor == pytest.approx(distances.max(), rel=1e-3)
+    report = bpy.context.scene.closest_surface.last_report
+    found = re.search(f"max ({numbers})(.*)$", report)
+    assert found.group(2).strip() == suffix, report
+    assert float(found.group(1)) * factor == pytest.approx(distances.max(), rel=1e-5)

@@ -1,0 +1,30 @@
+"""Lengths as a person reads them: in the scene's unit system and scale, one unit for a
+set of values (a legend's labels, a report's figures), through ``bpy.utils.units``."""
+
+import re
+
+import bpy
+
+# The scene's fixed length units, as Blender writes them after a number.
+_SUFFIXES = {
+    'KILOMETERS': "km", 'METERS': "m", 'CENTIMETERS': "cm", 'MILLIMETERS': "mm", 'MICROMETERS': "µm",
+    'MILES': "mi", 'FEET': "'", 'INCHES': '"', 'THOU': "thou",
+}
+_NUMBER = re.compile(r"^\s*-?[\d.]+(?:e[-+]?\d+)?\s*")
+
+
+def length_format(scene, values=(), digits=4):
+    """A function writing a length (Blender units) in one unit of ``scene``'s unit system:
+    its Length unit, or where that is Adaptive the unit Blender picks for the largest of
+    ``values``; plain numbers where the scene has no unit system."""
+    settings = scene.unit_settings
+    if settings.system == 'NONE':
+        return lambda value: f"{value:.{digits}g}"
+    scale = settings.scale_length
+    suffix = _SUFFIXES.get(settings.length_unit)
+    if suffix is None:  # Adaptive
+        largest = max((abs(v) for v in values if v == v and abs(v) != float("inf")), default=1.0) or 1.0
+        suffix = _NUMBER.sub("", bpy.utils.units.to_string(settings.system, 'LENGTH', largest * scale, precision=digits))
+    factor = bpy.utils.units.to_value(settings.system, 'LENGTH', "1" + suffix)
+    space = "" if suffix in ("'", '"') else " "
+    return lambda value: f"{value * scale / factor:.{digits}g}{space}{suffix}"
