@@ -107,6 +107,11 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
         "'surface_closest' attribute (a vertex not measured keeps its own position), for Geometry Nodes to snap, blend or offset "
         "without changing the mesh",
     )
+    use_base_mesh: BoolProperty(
+        options={'SKIP_SAVE'}, name="Base Mesh", default=False,
+        description="Measure the mesh's own vertices (the active shape key's positions) instead of where the viewport "
+        "shows them (the shape-key mix and deforming modifiers)",
+    )
     histogram_bins: IntProperty(options={'SKIP_SAVE'}, name="Histogram Bins", default=20, soft_min=2, soft_max=200,
                                  description="Bars of the legend's histogram and of the summary's")
 
@@ -129,7 +134,13 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
             self._need_faces(context, "The Hausdorff distance between surfaces")
             if len(targets) != 1:
                 raise UserError("Hausdorff distance needs one target object, not a collection")
-        sources = resolve_sources(context, targets, self.source, allow_target=False)
+        sources = resolve_sources(context, targets, self.source, allow_target=False, shown=not self.use_base_mesh)
+        # Where modifiers make other vertices, the distances can only be stored on the base ones.
+        changed = [f"'{s.obj.name}'" for s in sources
+                   if s.obj.type == 'MESH' and not (s.edit_mode or s.shown or self.use_base_mesh)]
+        if changed:
+            self.report({'WARNING'}, f"Modifiers of {', '.join(changed)} add or remove vertices: the base vertices were "
+                        "measured, as the distances are stored on them")
         for source in sources:  # the distances are written into its mesh
             check_editable(source.obj)
             if self.use_store_closest and source.has_zero_scale():

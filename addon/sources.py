@@ -91,9 +91,11 @@ class SourceVertices(_Source):
     """Chosen vertices of one mesh object (the active shape key's positions, if the mesh
     has keys)."""
 
-    def __init__(self, obj, edit_mode, vertex_group=""):
+    def __init__(self, obj, edit_mode, vertex_group="", shown=None):
         mesh = obj.data
         self._key = None
+        #: Measured where the viewport shows the vertices (the shape-key mix and modifiers).
+        self.shown = False
         if edit_mode:
             self._edit = EditMeshAccess(obj)
             local, selected = self._edit.read()
@@ -102,6 +104,10 @@ class SourceVertices(_Source):
             self._key = mesh.shape_keys.key_blocks[obj.active_shape_key_index] if mesh.shape_keys else None
             local = _read_key(self._key) if self._key is not None else read_vertices(mesh)
             indices = np.arange(len(local))
+            if shown is not None:
+                evaluated = _shown_vertices(obj, shown)
+                if evaluated is not None and len(evaluated) == len(local):
+                    local, self.shown = evaluated, True
         weights = np.ones(len(local))
         if vertex_group:
             group = obj.vertex_groups.get(vertex_group)
@@ -214,8 +220,10 @@ def measured_noun(sources):
     return " and ".join(sorted(kinds, reverse=True))
 
 
-def resolve_sources(context, targets, source="", vertex_group="", allow_target=False):
-    """The vertices to work on: ``source``'s, edit mode's selection, or the selected objects'."""
+def resolve_sources(context, targets, source="", vertex_group="", allow_target=False, shown=False):
+    """The vertices to work on: ``source``'s, edit mode's selection, or the selected objects'.
+    With ``shown``, meshes in Object Mode are read where the viewport shows their vertices
+    (the evaluated mesh) when it has the same vertices (see :attr:`SourceVertices.shown`)."""
     if source:
         # A source in Edit Mode is read and written through its edit data (its selected
         # vertices or points, as when clicked there): its mesh is stale and would be replaced on leaving.
@@ -238,7 +246,9 @@ def resolve_sources(context, targets, source="", vertex_group="", allow_target=F
                     f"'{obj.data.name}' (linked duplicates): what moves one moves the other; give the source its own "
                     "(Object > Relations > Make Single User > Object & Data)")
     kinds = [SourceVertices if obj.type == 'MESH' else SourcePoints for obj in objects]
-    sources = [kind(obj, edit_mode and obj.mode == 'EDIT', vertex_group) for kind, obj in zip(kinds, objects)]
+    depsgraph = context.evaluated_depsgraph_get() if shown else None
+    sources = [SourceVertices(obj, edit_mode and obj.mode == 'EDIT', vertex_group, depsgraph) if kind is SourceVertices
+               else kind(obj, edit_mode and obj.mode == 'EDIT', vertex_group) for kind, obj in zip(kinds, objects)]
     if sum(len(s.indices) for s in sources) == 0:
         if vertex_group:
             raise UserError(f"Nothing to do: no vertex is in the group '{vertex_group}'")
@@ -281,6 +291,17 @@ def _check_own_data(objects):
                 f"vertices for both: select only one of them, or give each its own {kind} "
                 "(Object > Relations > Make Single User > Object & Data)"
             )
+
+
+def _shown_vertices(obj, depsgraph):
+    """The evaluated mesh's local vertex positions (shape-key mix, deforming modifiers), or
+    None where Blender makes none."""
+    evaluated = obj.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    try:
+        return None if mesh is None else read_vertices(mesh)
+    finally:
+        evaluated.to_mesh_clear()
 
 
 def _read_key(key):

@@ -375,3 +375,36 @@ def test_legend_labels_and_reports_use_one_unit_of_the_scene(bpy, scene, system,
     found = re.search(f"max ({numbers})(.*)$", report)
     assert found.group(2).strip() == suffix, report
     assert float(found.group(1)) * factor == pytest.approx(distances.max(), rel=1e-5)
+
+
+def test_measure_reads_the_shape_key_mix_the_viewport_shows(bpy, scene):
+    target, source = add_target(bpy), add_source(bpy)
+    source.shape_key_add(name="Basis")
+    key = source.shape_key_add(name="Lift")
+    for point in key.data:
+        point.co = (point.co[0], point.co[1], point.co[2] + 0.4)
+    key.value = 0.5
+    source.active_shape_key_index = 1
+    bpy.context.view_layer.update()
+    m = np.array(source.matrix_world)
+    base = np.array([v.co[:] for v in source.data.vertices])
+    shown = (base + [0.0, 0.0, 0.2]) @ m[:3, :3].T + m[:3, 3]  # the mix at 0.5, worked out by hand
+    _, distances = expected_snap(bpy, shown, [target])
+    select_only(bpy, source)
+    assert bpy.ops.closest_surface.measure(target="Target") == {'FINISHED'}
+    stored = np.array([d.value for d in source.data.attributes["surface_distance"].data])
+    np.testing.assert_allclose(stored, distances, rtol=1e-5, atol=1e-6)
+    # Base Mesh measures the active key's own positions.
+    lifted = (base + [0.0, 0.0, 0.4]) @ m[:3, :3].T + m[:3, 3]
+    assert bpy.ops.closest_surface.measure(target="Target", use_base_mesh=True) == {'FINISHED'}
+    stored = np.array([d.value for d in source.data.attributes["surface_distance"].data])
+    np.testing.assert_allclose(stored, expected_snap(bpy, lifted, [target])[1], rtol=1e-5, atol=1e-6)
+
+
+def test_measure_says_when_modifiers_add_vertices_it_cannot_store_on(bpy, scene, capfd):
+    add_target(bpy)
+    source = add_source(bpy)
+    source.modifiers.new("Subdivision", 'SUBSURF')
+    select_only(bpy, source)
+    assert bpy.ops.closest_surface.measure(target="Target") == {'FINISHED'}
+    assert "Modifiers of 'Source' add or remove vertices: the base vertices were measured" in capfd.readouterr().out
