@@ -5,7 +5,8 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from mathutils import Matrix
 
 from .. import core
-from .common import UserError, check_editable, check_evaluated, put_transform, source_object, transform_state
+from . import units
+from .common import UserError, WorkFailed, check_editable, check_evaluated, put_transform, source_object, transform_state
 from .operator_base import SteppedOperator, poll_modes
 from .progress import Progress
 from .properties import LimitProperties, TargetProperties
@@ -51,6 +52,8 @@ class CLOSEST_SURFACE_OT_align(SteppedOperator, TargetProperties, LimitPropertie
         """The target, the source, the target's structure and the source's points: a
         generator, which yields while the structure is built."""
         if self.method == 'point_to_plane':
+            if self.use_scale:
+                raise UserError("Uniform Scale needs Method Point to Point: switch Method, or clear Uniform Scale")
             self._need_faces(context, "Point to Plane (the default method)")
         targets = resolve_single_target(self, context)
         source = self._source(context, targets[0])
@@ -106,17 +109,22 @@ class CLOSEST_SURFACE_OT_align(SteppedOperator, TargetProperties, LimitPropertie
 
     def _apply(self, context, target, source, result):
         if not result.converged:
-            raise UserError(f"Alignment of '{source.name}' failed: {result.warnings[0]}; nothing was moved")
+            raise WorkFailed(f"Alignment of '{source.name}' failed: {result.warnings[0]}; nothing was moved")
         source.matrix_world = Matrix(result.transform.tolist()) @ source.matrix_world
         for warning in result.warnings:
-            self.report({'WARNING'}, warning)
-        message = (
-            f"Aligned '{source.name}' onto '{target.name}': RMS {result.rms_before:.4g} -> {result.rms_after:.4g} "
-            f"in {result.iterations} iterations, {result.inlier_fraction:.0%} of points used"
-        )
-        return self._finish(context, message, transform=result.transform.tolist(), rms_before=result.rms_before,
-                            rms_after=result.rms_after, iterations=result.iterations,
-                            inlier_fraction=result.inlier_fraction, warnings=result.warnings)
+            self.report({'WARNING'}, warning[0].upper() + warning[1:])
+        length = units.length_format(context.scene, [result.rms_before, result.rms_after])
+        before = "no pairs within Max Distance" if result.rms_before == float("inf") else length(result.rms_before)
+        done = (f"'{source.name}' onto '{target.name}': RMS {before} -> {length(result.rms_after)} "
+                f"({result.relative_rms:.2%} of the target's size) in {result.iterations} iterations, "
+                f"{result.inlier_fraction:.0%} of points used")
+        # A poor fit is never called aligned: it was moved, and undo takes it back.
+        message = f"Poor fit, moved {done}; undo to put it back" if result.poor else f"Aligned {done}"
+        return self._finish(context, message, transform=result.transform.tolist(),
+                            rms_before=None if result.rms_before == float("inf") else result.rms_before,
+                            rms_after=result.rms_after, relative_rms=result.relative_rms, poor=result.poor,
+                            iterations=result.iterations, inlier_fraction=result.inlier_fraction,
+                            warnings=result.warnings)
 
 
 def _aligned(points, structure, **options):

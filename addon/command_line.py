@@ -227,7 +227,7 @@ def _run_checked(args, paths):
         operator(**options)
     except RuntimeError as error:
         message = str(error).removeprefix("Error: ").strip()
-        raise _Stop(BAD_INPUT if "error" in operator_base.last_result else FAILED, message) from None
+        raise _Stop(BAD_INPUT if operator_base.last_result.get("bad_input") else FAILED, message) from None
     finally:
         progress.command_line = False
     result = dict(operator_base.last_result)

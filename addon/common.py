@@ -16,6 +16,11 @@ class UserError(Exception):
     """A problem with the user's input; its text goes into the operator report."""
 
 
+class WorkFailed(UserError):
+    """The input was good but the work did not succeed (a fit that did not converge): reported
+    and nothing changed, as for a :class:`UserError`, but the command line exits 1, not 2."""
+
+
 class NothingToSearch(UserError):
     """A target without the element searched: ``what`` it lacks, "faces", "edges" or "vertices"."""
 

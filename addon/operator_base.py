@@ -1,6 +1,6 @@
 """What every Closest Surface operator shares: reports, targets, the poll for modes."""
 
-from .common import NothingToSearch, UserError, redraw_all, run_through
+from .common import NothingToSearch, UserError, WorkFailed, redraw_all, run_through
 from .progress import Progress, progress_part
 from .properties import check_options
 from .settings import scene_settings
@@ -10,8 +10,22 @@ from .surface import resolve_targets, target_surface_steps
 last_result = {}
 
 
+# Edit Modes of objects whose shape the tools cannot move or measure, as messages name them.
+_OTHER_EDIT_MODES = {
+    'EDIT_CURVE': "Bezier and NURBS curves", 'EDIT_SURFACE': "NURBS surfaces", 'EDIT_TEXT': "text objects",
+    'EDIT_METABALL': "metaballs", 'EDIT_LATTICE': "lattices", 'EDIT_ARMATURE': "armatures",
+    'EDIT_GREASE_PENCIL': "grease pencil objects",
+}
+
+
 def poll_modes(cls, context, modes, message):
+    """Whether ``context.mode`` is one of ``modes``; else ``message`` as the poll message,
+    after what the tools cannot do in an Edit Mode not among them."""
     if context.mode not in modes:
+        other = _OTHER_EDIT_MODES.get(context.mode)
+        if other:
+            message = (f"Not in Edit Mode of {other} (their points are not the shape drawn): convert the object "
+                       f"(Object > Convert) or leave Edit Mode. {message}")
         cls.poll_message_set(message)
         return False
     return True
@@ -40,9 +54,9 @@ class ReportingOperator:
 
     def _refuse(self, error):
         """Report a :class:`UserError` and cancel (the command line reads ``last_result``'s
-        ``error`` to tell bad input from a failure)."""
+        ``bad_input`` to tell bad input from a failure of the work)."""
         last_result.clear()
-        last_result.update(operator=self.bl_idname, error=str(error))
+        last_result.update(operator=self.bl_idname, error=str(error), bad_input=not isinstance(error, WorkFailed))
         self.report({'ERROR'}, str(error))
         return {'CANCELLED'}
 

@@ -42,7 +42,7 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
     @classmethod
     def poll(cls, context):
         return poll_modes(cls, context, {'OBJECT', 'EDIT_MESH', 'EDIT_POINTCLOUD', 'EDIT_CURVES'},
-                          "Works in Object Mode, or Edit Mode of meshes, point clouds or curves")
+                          "Works in Object Mode, or Edit Mode of meshes, point clouds or Curves (hair) objects")
 
     cancel_label = "Snap cancelled"
 

@@ -12,6 +12,13 @@ from .structure import SearchStructure
 METHODS = ("point_to_plane", "point_to_point")
 # Iterations without a better RMS after which ICP counts as converged (see align).
 STALL_ITERATIONS = 10
+# A fit whose RMS is above this share of the target's size (its bounding box diagonal)
+# is poor: the right pose leaves only the scan's noise (0.3-0.6% of the size for noise of
+# 0.3-1%), a wrong local minimum several percent (3.5% for Suzanne turned 3 rad).
+POOR_FIT = 0.01
+# A 180-degree turn of the fitted source about one of its principal axes whose RMS is
+# within this factor of the fit's: the shape is nearly symmetric and the pose ambiguous.
+SYMMETRY_FACTOR = 1.5
 
 
 @dataclass
@@ -23,7 +30,14 @@ class AlignResult:
     transform : ndarray, shape (4, 4), float64
         Maps source points onto the surface: ``p' = R s p + t`` as a homogeneous matrix.
     rms_before, rms_after : float
-        RMS distance of the inlier pairs before the first and after the last iteration.
+        RMS distance of the inlier pairs where the source starts (as given, or at
+        ``initial``: before any coarse start) and after the last iteration; ``rms_before``
+        is inf where fewer than 3 pairs lie within ``max_distance`` at the start.
+    relative_rms : float
+        ``rms_after`` as a share of the target's size (its bounding box diagonal).
+    poor : bool
+        ``relative_rms`` is above :data:`POOR_FIT`, or fewer than half the points were
+        used: the fit is probably wrong (a local minimum, a mirrored source, a wrong part).
     inlier_fraction : float
         Fraction of the points used in the last iteration (within ``max_distance`` and
         kept by trimming).
@@ -42,6 +56,8 @@ class AlignResult:
     iterations: int
     converged: bool
     warnings: list = field(default_factory=list)
+    relative_rms: float = 0.0
+    poor: bool = False
 
 
 def align(source_points, structure, method="point_to_plane", scale=False, max_distance=None, overlap=1.0,
@@ -87,19 +103,61 @@ def align(source_points, structure, method="point_to_plane", scale=False, max_di
     _check_options(structure, method, scale, max_distance, overlap, max_iterations, tolerance)
     if not np.ptp(points, axis=0).any():
         raise ValueError("source_points all coincide: a fit needs points spread over the shape to align")
+    given = np.eye(4) if initial is None else np.array(initial, dtype=np.float64)
+    if given.shape != (4, 4) or not np.all(np.isfinite(given)):
+        raise ValueError("initial must be a finite (4, 4) transform")
     if principal_axes:
         starts = _principal_axes_starts(points, structure)
         trials = [_icp(points, structure, method, scale, max_distance, overlap, 10, tolerance, start, None) for start in starts]
         # A start that shrank the source to a point fits nothing, however small its RMS.
         size = _size(points)
         start = min(trials, key=lambda r: (scale and _shrank(r.transform, size, structure), r.rms_after)).transform
-    elif initial is not None:
-        start = np.array(initial, dtype=np.float64)
-        if start.shape != (4, 4) or not np.all(np.isfinite(start)):
-            raise ValueError("initial must be a finite (4, 4) transform")
     else:
-        start = np.eye(4)
-    return _icp(points, structure, method, scale, max_distance, overlap, max_iterations, tolerance, start, progress)
+        start = given
+    result = _icp(points, structure, method, scale, max_distance, overlap, max_iterations, tolerance, start, progress)
+    if principal_axes:
+        result.rms_before = _rms(points, given, structure, max_distance, overlap)
+    _judge(result, points, structure, max_distance, overlap)
+    return result
+
+
+def _rms(points, transform, structure, max_distance, overlap):
+    """RMS distance of the inlier pairs of ``points`` moved by ``transform`` (inf with fewer than 3)."""
+    moved = points @ transform[:3, :3].T + transform[:3, 3]
+    distances = structure.closest_points(moved, max_distance=max_distance).distances
+    used = _inliers(distances, overlap)
+    return float(np.sqrt(np.mean(distances[used] ** 2))) if used.sum() >= 3 else float("inf")
+
+
+def _judge(result, points, structure, max_distance, overlap):
+    """Add how good the fit is to ``result``: its RMS against the target's size, the share
+    of points used, and whether a half turn about one of the fitted source's principal
+    axes fits about as well (a nearly symmetric shape, so an ambiguous pose)."""
+    samples, _ = structure.surface_samples()
+    size = float(np.linalg.norm(np.ptp(samples, axis=0))) or 1.0
+    result.relative_rms = result.rms_after / size
+    few = result.inlier_fraction < 0.5 and overlap == 1.0
+    result.poor = bool(result.relative_rms > POOR_FIT or few)
+    first = 0 if result.converged else 1  # after the note that it did not converge
+    if result.relative_rms > POOR_FIT:
+        result.warnings.insert(first, f"the fit is poor: RMS {result.rms_after:.3g} is {result.relative_rms:.1%} of the "
+                               "target's size; the source may be mirrored, another shape, or caught in a wrong pose "
+                               "(try principal axes, or start closer)")
+    elif few:
+        result.warnings.insert(first, f"the fit is poor: only {result.inlier_fraction:.0%} of the points lie within reach")
+    if result.poor or not result.converged:
+        return
+    moved = points @ result.transform[:3, :3].T + result.transform[:3, 3]
+    centre, axes = _frame(moved, np.ones(len(moved)))
+    for axis in axes.T:
+        turn = np.eye(4)
+        turn[:3, :3] = 2.0 * np.outer(axis, axis) - np.eye(3)  # half a turn about the axis
+        turn[:3, 3] = centre - turn[:3, :3] @ centre
+        other = _rms(moved, turn, structure, max_distance, overlap)
+        if other <= SYMMETRY_FACTOR * result.rms_after + 1e-3 * size:
+            result.warnings.append(f"a half turn about one of the source's axes fits nearly as well (RMS {other:.3g} "
+                                   f"against {result.rms_after:.3g}): the shape is nearly symmetric, so check the pose")
+            return
 
 
 def _check_options(structure, method, scale, max_distance, overlap, max_iterations, tolerance):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import core
-from core.align import _rodrigues
+from core.align import POOR_FIT, _rodrigues
 from test_core_consistency import sphere_mesh
 
 
@@ -216,3 +216,51 @@ def test_coincident_source_points_are_refused(suzanne):
     _, _, tree = suzanne
     with pytest.raises(ValueError, match="source_points all coincide: a fit needs points spread over the shape"):
         core.align(np.tile([0.1, 0.2, 0.3], (20, 1)), tree)
+
+
+def chiral(vertices):
+    """Suzanne twisted about z and sheared: no mirror of it is a turn of it."""
+    a = 0.8 * vertices[:, 2]
+    c, s = np.cos(a), np.sin(a)
+    x, y, z = vertices.T
+    return np.column_stack([c * x - s * y + 0.3 * y * z, s * x + c * y, z + 0.2 * x ** 2])
+
+
+@pytest.mark.parametrize("coarse", [False, True])
+def test_a_mirrored_chiral_shape_gets_a_proper_rotation_and_is_called_poor(suzanne, coarse):
+    vertices, triangles, _ = suzanne
+    shape = chiral(vertices)
+    tree = core.CovarianceTree(shape, triangles)
+    result = core.align(shape * [-1.0, 1.0, 1.0], tree, principal_axes=coarse)
+    assert np.linalg.det(result.transform[:3, :3]) == pytest.approx(1.0, abs=1e-9)
+    assert result.poor and result.relative_rms > POOR_FIT
+    assert result.warnings[0].startswith("the fit is poor")
+
+
+def test_rms_before_is_where_the_source_starts_even_with_a_coarse_start(suzanne):
+    from oracle import closest_on_mesh
+
+    vertices, triangles, tree = suzanne
+    turned = apply(rigid(np.random.default_rng(4), 170, 0.3), vertices)
+    result = core.align(turned, tree, principal_axes=True)
+    before = np.sqrt(np.mean(closest_on_mesh(turned, vertices, triangles)[1] ** 2))
+    assert result.rms_before == pytest.approx(before, rel=1e-9)
+    assert result.rms_after < 1e-9 and not result.poor
+
+
+def test_a_wrong_local_minimum_is_called_poor_and_a_noisy_right_fit_is_not(suzanne):
+    vertices, triangles, tree = suzanne
+    size = np.linalg.norm(np.ptp(vertices, axis=0))
+    wrong = core.align(apply(rigid(np.random.default_rng(0), np.degrees(3.0), 0.2, axis=[0.3, 1, 0.2]), vertices), tree)
+    assert wrong.poor and wrong.warnings[0].startswith("the fit is poor")
+    noisy = vertices + np.random.default_rng(1).normal(scale=0.004 * size, size=vertices.shape)
+    right = core.align(apply(rigid(np.random.default_rng(2), 10, 0.05), noisy), tree)
+    assert not right.poor and right.relative_rms < POOR_FIT
+
+
+def test_a_nearly_symmetric_shape_is_warned_about():
+    vertices, triangles = sphere_mesh(3)
+    tree = core.CovarianceTree(vertices, triangles)
+    result = core.align(apply(rigid(np.random.default_rng(3), 20, 0.05), vertices), tree)
+    assert not result.poor
+    assert any("nearly symmetric" in w for w in result.warnings)

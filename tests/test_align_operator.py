@@ -62,7 +62,7 @@ def test_align_bad_input(bpy, scene):
     scan_scene(bpy)
     with pytest.raises(RuntimeError, match="is the target itself"):
         bpy.ops.closest_surface.align(target="Model", source="Model")
-    with pytest.raises(RuntimeError, match="scale=True needs method='point_to_point'"):
+    with pytest.raises(RuntimeError, match="Uniform Scale needs Method Point to Point"):
         bpy.ops.closest_surface.align(target="Model", use_scale=True)
 
 
@@ -81,3 +81,27 @@ def test_align_command_line(bpy, scene, tmp_path):
     assert result["command"] == "align" and result["rms_after"] < 1e-5 < result["rms_before"]
     bpy.ops.wm.open_mainfile(filepath=str(out))
     np.testing.assert_allclose(np.array(bpy.data.objects["Scan"].matrix_world), expected, atol=1e-5)
+
+
+def test_a_wrong_pose_is_reported_as_a_poor_fit_never_as_aligned(bpy, scene, capfd):
+    import blender_env
+
+    scan_scene(bpy, degrees=170.0)
+    assert bpy.ops.closest_surface.align('EXEC_DEFAULT', True, target="Model") == {'FINISHED'}
+    report = bpy.context.scene.closest_surface.last_report
+    assert report.startswith("Poor fit, moved 'Scan' onto 'Model'") and "Aligned" not in report
+    assert "Warning: The fit is poor" in capfd.readouterr().out
+    assert sys.modules[blender_env.MODULE].addon.operator_base.last_result["poor"] is True
+
+
+def test_the_reported_rms_before_is_where_the_source_started(bpy, scene):
+    import blender_env
+    from scenes import expected_snap, world_positions
+
+    target, scan = scan_scene(bpy, degrees=150.0)
+    _, distances = expected_snap(bpy, world_positions(scan), [target])
+    assert bpy.ops.closest_surface.align(target="Model", use_principal_axes=True) == {'FINISHED'}
+    result = sys.modules[blender_env.MODULE].addon.operator_base.last_result
+    assert result["rms_before"] == pytest.approx(np.sqrt(np.mean(distances ** 2)), rel=1e-5)
+    assert result["rms_after"] < 1e-5 and result["poor"] is False
+    assert bpy.context.scene.closest_surface.last_report.startswith("Aligned 'Scan' onto 'Model'")

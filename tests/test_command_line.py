@@ -188,3 +188,177 @@ def test_cursor_align_normal_in_process(bpy, scene):
     assert command_line.run(["cursor", "--target", "Slope", "--align-normal"]) == 0
     normal = np.array(bpy.data.objects["Slope"].matrix_world)[:3, 2]
     np.testing.assert_allclose(np.array(bpy.context.scene.cursor.matrix)[:3, 2], normal, atol=1e-5)
+
+
+def _blend_state(bpy):
+    """Every object's vertices and transform, and the cursor: what no refused command may change."""
+    state = {"cursor": tuple(bpy.context.scene.cursor.location)}
+    for obj in bpy.data.objects:
+        state[obj.name] = (tuple(map(tuple, obj.matrix_world)),)
+        if obj.type == 'MESH':
+            state[obj.name] += (tuple(v.co[:] for v in obj.data.vertices), tuple(sorted(obj.data.attributes.keys())))
+    return state
+
+
+# Every number option of every command, with its place in the arguments.
+_NUMBER_OPTIONS = [
+    ("snap", "--offset"), ("snap", "--max-distance"), ("snap", "--influence"), ("measure", "--max-distance"),
+    ("measure", "--tolerance"), ("measure", "--range"), ("measure", "--hausdorff-subdivisions"),
+    ("cursor", "--offset"), ("origins", "--offset"), ("origins", "--max-distance"), ("align", "--max-distance"),
+    ("align", "--overlap"), ("align", "--iterations"),
+    ("build", "--leaf-size"), ("build", "--threads"),  # every command's; tried with one
+]
+
+
+def test_every_number_option_of_every_command_is_refused_with_status_2(bpy, scene, tmp_path, capfd):
+    """NaN, inf, -inf, negative and huge values: each exits 2 with the option named, the
+    scene unchanged and nothing saved, and the --json error record written."""
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    parser = command_line._parser()
+    add_target(bpy)
+    select_only(bpy, add_source(bpy))
+    # The list above is every number option the parser has (so a new one cannot be missed).
+    for name, sub in parser._subparsers._group_actions[0].choices.items():
+        numbers = {a.option_strings[0] for a in sub._actions if a.type not in (None, str) and a.option_strings}
+        assert numbers - {"--leaf-size", "--threads"} == {o for c, o in _NUMBER_OPTIONS if c == name} - {
+            "--leaf-size", "--threads"}, name
+    before = _blend_state(bpy)
+    saved = tmp_path / "out.blend"
+    for command, option in _NUMBER_OPTIONS:
+        huge = "1e400" if option not in ("--hausdorff-subdivisions", "--iterations", "--leaf-size", "--threads") else None
+        for value in ("nan", "inf", "-inf", "-1", huge):
+            if value is None:
+                continue
+            values = [value, value] if option == "--range" else [value]
+            if option == "--range" and value == "-1":
+                values = ["1", "-1"]  # low above high
+            if option in ("--offset",) and value == "-1":
+                continue  # a negative offset is meaningful
+            args = [command, "--target", "Target", option, *values, "--save", str(saved), "--json", str(tmp_path / "r.json")]
+            status = command_line.run(args)
+            err = capfd.readouterr().err
+            assert status == 2, (args, err)
+            assert option in err or "must be" in err or "Range Max" in err, (args, err)
+            assert _blend_state(bpy) == before and not saved.exists(), args
+    # An offset that would leave the world is refused by the tool, also with status 2.
+    status = command_line.run(["snap", "--target", "Target", "--offset", "1e30", "--json", str(tmp_path / "r.json")])
+    assert status == 2 and "give a smaller Offset" in capfd.readouterr().err
+    record = json.loads((tmp_path / "r.json").read_text())
+    assert record == {"schema": 1, "command": "snap", "status": "error", "exit_status": 2, "error": record["error"]}
+    assert _blend_state(bpy) == before
+
+
+def test_a_missing_target_names_the_flag(bpy, scene, capfd):
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    select_only(bpy, add_source(bpy))
+    assert command_line.run(["snap"]) == 2
+    assert "no target: give --target NAME or --target-collection NAME" in capfd.readouterr().err
+
+
+def test_a_panel_target_that_is_a_camera_exits_2_without_a_traceback(bpy, scene, tmp_path):
+    select_only(bpy, add_source(bpy, name="Source"))
+    camera = bpy.data.objects.new("Cam", bpy.data.cameras.new("Cam"))
+    bpy.context.scene.collection.objects.link(camera)
+    bpy.context.scene.closest_surface.target = camera
+    path = tmp_path / "camera.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    run = launch("-b", path, "-c", "closest_surface", "measure", "--source", "Source")
+    assert run.returncode == 2 and "Traceback" not in run.stderr
+    assert "The target 'Cam' is a camera, which has nothing to search" in run.stderr
+
+
+@pytest.mark.parametrize("content", [b"", b"not a blend file at all", b"BLENDER17-01v0500" + b"\0" * 40])
+def test_a_garbage_blend_exits_2_with_blenders_reason(tmp_path, content):
+    path = tmp_path / "garbage.blend"
+    path.write_bytes(content)
+    run = launch("-b", path, "-c", "closest_surface", "build", "--target", "Target")
+    assert run.returncode == 2 and "Traceback" not in run.stderr
+    assert f"cannot open {path}" in run.stderr
+
+
+def test_save_refuses_to_overwrite_a_scene_from_a_newer_blender(bpy, scene, tmp_path):
+    add_target(bpy)
+    path = tmp_path / "newer.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=False)
+    data = bytearray(path.read_bytes())
+    assert data[:17] == b"BLENDER17-01v0500"
+    data[13:17] = b"0600"  # as Blender 6.0 would write it
+    path.write_bytes(bytes(data))
+    written = path.read_bytes()
+    run = launch("-b", path, "-c", "closest_surface", "build", "--target", "Target", "--save", path)
+    assert run.returncode == 2 and "comes from Blender 6.0" in run.stderr and "--overwrite-newer" in run.stderr
+    assert path.read_bytes() == written
+    run = launch("-b", path, "-c", "closest_surface", "build", "--target", "Target", "--save", path, "--overwrite-newer")
+    assert run.returncode == 0, run.stderr
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    assert tuple(bpy.data.version)[:2] == (5, 0)
+
+
+def test_save_into_a_read_only_mount_is_refused_before_the_work(bpy, scene, capfd):
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    add_target(bpy)
+    source = add_source(bpy)
+    before = world_positions(source)
+    # /proc refuses new files even to root, where os.access says it may write.
+    assert command_line.run(["snap", "--source", "Source", "--target", "Target", "--save", "/proc/out.blend"]) == 2
+    assert "Cannot write --save /proc/out.blend: the folder /proc is not writable" in capfd.readouterr().err
+    np.testing.assert_array_equal(world_positions(source), before)
+
+
+def test_bare_and_dot_relative_outputs_are_written_in_the_working_folder(bpy, scene, tmp_path, monkeypatch):
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "out").mkdir()
+    add_target(bpy)
+    add_source(bpy)
+    assert command_line.run(["measure", "--source", "Source", "--target", "Target", "--csv", "deviation.csv",
+                             "--legend", "legend.png", "--json", "./out/report.json"]) == 0
+    for name in ("deviation.csv", "deviation.json", "legend.png", "out/report.json"):
+        assert (tmp_path / name).is_file(), name
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary file left
+
+
+def test_no_output_overwrites_another(bpy, scene, tmp_path, capfd):
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    add_target(bpy)
+    add_source(bpy)
+    report, table = tmp_path / "report.json", tmp_path / "report.csv"
+    assert command_line.run(["measure", "--source", "Source", "--target", "Target", "--json", str(report),
+                             "--csv", str(table)]) == 0
+    record = json.loads(report.read_text())
+    assert record["schema"] == 1 and record["command"] == "measure" and record["statistics"]["count"] == 42
+    assert command_line.run(["measure", "--source", "Source", "--target", "Target", "--json", str(report),
+                             "--legend", str(report)]) == 2
+    assert "--json and --legend name the same file" in capfd.readouterr().err
+
+
+def test_objects_chooses_what_snap_and_origins_move(bpy, scene):
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    target = add_target(bpy)
+    one, two = add_source(bpy, name="One"), add_source(bpy, name="Two", location=(0.0, 2.0, 0.0))
+    select_only(bpy, two)  # the selection the file was saved with
+    before_two = world_positions(two)
+    expected, _ = expected_snap(bpy, world_positions(one), [target])
+    assert command_line.run(["snap", "--target", "Target", "--objects", "One"]) == 0
+    np.testing.assert_allclose(world_positions(one), expected, atol=float32_tolerance(expected))
+    np.testing.assert_array_equal(world_positions(two), before_two)
+    start = np.array(two.matrix_world.translation)
+    goal, _ = expected_snap(bpy, start[None], [target])
+    assert command_line.run(["origins", "--target", "Target", "--objects", "Two"]) == 0
+    np.testing.assert_allclose(np.array(two.matrix_world.translation), goal[0], atol=1e-5)
+    assert command_line.run(["origins", "--target", "Target", "--objects", "Nobody"]) == 2
+
+
+def test_a_failure_of_the_work_exits_1_and_records_it(bpy, scene, tmp_path, capfd):
+    from test_align_operator import scan_scene
+
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    _, scan = scan_scene(bpy)
+    before = tuple(map(tuple, scan.matrix_world))
+    out = tmp_path / "align.json"
+    assert command_line.run(["align", "--source", "Scan", "--target", "Model", "--method", "point_to_point",
+                             "--iterations", "2", "--json", str(out)]) == 1
+    assert "did not converge in 2 iterations" in capfd.readouterr().err
+    record = json.loads(out.read_text())
+    assert record["status"] == "error" and record["exit_status"] == 1
+    assert tuple(map(tuple, scan.matrix_world)) == before

@@ -158,7 +158,7 @@ def test_poll_outside_object_and_edit_mode(bpy, scene):
     source = add_source(bpy)
     select_only(bpy, source)
     bpy.ops.object.mode_set(mode='SCULPT')
-    with pytest.raises(RuntimeError, match="Works in Object Mode, or Edit Mode of meshes, point clouds or curves"):
+    with pytest.raises(RuntimeError, match=r"Works in Object Mode, or Edit Mode of meshes, point clouds or Curves \(hair\) objects"):
         bpy.ops.closest_surface.snap(target="Source")
 
 

@@ -408,3 +408,29 @@ def test_measure_says_when_modifiers_add_vertices_it_cannot_store_on(bpy, scene,
     select_only(bpy, source)
     assert bpy.ops.closest_surface.measure(target="Target") == {'FINISHED'}
     assert "Modifiers of 'Source' add or remove vertices: the base vertices were measured" in capfd.readouterr().out
+
+
+def test_export_measurement_resolves_blend_relative_paths_and_refuses_them_unsaved(bpy, scene, tmp_path):
+    import os
+
+    add_target(bpy)
+    select_only(bpy, add_source(bpy))
+    assert bpy.ops.closest_surface.measure(target="Target") == {'FINISHED'}
+    with pytest.raises(RuntimeError, match="relative to the .blend file, which is not saved yet"):
+        bpy.ops.closest_surface.export_measurement(filepath="//rel.csv")
+    assert not os.path.exists("/rel.csv")
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "scene.blend"))
+    assert bpy.ops.closest_surface.measure(target="Target") == {'FINISHED'}
+    assert bpy.ops.closest_surface.export_measurement(filepath="//rel.csv") == {'FINISHED'}
+    assert (tmp_path / "rel.csv").is_file() and (tmp_path / "rel.json").is_file()
+
+
+def test_in_bezier_edit_mode_the_poll_message_says_why_not(bpy, scene):
+    add_target(bpy)
+    bpy.ops.curve.primitive_bezier_curve_add()
+    bpy.ops.object.mode_set(mode='EDIT')
+    assert bpy.context.mode == 'EDIT_CURVE'
+    for operator in (bpy.ops.closest_surface.snap, bpy.ops.closest_surface.measure):
+        assert not operator.poll()
+        with pytest.raises(RuntimeError, match=r"Not in Edit Mode of Bezier and NURBS curves .*convert the object"):
+            operator(target="Target")

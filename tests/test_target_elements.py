@@ -158,7 +158,7 @@ def test_command_line_element(bpy, scene):
     _, distances = expected_on(bpy, 'POINTS', world_positions(source), cloud)
     stored = np.array([d.value for d in source.data.attributes["surface_distance"].data])
     np.testing.assert_allclose(stored, distances, rtol=1e-6, atol=1e-7)
-    assert command_line.run(["measure", "--source", "Source", "--target", "Cloud"]) == 1  # faces: it has none
+    assert command_line.run(["measure", "--source", "Source", "--target", "Cloud"]) == 2  # faces: it has none
 
 
 @pytest.mark.parametrize("structure", ["CovarianceTree", "SphereOctree", "BucketGrid", "SphereSearch", "LinearSearch"])
