@@ -197,7 +197,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
                 self.report({'WARNING'}, f"Heatmap: Solid shading shows attribute colours on meshes only; the points of "
                             f"{', '.join(unshown)} hold theirs in the attribute '{heatmap.COLOR_ATTRIBUTE}' "
                             "(for a material's Attribute node)")
-        undo_state.record(context.scene, **shown)
+        undo_state.record(context.scene, self, **shown)
         scene_settings(context).last_measure = json.dumps(summary)
         return self._finish(context, message, statistics=summary)
 

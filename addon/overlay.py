@@ -26,10 +26,10 @@ _state = {"handle": None, "key": None, "batches": None, "note": ""}
 _matches = {"version": 0, "sets": {}}
 
 
-def store_matches(scene, matches):
-    """Remember a snap's matches for drawing, as part of ``scene``'s undo step (see
-    :func:`matches_with`)."""
-    undo_state.record(scene, matches=matches_with(matches))
+def store_matches(scene, operator, matches):
+    """Remember a snap's matches for drawing, as part of ``scene``'s undo step that
+    ``operator`` records (see :func:`matches_with`)."""
+    undo_state.record(scene, operator, matches=matches_with(matches))
 
 
 def matches_with(matches):

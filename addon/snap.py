@@ -67,7 +67,7 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
         # Nothing is written until every vertex has its match: a cancel changes nothing.
         moved = far = 0
         with_modifiers = []
-        overlay.store_matches(context.scene, {s.obj.name: (s.world, m.points, m.distances) for s, m in per_source})
+        overlay.store_matches(context.scene, self, {s.obj.name: (s.world, m.points, m.distances) for s, m in per_source})
         placed = []
         for source, matches in per_source:  # every new position checked before any is written
             found = matches.found

@@ -8,10 +8,13 @@ in the scene, which undo and redo restore with the rest of it; after either, the
 recorded under the scene's id is shown again (nothing where none was: a file just
 loaded, or a step older than the states kept).
 
-The states kept are bounded twice: no more than Blender keeps undo steps, and no more
-than ``MAX_BYTES`` of arrays beyond the current state (a measurement of 500k vertices
-holds about 37 MB), the oldest going first; with undo off in the preferences only the
-current state is kept.
+The states kept are bounded: only those of operators that recorded an undo step (a
+script's call without ``'EXEC_DEFAULT', True`` records none, and Blender registers an
+operator exactly when it records its step, so ``window_manager.operators`` tells, once
+the operator has finished: at once in the UI, at the next call from a script),
+no more than Blender keeps undo steps, and no more than ``MAX_BYTES`` of arrays beyond
+the current state (a measurement of 500k vertices holds about 37 MB), the oldest going
+first; with undo off in the preferences only the current state is kept.
 """
 
 import uuid
@@ -27,6 +30,7 @@ MAX_BYTES = 256 * 2**20
 # Part name -> ``show(value)``, called with the part's value, or None for nothing.
 _parts = {}
 _history = {}  # state id -> {part name: value}, oldest first
+_pending = {}  # state id -> pointer of the operator that recorded it, until it is known to have made an undo step
 _shown = {}
 
 
@@ -35,12 +39,16 @@ def add_part(name, show):
     _parts[name] = show
 
 
-def record(scene, **values):
+def record(scene, operator, **values):
     """Show the current state with the parts ``values`` replaced, as the state of
-    ``scene``'s undo step under way (call from an operator with the UNDO option)."""
+    ``scene``'s undo step under way (call from ``operator``'s run, which has the UNDO option)."""
+    _settle()
     state = {**_shown, **values}
     step = uuid.uuid4().hex
     _history[step] = state
+    _pending[step] = operator.as_pointer()
+    if not bpy.app.background:  # right after the operator finishes (background mode has no event loop)
+        bpy.app.timers.register(_settle, first_interval=0.0)
     edit = bpy.context.preferences.edit
     # The states of as many undo steps as Blender keeps, and the current one.
     steps = edit.undo_steps if edit.use_global_undo else 0
@@ -51,6 +59,17 @@ def record(scene, **values):
         del _history[next(iter(_history))]
     scene.closest_surface.state_step = step
     _show(state)
+
+
+def _settle():
+    """Forget the states of finished operators that recorded no undo step: no undo or
+    redo can bring them back. The state shown stays shown."""
+    if _pending:
+        registered = {o.as_pointer() for o in bpy.context.window_manager.operators}
+        for step, pointer in list(_pending.items()):
+            del _pending[step]
+            if pointer not in registered:
+                _history.pop(step, None)
 
 
 def history_bytes():
@@ -86,6 +105,7 @@ def current(name):
 def clear():
     """Forget every state and show nothing (file load, unregister)."""
     _history.clear()
+    _pending.clear()
     _show({})
 
 
@@ -101,7 +121,15 @@ def _on_undo_or_redo(scene, *_args):
     _show(_history.get(scene.closest_surface.state_step, {}))
 
 
-_handlers = (("undo_post", _on_undo_or_redo), ("redo_post", _on_undo_or_redo))
+@persistent
+def _before_undo_or_redo(_scene, *_args):
+    # Undo clears window_manager.operators before this runs: what is still pending can no
+    # longer be told apart, so it is kept (the byte and step bounds still hold).
+    _pending.clear()
+
+
+_handlers = (("undo_pre", _before_undo_or_redo), ("redo_pre", _before_undo_or_redo),
+             ("undo_post", _on_undo_or_redo), ("redo_post", _on_undo_or_redo))
 
 
 def register():
@@ -110,4 +138,6 @@ def register():
 
 def unregister():
     remove_handlers(_handlers)
+    if bpy.app.timers.is_registered(_settle):
+        bpy.app.timers.unregister(_settle)
     clear()

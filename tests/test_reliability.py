@@ -434,3 +434,39 @@ def test_in_bezier_edit_mode_the_poll_message_says_why_not(bpy, scene):
         assert not operator.poll()
         with pytest.raises(RuntimeError, match=r"Not in Edit Mode of Bezier and NURBS curves .*convert the object"):
             operator(target="Target")
+
+
+def test_a_script_without_undo_steps_keeps_no_earlier_states(bpy, scene):
+    """Measuring from a script (no undo step recorded) 20 times holds no more than once:
+    traced with tracemalloc, which numpy reports its buffers to."""
+    import tracemalloc
+
+    add_target(bpy)
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=140, y_subdivisions=140, size=3.0)
+    grid = bpy.context.object
+    tracemalloc.start()
+    try:
+        held = []
+        for call in range(20):
+            assert bpy.ops.closest_surface.measure(target="Target", source=grid.name) == {'FINISHED'}
+            if call in (2, 19):
+                held.append(tracemalloc.get_traced_memory()[0])
+    finally:
+        tracemalloc.stop()
+    assert held[1] - held[0] < 1 * 2**20, held  # one state is about 1.5 MB
+
+
+def test_undo_still_shows_the_measurement_of_each_step(bpy, scene, tmp_path):
+    """States of calls that record undo steps survive calls from scripts that do not."""
+    add_target(bpy)
+    first, second = add_source(bpy, name="First"), add_source(bpy, name="Second", subdivisions=1)
+    select_only(bpy, first)
+    bpy.ops.ed.undo_push(message="before")
+    assert bpy.ops.closest_surface.measure('EXEC_DEFAULT', True, target="Target", source="First") == {'FINISHED'}
+    assert bpy.ops.closest_surface.measure('EXEC_DEFAULT', True, target="Target", source="Second") == {'FINISHED'}
+    for _ in range(3):  # a script's calls: no undo steps
+        assert bpy.ops.closest_surface.measure(target="Target", source="Second") == {'FINISHED'}
+    bpy.ops.ed.undo()
+    assert bpy.ops.closest_surface.export_measurement(filepath=str(tmp_path / "m.csv")) == {'FINISHED'}
+    rows = (tmp_path / "m.csv").read_text().splitlines()[1:]
+    assert len(rows) == len(first.data.vertices) != len(second.data.vertices)
