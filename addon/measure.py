@@ -44,6 +44,9 @@ class MeasuredSource:
         The triangle, edge or vertex matched (-1 for none), of ``targets[target[i]]``.
     target : ndarray, shape (k,), int32
         Which of ``targets`` (names) each match lies on.
+    faces, loop_triangles : ndarray, shape (k,), int32, or None
+        For faces, the face (polygon) of the target's mesh each match lies on, as Blender
+        numbers them, and its loop triangle (None for edges and points).
     element : str
         "FACES", "EDGES" or "POINTS".
     """
@@ -54,6 +57,13 @@ class MeasuredSource:
         self.target = matches.surface.astype(np.int32)
         self.targets = [t.name for t in targets]
         self.element = matches.surfaces[0].element
+        self.faces = self.loop_triangles = None
+        if self.element == "FACES":  # where each matched triangle comes from; -1 for no match
+            self.faces, self.loop_triangles = (np.full(len(indices), -1, dtype=np.int32) for _ in range(2))
+            for number, surface in enumerate(matches.surfaces):
+                rows = self.target == number
+                self.faces[rows] = surface.corner_normals.faces[self.items[rows]]
+                self.loop_triangles[rows] = surface.corner_normals.loop_triangles[self.items[rows]]
         for array in (self.indices, self.world, self.points, self.distances, self.items):
             array.flags.writeable = False  # shared with the overlay's undo states
 
@@ -290,8 +300,9 @@ def write_measurement(path, summary=True):
     for table, row in zip(tables, last_measurement["rows"]):
         item_name = {"FACES": "triangle", "EDGES": "edge", "POINTS": "vertex"}[row.element]
         names = np.array(row.targets + [""], dtype=object)[row.target]  # -1, no match: no target
+        columns = [] if row.faces is None else [("face", row.faces), ("loop_triangle", row.loop_triangles)]
         output_files.write_text(table, core.heatmap.csv_table(row.indices, row.world, row.points, row.distances,
-                                                              row.items, item_name, names))
+                                                              row.items, item_name, names, columns))
     if not summary:
         return tables
     output_files.write_summary(summary_path, measurement_record())

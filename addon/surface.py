@@ -117,11 +117,15 @@ def _count(triangles):
 
 class CornerNormals:
     """The corner normals of a surface's triangles, taken to world space only where a
-    match needs them: at 1M triangles that is 0.28 s less per read for 100k matches."""
+    match needs them (at 1M triangles that is 0.28 s less per read for 100k matches), and
+    where each triangle comes from: ``faces`` (triangles,), the face (polygon) of its mesh
+    Blender shows, and ``loop_triangles`` (triangles,), its index among that mesh's loop
+    triangles (for instances, the instanced mesh's)."""
 
-    def __init__(self, local, corners, matrix):
+    def __init__(self, local, corners, matrix, faces, loop_triangles):
         self.local = local  # (corners, 3) float32, in the space ``matrix`` takes to world space
         self.corners = corners  # (triangles, 3): each triangle's corners
+        self.faces, self.loop_triangles = faces, loop_triangles
         # Normals transform with the inverse transpose; it keeps them outward under mirroring.
         self.normal_matrix = np.linalg.inv(matrix[:3, :3]).T
 
@@ -363,8 +367,8 @@ def _instances(obj, depsgraph, element):
 
 def _read_local(mesh, element):
     """Object-space vertices and items of ``mesh`` (or of a point cloud, for points): for
-    faces, each triangle's corners, every corner's vertex and the corner normals; for
-    edges, (a, b, b) rows; for points, None."""
+    faces, each triangle's corners, every corner's vertex, the corner normals and each
+    triangle's face; for edges, (a, b, b) rows; for points, None."""
     if isinstance(mesh, bpy.types.PointCloud):
         return read_point_positions(mesh), None
     local = read_vertices(mesh)
@@ -379,7 +383,9 @@ def _read_local(mesh, element):
     corner_vertices = read_corner_vertices(mesh)
     normals = np.empty(len(mesh.corner_normals) * 3, dtype=np.float32)
     mesh.corner_normals.foreach_get("vector", normals)
-    return local, (corners.reshape(-1, 3), corner_vertices, normals.reshape(-1, 3))
+    faces = np.empty(len(mesh.loop_triangles), dtype=np.int32)
+    mesh.loop_triangles.foreach_get("polygon_index", faces)
+    return local, (corners.reshape(-1, 3), corner_vertices, normals.reshape(-1, 3), faces)
 
 
 def _place(part, matrix, element):
@@ -387,18 +393,20 @@ def _place(part, matrix, element):
     local, items = part
     if element != "FACES":
         return to_world(local, matrix), items, None
-    corners, corner_vertices, normals = items
+    corners, corner_vertices, normals, faces = items
     if np.linalg.det(matrix[:3, :3]) < 0:
         # A mirroring transform turns every triangle over in world space: reversed
         # corners keep the surface facing out (signs of signed distances, facing tests).
         corners = corners[:, ::-1]
-    return to_world(local, matrix), corner_vertices[corners].astype(np.int64), CornerNormals(normals, corners, matrix)
+    return to_world(local, matrix), corner_vertices[corners].astype(np.int64), CornerNormals(
+        normals, corners, matrix, faces, np.arange(len(faces), dtype=np.int32))
 
 
 def _place_copies(part, matrices, element):
     """A part placed by each of ``matrices`` (k, 4, 4) at once: world vertices (k v, 3),
-    items renumbered to them and, for faces, world corner normals and each triangle's
-    corners among them (mirrored copies reversed, as in :func:`_place`)."""
+    items renumbered to them and, for faces, world corner normals, each triangle's
+    corners among them (mirrored copies reversed, as in :func:`_place`), its face and its
+    loop triangle."""
     local, items = part
     linear, shift = matrices[:, :3, :3], matrices[:, :3, 3]
     copies = np.arange(len(matrices))[:, None, None]
@@ -407,7 +415,7 @@ def _place_copies(part, matrices, element):
         return vertices, None, None
     if element == "EDGES":
         return vertices, (items + copies * len(local)).reshape(-1, 3), None
-    corners, corner_vertices, normals = items
+    corners, corner_vertices, normals, faces = items
     mirrored = (np.linalg.det(linear) < 0)[:, None, None]
     corners = np.where(mirrored, corners[:, ::-1], corners)  # (k, m, 3)
     triangles = corner_vertices.astype(np.int64)[corners] + copies * len(local)
@@ -419,7 +427,8 @@ def _place_copies(part, matrices, element):
     world_normals = (normals @ cofactors.transpose(0, 2, 1)).reshape(-1, 3)
     world_normals /= np.maximum(np.linalg.norm(world_normals, axis=1, keepdims=True), 1e-300)
     corners = (corners + copies * len(normals)).reshape(-1, 3)
-    return vertices, triangles.reshape(-1, 3), (world_normals.astype(np.float32), corners)
+    own = (np.tile(faces, len(matrices)), np.tile(np.arange(len(faces), dtype=np.int32), len(matrices)))
+    return vertices, triangles.reshape(-1, 3), (world_normals.astype(np.float32), corners, *own)
 
 
 def _joined(placed, element):
@@ -434,9 +443,10 @@ def _joined(placed, element):
     if element != "FACES":
         return vertices, items, None
     tables = [normals for _, _, normals in placed]
-    loop_starts = np.cumsum([0] + [len(world) for world, _ in tables[:-1]])
-    corners = np.concatenate([corners + start for (_, corners), start in zip(tables, loop_starts)])
-    return vertices, items, CornerNormals(np.concatenate([world for world, _ in tables]), corners, np.eye(4))
+    loop_starts = np.cumsum([0] + [len(table[0]) for table in tables[:-1]])
+    corners = np.concatenate([table[1] + start for table, start in zip(tables, loop_starts)])
+    world, faces, loop_triangles = (np.concatenate([table[k] for table in tables]) for k in (0, 2, 3))
+    return vertices, items, CornerNormals(world, corners, np.eye(4), faces, loop_triangles)
 
 
 def check_positions(owner, world):

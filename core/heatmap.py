@@ -60,25 +60,23 @@ def histogram(values, low, high, bins=20):
     return counts, edges
 
 
-def csv_table(indices, positions, closest, distances, items, item_name="triangle", targets=None):
+def csv_table(indices, positions, closest, distances, items, item_name="triangle", targets=None, columns=()):
     """Per-vertex CSV text: index, world position, closest point, distance, the index of
-    the item matched, in a column named ``item_name`` (triangle, edge or vertex), and with
-    ``targets`` (n,) a last column naming the target each match lies on.
+    the item matched, in a column named ``item_name`` (triangle, edge or vertex), then
+    ``columns``, ``(name, ints (n,))`` pairs, and with ``targets`` (n,) a last column
+    naming the target each match lies on (quoted).
 
     Floats are written with 17 significant digits, so they read back exactly.
     """
-    table = np.column_stack([indices, positions, closest, distances, items])
-    buffer = io.StringIO()
-    header = f"index,x,y,z,closest_x,closest_y,closest_z,distance,{item_name}"
-    formats = ["%d"] + ["%.17g"] * 7 + ["%d"]
-    if targets is None:
-        buffer.write(header + "\n")
-        np.savetxt(buffer, table, delimiter=",", fmt=formats)
-        return buffer.getvalue()
-    buffer.write(header + ",target\n")
+    table = np.column_stack([indices, positions, closest, distances, items, *(values for _, values in columns)])
+    names = ["index", "x", "y", "z", "closest_x", "closest_y", "closest_z", "distance", item_name,
+             *(name for name, _ in columns)]
+    formats = ["%d"] + ["%.17g"] * 7 + ["%d"] * (1 + len(columns))
     lines = io.StringIO()
     np.savetxt(lines, table, delimiter=",", fmt=formats)
+    if targets is None:
+        return ",".join(names) + "\n" + lines.getvalue()
     # Names are quoted, doubled quotes inside, as CSV readers expect.
     quoted = ['"' + str(name).replace('"', '""') + '"' for name in targets]
-    buffer.writelines(f"{line},{name}\n" for line, name in zip(lines.getvalue().splitlines(), quoted))
-    return buffer.getvalue()
+    body = "".join(f"{line},{name}\n" for line, name in zip(lines.getvalue().splitlines(), quoted))
+    return ",".join(names + ["target"]) + "\n" + body

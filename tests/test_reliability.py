@@ -470,3 +470,44 @@ def test_undo_still_shows_the_measurement_of_each_step(bpy, scene, tmp_path):
     assert bpy.ops.closest_surface.export_measurement(filepath=str(tmp_path / "m.csv")) == {'FINISHED'}
     rows = (tmp_path / "m.csv").read_text().splitlines()[1:]
     assert len(rows) == len(first.data.vertices) != len(second.data.vertices)
+
+
+def test_the_csv_names_each_rows_target_face_and_loop_triangle(bpy, scene, tmp_path):
+    import csv
+
+    corners = [(x, y, z) for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)]
+    faces = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    group = bpy.data.collections.new("Boxes")
+    bpy.context.scene.collection.children.link(group)
+    boxes = []
+    for name, shift in (("Left", -2.0), ("Right", 2.0)):
+        mesh = bpy.data.meshes.new(name)
+        mesh.from_pydata(corners, [], faces)
+        box = bpy.data.objects.new(name, mesh)
+        box.location = (shift, 0.0, 0.0)
+        group.objects.link(box)
+        boxes.append(box)
+    bpy.context.view_layer.update()
+    # One probe point just outside the centre of every face of both boxes.
+    points, expected = [], []
+    for box in boxes:
+        m = np.array(box.matrix_world)
+        for number, face in enumerate(faces):
+            quad = np.array([corners[i] for i in face])
+            centre = quad.mean(axis=0)
+            points.append(m[:3, :3] @ (centre * 1.2) + m[:3, 3])
+            expected.append((box.name, number))
+    mesh = bpy.data.meshes.new("Probe")
+    mesh.from_pydata(points, [], [])
+    probe = bpy.data.objects.new("Probe", mesh)
+    bpy.context.scene.collection.objects.link(probe)
+    select_only(bpy, probe)
+    assert bpy.ops.closest_surface.measure(target_collection="Boxes") == {'FINISHED'}
+    assert bpy.ops.closest_surface.export_measurement(filepath=str(tmp_path / "boxes.csv")) == {'FINISHED'}
+    with open(tmp_path / "boxes.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["target"], int(r["face"])) for r in rows] == expected
+    for row in rows:  # the loop triangle belongs to the face, by Blender's own numbering
+        box = bpy.data.objects[row["target"]]
+        box.data.calc_loop_triangles()
+        assert box.data.loop_triangles[int(row["loop_triangle"])].polygon_index == int(row["face"])
