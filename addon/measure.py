@@ -144,7 +144,8 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
             self._need_faces(context, "The Hausdorff distance between surfaces")
             if len(targets) != 1:
                 raise UserError("Hausdorff distance needs one target object, not a collection")
-        sources = resolve_sources(context, targets, self.source, allow_target=False, shown=not self.use_base_mesh)
+        sources = resolve_sources(context, targets, self.source, allow_target=False,
+                                  read="key" if self.use_base_mesh else "evaluated")
         # Where modifiers make other vertices, the distances can only be stored on the base ones.
         changed = [f"'{s.obj.name}'" for s in sources
                    if s.obj.type == 'MESH' and not (s.edit_mode or s.shown or self.use_base_mesh)]

@@ -68,19 +68,22 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
         moved = far = 0
         with_modifiers = []
         overlay.store_matches(context.scene, self, {s.obj.name: (s.world, m.points, m.distances) for s, m in per_source})
-        placed = []
+        placed, stuck = [], {}
         for source, matches in per_source:  # every new position checked before any is written
-            found = matches.found
+            movable = source.movable
+            if not movable.all():
+                stuck[source.obj.name] = (source.key_name, int((matches.found & ~movable).sum()))
+            found = matches.found & movable
             goal = self.offset_points(matches.points[found], matches.normals[found], f"the vertices of '{source.obj.name}'")
             step = (self.influence * source.weights[found])[:, None]
             new = source.world.copy()
             new[found] += step * (goal - source.world[found])
             placed.append(new)
         for (source, matches), new in zip(per_source, placed):
-            found = matches.found
+            found = matches.found & source.movable
             source.write(new, found)
             moved += int(found.sum())
-            far += int((~found).sum())
+            far += int((~matches.found).sum())  # those the shape key cannot move are reported apart
             if source.edit_mode and not found.all():
                 source.select(~found)
             if any(m.show_viewport for m in source.obj.modifiers):
@@ -94,6 +97,10 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
                     (True, True): f"farther than {length(self.max_distance)} or facing none of the target's faces within it",
                     }.get((self.use_facing, self.use_max_distance), "with no match")
             message += f"; {far} {what} left in place" + (" (now selected)" if sources[0].edit_mode else "")
+        for name, (key, count) in stuck.items():
+            if count:
+                self.report({'WARNING'}, f"{count} vertices of '{name}' left in place: its active shape key '{key}' does "
+                            "not move them (value 0, muted, or outside its vertex group); pick another key or set its value")
         if with_modifiers:
             self.report({'WARNING'}, f"Modifiers of {', '.join(with_modifiers)} were not applied; their base vertices moved")
         if unfiltered:

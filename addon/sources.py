@@ -38,6 +38,13 @@ class _Source:
     def vertex_count(self):
         return len(self._local)
 
+    @property
+    def movable(self):
+        """(k,) bool: the chosen vertices (or points) a write can move."""
+        return np.ones(len(self.indices), dtype=bool)
+
+    key_name = None  # the shape key a write goes through, if any
+
     def has_zero_scale(self):
         """Its transform has no inverse: world-space points have no place in its own space."""
         return abs(np.linalg.det(self.matrix[:3, :3])) < 1e-30
@@ -88,13 +95,21 @@ class _Source:
 
 
 class SourceVertices(_Source):
-    """Chosen vertices of one mesh object (the active shape key's positions, if the mesh
-    has keys)."""
+    """Chosen vertices of one mesh object, read as ``read`` says (Object Mode):
 
-    def __init__(self, obj, edit_mode, vertex_group="", shown=None):
+    - "mix": where the shape keys put them (the active key's mix with the others, as
+      drawn before modifiers), written back through the active key so that the mix
+      lands where asked; the mesh's own vertices without keys;
+    - "evaluated": where the viewport shows them (shape keys and modifiers), when the
+      evaluated mesh has the same vertices (else as "key"; :attr:`shown` says which);
+    - "key": the active shape key's own positions (the mesh's without keys).
+    """
+
+    def __init__(self, obj, edit_mode, vertex_group="", read="mix", depsgraph=None):
         mesh = obj.data
         self._key = None
-        #: Measured where the viewport shows the vertices (the shape-key mix and modifiers).
+        self._gain = None  # how far the mix moves per unit the active key moves, per vertex
+        #: Read where the viewport shows the vertices (the shape-key mix and modifiers).
         self.shown = False
         if edit_mode:
             self._edit = EditMeshAccess(obj)
@@ -104,10 +119,12 @@ class SourceVertices(_Source):
             self._key = mesh.shape_keys.key_blocks[obj.active_shape_key_index] if mesh.shape_keys else None
             local = _read_key(self._key) if self._key is not None else read_vertices(mesh)
             indices = np.arange(len(local))
-            if shown is not None:
-                evaluated = _shown_vertices(obj, shown)
+            if read == "evaluated":
+                evaluated = _shown_vertices(obj, depsgraph)
                 if evaluated is not None and len(evaluated) == len(local):
                     local, self.shown = evaluated, True
+            elif read == "mix" and self._key is not None:
+                local, self._gain = _key_mix(obj, mesh.shape_keys, self._key, len(local))
         weights = np.ones(len(local))
         if vertex_group:
             group = obj.vertex_groups.get(vertex_group)
@@ -146,6 +163,10 @@ class SourceVertices(_Source):
             return
         mesh = self.obj.data
         if self._key is not None:
+            if self._gain is not None:  # the key moves so that the mix moves as far as asked
+                key = _read_key(self._key)
+                key[changed] += (local[changed] - self._local[changed]) / self._gain[changed, None]
+                local = key
             self._key.data.foreach_set("co", local.astype(np.float32).ravel())
             if self._key == mesh.shape_keys.reference_key:
                 write_vertices(mesh, local)
@@ -153,6 +174,18 @@ class SourceVertices(_Source):
                 mesh.update()
         else:
             write_vertices(mesh, local)
+
+    @property
+    def movable(self):
+        """(k,) bool: the chosen vertices a write can move (where the active shape key has
+        no effect on the mix, it cannot move them)."""
+        if self._gain is None:
+            return np.ones(len(self.indices), dtype=bool)
+        return np.abs(self._gain[self.indices]) > 1e-6
+
+    @property
+    def key_name(self):
+        return None if self._key is None else self._key.name
 
     def store_colour_attribute(self, name, rgba, fill=(0.5, 0.5, 0.5, 1.0)):
         attribute = super().store_colour_attribute(name, rgba, fill)
@@ -220,10 +253,9 @@ def measured_noun(sources):
     return " and ".join(sorted(kinds, reverse=True))
 
 
-def resolve_sources(context, targets, source="", vertex_group="", allow_target=False, shown=False):
-    """The vertices to work on: ``source``'s, edit mode's selection, or the selected objects'.
-    With ``shown``, meshes in Object Mode are read where the viewport shows their vertices
-    (the evaluated mesh) when it has the same vertices (see :attr:`SourceVertices.shown`)."""
+def resolve_sources(context, targets, source="", vertex_group="", allow_target=False, read="mix"):
+    """The vertices to work on: ``source``'s, edit mode's selection, or the selected objects',
+    meshes in Object Mode read as ``read`` says (see :class:`SourceVertices`)."""
     if source:
         # A source in Edit Mode is read and written through its edit data (its selected
         # vertices or points, as when clicked there): its mesh is stale and would be replaced on leaving.
@@ -246,9 +278,10 @@ def resolve_sources(context, targets, source="", vertex_group="", allow_target=F
                     f"'{obj.data.name}' (linked duplicates): what moves one moves the other; give the source its own "
                     "(Object > Relations > Make Single User > Object & Data)")
     kinds = [SourceVertices if obj.type == 'MESH' else SourcePoints for obj in objects]
-    depsgraph = context.evaluated_depsgraph_get() if shown else None
-    sources = [SourceVertices(obj, edit_mode and obj.mode == 'EDIT', vertex_group, depsgraph) if kind is SourceVertices
-               else kind(obj, edit_mode and obj.mode == 'EDIT', vertex_group) for kind, obj in zip(kinds, objects)]
+    depsgraph = context.evaluated_depsgraph_get()
+    sources = [SourceVertices(obj, edit_mode and obj.mode == 'EDIT', vertex_group, read, depsgraph)
+               if kind is SourceVertices else kind(obj, edit_mode and obj.mode == 'EDIT', vertex_group)
+               for kind, obj in zip(kinds, objects)]
     if sum(len(s.indices) for s in sources) == 0:
         if vertex_group:
             raise UserError(f"Nothing to do: no vertex is in the group '{vertex_group}'")
@@ -302,6 +335,31 @@ def _shown_vertices(obj, depsgraph):
         return None if mesh is None else read_vertices(mesh)
     finally:
         evaluated.to_mesh_clear()
+
+
+def _key_mix(obj, keys, active, count):
+    """The relative shape keys' mix (v, 3) and, per vertex, how far it moves per unit the
+    ``active`` key moves: its own weight (value times vertex group; 1 for the reference
+    key), less the weights of the keys relative to it. Absolute keys, or a pinned key
+    (Shape Key Lock), show the active key alone: gain 1."""
+    if not keys.use_relative or obj.show_only_shape_key:
+        return _read_key(active), np.ones(count)
+    reference = keys.reference_key
+    mix = _read_key(reference)
+    gain = np.full(count, 1.0 if active == reference else 0.0)
+    for block in keys.key_blocks:
+        if block == reference or block.mute or block.value == 0:
+            continue
+        weight = np.full(count, block.value)
+        group = obj.vertex_groups.get(block.vertex_group) if block.vertex_group else None
+        if group is not None:
+            weight *= _group_weights(obj.data, group.index)
+        mix += weight[:, None] * (_read_key(block) - _read_key(block.relative_key))
+        if block == active:
+            gain += weight
+        if block.relative_key == active:
+            gain -= weight
+    return mix, gain
 
 
 def _read_key(key):

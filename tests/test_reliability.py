@@ -511,3 +511,49 @@ def test_the_csv_names_each_rows_target_face_and_loop_triangle(bpy, scene, tmp_p
         box = bpy.data.objects[row["target"]]
         box.data.calc_loop_triangles()
         assert box.data.loop_triangles[int(row["loop_triangle"])].polygon_index == int(row["face"])
+
+
+def _keyed_source(bpy, active):
+    """The source sphere with three relative shape keys (one relative to another, one
+    with a vertex group), ``active`` the active one."""
+    source = add_source(bpy)
+    basis = source.shape_key_add(name="Basis")
+    rng = np.random.default_rng(8)
+    lift = source.shape_key_add(name="Lift")
+    push = source.shape_key_add(name="Push")
+    side = source.shape_key_add(name="Side")
+    for key, scale in ((lift, 0.3), (push, 0.2), (side, 0.25)):
+        for point in key.data:
+            point.co = tuple(np.array(point.co) + rng.normal(scale=scale, size=3))
+    lift.value, push.value, side.value = 0.6, 0.4, 0.7
+    push.relative_key = lift
+    group = source.vertex_groups.new(name="Half")
+    group.add(list(range(0, 42, 2)), 0.5, 'REPLACE')
+    side.vertex_group = "Half"
+    source.active_shape_key_index = [k.name for k in source.data.shape_keys.key_blocks].index(active)
+    del basis
+    bpy.context.view_layer.update()
+    return source
+
+
+def _shown(bpy, obj):
+    """World positions of the mesh as Blender evaluates it (the shape-key mix)."""
+    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    m = np.array(obj.matrix_world)
+    return np.array([v.co[:] for v in evaluated.data.vertices]) @ m[:3, :3].T + m[:3, 3]
+
+
+@pytest.mark.parametrize("active", ["Basis", "Lift", "Push", "Side"])
+def test_snap_lands_the_shape_key_mix_the_viewport_shows(bpy, scene, active):
+    target = add_target(bpy)
+    source = _keyed_source(bpy, active)
+    select_only(bpy, source)
+    expected, _ = expected_snap(bpy, _shown(bpy, source), [target])
+    assert bpy.ops.closest_surface.snap(target="Target") == {'FINISHED'}
+    bpy.context.view_layer.update()
+    after = _shown(bpy, source)
+    # Side moves only the vertices of its group: the others stay, and are reported.
+    movable = np.ones(42, dtype=bool) if active != "Side" else np.isin(np.arange(42), np.arange(0, 42, 2))
+    np.testing.assert_allclose(after[movable], expected[movable], atol=2e-5)
+    report = bpy.context.scene.closest_surface.last_report
+    assert report.startswith(f"Snapped {int(movable.sum())} vertices")
