@@ -285,7 +285,8 @@ def resolve_sources(context, targets, source="", vertex_group="", allow_target=F
     if sum(len(s.indices) for s in sources) == 0:
         if vertex_group:
             raise UserError(f"Nothing to do: no vertex is in the group '{vertex_group}'")
-        what = "no vertices are selected" if edit_mode else "the chosen objects have no vertices"
+        noun = measured_noun(sources)
+        what = f"no {noun} are selected" if edit_mode else f"the chosen objects have no {noun}"
         raise UserError(f"Nothing to do: {what}")
     return sources
 

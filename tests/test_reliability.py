@@ -557,3 +557,17 @@ def test_snap_lands_the_shape_key_mix_the_viewport_shows(bpy, scene, active):
     np.testing.assert_allclose(after[movable], expected[movable], atol=2e-5)
     report = bpy.context.scene.closest_surface.last_report
     assert report.startswith(f"Snapped {int(movable.sum())} vertices")
+
+
+def test_point_cloud_messages_speak_of_points(bpy, scene):
+    from scenes import add_cloud
+
+    add_target(bpy)
+    cloud = add_cloud(bpy)
+    select_only(bpy, cloud)
+    bpy.ops.object.mode_set(mode='EDIT')
+    bpy.ops.pointcloud.select_all(action='DESELECT')
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target"), "Nothing to do: no points are selected")
+    bpy.ops.pointcloud.select_all(action='SELECT')
+    assert bpy.ops.closest_surface.measure(target="Target") == {'FINISHED'}
+    assert bpy.context.scene.closest_surface.last_report.startswith("162 points: min ")
