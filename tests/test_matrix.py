@@ -427,3 +427,35 @@ def test_a_linked_duplicate_of_the_target_is_refused_as_a_source(bpy, scene):
     bpy.context.scene.collection.objects.link(twin)
     for operator in (bpy.ops.closest_surface.snap, bpy.ops.closest_surface.measure):
         assert "share the mesh" in refused(bpy, lambda: operator(target="T", source="Twin"))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_every_kind_of_source_on_the_command_line(bpy, scene, kind, capfd):
+    _source_scene(bpy, kind)
+    for command in ("measure", "snap", "align", "origins"):
+        args = [command, "--target", "T"] + (["--source", "S"] if command != "origins" else ["--objects", "S"])
+        works = {"snap": SOURCE_KINDS, "measure": SOURCE_KINDS, "align": ALIGNED_KINDS, "origins": set(KINDS)}[command]
+        before = snapshot(bpy)
+        status = addon().command_line.run(args)
+        err = capfd.readouterr().err
+        assert "Traceback" not in err
+        if kind in works:
+            assert status == 0, (command, err)
+        else:
+            assert status == 2 and "'S'" in err, (command, err)
+            assert snapshot(bpy) == before
+
+
+@pytest.mark.parametrize("situation", SITUATIONS)
+def test_every_situation_on_the_command_line(bpy, scene, situation, capfd):
+    for role in ("source", "target"):
+        bpy.ops.wm.read_homefile(use_empty=True)
+        target, source = _source_scene(bpy, "MESH")
+        usable = _situate(bpy, target if role == "target" else source, situation)
+        before = snapshot(bpy)
+        status = addon().command_line.run(["snap", "--target", "T", "--source", "S"])
+        err = capfd.readouterr().err
+        assert "Traceback" not in err
+        assert status == (0 if usable else 2), (role, err)
+        if not usable:
+            assert snapshot(bpy) == before
