@@ -206,15 +206,20 @@ def _run_tool(bpy, tool, element, target_name="T"):
     }[tool]
 
 
+def _check_snapped_or_measured(tool, source, closest, before):
+    """Snap put the source's points (``before``, world) on the oracle's closest points;
+    Measure stored the oracle's distances on them."""
+    if tool == "snap":
+        np.testing.assert_allclose(world_positions(source), closest(before)[0], atol=5e-5)
+    else:
+        stored = np.array([d.value for d in source.data.attributes["surface_distance"].data])
+        np.testing.assert_allclose(stored, closest(before)[1], rtol=1e-5, atol=1e-5)
+
+
 def _check_success(bpy, tool, target, source, probe, element, before):
     closest = surface_oracle(bpy, target, element)
-    if tool == "snap":
-        expected, _ = closest(before["S"])
-        np.testing.assert_allclose(world_positions(source), expected, atol=5e-5)
-    elif tool == "measure":
-        _, distances = closest(before["S"])
-        stored = np.array([d.value for d in source.data.attributes["surface_distance"].data])
-        np.testing.assert_allclose(stored, distances, rtol=1e-5, atol=1e-5)
+    if tool in ("snap", "measure"):
+        _check_snapped_or_measured(tool, source, closest, before["S"])
     elif tool == "cursor":
         expected, _ = closest(np.array([[2.0, 1.5, -0.5]]))
         np.testing.assert_allclose(bpy.context.scene.cursor.location, expected[0], atol=1e-5)
@@ -298,11 +303,8 @@ def test_every_kind_of_source(bpy, scene, kind, tool):
     before = world_positions(source) if kind in SOURCE_KINDS else None
     origin = np.array([source.matrix_world.translation])
     assert call() == {'FINISHED'}
-    if tool == "snap":
-        np.testing.assert_allclose(world_positions(source), closest(before)[0], atol=5e-5)
-    elif tool == "measure":
-        stored = np.array([d.value for d in source.data.attributes["surface_distance"].data])
-        np.testing.assert_allclose(stored, closest(before)[1], rtol=1e-5, atol=1e-5)
+    if tool in ("snap", "measure"):
+        _check_snapped_or_measured(tool, source, closest, before)
     elif tool == "origins":
         np.testing.assert_allclose(source.matrix_world.translation, closest(origin)[0][0], atol=1e-5)
     else:
@@ -337,12 +339,7 @@ def test_every_edit_mode(bpy, scene, kind, tool):
         return
     assert call() == {'FINISHED'}
     bpy.ops.object.mode_set(mode='OBJECT')
-    closest = surface_oracle(bpy, target, "FACES")
-    if tool == "snap":
-        np.testing.assert_allclose(world_positions(source), closest(before)[0], atol=5e-5)
-    else:
-        stored = np.array([d.value for d in source.data.attributes["surface_distance"].data])
-        np.testing.assert_allclose(stored, closest(before)[1], rtol=1e-5, atol=1e-5)
+    _check_snapped_or_measured(tool, source, surface_oracle(bpy, target, "FACES"), before)
 
 
 @pytest.mark.parametrize("mode", ['SCULPT', 'VERTEX_PAINT', 'WEIGHT_PAINT', 'TEXTURE_PAINT'])
@@ -411,11 +408,8 @@ def test_every_situation(bpy, scene, situation, role, tool):
     before = world_positions(source)
     bpy.context.scene.cursor.location = (2.0, 1.5, -0.5)
     assert call() == {'FINISHED'}
-    if tool == "snap":
-        np.testing.assert_allclose(world_positions(source), closest(before)[0], atol=5e-5)
-    elif tool == "measure":
-        stored = np.array([d.value for d in source.data.attributes["surface_distance"].data])
-        np.testing.assert_allclose(stored, closest(before)[1], rtol=1e-5, atol=1e-5)
+    if tool in ("snap", "measure"):
+        _check_snapped_or_measured(tool, source, closest, before)
     else:
         np.testing.assert_allclose(bpy.context.scene.cursor.location, closest(np.array([[2.0, 1.5, -0.5]]))[0][0],
                                    atol=1e-5)
