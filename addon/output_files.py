@@ -49,11 +49,19 @@ def write_whole(path, write):
     os.close(handle)
     try:
         write(temporary)
+        # mkstemp's file is the owner's only: give it the mode the file had, or a new file's.
+        os.chmod(temporary, path.stat().st_mode & 0o7777 if path.exists() else 0o666 & ~_umask())
         os.replace(temporary, path)
     except BaseException:
         if os.path.exists(temporary):
             os.remove(temporary)
         raise
+
+
+def _umask():
+    mask = os.umask(0o022)  # reading the mask means setting it: put it straight back
+    os.umask(mask)
+    return mask
 
 
 def write_text(path, text):

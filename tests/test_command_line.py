@@ -362,3 +362,21 @@ def test_a_failure_of_the_work_exits_1_and_records_it(bpy, scene, tmp_path, capf
     record = json.loads(out.read_text())
     assert record["status"] == "error" and record["exit_status"] == 1
     assert tuple(map(tuple, scan.matrix_world)) == before
+
+
+def test_outputs_get_the_permissions_a_new_file_gets(bpy, scene, tmp_path):
+    import os
+    import stat
+
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    add_target(bpy)
+    out = tmp_path / "build.json"
+    mask = os.umask(0o027)
+    try:
+        assert command_line.run(["build", "--target", "Target", "--json", str(out)]) == 0
+    finally:
+        os.umask(mask)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o640
+    out.chmod(0o604)  # an existing file keeps its mode
+    assert command_line.run(["build", "--target", "Target", "--json", str(out)]) == 0
+    assert stat.S_IMODE(out.stat().st_mode) == 0o604
