@@ -13,7 +13,7 @@ script's call without ``'EXEC_DEFAULT', True`` records none, and Blender registe
 operator exactly when it records its step, so ``window_manager.operators`` tells, once
 the operator has finished: at once in the UI, at the next call from a script),
 no more than Blender keeps undo steps, and no more than ``MAX_BYTES`` of arrays beyond
-the current state (a measurement of 500k vertices holds about 37 MB), the oldest going
+the current state (a measurement of 500k vertices holds 40 MB), the oldest going
 first; with undo off in the preferences only the current state is kept.
 """
 
