@@ -4,7 +4,9 @@ A grid of about 500k vertices is measured against subdivided Suzanne (62k triang
 ``--calls`` times, from a script (no undo steps) and then as undo steps
 (``'EXEC_DEFAULT', True``, as a click in the UI records them). The process's resident
 memory (``VmRSS``) is read before and after each call; the script prints where it
-started, its highest and where it ended, per mode, and writes them as JSON.
+started, its highest and where it ended per mode, and every 25 calls what the add-on
+keeps for undo (the rest of the growth with undo steps is Blender's own undo memory,
+bounded by its Undo Steps preference), and writes them as JSON.
 
 Usage: python benchmarks/memory.py [--calls 100] [--subdivisions 706] [--output FILE]
 """
@@ -44,13 +46,18 @@ def scene(subdivisions):
 
 
 def run(calls, undo):
+    undo_state = sys.modules[blender_env.MODULE].addon.undo_state
     figures = [resident_mb()]
+    checkpoints = {}
     start = time.perf_counter()
-    for _ in range(calls):
+    for number in range(1, calls + 1):
         call = (('EXEC_DEFAULT', True) if undo else ())
         assert bpy.ops.closest_surface.measure(*call, target="Target", source="Source", use_heatmap=True) == {'FINISHED'}
         figures.append(resident_mb())
-    return {"start_mb": figures[0], "peak_mb": max(figures), "end_mb": figures[-1],
+        if number % 25 == 0 or number == 1:
+            # What the add-on keeps for undo; the rest is Blender's own undo steps.
+            checkpoints[number] = {"resident_mb": figures[-1], "kept_for_undo_mb": undo_state.history_bytes() / 2**20}
+    return {"start_mb": figures[0], "peak_mb": max(figures), "end_mb": figures[-1], "checkpoints": checkpoints,
             "seconds_per_call": (time.perf_counter() - start) / calls}
 
 
@@ -69,6 +76,9 @@ def main(argv):
         print(f"{name:>10}: {vertices} vertices x {args.calls} calls: start {figures['start_mb']:.0f} MB, "
               f"peak {figures['peak_mb']:.0f} MB, end {figures['end_mb']:.0f} MB, "
               f"{figures['seconds_per_call']:.2f} s a call", flush=True)
+        for number, point in figures["checkpoints"].items():
+            print(f"{'':>12}after {number:3d} calls: {point['resident_mb']:.0f} MB resident, "
+                  f"{point['kept_for_undo_mb']:.0f} MB kept by the add-on for undo", flush=True)
     args.output.write_text(json.dumps(results, indent=2) + "\n")
 
 

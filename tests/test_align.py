@@ -226,12 +226,13 @@ def chiral(vertices):
     return np.column_stack([c * x - s * y + 0.3 * y * z, s * x + c * y, z + 0.2 * x ** 2])
 
 
+@pytest.mark.parametrize("method", ["point_to_plane", "point_to_point"])
 @pytest.mark.parametrize("coarse", [False, True])
-def test_a_mirrored_chiral_shape_gets_a_proper_rotation_and_is_called_poor(suzanne, coarse):
+def test_a_mirrored_chiral_shape_gets_a_proper_rotation_and_is_called_poor(suzanne, coarse, method):
     vertices, triangles, _ = suzanne
     shape = chiral(vertices)
     tree = core.CovarianceTree(shape, triangles)
-    result = core.align(shape * [-1.0, 1.0, 1.0], tree, principal_axes=coarse)
+    result = core.align(shape * [-1.0, 1.0, 1.0], tree, method=method, principal_axes=coarse)
     assert np.linalg.det(result.transform[:3, :3]) == pytest.approx(1.0, abs=1e-9)
     assert result.poor and result.relative_rms > POOR_FIT
     assert result.warnings[0].startswith("the fit is poor")
