@@ -235,7 +235,7 @@ def test_a_mirrored_chiral_shape_gets_a_proper_rotation_and_is_called_poor(suzan
     result = core.align(shape * [-1.0, 1.0, 1.0], tree, method=method, principal_axes=coarse)
     assert np.linalg.det(result.transform[:3, :3]) == pytest.approx(1.0, abs=1e-9)
     assert result.poor and result.relative_rms > POOR_FIT
-    assert result.warnings[0].startswith("the fit is poor")
+    assert any(warning.startswith("the fit is poor") for warning in result.warnings)  # after "did not converge", if so
 
 
 def test_rms_before_is_where_the_source_starts_even_with_a_coarse_start(suzanne):
