@@ -571,3 +571,47 @@ def test_point_cloud_messages_speak_of_points(bpy, scene):
     bpy.ops.pointcloud.select_all(action='SELECT')
     assert bpy.ops.closest_surface.measure(target="Target") == {'FINISHED'}
     assert bpy.context.scene.closest_surface.last_report.startswith("162 points: min ")
+
+
+def _all_finite(bpy):
+    """Every object's positions and float attributes are finite and within the core's range."""
+    for obj in bpy.data.objects:
+        if obj.type == 'MESH':
+            co = np.array([v.co[:] for v in obj.data.vertices])
+            if co.size and not np.abs(co).max() <= 1e18:
+                return False
+            for attribute in obj.data.attributes:
+                if attribute.data_type == 'FLOAT' and not attribute.name.startswith("."):
+                    values = np.array([d.value for d in attribute.data])
+                    # A vertex not measured holds NaN by design (no distance): only inf is wrong.
+                    if np.isinf(values).any():
+                        return False
+        if not np.all(np.isfinite(np.array(obj.matrix_world))):
+            return False
+    return bool(np.all(np.isfinite(np.array(bpy.context.scene.cursor.matrix))))
+
+
+@pytest.mark.parametrize("value", [1e30, -1e30, 3e38])
+def test_every_number_option_at_huge_values_is_refused_or_leaves_the_scene_finite(bpy, scene, value):
+    """Walks every number option of every tool with a huge value: either a clean refusal
+    with the scene unchanged, or a result with nothing NaN, infinite or beyond +-1e18."""
+    add_target(bpy)
+    select_only(bpy, add_source(bpy))
+    outcomes = set()
+    for name, prop in _number_options(bpy):
+        operator = getattr(bpy.ops.closest_surface, name)
+        extra = {"source": "Source"} if name in {"snap", "measure", "align"} else {}
+        switches = {"max_distance": {"use_max_distance": True}, "tolerance": {"use_select_beyond": True},
+                    "heatmap_min": {"heatmap_range": 'FIXED', "heatmap_max": 3.4e38},
+                    "heatmap_max": {"heatmap_range": 'FIXED'}}.get(prop.identifier, {})
+        number = int(max(min(value, 2**31 - 1), -2**31)) if prop.type == 'INT' else value
+        before = scene_state(bpy)
+        try:
+            result = operator(target="Target", **extra, **switches, **{prop.identifier: number})
+        except RuntimeError as error:
+            assert str(error).startswith("Error: ") and scene_state(bpy) == before, (name, prop.identifier, error)
+            outcomes.add("refused")
+            continue
+        assert result == {'FINISHED'} and _all_finite(bpy), (name, prop.identifier)
+        outcomes.add("finished")
+    assert outcomes == {"refused", "finished"}
