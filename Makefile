@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed-$(shell cksum < requirements.txt | cut -d' ' -f1)
 VENV2 := .venv-numpy2
 STAMP2 := $(VENV2)/.installed-$(shell cksum < requirements-numpy2.txt | cut -d' ' -f1)
 CORE_TESTS := tests/test_core_consistency.py tests/test_core_parts.py tests/test_core_validation.py \
-	tests/test_align.py tests/test_signed.py tests/test_core_bounds.py
+	tests/test_align.py tests/test_signed.py tests/test_core_bounds.py tests/test_core_features.py
 
 # A test still running after 10 minutes (each takes seconds) prints every thread's stack,
 # so that a hang shows where it is.
