@@ -60,3 +60,103 @@ def test_pseudonormal_signs_at_sharp_uneven_fans_equal_the_exact_inside(structur
     np.testing.assert_array_equal((signed < 0)[clear], inside[clear])
     winding = structure.winding_numbers(points)
     np.testing.assert_array_equal((winding > 0.5)[clear], inside[clear])
+
+
+def exact_features(p, a, b, c):
+    """The features the closest point of triangle (a, b, c) to ``p`` lies on, in exact
+    rational arithmetic: {"face"}, or the edges ("edge", i, j) (corners sorted) that reach
+    it inside their span, or the corners ("corner", i) at it. Several where a degenerate
+    triangle's edges overlap or corners coincide; a corner wins over the edges that end
+    there. Degenerate triangles have no face."""
+    from fractions import Fraction
+
+    P, *corners = ([Fraction(float(x)) for x in v] for v in (p, a, b, c))
+
+    def sub(u, v):
+        return [x - y for x, y in zip(u, v)]
+
+    def dot(u, v):
+        return sum(x * y for x, y in zip(u, v))
+
+    e0, e1, w = sub(corners[1], corners[0]), sub(corners[2], corners[0]), sub(P, corners[0])
+    d00, d01, d11, d20, d21 = dot(e0, e0), dot(e0, e1), dot(e1, e1), dot(w, e0), dot(w, e1)
+    det = d00 * d11 - d01 * d01
+    if det != 0:
+        beta, gamma = (d11 * d20 - d01 * d21) / det, (d00 * d21 - d01 * d20) / det
+        if beta > 0 and gamma > 0 and beta + gamma < 1:
+            return {"face"}
+    found = []
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        x, y = corners[i], corners[j]
+        d = sub(y, x)
+        length = dot(d, d)
+        t = Fraction(0) if length == 0 else min(max(dot(sub(P, x), d) / length, Fraction(0)), Fraction(1))
+        q = [xi + t * di for xi, di in zip(x, d)]
+        found.append((dot(sub(P, q), sub(P, q)), q, ("edge", *sorted((i, j))) if 0 < t < 1 else None))
+    nearest = min(squared for squared, _, _ in found)
+    at = next(q for squared, q, _ in found if squared == nearest)
+    on_corners = {("corner", k) for k in range(3) if corners[k] == at}
+    return on_corners or {feature for squared, _, feature in found if squared == nearest and feature}
+
+
+def kernel_feature(p, a, b, c):
+    """The feature the core's triangle kernel reports, in the same words."""
+    from core.triangles import TriangleFrames
+
+    columns = [np.array([[x] for x in corner], dtype=np.float64) for corner in (a, b, c)]
+    frames = TriangleFrames(*columns)
+    px, py, pz = (np.array([v], dtype=np.float64) for v in p)
+    _, _, _, pair = frames.closest(px, py, pz, np.array([0]), features=True)
+    i, j = pair[0]
+    if i < 0:
+        return "face"
+    return ("corner", int(i)) if i == j else ("edge", *sorted((int(i), int(j))))
+
+
+TRIANGLES = {
+    "acute": [(0.0, 0.0, 0.0), (2.0, 0.3, 0.0), (0.7, 1.6, 0.2)],
+    "right": [(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)],
+    "obtuse": [(0.0, 0.0, 0.0), (4.0, 0.0, 0.0), (0.5, 0.3, 0.1)],
+    "needle": [(0.0, 0.0, 0.0), (10.0, 0.0, 0.0), (5.0, 1e-6, 0.0)],
+    "far from the origin": [(1e6, 1e6, 1e6), (1e6 + 1.5, 1e6, 1e6), (1e6 + 0.2, 1e6 + 1.1, 1e6 + 0.3)],
+    "collinear": [(0.0, 0.0, 0.0), (1.0, 1.0, 0.0), (3.0, 3.0, 0.0)],
+    "two corners equal": [(0.0, 0.0, 0.0), (1.0, 2.0, 0.5), (1.0, 2.0, 0.5)],
+}
+
+
+def _region_queries(a, b, c, rng):
+    """Points in every Voronoi region of the triangle: above the face, off each edge,
+    beyond each corner, each at several heights, and on the lines where the edge and
+    corner regions meet (where a clamp parameter is exactly 0 or 1 for exact corners)."""
+    corners = np.array([a, b, c])
+    normal = np.cross(corners[1] - corners[0], corners[2] - corners[0])
+    normal = normal / np.linalg.norm(normal) if np.linalg.norm(normal) > 0 else np.array([0.0, 0.0, 1.0])
+    centre = corners.mean(axis=0)
+    size = np.ptp(corners, axis=0).max()
+    points = []
+    for height in (0.0, 0.3 * size, -0.7 * size):
+        points.append(centre + height * normal)
+        for i in range(3):
+            x, y = corners[i], corners[(i + 1) % 3]
+            middle = (x + y) / 2
+            away = middle - centre
+            points.append(middle + 0.5 * away + height * normal)
+            points.append(x + 0.8 * (x - centre) + height * normal)
+    points.extend(rng.normal(size=(60, 3)) * size + centre)
+    return np.array(points)
+
+
+@pytest.mark.parametrize("shape", list(TRIANGLES))
+def test_the_feature_reported_in_every_voronoi_region_is_the_exact_one(shape):
+    a, b, c = (np.array(v) for v in TRIANGLES[shape])
+    for p in _region_queries(a, b, c, np.random.default_rng(3)):
+        assert kernel_feature(p, a, b, c) in exact_features(p, a, b, c), (shape, p)
+
+
+def test_on_the_line_through_a_corner_across_its_edge_the_corner_is_reported():
+    """Where an edge's clamp parameter is exactly 0 or 1 the closest point is the corner
+    itself, not the edge beside it (the pseudo-normal differs)."""
+    a, b, c = (np.array(v) for v in TRIANGLES["right"])
+    for p, corner in (((0.0, -1.0, 0.3), 0), ((-2.0, 0.0, -0.5), 0), ((1.0, -0.5, 0.0), 1), ((-0.5, 1.0, 1.0), 2)):
+        assert exact_features(np.array(p), a, b, c) == {("corner", corner)}
+        assert kernel_feature(np.array(p), a, b, c) == ("corner", corner), p
