@@ -217,6 +217,9 @@ def _run_checked(args, paths):
     if "save" in paths:
         _check_save(paths["save"], args)
     objects = _chosen_objects(args)
+    view_layer = bpy.context.view_layer
+    # What the command sets up is put back if the tool refuses: a refusal changes nothing.
+    before = settings.threads, [o for o in view_layer.objects if o.select_get()], view_layer.objects.active
     if args.threads:
         settings.threads = args.threads
     if objects is not None:
@@ -226,6 +229,9 @@ def _run_checked(args, paths):
     try:
         operator(**options)
     except RuntimeError as error:
+        settings.threads, selected, view_layer.objects.active = before
+        for obj in view_layer.objects:
+            obj.select_set(obj in selected)
         message = str(error).removeprefix("Error: ").strip()
         raise _Stop(BAD_INPUT if operator_base.last_result.get("bad_input") else FAILED, message) from None
     finally:

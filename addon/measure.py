@@ -93,8 +93,8 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
     hausdorff_subdivisions: IntProperty(
         options={'SKIP_SAVE'}, name="Hausdorff Subdivisions", default=1, soft_min=1, soft_max=32,
         description="The Hausdorff distance's samples: each surface's vertices and triangle centroids, and above 1 "
-        "the lattice that cuts each triangle into n x n similar ones; more samples narrow the range the surfaces' "
-        "own distance lies in (the report gives its upper end)",
+        "the lattice that cuts each triangle into n x n similar ones; more samples narrow the range the distance "
+        "between the surfaces themselves lies in (the report gives its upper end)",
     )
     use_heatmap: BoolProperty(options={'SKIP_SAVE'}, name="Heatmap", default=False,
                               description="Colour the vertices by distance (attribute 'surface_distance_color') and show a legend")

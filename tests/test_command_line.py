@@ -380,3 +380,18 @@ def test_outputs_get_the_permissions_a_new_file_gets(bpy, scene, tmp_path):
     out.chmod(0o604)  # an existing file keeps its mode
     assert command_line.run(["build", "--target", "Target", "--json", str(out)]) == 0
     assert stat.S_IMODE(out.stat().st_mode) == 0o604
+
+
+def test_a_refused_command_leaves_the_selection_and_threads_as_they_were(bpy, scene, capfd):
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    add_target(bpy)
+    add_source(bpy, name="One")
+    two = add_source(bpy, name="Two")
+    select_only(bpy, two)
+    threads = bpy.context.scene.closest_surface.threads
+    # Refused by the tool after --objects selected One and --threads was set.
+    assert command_line.run(["snap", "--target", "Target", "--objects", "One", "--threads", "3",
+                             "--offset", "1e30"]) == 2
+    assert "give a smaller Offset" in capfd.readouterr().err
+    assert [o.name for o in bpy.context.selected_objects] == ["Two"] and bpy.context.view_layer.objects.active == two
+    assert bpy.context.scene.closest_surface.threads == threads
