@@ -55,7 +55,7 @@ _TYPE_WORDS = {
 def a_kind(obj):
     """What ``obj`` is, with its article: "a mesh", "an empty", "a grease pencil object"."""
     word = _TYPE_WORDS.get(obj.type, obj.type.lower().replace("_", " ") + " object")
-    if obj.type == 'EMPTY' and obj.instance_type == 'COLLECTION' and obj.instance_collection is not None:
+    if is_collection_instance(obj):
         word = "collection instance"
     return ("an " if word[0] in "aeiou" else "a ") + word
 
