@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import bpy
+import numpy as np
 
 from .. import core
 from . import operator_base, output_files, progress
@@ -69,6 +70,13 @@ def _parser():
                          help="also store each vertex's closest point (object space) in the 'surface_closest' attribute")
     measure.add_argument("--csv", metavar="FILE", help="write per-vertex distances as CSV (and a JSON summary beside it)")
     measure.add_argument("--legend", metavar="FILE", help="write the heatmap legend and histogram as PNG")
+    measure.add_argument("--fail-above", type=_non_negative, metavar="TOL",
+                         help=f"exit with status {FAILED_CHECK} when a distance is above TOL (after every report is written)")
+    measure.add_argument("--fail-below", type=_finite, metavar="VALUE",
+                         help=f"with --signed: exit with status {FAILED_CHECK} when a signed distance is below VALUE "
+                         "(inside by more than -VALUE)")
+    measure.add_argument("--fail-fraction", type=_fraction, default=0.0, metavar="F",
+                         help="fail only when more than this fraction of the points is beyond the tolerance (default 0)")
     cursor = command("cursor", "move the 3D cursor onto the target surface")
     cursor.add_argument("--offset", type=_finite, default=0.0, help="distance to keep along the surface normal")
     cursor.add_argument("--align-normal", action="store_true", help="also turn the cursor's Z axis along the surface normal")
@@ -152,8 +160,9 @@ def _operator_call(args):
     return bpy.ops.closest_surface.snap_origins, dict(common, offset=args.offset, use_align_normal=args.align_normal)
 
 
-# Exit statuses: success, a failure during the work, bad arguments or inputs.
-OK, FAILED, BAD_INPUT = 0, 1, 2
+# Exit statuses: success, a failure during the work, bad arguments or inputs, and a
+# measurement beyond --fail-above or --fail-below.
+OK, FAILED, BAD_INPUT, FAILED_CHECK = 0, 1, 2, 3
 _OUTPUTS = ("json", "csv", "legend", "save")
 
 
@@ -167,7 +176,8 @@ class _Stop(Exception):
 
 def run(argv):
     """Run one command; returns the process exit status (0 success, 1 a failure during the
-    work, 2 bad arguments or inputs). Errors go to stderr and, with --json, into an error record."""
+    work, 2 bad arguments or inputs, 3 a measurement beyond --fail-above or --fail-below,
+    after every report is written). Errors go to stderr and, with --json, into an error record."""
     try:
         args = _parser().parse_args(argv)
     except SystemExit as stop:
@@ -175,7 +185,9 @@ def run(argv):
     paths = {}
     try:
         paths = _output_paths(args)
-        _run_checked(args, paths)
+        if getattr(args, "fail_below", None) is not None and not args.signed and not args.winding_number:
+            raise _Stop(BAD_INPUT, "--fail-below needs --signed (or --winding-number): unsigned distances are never negative")
+        check = _run_checked(args, paths)
     except _Stop as stop:
         print(f"closest_surface {args.command}: {stop}", file=sys.stderr)
         if "json" in paths:
@@ -186,7 +198,33 @@ def run(argv):
             except OSError as error:
                 print(f"closest_surface: cannot write --json {args.json}: {error.strerror}", file=sys.stderr)
         return stop.status
+    if check is not None and not check["passed"]:  # every report is written, the gate closed
+        print(f"closest_surface {args.command}: {check['message']}", file=sys.stderr)
+        return FAILED_CHECK
     return OK
+
+
+def _gate(args):
+    """The pass/fail check of ``--fail-above`` / ``--fail-below``, or None without them:
+    ``{"passed", "message", "above", "below"}``, failed when more than ``--fail-fraction``
+    of the measured points lie beyond a tolerance (and at least one does)."""
+    above, below = getattr(args, "fail_above", None), getattr(args, "fail_below", None)
+    if above is None and below is None:
+        return None
+    from .measure import last_measurement
+
+    distances = np.concatenate([row.distances for row in last_measurement["rows"]])
+    check = {"passed": True, "message": "check passed", "fail_fraction": args.fail_fraction}
+    for key, limit, beyond in (("above", above, distances > above if above is not None else None),
+                               ("below", below, distances < below if below is not None else None)):
+        if beyond is None:
+            continue
+        share = float(beyond.mean()) if len(beyond) else 0.0
+        check[key] = {"limit": limit, "count": int(beyond.sum()), "fraction": share}
+        if beyond.any() and share > args.fail_fraction and check["passed"]:
+            check.update(passed=False, message=f"check failed: {int(beyond.sum())} of {len(beyond)} points "
+                         f"({share:.2%}) are {key} {limit:g}, more than --fail-fraction {args.fail_fraction:g} allows")
+    return check
 
 
 def _output_paths(args):
@@ -238,12 +276,15 @@ def _run_checked(args, paths):
         progress.command_line = False
     result = dict(operator_base.last_result)
     print(result["message"])
-    record = output_files.summary_record(dict(result, status="ok"), command=args.command)
+    check = _gate(args)
+    record = output_files.summary_record(dict(result, status="ok" if check is None or check["passed"] else "failed check",
+                                              **({} if check is None else {"check": check})), command=args.command)
     _write("json", paths, lambda path: output_files.write_summary(path, record))
     # The summary beside the CSV is left to --json when both name one file (one schema).
     _write("csv", paths, lambda path: _write_csv(path, path.with_suffix(".json") != paths.get("json")))
     _write("legend", paths, _write_legend)
     _write("save", paths, lambda path: bpy.ops.wm.save_as_mainfile(filepath=str(path)))
+    return check
 
 
 def _write(option, paths, write):

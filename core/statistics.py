@@ -18,8 +18,10 @@ def distance_statistics(distances, max_distance=None):
     -------
     dict
         ``count`` (points summarised), ``beyond`` (points past ``max_distance``, or
-        not found), and ``min``, ``max``, ``mean``, ``median``, ``rms``, ``p95``
-        (95th percentile, linear interpolation) of the rest; None when no point is left.
+        not found), and ``min``, ``max``, ``mean``, ``median``, ``rms``, ``std``
+        (standard deviation about the mean, as CloudCompare reports it beside the
+        mean), ``p95`` (95th percentile, linear interpolation) of the rest; None when
+        no point is left.
     """
     distances = np.asarray(distances, dtype=np.float64).ravel()
     if np.isnan(distances).any():
@@ -29,11 +31,11 @@ def distance_statistics(distances, max_distance=None):
         inside &= np.abs(distances) <= max_distance
     kept = distances[inside]
     summary = {"count": int(kept.size), "beyond": int((~inside).sum())}
-    names = ("min", "max", "mean", "median", "rms", "p95")
+    names = ("min", "max", "mean", "median", "rms", "std", "p95")
     if kept.size == 0:
         return {**summary, **dict.fromkeys(names)}
     values = (
         kept.min(), kept.max(), kept.mean(), np.median(kept),
-        np.sqrt(np.mean(kept * kept)), np.percentile(kept, 95),
+        np.sqrt(np.mean(kept * kept)), kept.std(), np.percentile(kept, 95),
     )
     return {**summary, **{name: float(v) for name, v in zip(names, values)}}

@@ -205,7 +205,8 @@ _NUMBER_OPTIONS = [
     ("snap", "--offset"), ("snap", "--max-distance"), ("snap", "--influence"), ("measure", "--max-distance"),
     ("measure", "--tolerance"), ("measure", "--range"), ("measure", "--hausdorff-subdivisions"),
     ("cursor", "--offset"), ("origins", "--offset"), ("origins", "--max-distance"), ("align", "--max-distance"),
-    ("align", "--overlap"), ("align", "--iterations"),
+    ("align", "--overlap"), ("align", "--iterations"), ("measure", "--fail-above"), ("measure", "--fail-below"),
+    ("measure", "--fail-fraction"),
     ("build", "--leaf-size"), ("build", "--threads"),  # every command's; tried with one
 ]
 
@@ -232,8 +233,8 @@ def test_every_number_option_of_every_command_is_refused_with_status_2(bpy, scen
             values = [value, value] if option == "--range" else [value]
             if option == "--range" and value == "-1":
                 values = ["1", "-1"]  # low above high
-            if option in ("--offset",) and value == "-1":
-                continue  # a negative offset is meaningful
+            if option in ("--offset", "--fail-below") and value == "-1":
+                continue  # a negative offset, or a depth inside, is meaningful
             args = [command, "--target", "Target", option, *values, "--save", str(saved), "--json", str(tmp_path / "r.json")]
             status = command_line.run(args)
             err = capfd.readouterr().err
@@ -395,3 +396,32 @@ def test_a_refused_command_leaves_the_selection_and_threads_as_they_were(bpy, sc
     assert "give a smaller Offset" in capfd.readouterr().err
     assert [o.name for o in bpy.context.selected_objects] == ["Two"] and bpy.context.view_layer.objects.active == two
     assert bpy.context.scene.closest_surface.threads == threads
+
+
+def test_fail_above_and_below_gate_the_exit_status_after_every_report(bpy, scene, tmp_path, capfd):
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    target = add_target(bpy)
+    source = add_source(bpy)
+    _, distances = expected_snap(bpy, world_positions(source), [target])
+    tolerance = float(np.median(distances))
+    report, table = tmp_path / "gate.json", tmp_path / "gate.csv"
+    args = ["measure", "--source", "Source", "--target", "Target", "--json", str(report), "--csv", str(table)]
+    assert command_line.run(args + ["--fail-above", str(tolerance)]) == 3
+    assert "check failed" in capfd.readouterr().err
+    record = json.loads(report.read_text())
+    assert record["status"] == "failed check" and record["check"]["passed"] is False
+    assert record["check"]["above"]["count"] == int((distances > tolerance).sum())
+    assert record["statistics"]["count"] == len(distances) and table.is_file()
+    # The same share allowed: it passes.
+    share = float((distances > tolerance).mean())
+    assert command_line.run(args + ["--fail-above", str(tolerance), "--fail-fraction", str(min(1.0, share + 0.01))]) == 0
+    assert json.loads(report.read_text())["check"]["passed"] is True
+    assert command_line.run(args + ["--fail-above", str(distances.max() + 1e-3)]) == 0
+    # Below needs signed distances.
+    assert command_line.run(args + ["--fail-below", "-0.01"]) == 2
+    assert "--fail-below needs --signed" in capfd.readouterr().err
+    assert command_line.run(args + ["--signed", "--fail-below", "-1000000"]) == 0
+    status = command_line.run(args + ["--signed", "--fail-below", "0"])
+    signed = np.array([d.value for d in source.data.attributes["surface_distance"].data])
+    assert status == (3 if (signed < 0).any() else 0)
+    assert json.loads(report.read_text())["check"]["below"]["count"] == int((signed < 0).sum())

@@ -273,7 +273,8 @@ def test_measure_statistics_and_attribute_match_the_oracle(bpy, scene):
     kept = distances[distances <= 0.5]
     assert summary["count"] == len(kept) and summary["beyond"] == int((distances > 0.5).sum())
     for key, value in (("min", kept.min()), ("max", kept.max()), ("mean", kept.mean()), ("median", np.median(kept)),
-                       ("rms", np.sqrt(np.mean(kept ** 2))), ("p95", np.percentile(kept, 95))):
+                       ("rms", np.sqrt(np.mean(kept ** 2))), ("p95", np.percentile(kept, 95)),
+                       ("std", np.sqrt(np.mean((kept - kept.mean()) ** 2)))):
         assert summary[key] == pytest.approx(value, rel=1e-5, abs=1e-6), key
     attribute = source.data.attributes["surface_distance"]
     assert attribute.domain == 'POINT' and attribute.data_type == 'FLOAT'
