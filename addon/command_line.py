@@ -70,6 +70,8 @@ def _parser():
                          help="also store each vertex's closest point (object space) in the 'surface_closest' attribute")
     measure.add_argument("--csv", metavar="FILE", help="write per-vertex distances as CSV (and a JSON summary beside it)")
     measure.add_argument("--legend", metavar="FILE", help="write the heatmap legend and histogram as PNG")
+    measure.add_argument("--bands", default="", metavar="TOL,TOL,...",
+                         help="count the points within each of these distances (scene units, as 0.1,0.5,1 or 1mm,5mm)")
     measure.add_argument("--fail-above", type=_non_negative, metavar="TOL",
                          help=f"exit with status {FAILED_CHECK} when a distance is above TOL (after every report is written)")
     measure.add_argument("--fail-below", type=_finite, metavar="VALUE",
@@ -140,7 +142,7 @@ def _operator_call(args):
             influence=args.influence, use_facing=args.facing,
         )
     if args.command == "measure":
-        options = dict(common, source=args.source, use_signed=args.signed or args.winding_number,
+        options = dict(common, source=args.source, use_signed=args.signed or args.winding_number, bands=args.bands,
                        sign_method='winding_number' if args.winding_number else 'pseudonormal',
                        use_hausdorff=args.hausdorff, hausdorff_subdivisions=args.hausdorff_subdivisions,
                        use_heatmap=args.heatmap or bool(args.legend),

@@ -122,6 +122,11 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
         description="Measure the mesh's own vertices (the active shape key's positions) instead of where the viewport "
         "shows them (the shape-key mix and deforming modifiers)",
     )
+    bands: StringProperty(
+        options={'SKIP_SAVE'}, name="Tolerance Bands", default="",
+        description="Count the points within each of these distances, in the scene's units, separated by commas "
+        "(as 0.1, 0.5, 1 or 1 mm, 5 mm); the statistics give each band's count and fraction",
+    )
     histogram_bins: IntProperty(options={'SKIP_SAVE'}, name="Histogram Bins", default=20, soft_min=2, soft_max=200,
                                  description="Bars of the legend's histogram and of the summary's")
 
@@ -139,6 +144,10 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
             raise UserError("The heatmap's Range Max must be above Range Min")
         if self.use_signed:
             self._need_faces(context, "A signed distance (inside or outside)")
+        try:
+            bands = units.parse_lengths(context.scene, self.bands, "Tolerance Bands") if self.bands.strip() else []
+        except ValueError as error:
+            raise UserError(str(error)) from None
         targets = resolve_targets(context, self.target, self.target_collection)
         if self.use_hausdorff:
             self._need_faces(context, "The Hausdorff distance between surfaces")
@@ -167,7 +176,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
                     surfaces, source.world, STEP_POINTS if interactive else None, progress=progress.update, sign=sign,
                     workers=context.scene.closest_surface.threads))))
         distances = np.concatenate([m.distances for _, m in per_source])
-        summary = core.distance_statistics(distances, self.limit())
+        summary = core.distance_statistics(distances, self.limit(), bands)
         low, high = core.heatmap.colour_range(distances, bool(sign), *self._fixed_range())
         counts, edges = core.heatmap.histogram(distances, low, high, self.histogram_bins)
         summary.update(
@@ -302,8 +311,9 @@ def write_measurement(path, summary=True):
         item_name = {"FACES": "triangle", "EDGES": "edge", "POINTS": "vertex"}[row.element]
         names = np.array(row.targets + [""], dtype=object)[row.target]  # -1, no match: no target
         columns = [] if row.faces is None else [("face", row.faces), ("loop_triangle", row.loop_triangles)]
+        offset = row.world - row.points  # from the closest point to the point, world axes (NaN: no match)
         output_files.write_text(table, core.heatmap.csv_table(row.indices, row.world, row.points, row.distances,
-                                                              row.items, item_name, names, columns))
+                                                              row.items, item_name, names, columns, offset))
     if not summary:
         return tables
     output_files.write_summary(summary_path, measurement_record())

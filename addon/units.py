@@ -28,3 +28,21 @@ def length_format(scene, values=(), digits=4):
     factor = bpy.utils.units.to_value(settings.system, 'LENGTH', "1" + suffix)
     space = "" if suffix in ("'", '"') else " "
     return lambda value: f"{value * scale / factor:.{digits}g}{space}{suffix}"
+
+
+def parse_lengths(scene, text, option):
+    """Lengths (Blender units) from ``text``, a comma-separated list a person types in the
+    scene's units ("0.1, 0.5, 1", "2 mm, 1 cm"; a number without a unit is in the scene's
+    base unit); a :class:`ValueError` naming ``option`` for anything else or a negative one."""
+    settings = scene.unit_settings
+    values = []
+    for part in (piece.strip() for piece in text.split(",")):
+        try:
+            value = (float(part) if settings.system == 'NONE' else
+                     bpy.utils.units.to_value(settings.system, 'LENGTH', part) / settings.scale_length)
+        except ValueError:
+            raise ValueError(f"{option}: '{part}' is not a length: give numbers separated by commas, as 0.1, 0.5, 1")
+        if not 0 <= value < float("inf"):
+            raise ValueError(f"{option}: '{part}' is not a finite length >= 0")
+        values.append(value)
+    return values

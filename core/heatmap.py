@@ -60,18 +60,22 @@ def histogram(values, low, high, bins=20):
     return counts, edges
 
 
-def csv_table(indices, positions, closest, distances, items, item_name="triangle", targets=None, columns=()):
+def csv_table(indices, positions, closest, distances, items, item_name="triangle", targets=None, columns=(),
+              offsets=None):
     """Per-vertex CSV text: index, world position, closest point, distance, the index of
     the item matched, in a column named ``item_name`` (triangle, edge or vertex), then
-    ``columns``, ``(name, ints (n,))`` pairs, and with ``targets`` (n,) a last column
-    naming the target each match lies on (quoted).
+    ``columns``, ``(name, ints (n,))`` pairs, with ``offsets`` (n, 3) the columns dx, dy,
+    dz, and with ``targets`` (n,) a last column naming the target each match lies on
+    (quoted).
 
     Floats are written with 17 significant digits, so they read back exactly.
     """
-    table = np.column_stack([indices, positions, closest, distances, items, *(values for _, values in columns)])
+    extra = [] if offsets is None else [np.asarray(offsets, dtype=np.float64)]
+    table = np.column_stack([indices, positions, closest, distances, items, *(values for _, values in columns),
+                             *extra])
     names = ["index", "x", "y", "z", "closest_x", "closest_y", "closest_z", "distance", item_name,
-             *(name for name, _ in columns)]
-    formats = ["%d"] + ["%.17g"] * 7 + ["%d"] * (1 + len(columns))
+             *(name for name, _ in columns), *(["dx", "dy", "dz"] if extra else [])]
+    formats = ["%d"] + ["%.17g"] * 7 + ["%d"] * (1 + len(columns)) + ["%.17g"] * (3 * len(extra))
     lines = io.StringIO()
     np.savetxt(lines, table, delimiter=",", fmt=formats)
     if targets is None:

@@ -425,3 +425,17 @@ def test_fail_above_and_below_gate_the_exit_status_after_every_report(bpy, scene
     signed = np.array([d.value for d in source.data.attributes["surface_distance"].data])
     assert status == (3 if (signed < 0).any() else 0)
     assert json.loads(report.read_text())["check"]["below"]["count"] == int((signed < 0).sum())
+
+
+def test_bands_on_the_command_line(bpy, scene, tmp_path, capfd):
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    target = add_target(bpy)
+    source = add_source(bpy)
+    _, distances = expected_snap(bpy, world_positions(source), [target])
+    out = tmp_path / "bands.json"
+    assert command_line.run(["measure", "--source", "Source", "--target", "Target", "--bands", "0.2,0.6",
+                             "--json", str(out)]) == 0
+    bands = json.loads(out.read_text())["statistics"]["bands"]
+    assert [b["count"] for b in bands] == [int((distances <= 0.2).sum()), int((distances <= 0.6).sum())]
+    assert command_line.run(["measure", "--source", "Source", "--target", "Target", "--bands", "0.2,far"]) == 2
+    assert "Tolerance Bands: 'far' is not a length" in capfd.readouterr().err

@@ -763,3 +763,18 @@ def test_query_order_is_a_permutation_in_compact_slices():
         core.query_order(np.zeros((4, 2)))
     with pytest.raises(ValueError, match="points"):
         core.query_order([[0.0, np.nan, 0.0]])
+
+
+def test_distance_statistics_std_and_bands_against_plain_python():
+    rng = np.random.default_rng(12)
+    distances = np.concatenate([rng.normal(scale=0.4, size=300), [np.inf, -np.inf]])
+    summary = core.distance_statistics(distances, max_distance=1.0, bands=[0.1, 0.5, 2.0])
+    kept = [d for d in distances.tolist() if abs(d) <= 1.0]
+    mean = sum(kept) / len(kept)
+    assert summary["std"] == pytest.approx((sum((d - mean) ** 2 for d in kept) / len(kept)) ** 0.5, rel=1e-12)
+    for band, tolerance in zip(summary["bands"], (0.1, 0.5, 2.0)):
+        count = sum(abs(d) <= tolerance for d in distances.tolist())
+        assert band == {"tolerance": tolerance, "count": count, "fraction": count / len(distances)}
+    with pytest.raises(ValueError, match="bands must be finite tolerances >= 0"):
+        core.distance_statistics(distances, bands=[0.1, -1.0])
+    assert "bands" not in core.distance_statistics(distances)

@@ -269,3 +269,25 @@ def test_command_line_writes_csv_json_and_legend(bpy, scene, tmp_path):
     stored = np.array([d.vector[:] for d in bpy.data.objects["Probe"].data.attributes["surface_closest"].data])
     matrix = np.array(bpy.data.objects["Probe"].matrix_world)
     np.testing.assert_allclose(stored @ matrix[:3, :3].T + matrix[:3, 3], closest, atol=float32_tolerance(closest))
+
+
+def test_tolerance_bands_in_scene_units_and_offset_components(bpy, scene, tmp_path):
+    ball, probe = ball_and_probe(bpy)
+    points, closest, distances, _, _, _ = oracle(bpy, probe, ball)
+    scene.unit_settings.system = 'METRIC'
+    scene.unit_settings.scale_length = 1.0
+    assert bpy.ops.closest_surface.measure(target="Ball", bands="0.05, 250 mm, 1") == {'FINISHED'}
+    summary = json.loads(scene.closest_surface.last_measure)
+    for band, tolerance in zip(summary["bands"], (0.05, 0.25, 1.0)):
+        assert band["tolerance"] == pytest.approx(tolerance, rel=1e-6)
+        assert band["count"] == int((np.abs(distances) <= tolerance).sum())
+    assert bpy.ops.closest_surface.export_measurement(filepath=str(tmp_path / "probe.csv")) == {'FINISHED'}
+    with open(tmp_path / "probe.csv") as f:
+        rows = list(csv.DictReader(f))
+    offsets = np.array([[float(r[k]) for k in ("dx", "dy", "dz")] for r in rows])
+    np.testing.assert_allclose(offsets, points - closest, atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(offsets, axis=1), distances, rtol=1e-5, atol=1e-6)
+    with pytest.raises(RuntimeError, match="Tolerance Bands: 'wide' is not a length"):
+        bpy.ops.closest_surface.measure(target="Ball", bands="0.1, wide")
+    with pytest.raises(RuntimeError, match="Tolerance Bands: '-1' is not a finite length >= 0"):
+        bpy.ops.closest_surface.measure(target="Ball", bands="0.1, -1")
