@@ -70,6 +70,10 @@ def _parser():
                          help="also store each vertex's closest point (object space) in the 'surface_closest' attribute")
     measure.add_argument("--csv", metavar="FILE", help="write per-vertex distances as CSV (and a JSON summary beside it)")
     measure.add_argument("--legend", metavar="FILE", help="write the heatmap legend and histogram as PNG")
+    measure.add_argument("--worst", type=_non_negative_int, default=0, metavar="N",
+                         help="list the N largest deviations, one per place, with where they are")
+    measure.add_argument("--worst-radius", type=_non_negative, default=0.0, metavar="R",
+                         help="the neighbourhood one worst spot stands for (default: 2%% of the points' extent)")
     measure.add_argument("--bands", default="", metavar="TOL,TOL,...",
                          help="count the points within each of these distances (scene units, as 0.1,0.5,1 or 1mm,5mm)")
     measure.add_argument("--fail-above", type=_non_negative, metavar="TOL",
@@ -103,6 +107,13 @@ def _positive_int(text):
     value = int(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text}")
+    return value
+
+
+def _non_negative_int(text):
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text}")
     return value
 
 
@@ -143,6 +154,7 @@ def _operator_call(args):
         )
     if args.command == "measure":
         options = dict(common, source=args.source, use_signed=args.signed or args.winding_number, bands=args.bands,
+                       worst_count=args.worst, worst_radius=args.worst_radius,
                        sign_method='winding_number' if args.winding_number else 'pseudonormal',
                        use_hausdorff=args.hausdorff, hausdorff_subdivisions=args.hausdorff_subdivisions,
                        use_heatmap=args.heatmap or bool(args.legend),

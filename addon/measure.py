@@ -122,6 +122,16 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
         description="Measure the mesh's own vertices (the active shape key's positions) instead of where the viewport "
         "shows them (the shape-key mix and deforming modifiers)",
     )
+    worst_count: IntProperty(
+        options={'SKIP_SAVE'}, name="Worst Spots", default=0, soft_min=0, soft_max=1000,
+        description="List this many of the largest deviations in the statistics, one per place (each the worst "
+        "point within Spot Radius of itself); 0 lists none",
+    )
+    worst_radius: FloatProperty(
+        options={'SKIP_SAVE'}, name="Spot Radius", default=0.0, soft_min=0.0, unit='LENGTH', subtype='DISTANCE',
+        description="The neighbourhood one worst spot stands for; 0 uses 2% of the measured points' extent "
+        "(their bounding box diagonal)",
+    )
     bands: StringProperty(
         options={'SKIP_SAVE'}, name="Tolerance Bands", default="",
         description="Count the points within each of these distances, in the scene's units, separated by commas "
@@ -183,6 +193,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
             sources=[s.obj.name for s in sources], targets=[t.name for t in targets], signed=bool(sign),
             sign_method=sign, max_distance=self.limit(), histogram={"counts": counts.tolist(), "edges": edges.tolist()},
         )
+        summary.update(_extremes(per_source, targets, bool(sign), self.worst_count, self.worst_radius))
         if self.use_hausdorff:
             summary["hausdorff"] = yield from self._hausdorff(context, sources, surfaces, interactive)
         rows = []
@@ -259,6 +270,38 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
         if count > MAX_HAUSDORFF_SAMPLES:
             raise UserError(f"The Hausdorff distance at {n} subdivisions would search up to {count:,} samples of "
                             f"'{name}' (at most {MAX_HAUSDORFF_SAMPLES:,}): lower Hausdorff Subdivisions")
+
+
+def _extremes(per_source, targets, signed, count, radius):
+    """Where the largest deviation lies (and the most negative, signed), and with ``count``
+    the worst spots (see ``core.worst_spots``), each as source, index, world position,
+    closest point, distance and target."""
+    world = np.concatenate([source.world for source, _ in per_source])
+    distances = np.concatenate([matches.distances for _, matches in per_source])
+    found = np.isfinite(distances)
+    if not found.any():
+        return {}
+
+    starts = np.cumsum([0] + [len(source.indices) for source, _ in per_source])
+
+    def spot(k):
+        number = int(np.searchsorted(starts, k, side="right")) - 1
+        source, matches = per_source[number]
+        local = k - starts[number]
+        return {"source": source.obj.name, "index": int(source.indices[local]), "position": world[k].tolist(),
+                "closest": matches.points[local].tolist(), "distance": float(distances[k]),
+                "target": targets[matches.surface[local]].name}
+
+    magnitude = np.where(found, np.abs(distances), -np.inf)
+    result = {"largest": spot(int(np.argmax(magnitude)))}
+    if signed:
+        result["smallest"] = spot(int(np.argmin(np.where(found, distances, np.inf))))
+    if count:
+        if not radius:
+            radius = 0.02 * float(np.linalg.norm(np.ptp(world[found], axis=0)))
+        result["worst"] = [spot(int(k)) for k in core.worst_spots(world, distances, count, radius)]
+        result["worst_radius"] = radius
+    return result
 
 
 def format_summary(summary, length=None, noun="vertices"):

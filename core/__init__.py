@@ -21,7 +21,7 @@ from . import overlay_geometry
 from .spheres import bounding_spheres
 from .sphere_octree import SphereOctree
 from .sphere_search import SphereSearch
-from .statistics import distance_statistics
+from .statistics import distance_statistics, worst_spots
 from .structure import ClosestPoints, ItemsWithin, SearchStructure, query_order
 from .triangles import TrianglePoints, closest_points_on_triangles
 from .version import __version__
@@ -37,4 +37,5 @@ __all__ = [
     "AlignResult", "BucketGrid", "COORDINATE_LIMIT", "HausdorffResult", "ItemsWithin", "hausdorff", "hausdorff_samples", "heatmap", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "LinearSearch",
     "STRUCTURES", "SearchStructure", "overlay_geometry", "SphereOctree", "SphereSearch", "TrianglePoints",
     "__version__", "align", "bounding_spheres", "closest_points_on_triangles", "distance_statistics", "query_order",
+    "worst_spots",
 ]

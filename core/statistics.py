@@ -51,3 +51,49 @@ def distance_statistics(distances, max_distance=None, bands=()):
         np.sqrt(np.mean(kept * kept)), kept.std(), np.percentile(kept, 95),
     )
     return {**summary, **{name: float(v) for name, v in zip(names, values)}}
+
+
+def worst_spots(points, distances, count, radius):
+    """The worst deviations, one per place: indices of up to ``count`` points, largest
+    ``|distance|`` first, each the worst point within ``radius`` of itself among those not
+    already taken (greedy suppression: a spot's neighbours within ``radius`` are passed
+    over), so that the list names different places.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 3)
+        Where the distances were measured (world space).
+    distances : array_like, shape (n,)
+        Distances (signed or not); non-finite ones (no match) are never a spot.
+    count : int
+        Spots wanted (>= 0).
+    radius : float
+        Neighbourhood a spot stands for (>= 0; 0 keeps every point a spot of its own).
+
+    Returns
+    -------
+    ndarray, shape (k,), int64
+        Indices into ``points``, k <= count, by decreasing ``|distance|`` (ties: lower index first).
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    magnitude = np.abs(np.asarray(distances, dtype=np.float64).ravel())
+    if len(magnitude) != len(points):
+        raise ValueError(f"distances must have one value per point ({len(points)}); got {len(magnitude)}")
+    if isinstance(count, bool) or int(count) != count or count < 0:
+        raise ValueError(f"count must be a whole number >= 0; got {count!r}")
+    if not 0 <= radius < np.inf:
+        raise ValueError(f"radius must be a finite number >= 0; got {radius!r}")
+    # Largest first; the stable sort keeps the lower index first among equals.
+    order = np.argsort(-np.where(np.isfinite(magnitude), magnitude, -np.inf), kind="stable")
+    order = order[np.isfinite(magnitude[order])]
+    free = np.ones(len(order), dtype=bool)
+    spots = []
+    # One pass per spot (count is small), each over the remaining candidates at once.
+    while len(spots) < count and free.any():
+        first = int(np.argmax(free))
+        spot = order[first]
+        spots.append(spot)
+        free[first] = False
+        near = np.einsum("ij,ij->i", points[order] - points[spot], points[order] - points[spot]) <= radius * radius
+        free &= ~near
+    return np.array(spots, dtype=np.int64)

@@ -206,7 +206,7 @@ _NUMBER_OPTIONS = [
     ("measure", "--tolerance"), ("measure", "--range"), ("measure", "--hausdorff-subdivisions"),
     ("cursor", "--offset"), ("origins", "--offset"), ("origins", "--max-distance"), ("align", "--max-distance"),
     ("align", "--overlap"), ("align", "--iterations"), ("measure", "--fail-above"), ("measure", "--fail-below"),
-    ("measure", "--fail-fraction"),
+    ("measure", "--fail-fraction"), ("measure", "--worst"), ("measure", "--worst-radius"),
     ("build", "--leaf-size"), ("build", "--threads"),  # every command's; tried with one
 ]
 
@@ -226,7 +226,8 @@ def test_every_number_option_of_every_command_is_refused_with_status_2(bpy, scen
     before = _blend_state(bpy)
     saved = tmp_path / "out.blend"
     for command, option in _NUMBER_OPTIONS:
-        huge = "1e400" if option not in ("--hausdorff-subdivisions", "--iterations", "--leaf-size", "--threads") else None
+        huge = "1e400" if option not in ("--hausdorff-subdivisions", "--iterations", "--leaf-size", "--threads",
+                                         "--worst") else None
         for value in ("nan", "inf", "-inf", "-1", huge):
             if value is None:
                 continue
@@ -439,3 +440,28 @@ def test_bands_on_the_command_line(bpy, scene, tmp_path, capfd):
     assert [b["count"] for b in bands] == [int((distances <= 0.2).sum()), int((distances <= 0.6).sum())]
     assert command_line.run(["measure", "--source", "Source", "--target", "Target", "--bands", "0.2,far"]) == 2
     assert "Tolerance Bands: 'far' is not a length" in capfd.readouterr().err
+
+
+def test_worst_spots_and_extremes_on_the_command_line(bpy, scene, tmp_path):
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    target = add_target(bpy)
+    source = add_source(bpy)
+    points = world_positions(source)
+    closest, distances = expected_snap(bpy, points, [target])
+    out = tmp_path / "worst.json"
+    assert command_line.run(["measure", "--source", "Source", "--target", "Target", "--worst", "4", "--worst-radius",
+                             "0.5", "--json", str(out)]) == 0
+    statistics = json.loads(out.read_text())["statistics"]
+    largest = statistics["largest"]
+    assert largest["index"] == int(np.argmax(distances)) and largest["target"] == "Target"
+    np.testing.assert_allclose(largest["position"], points[largest["index"]], atol=1e-6)
+    np.testing.assert_allclose(largest["closest"], closest[largest["index"]], atol=1e-5)
+    # Greedy suppression by hand: each spot the worst point farther than 0.5 from the spots before it.
+    expected = []
+    for i in np.argsort(-distances, kind="stable"):
+        if len(expected) < 4 and all(np.linalg.norm(points[i] - points[j]) > 0.5 for j in expected):
+            expected.append(int(i))
+    assert [s["index"] for s in statistics["worst"]] == expected
+    assert command_line.run(["measure", "--source", "Source", "--target", "Target", "--signed", "--json", str(out)]) == 0
+    statistics = json.loads(out.read_text())["statistics"]
+    assert statistics["smallest"]["distance"] == pytest.approx(statistics["min"]) and "worst" not in statistics

@@ -778,3 +778,36 @@ def test_distance_statistics_std_and_bands_against_plain_python():
     with pytest.raises(ValueError, match="bands must be finite tolerances >= 0"):
         core.distance_statistics(distances, bands=[0.1, -1.0])
     assert "bands" not in core.distance_statistics(distances)
+
+
+def _worst_spots_by_hand(points, distances, count, radius):
+    """Greedy suppression, one point at a time."""
+    candidates = sorted((i for i in range(len(points)) if np.isfinite(distances[i])), key=lambda i: (-abs(distances[i]), i))
+    spots = []
+    for i in candidates:
+        if len(spots) == count:
+            break
+        if all(np.linalg.norm(points[i] - points[j]) > radius for j in spots):
+            spots.append(i)
+    return spots
+
+
+@pytest.mark.parametrize("radius", [0.0, 0.05, 0.3, 10.0])
+def test_worst_spots_name_different_places_as_greedy_suppression_does(radius):
+    rng = np.random.default_rng(4)
+    points = rng.uniform(-1, 1, (400, 3))
+    distances = rng.normal(size=400)
+    distances[::37] = np.inf  # no match: never a spot
+    distances[5] = distances[9] = 7.0  # a tie: the lower index first
+    for count in (0, 1, 8, 500):
+        spots = core.worst_spots(points, distances, count, radius)
+        assert spots.tolist() == _worst_spots_by_hand(points, distances, count, radius)
+
+
+def test_worst_spots_refuse_bad_input():
+    with pytest.raises(ValueError, match="one value per point"):
+        core.worst_spots(np.zeros((3, 3)), np.zeros(2), 1, 0.1)
+    with pytest.raises(ValueError, match="count must be a whole number >= 0"):
+        core.worst_spots(np.zeros((3, 3)), np.zeros(3), -1, 0.1)
+    with pytest.raises(ValueError, match="radius must be a finite number >= 0"):
+        core.worst_spots(np.zeros((3, 3)), np.zeros(3), 1, float("nan"))
