@@ -6,6 +6,7 @@ UI gives; ``--json`` writes the details, ``--save`` the changed scene.
 """
 
 import argparse
+import glob
 import math
 import sys
 from pathlib import Path
@@ -14,7 +15,7 @@ import bpy
 import numpy as np
 
 from .. import core
-from . import operator_base, output_files, progress
+from . import file_inputs, operator_base, output_files, progress
 from .common import UserError
 
 COMMAND_ID = "closest_surface"
@@ -43,6 +44,16 @@ def _parser():
                          help="let --save overwrite a scene saved by a newer Blender (refused otherwise)")
         return sub
 
+    def files(sub, sources=True):
+        sub.add_argument("--target-file", metavar="FILE", help="read the target from FILE (PLY, OBJ, STL, glTF)")
+        if sources:
+            sub.add_argument("--source-file", action="append", default=[], metavar="FILE",
+                             help="read a source from FILE (PLY, OBJ, STL, glTF; repeat it, or give a glob)")
+        sub.add_argument("--import-scale", type=_positive_float, default=1.0, metavar="S",
+                         help="scale what the files hold by S (say 0.001 for millimetres in a metre scene)")
+        sub.add_argument("--forward", choices=file_inputs.AXES, help="the files' forward axis (PLY, OBJ, STL)")
+        sub.add_argument("--up", choices=file_inputs.AXES, help="the files' up axis (PLY, OBJ, STL)")
+
     command("build", "build the search structure over the target and report it")
     snap = command("snap", "move the source's vertices onto the target surface")
     snap.add_argument("--source", default="", help="mesh, point cloud or curves object to move (default: the selected objects)")
@@ -53,6 +64,7 @@ def _parser():
     snap.add_argument("--max-distance", type=_non_negative, help="leave vertices farther than this")
     snap.add_argument("--influence", type=_fraction, default=1.0, help="fraction of the way to move, 0 to 1")
     snap.add_argument("--facing", action="store_true", help="ignore target faces pointing away from the vertex normal")
+    files(snap)
     measure = command("measure", "measure distances from the source's vertices to the target")
     measure.add_argument("--source", default="", help="mesh, point cloud or curves object to measure (default: the selected objects)")
     measure.add_argument("--max-distance", type=_non_negative, help="count vertices beyond this separately")
@@ -70,6 +82,7 @@ def _parser():
                          help="also store each vertex's closest point (object space) in the 'surface_closest' attribute")
     measure.add_argument("--csv", metavar="FILE", help="write per-vertex distances as CSV (and a JSON summary beside it)")
     measure.add_argument("--legend", metavar="FILE", help="write the heatmap legend and histogram as PNG")
+    files(measure)
     measure.add_argument("--worst", type=_non_negative_int, default=0, metavar="N",
                          help="list the N largest deviations, one per place, with where they are")
     measure.add_argument("--worst-radius", type=_non_negative, default=0.0, metavar="R",
@@ -100,6 +113,7 @@ def _parser():
     align.add_argument("--overlap", type=_fraction, default=1.0, help="use this fraction of the closest pairs (trimming)")
     align.add_argument("--iterations", type=_positive_int, default=100)
     align.add_argument("--coarse", action="store_true", help="start from principal axes (large misalignments)")
+    files(align)
     return parser
 
 
@@ -107,6 +121,13 @@ def _positive_int(text):
     value = int(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text}")
+    return value
+
+
+def _positive_float(text):
+    value = _finite(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text}")
     return value
 
 
@@ -261,14 +282,54 @@ def _output_paths(args):
     return paths
 
 
+def _input_files(args):
+    """The --target-file and --source-file files (globs expanded), checked before any import."""
+    try:
+        target = getattr(args, "target_file", None)
+        target = None if target is None else file_inputs.checked_file(target, "--target-file")
+        sources = []
+        for given in getattr(args, "source_file", []):
+            matched = sorted(glob.glob(given)) if glob.has_magic(given) else [given]
+            if not matched:
+                raise UserError(f"--source-file {given}: no file matches it")
+            sources += [file_inputs.checked_file(path, "--source-file") for path in matched]
+    except UserError as error:
+        raise _Stop(BAD_INPUT, str(error)) from None
+    if (target is not None and args.target) or (sources and getattr(args, "source", "")):
+        raise _Stop(BAD_INPUT, "give a file or a name for each of the target and the source, not both")
+    return target, sources
+
+
+def _import_inputs(args, target, sources):
+    """Import the files: the target's objects become the target (a collection of them if
+    several), the sources' the objects worked on."""
+    read = dict(scale=args.import_scale, forward=args.forward, up=args.up)
+    try:
+        if target is not None:
+            made, group = file_inputs.import_objects(target, "--target-file", **read)
+            if len(made) == 1:
+                args.target = made[0].name
+            else:
+                args.target_collection = group.name
+        chosen = []
+        for number, path in enumerate(sources, 1):
+            print(f"reading source {number}/{len(sources)}: {path}", file=sys.stderr)
+            chosen += file_inputs.import_objects(path, "--source-file", **read)[0]
+    except UserError as error:
+        raise _Stop(BAD_INPUT, str(error)) from None
+    return chosen or None
+
+
 def _run_checked(args, paths):
+    target_file, source_files = _input_files(args)
+    imported = _import_inputs(args, target_file, source_files)
     operator, options = _operator_call(args)
     settings = bpy.context.scene.closest_surface
     if not (args.target or args.target_collection or settings.target or settings.target_collection):
         raise _Stop(BAD_INPUT, "no target: give --target NAME or --target-collection NAME")
     if "save" in paths:
         _check_save(paths["save"], args)
-    objects = _chosen_objects(args)
+    objects = imported or _chosen_objects(args)
     view_layer = bpy.context.view_layer
     # What the command sets up is put back if the tool refuses: a refusal changes nothing.
     before = settings.threads, [o for o in view_layer.objects if o.select_get()], view_layer.objects.active

@@ -206,7 +206,8 @@ _NUMBER_OPTIONS = [
     ("measure", "--tolerance"), ("measure", "--range"), ("measure", "--hausdorff-subdivisions"),
     ("cursor", "--offset"), ("origins", "--offset"), ("origins", "--max-distance"), ("align", "--max-distance"),
     ("align", "--overlap"), ("align", "--iterations"), ("measure", "--fail-above"), ("measure", "--fail-below"),
-    ("measure", "--fail-fraction"), ("measure", "--worst"), ("measure", "--worst-radius"),
+    ("measure", "--fail-fraction"), ("measure", "--worst"), ("measure", "--worst-radius"), ("snap", "--import-scale"),
+    ("measure", "--import-scale"), ("align", "--import-scale"),
     ("build", "--leaf-size"), ("build", "--threads"),  # every command's; tried with one
 ]
 
@@ -465,3 +466,74 @@ def test_worst_spots_and_extremes_on_the_command_line(bpy, scene, tmp_path):
     assert command_line.run(["measure", "--source", "Source", "--target", "Target", "--signed", "--json", str(out)]) == 0
     statistics = json.loads(out.read_text())["statistics"]
     assert statistics["smallest"]["distance"] == pytest.approx(statistics["min"]) and "worst" not in statistics
+
+
+def _export(bpy, obj, path):
+    """``obj`` written to ``path`` by Blender's own exporter for its extension."""
+    select_only(bpy, obj)
+    exporter = {".ply": bpy.ops.wm.ply_export, ".obj": bpy.ops.wm.obj_export, ".stl": bpy.ops.wm.stl_export}
+    if path.suffix in (".gltf", ".glb"):
+        bpy.ops.export_scene.gltf(filepath=str(path), use_selection=True,
+                                  export_format='GLB' if path.suffix == ".glb" else 'GLTF_SEPARATE')
+    elif path.suffix == ".stl":
+        exporter[path.suffix](filepath=str(path), export_selected_objects=True)
+    else:
+        exporter[path.suffix](filepath=str(path), export_selected_objects=True)
+
+
+@pytest.mark.parametrize("target_format, source_format", [(".stl", ".ply"), (".obj", ".glb"), (".ply", ".obj")])
+def test_measure_from_files_with_no_blend(bpy, scene, tmp_path, target_format, source_format):
+    """Files written by Blender's exporters, read back by its importers in a fresh process
+    with no .blend: the distances are the oracle's on the original objects."""
+    import csv
+
+    target = add_target(bpy)
+    source = add_source(bpy)
+    target_file, source_file = tmp_path / f"part{target_format}", tmp_path / f"scan{source_format}"
+    _export(bpy, target, target_file)
+    _export(bpy, source, source_file)
+    out, table = tmp_path / "report.json", tmp_path / "report.csv"
+    run = launch("-b", "-c", "closest_surface", "measure", "--target-file", target_file, "--source-file", source_file,
+                 "--json", out, "--csv", table)
+    assert run.returncode == 0, run.stderr
+    # Every vertex read (formats may split vertices at seams) lies where the source's do,
+    # at the oracle's distance from the original target.
+    with open(table) as f:
+        rows = list(csv.DictReader(f))
+    positions = np.array([[float(r[k]) for k in ("x", "y", "z")] for r in rows])
+    original = world_positions(source)
+    assert np.linalg.norm(positions[:, None] - original[None], axis=2).min(axis=1).max() < 1e-5
+    _, distances = expected_snap(bpy, positions, [target])
+    np.testing.assert_allclose([float(r["distance"]) for r in rows], distances, rtol=1e-4, atol=1e-5)
+    assert json.loads(out.read_text())["statistics"]["count"] == len(rows) >= len(original)
+
+
+def test_bad_input_files_are_refused_before_any_work(bpy, scene, tmp_path, capfd):
+    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    add_target(bpy)
+    source = add_source(bpy)
+    empty, garbage, unknown = tmp_path / "empty.stl", tmp_path / "garbage.ply", tmp_path / "scan.xyz"
+    empty.write_bytes(b"")
+    garbage.write_bytes(b"this is not a ply file\n")
+    unknown.write_text("1 2 3\n")
+    cloud = tmp_path / "cloud.ply"
+    _export(bpy, source, cloud)  # then made a vertex-only PLY: a point cloud
+    mesh = bpy.data.meshes.new("Dots")
+    mesh.from_pydata(world_positions(source).tolist(), [], [])
+    dots = bpy.data.objects.new("Dots", mesh)
+    bpy.context.scene.collection.objects.link(dots)
+    _export(bpy, dots, cloud)
+    before = world_positions(source)
+    for args, message in (
+        (["--target-file", str(tmp_path / "missing.stl")], "no such file"),
+        (["--target-file", str(empty)], "the file is empty"),
+        (["--target-file", str(unknown)], "'.xyz' is not a format read here"),
+        (["--target-file", str(garbage)], "--target-file"),
+        (["--source-file", str(tmp_path / "*.nothing")], "no file matches it"),
+        (["--target-file", str(cloud)], "has no faces"),
+    ):
+        status = command_line.run(["measure", "--source", "Source", *args] if "--target-file" in args else
+                                  ["measure", "--target", "Target", *args])
+        err = capfd.readouterr().err
+        assert status == 2 and message in err and "Traceback" not in err, (args, err)
+    np.testing.assert_array_equal(world_positions(source), before)
