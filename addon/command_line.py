@@ -117,46 +117,25 @@ def _parser():
     return parser
 
 
-def _positive_int(text):
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text}")
-    return value
+def _ranged(convert, check, words):
+    """An argparse type: ``convert`` the text, then refuse NaN, infinity and values that
+    fail ``check``, saying what is wanted (``words``)."""
+    def parse(text):
+        value = convert(text)
+        if not (math.isfinite(value) and check(value)):
+            raise argparse.ArgumentTypeError(f"must be {words}, got {text}")
+        return value
+
+    parse.__name__ = convert.__name__  # argparse's "invalid float value: 'x'"
+    return parse
 
 
-def _positive_float(text):
-    value = _finite(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text}")
-    return value
-
-
-def _non_negative_int(text):
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text}")
-    return value
-
-
-def _finite(text):
-    value = float(text)
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
-    return value
-
-
-def _non_negative(text):
-    value = _finite(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
-    return value
-
-
-def _fraction(text):
-    value = float(text)
-    if not 0 <= value <= 1:
-        raise argparse.ArgumentTypeError(f"must be between 0 and 1, got {text}")
-    return value
+_positive_int = _ranged(int, lambda v: v >= 1, "a whole number >= 1")
+_non_negative_int = _ranged(int, lambda v: v >= 0, "a whole number >= 0")
+_finite = _ranged(float, lambda v: True, "a finite number")
+_non_negative = _ranged(float, lambda v: v >= 0, "a number >= 0")
+_positive_float = _ranged(float, lambda v: v > 0, "a number > 0")
+_fraction = _ranged(float, lambda v: 0 <= v <= 1, "between 0 and 1")
 
 
 def _operator_call(args):
@@ -303,6 +282,8 @@ def _input_files(args):
 def _import_inputs(args, target, sources):
     """Import the files: the target's objects become the target (a collection of them if
     several), the sources' the objects worked on."""
+    if target is None and not sources:
+        return None
     read = dict(scale=args.import_scale, forward=args.forward, up=args.up)
     try:
         if target is not None:

@@ -399,7 +399,7 @@ class SearchStructure:
             to its corners, a large one fits each inner box around the boxes a few
             levels down, and it keeps what the first such refit found about the tree
             for the next. That made the refit 31-35% faster (62k-248k triangles) and
-            the queries after it 8-28% slower (62k-1M, an earlier release): when more
+            the queries after it 8-28% slower (62k-1M triangles): when more
             than some 10k (62k triangles) to 100k (248k) queries follow a refit,
             ``tight=True`` pays for itself.
         """
