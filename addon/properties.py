@@ -43,8 +43,8 @@ def check_options(operator):
 
 def _range_text(prop):
     low, high = prop.soft_min, prop.soft_max
-    # An unset limit is the float32 (or int32) extreme.
-    if high >= 1e38 or high >= 2**31 - 1:
+    # An unset limit is the int32 extreme or beyond (float32's).
+    if high >= 2**31 - 1:
         return f"its range (at least {low:g})"
     return f"its range ({low:g} to {high:g})"
 
@@ -119,6 +119,6 @@ class AlignNormalProperties:
         that takes its Z axis along ``normal``; as it was where either direction is
         undefined (a flat Z scale, a normal blended to nothing)."""
         linear = matrix.to_3x3()
-        if linear.col[2].length == 0 or not np.any(normal) or Vector(normal).length == 0:
+        if linear.col[2].length == 0 or not np.any(normal):
             return linear
         return linear.col[2].rotation_difference(Vector(normal)).to_matrix() @ linear
