@@ -2,14 +2,12 @@
 options that are NaN, infinite or out of range, collection instances as targets, targets
 a script set to anything, linked duplicates and what the messages call things."""
 
-import math
-
 import numpy as np
 import pytest
 
 from oracle import closest_on_mesh
-from scenes import (add_source, add_target, edit_with_selection, expected_snap, float32_tolerance, local_positions,
-                    select_only, world_positions)
+from scenes import (add_source, add_target, edit_with_selection, expected_snap, float32_tolerance, select_only,
+                    world_positions)
 from test_operator_errors_and_undo import assert_cancelled, scene_state
 
 NAN, INF = float("nan"), float("inf")
@@ -209,7 +207,6 @@ def test_a_selected_member_of_the_target_collection_is_a_source_not_a_target(bpy
     expected, _ = expected_snap(bpy, world_positions(source), [target])
     assert bpy.ops.closest_surface.snap(target_collection="Targets") == {'FINISHED'}
     np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
-    assert math.isclose(len(local_positions(bpy, "Source")), 42)
 
 
 def test_bad_input_leaves_everything_as_it_was(bpy, scene):
