@@ -5,11 +5,10 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-$(shell cksum < requirements.txt | cut -d' ' -f1)
-# The core must also run on numpy 2.x (outside Blender): a second, small environment.
+# The core must also run on numpy 2.x (outside Blender): a second, small environment
+# runs every test under tests/core.
 VENV2 := .venv-numpy2
 STAMP2 := $(VENV2)/.installed-$(shell cksum < requirements-numpy2.txt | cut -d' ' -f1)
-CORE_TESTS := tests/test_core_consistency.py tests/test_core_parts.py tests/test_core_validation.py \
-	tests/test_align.py tests/test_signed.py tests/test_core_bounds.py tests/test_core_features.py
 
 # A test still running after 10 minutes (each takes seconds) prints every thread's stack,
 # so that a hang shows where it is.
@@ -35,7 +34,7 @@ system-packages:
 
 test: $(STAMP) $(STAMP2) system-packages
 	$(PY) -m pytest tests $(HANG_REPORT) $(PYTEST_ARGS)
-	$(VENV2)/bin/python -m pytest $(CORE_TESTS) $(HANG_REPORT) $(PYTEST_ARGS)
+	$(VENV2)/bin/python -m pytest tests/core $(HANG_REPORT) $(PYTEST_ARGS)
 
 demo: $(STAMP) system-packages
 	$(PY) tools/demo.py --output demo_output

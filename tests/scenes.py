@@ -5,6 +5,7 @@ and world space is applied here independently of the add-on.
 """
 
 import numpy as np
+import pytest
 
 from oracle import closest_on_mesh
 
@@ -232,3 +233,50 @@ def undo_redo_check(bpy, call, read):
     assert read() == original
     bpy.ops.ed.redo()
     assert read() == changed
+
+
+def scene_state(bpy):
+    """Everything the tools may change: vertex positions, attributes, transforms, cursor."""
+    state = {"cursor": tuple(bpy.context.scene.cursor.location)}
+    for obj in bpy.data.objects:
+        state[obj.name] = (tuple(map(tuple, obj.matrix_world)),)
+        if obj.type in {'MESH', 'POINTCLOUD', 'CURVES'}:
+            state[obj.name] += (local_positions(bpy, obj.name).tobytes(), tuple(sorted(a.name for a in obj.data.attributes)))
+    return state
+
+
+def assert_cancelled(bpy, call, message):
+    before = scene_state(bpy)
+    with pytest.raises(RuntimeError, match=message):
+        call()
+    assert scene_state(bpy) == before
+
+
+def scan_scene(bpy, degrees=20.0):
+    """Target: subdivided Suzanne, moved and rotated; source: a copy of its surface displaced."""
+    from mathutils import Matrix
+
+    bpy.ops.mesh.primitive_monkey_add(location=(0.5, 0.2, -0.1), rotation=(0.2, 0.1, 0.4))
+    target = bpy.context.object
+    target.name = "Model"
+    target.modifiers.new("Subdivision", 'SUBSURF').levels = 2
+    bpy.context.view_layer.update()
+    mesh = bpy.data.meshes.new_from_object(target.evaluated_get(bpy.context.evaluated_depsgraph_get()))
+    scan = bpy.data.objects.new("Scan", mesh)
+    bpy.context.scene.collection.objects.link(scan)
+    offset = Matrix.Translation((0.3, -0.2, 0.25)) @ Matrix.Rotation(np.radians(degrees), 4, (0.3, 0.8, 0.5))
+    scan.matrix_world = offset @ target.matrix_world
+    bpy.context.view_layer.update()
+    select_only(bpy, scan)
+    return target, scan
+
+
+def expected_on(bpy, element, points, target):
+    """Closest points on the target's evaluated edges (as segments) or vertices, and distances."""
+    co, edges = evaluated_edges(bpy, target)
+    if element == 'EDGES':
+        closest, distances, _ = closest_on_mesh(points, co, edges[:, [0, 1, 1]])
+        return closest, distances
+    gaps = np.linalg.norm(points[:, None, :] - co[None, :, :], axis=2)
+    nearest = np.argmin(gaps, axis=1)
+    return co[nearest], gaps[np.arange(len(points)), nearest]

@@ -1,4 +1,4 @@
-"""Regenerate tests/data/suzanne_level2.npz: Blender's Suzanne with two Subdivision levels,
+"""Regenerate tests/core/data/suzanne_level2.npz: Blender's Suzanne with two Subdivision levels,
 evaluated by the bpy wheel (the core tests use it without needing Blender).
 
 Usage: python tools/make_test_data.py
@@ -19,7 +19,7 @@ def main():
     import numpy as np
 
     co, tris = blender_env.suzanne(2)
-    out = ROOT / "tests" / "data" / "suzanne_level2.npz"
+    out = ROOT / "tests" / "core" / "data" / "suzanne_level2.npz"
     np.savez_compressed(out, vertices=co, triangles=tris)
     print(out)
 

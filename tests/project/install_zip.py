@@ -1,7 +1,7 @@
 """Run in a fresh process: install the built zip into the bpy wheel's Blender through the
 extension system, check it, disable and uninstall it, and print what was found as JSON.
 
-Usage: python tests/install_zip.py ZIP   (BLENDER_USER_RESOURCES must point at a temporary folder)
+Usage: python tests/project/install_zip.py ZIP   (BLENDER_USER_RESOURCES must point at a temporary folder)
 """
 
 import json

@@ -6,24 +6,7 @@ import numpy as np
 import pytest
 
 import blender_env
-from scenes import add_source, add_target, edit_with_selection, local_positions, select_only, undo_redo_check
-
-
-def scene_state(bpy):
-    """Everything the tools may change: vertex positions, attributes, transforms, cursor."""
-    state = {"cursor": tuple(bpy.context.scene.cursor.location)}
-    for obj in bpy.data.objects:
-        state[obj.name] = (tuple(map(tuple, obj.matrix_world)),)
-        if obj.type in {'MESH', 'POINTCLOUD', 'CURVES'}:
-            state[obj.name] += (local_positions(bpy, obj.name).tobytes(), tuple(sorted(a.name for a in obj.data.attributes)))
-    return state
-
-
-def assert_cancelled(bpy, call, message):
-    before = scene_state(bpy)
-    with pytest.raises(RuntimeError, match=message):
-        call()
-    assert scene_state(bpy) == before
+from scenes import add_source, add_target, assert_cancelled, edit_with_selection, local_positions, select_only, undo_redo_check
 
 
 def test_no_target(bpy, scene):

@@ -6,8 +6,8 @@ import pytest
 
 from oracle import closest_on_mesh
 from scenes import add_source, evaluated_surface, float32_tolerance, geometry_nodes, select_only, world_positions
-from test_operator_errors_and_undo import assert_cancelled
-from test_target_elements import expected_on
+from scenes import assert_cancelled
+from scenes import expected_on
 
 
 def _text(bpy):

@@ -13,20 +13,10 @@ from hypothesis import given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 
 import core
+from meshes import STRUCTURES, random_mesh, run_steps, sphere_mesh
 from oracle import all_pairs, closest_on_mesh, closest_on_triangles, exact_closest_on_mesh
 
-STRUCTURES = list(core.STRUCTURES.values())
 REL = 1e-12
-
-
-def run_steps(steps):
-    """Everything a generator yields, and the value it returns."""
-    yielded = []
-    while True:
-        try:
-            yielded.append(next(steps))
-        except StopIteration as stop:
-            return yielded, stop.value
 
 
 def size_of(vertices):
@@ -85,31 +75,6 @@ def check_float(structure_cls, vertices, triangles, points, **options):
 @pytest.fixture(params=STRUCTURES, ids=lambda c: c.__name__)
 def structure_cls(request):
     return request.param
-
-
-def random_mesh(rng, n_vertices=200, n_triangles=400):
-    vertices = rng.normal(size=(n_vertices, 3))
-    triangles = rng.integers(0, n_vertices, size=(n_triangles, 3))
-    return vertices, triangles
-
-
-def sphere_mesh(n=24):
-    """A UV sphere of unit radius (closed, with many queries' exact ties at poles)."""
-    theta = np.linspace(0, np.pi, n)[1:-1]
-    phi = np.linspace(0, 2 * np.pi, 2 * n, endpoint=False)
-    t, p = np.meshgrid(theta, phi, indexing="ij")
-    ring = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], axis=-1).reshape(-1, 3)
-    vertices = np.vstack([[0, 0, 1], ring, [0, 0, -1]])
-    rows, cols = len(theta), len(phi)
-    idx = 1 + np.arange(rows * cols).reshape(rows, cols)
-    tris = [[0, idx[0, j], idx[0, (j + 1) % cols]] for j in range(cols)]
-    for i in range(rows - 1):
-        for j in range(cols):
-            a, b, c, d = idx[i, j], idx[i + 1, j], idx[i + 1, (j + 1) % cols], idx[i, (j + 1) % cols]
-            tris += [[a, b, c], [a, c, d]]
-    last = len(vertices) - 1
-    tris += [[last, idx[-1, (j + 1) % cols], idx[-1, j]] for j in range(cols)]
-    return vertices, np.array(tris)
 
 
 def test_random_mesh_and_points(structure_cls):

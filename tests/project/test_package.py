@@ -13,7 +13,7 @@ import pytest
 
 import core
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +56,7 @@ def test_zip_holds_the_extension_and_nothing_else(built_zip):
 def test_zip_installs_enables_and_uninstalls_cleanly(built_zip, tmp_path):
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
     run = subprocess.run(
-        [sys.executable, str(ROOT / "tests" / "install_zip.py"), str(built_zip)],
+        [sys.executable, str(ROOT / "tests" / "project" / "install_zip.py"), str(built_zip)],
         env=env, capture_output=True, text=True, timeout=300,
     )
     lines = [line for line in run.stdout.splitlines() if line.startswith("RESULT ")]

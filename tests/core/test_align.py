@@ -5,7 +5,7 @@ import pytest
 
 import core
 from core.align import POOR_FIT, _rodrigues
-from test_core_consistency import sphere_mesh
+from meshes import sphere_mesh
 
 
 @pytest.fixture(scope="module")

@@ -10,9 +10,9 @@ pytest_plugins = ["pytester"]
 
 @pytest.mark.parametrize("ci, outcome", [("true", "failed"), ("", "skipped")])
 def test_skips_fail_in_ci(pytester, monkeypatch, ci, outcome):
-    here = Path(__file__).resolve().parent
-    shutil.copy(here / "conftest.py", pytester.path / "conftest.py")
-    shutil.copytree(here.parent / "tools", pytester.path.parent / "tools", dirs_exist_ok=True)
+    tests = Path(__file__).resolve().parents[1]
+    shutil.copy(tests / "conftest.py", pytester.path / "conftest.py")
+    shutil.copytree(tests.parent / "tools", pytester.path.parent / "tools", dirs_exist_ok=True)
     pytester.makepyfile(test_skipping="import pytest\n\ndef test_needs_something():\n    pytest.skip('missing dependency')\n")
     monkeypatch.setenv("CI", ci)
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider")

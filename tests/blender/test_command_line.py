@@ -12,7 +12,7 @@ import blender_env
 from scenes import (add_cloud, add_curves, add_source, add_target, expected_snap, float32_tolerance, select_only,
                     world_positions)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def launch(*args, timeout=300):
@@ -353,7 +353,7 @@ def test_objects_chooses_what_snap_and_origins_move(bpy, scene):
 
 
 def test_a_failure_of_the_work_exits_1_and_records_it(bpy, scene, tmp_path, capfd):
-    from test_align_operator import scan_scene
+    from scenes import scan_scene
 
     command_line = sys.modules[blender_env.MODULE].addon.command_line
     _, scan = scan_scene(bpy)

@@ -6,7 +6,7 @@ import pytest
 import core
 from oracle import closest_on_mesh, hausdorff_samples as oracle_samples
 from core.signed import METHODS as SIGN_METHODS
-from test_core_consistency import STRUCTURES, sphere_mesh
+from meshes import STRUCTURES, sphere_mesh
 
 
 def torus_mesh(major=1.0, minor=0.35, nu=40, nv=20):

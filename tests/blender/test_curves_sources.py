@@ -8,7 +8,7 @@ import pytest
 from oracle import closest_on_mesh
 from scenes import (CURVE_SIZES, add_curves, add_target, evaluated_surface, expected_snap, float32_tolerance,
                     select_only, undo_redo_check, world_positions)
-from test_operator_errors_and_undo import assert_cancelled
+from scenes import assert_cancelled
 
 def local_points(obj, name="position"):
     """Per-element access, independent of the add-on's bulk reads (the positions through

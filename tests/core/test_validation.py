@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import core
-from test_core_consistency import STRUCTURES
+from meshes import STRUCTURES
 
 TRIANGLE = (np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]]))
 

@@ -8,7 +8,7 @@ import pytest
 from oracle import closest_on_mesh
 from scenes import (add_source, add_target, edit_with_selection, expected_snap, float32_tolerance, select_only,
                     world_positions)
-from test_operator_errors_and_undo import assert_cancelled, scene_state
+from scenes import assert_cancelled, scene_state
 
 NAN, INF = float("nan"), float("inf")
 

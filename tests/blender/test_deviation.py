@@ -14,9 +14,9 @@ import blender_env
 from oracle import closest_on_mesh, closest_on_triangles, hausdorff_samples
 from scenes import (edit_with_selection, evaluated_surface, float32_tolerance, geometry_nodes, select_only,
                     world_positions)
-from test_operator_errors_and_undo import assert_cancelled
+from scenes import assert_cancelled
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def addon():

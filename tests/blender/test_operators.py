@@ -10,7 +10,7 @@ import blender_env
 from oracle import closest_on_mesh
 from scenes import (add_source, add_target, evaluated_surface, expected_snap, float32_tolerance,
                     edit_with_selection, local_positions, select_only, world_positions)
-from test_operator_errors_and_undo import assert_cancelled
+from scenes import assert_cancelled
 
 
 def snap(bpy, **options):

@@ -7,28 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scenes import select_only, undo_redo_check
+from scenes import scan_scene, undo_redo_check
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def scan_scene(bpy, degrees=20.0):
-    """Target: subdivided Suzanne, moved and rotated; source: a copy of its surface displaced."""
-    from mathutils import Matrix
-
-    bpy.ops.mesh.primitive_monkey_add(location=(0.5, 0.2, -0.1), rotation=(0.2, 0.1, 0.4))
-    target = bpy.context.object
-    target.name = "Model"
-    target.modifiers.new("Subdivision", 'SUBSURF').levels = 2
-    bpy.context.view_layer.update()
-    mesh = bpy.data.meshes.new_from_object(target.evaluated_get(bpy.context.evaluated_depsgraph_get()))
-    scan = bpy.data.objects.new("Scan", mesh)
-    bpy.context.scene.collection.objects.link(scan)
-    offset = Matrix.Translation((0.3, -0.2, 0.25)) @ Matrix.Rotation(np.radians(degrees), 4, (0.3, 0.8, 0.5))
-    scan.matrix_world = offset @ target.matrix_world
-    bpy.context.view_layer.update()
-    select_only(bpy, scan)
-    return target, scan
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_align_recovers_the_transform(bpy, scene):

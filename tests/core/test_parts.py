@@ -12,9 +12,9 @@ import pytest
 
 import core
 from oracle import closest_on_mesh, closest_on_triangles, exact_squared_distance
-from test_core_consistency import STRUCTURES, random_mesh, run_steps, sphere_mesh
+from meshes import STRUCTURES, random_mesh, run_steps, sphere_mesh
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_closest_points_on_triangles_matches_exact_oracle():
@@ -648,7 +648,7 @@ _FAULTS_SCRIPT = """
 import resource
 import numpy as np
 import core
-from test_core_consistency import sphere_mesh
+from meshes import sphere_mesh
 v, t = sphere_mesh(32)  # about 4k triangles
 tree = core.CovarianceTree(v, t)
 points = np.random.default_rng(0).normal(size=(30000, 3))

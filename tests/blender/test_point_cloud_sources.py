@@ -11,7 +11,7 @@ import blender_env
 from oracle import closest_on_mesh
 from scenes import (add_cloud, add_curves, add_source, add_target, evaluated_surface, expected_snap, float32_tolerance,
                     local_positions, select_only, undo_redo_check, world_positions)
-from test_operator_errors_and_undo import assert_cancelled
+from scenes import assert_cancelled
 
 
 def point_values(cloud, name):
@@ -117,7 +117,7 @@ def test_point_cloud_sources_refuse_what_they_lack(bpy, scene):
 
 
 def test_align_moves_a_point_cloud_scan_onto_its_model(bpy, scene):
-    from test_align_operator import scan_scene
+    from scenes import scan_scene
 
     target, scan = scan_scene(bpy)
     moved = np.array(scan.matrix_world)

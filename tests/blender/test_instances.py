@@ -5,7 +5,7 @@ import pytest
 
 from oracle import closest_on_mesh
 from scenes import add_source, evaluated_with_instances, float32_tolerance, scatter, select_only, world_positions
-from test_operator_errors_and_undo import assert_cancelled
+from scenes import assert_cancelled
 
 
 def test_snap_onto_the_instances_too(bpy, scene):

@@ -7,21 +7,10 @@ import numpy as np
 import pytest
 
 import blender_env
-from oracle import closest_on_mesh, closest_on_triangles
+from oracle import closest_on_triangles
 from scenes import (add_source, add_target, evaluated_edges, expected_snap, float32_tolerance, select_only,
                     world_positions)
-from test_operator_errors_and_undo import assert_cancelled
-
-
-def expected_on(bpy, element, points, target):
-    """Closest points on the target's evaluated edges (as segments) or vertices, and distances."""
-    co, edges = evaluated_edges(bpy, target)
-    if element == 'EDGES':
-        closest, distances, _ = closest_on_mesh(points, co, edges[:, [0, 1, 1]])
-        return closest, distances
-    gaps = np.linalg.norm(points[:, None, :] - co[None, :, :], axis=2)
-    nearest = np.argmin(gaps, axis=1)
-    return co[nearest], gaps[np.arange(len(points)), nearest]
+from scenes import assert_cancelled, expected_on
 
 
 def point_cloud(bpy, name="Cloud", count=400, seed=3):

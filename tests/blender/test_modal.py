@@ -14,8 +14,8 @@ import blender_env
 from oracle import closest_on_mesh, hausdorff_samples
 from scenes import (add_source, add_target, edit_with_selection, evaluated_surface, expected_snap, float32_tolerance,
                     select_only, world_positions)
-from test_align_operator import scan_scene
-from test_operator_errors_and_undo import scene_state
+from scenes import scan_scene
+from scenes import scene_state
 
 RUNNING = ({'RUNNING_MODAL'}, {'PASS_THROUGH'})
 # Per driven call: the events sent and what ``invoke`` then ``modal`` returned for each.
