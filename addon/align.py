@@ -5,6 +5,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from mathutils import Matrix
 
 from .. import core
+from .drawing.geometry import capped
 from . import units
 from .common import UserError, WorkFailed, check_editable, check_evaluated, put_transform, source_object, transform_state
 from .operator_base import SteppedOperator, poll_modes
@@ -160,7 +161,7 @@ def _world_points(obj, depsgraph):
     if len(vertices) < 3:
         raise UserError(f"'{obj.name}' has fewer than 3 vertices: nothing to fit")
     if len(vertices) > _MAX_POINTS:
-        vertices = vertices[core.overlay_geometry.capped(len(vertices), _MAX_POINTS)]
+        vertices = vertices[capped(len(vertices), _MAX_POINTS)]
     return vertices
 
 

@@ -8,7 +8,7 @@ sampled once into a lookup table and applied to every vertex with numpy.
 import bpy
 import numpy as np
 
-from .. import core
+from .drawing import colours
 from . import undo_state
 
 COLOR_ATTRIBUTE = "surface_distance_color"
@@ -48,8 +48,8 @@ def apply(source, distances, signed, low=None, high=None, clamp=True):
     """Colour a source's measured vertices; returns (low, high, lut) for the legend."""
     texture = ramp_texture(signed)
     lut = ramp_lut(texture)
-    low, high = core.heatmap.colour_range(distances, signed, low, high)
-    rgba = core.heatmap.colours(distances, lut, low, high, clamp)
+    low, high = colours.colour_range(distances, signed, low, high)
+    rgba = colours.colours(distances, lut, low, high, clamp)
     source.store_colour_attribute(COLOR_ATTRIBUTE, rgba)
     return low, high, lut
 

@@ -10,6 +10,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from bpy_extras.io_utils import ExportHelper
 
 from .. import core
+from .drawing import colours
 from . import heatmap, legend, output_files, overlay, undo_state, units
 from .common import UserError, check_editable
 from .operator_base import STEP_POINTS, SteppedOperator, poll_modes
@@ -187,8 +188,8 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
                     workers=context.scene.closest_surface.threads))))
         distances = np.concatenate([m.distances for _, m in per_source])
         summary = core.distance_statistics(distances, self.limit(), bands)
-        low, high = core.heatmap.colour_range(distances, bool(sign), *self._fixed_range())
-        counts, edges = core.heatmap.histogram(distances, low, high, self.histogram_bins)
+        low, high = colours.colour_range(distances, bool(sign), *self._fixed_range())
+        counts, edges = core.histogram(distances, low, high, self.histogram_bins)
         summary.update(
             sources=[s.obj.name for s in sources], targets=[t.name for t in targets], signed=bool(sign),
             sign_method=sign, max_distance=self.limit(), histogram={"counts": counts.tolist(), "edges": edges.tolist()},
@@ -355,7 +356,7 @@ def write_measurement(path, summary=True):
         names = np.array(row.targets + [""], dtype=object)[row.target]  # -1, no match: no target
         columns = [] if row.faces is None else [("face", row.faces), ("loop_triangle", row.loop_triangles)]
         offset = row.world - row.points  # from the closest point to the point, world axes (NaN: no match)
-        output_files.write_text(table, core.heatmap.csv_table(row.indices, row.world, row.points, row.distances,
+        output_files.write_text(table, core.csv_table(row.indices, row.world, row.points, row.distances,
                                                               row.items, item_name, names, columns, offset))
     if not summary:
         return tables

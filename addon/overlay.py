@@ -1,6 +1,6 @@
 """Viewport overlay: the search tree's nodes and the last matches, drawn with ``gpu``.
 
-Geometry comes from ``core.overlay_geometry``; batches are made on the first draw after
+Geometry comes from ``drawing.geometry``; batches are made on the first draw after
 the data or the settings change, never at import or register time. Drawing is
 ``draw(batches, viewport_size, ...)``, a function of its data and the viewport size, so
 tests and the demo draw it offscreen from a camera (see :func:`render_offscreen`).
@@ -11,14 +11,13 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from .. import core
+from .drawing import geometry
 from . import undo_state
 from .common import is_target_type
 from .offscreen import draw_pixels
 from .settings import scene_settings
 from .surface import cached_surface
 
-geometry = core.overlay_geometry
 
 _state = {"handle": None, "key": None, "batches": None, "note": ""}
 # Last matches per source object: (source points, closest points, distances), world

@@ -8,22 +8,28 @@ many times through the same interface::
     result.points, result.distances, result.indices, result.barycentric
     pairs = tree.within_distance(points, 0.5)   # every triangle within reach of each point
     pairs.indices[pairs.offsets[i]:pairs.offsets[i + 1]]
+
+The folders follow the course notes: ``kernels/`` (closest point on a triangle,
+spheres, frames), ``tree/`` (the flat tree, its build and the one traversal),
+``structures/`` (one module per search method) and ``measures/`` (signed distances,
+winding numbers, Hausdorff, alignment, statistics). ``docs/architecture.md`` maps them.
 """
 
-from ._checks import COORDINATE_LIMIT
-from .align import AlignResult, align
-from .bucket_grid import BucketGrid
-from . import heatmap
-from .hausdorff import HausdorffResult, hausdorff, hausdorff_samples
-from .covariance_tree import CovarianceTree
-from .linear_search import LinearSearch
-from . import overlay_geometry
-from .spheres import bounding_spheres
-from .sphere_octree import SphereOctree
-from .sphere_search import SphereSearch
-from .statistics import distance_statistics, worst_spots
-from .structure import ClosestPoints, ItemsWithin, SearchStructure, query_order
-from .triangles import TrianglePoints, closest_points_on_triangles
+from .kernels.morton import query_order
+from .kernels.spheres import bounding_spheres
+from .kernels.triangles import TrianglePoints, closest_points_on_triangles
+from .measures.align import AlignResult, align
+from .measures.hausdorff import HausdorffResult, hausdorff, hausdorff_samples
+from .measures.statistics import distance_statistics, worst_spots
+from .measures.tables import csv_table, histogram
+from .structures.bucket_grid import BucketGrid
+from .structures.covariance_tree import CovarianceTree
+from .structures.linear_search import LinearSearch
+from .structures.results import ClosestPoints, ItemsWithin
+from .structures.search_structure import SearchStructure
+from .structures.sphere_octree import SphereOctree
+from .structures.sphere_search import SphereSearch
+from .validation import COORDINATE_LIMIT
 from .version import __version__
 
 #: Every search structure, by name.
@@ -34,8 +40,9 @@ STRUCTURES = {
 DEFAULT_STRUCTURE = CovarianceTree
 
 __all__ = [
-    "AlignResult", "BucketGrid", "COORDINATE_LIMIT", "HausdorffResult", "ItemsWithin", "hausdorff", "hausdorff_samples", "heatmap", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "LinearSearch",
-    "STRUCTURES", "SearchStructure", "overlay_geometry", "SphereOctree", "SphereSearch", "TrianglePoints",
-    "__version__", "align", "bounding_spheres", "closest_points_on_triangles", "distance_statistics", "query_order",
+    "AlignResult", "BucketGrid", "COORDINATE_LIMIT", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE",
+    "HausdorffResult", "ItemsWithin", "LinearSearch", "STRUCTURES", "SearchStructure", "SphereOctree",
+    "SphereSearch", "TrianglePoints", "__version__", "align", "bounding_spheres", "closest_points_on_triangles",
+    "csv_table", "distance_statistics", "hausdorff", "hausdorff_samples", "histogram", "query_order",
     "worst_spots",
 ]

@@ -79,10 +79,10 @@ def render(bpy, camera):
 
 
 def box_edge_midpoints(corners):
-    """Midpoints of the 12 edges of each box (k, 8, 3) -> (12k, 3)."""
-    from core.overlay_geometry import BOX_EDGES
-
-    return ((corners[:, BOX_EDGES[:, 0]] + corners[:, BOX_EDGES[:, 1]]) / 2).reshape(-1, 3)
+    """Midpoints of the 12 edges of each box (k, 8, 3) -> (12k, 3): an edge joins two
+    corners whose indices differ in one bit (bit k chooses the side along axis k)."""
+    edges = np.array([(i, i | 1 << k) for i in range(8) for k in range(3) if not i >> k & 1])
+    return ((corners[:, edges[:, 0]] + corners[:, edges[:, 1]]) / 2).reshape(-1, 3)
 
 
 def test_root_box_edges_appear_where_they_project(bpy, slab):

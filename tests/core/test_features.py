@@ -101,7 +101,7 @@ def exact_features(p, a, b, c):
 
 def kernel_feature(p, a, b, c):
     """The feature the core's triangle kernel reports, in the same words."""
-    from core.triangles import TriangleFrames
+    from core.kernels.triangles import TriangleFrames
 
     columns = [np.array([[x] for x in corner], dtype=np.float64) for corner in (a, b, c)]
     frames = TriangleFrames(*columns)

@@ -5,7 +5,7 @@ import pytest
 
 import core
 from oracle import closest_on_mesh, hausdorff_samples as oracle_samples
-from core.signed import METHODS as SIGN_METHODS
+from core.measures.signed import METHODS as SIGN_METHODS
 from meshes import STRUCTURES, sphere_mesh
 
 

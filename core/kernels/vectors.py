@@ -1,5 +1,6 @@
 """Vector helpers on component lists: three 1D arrays ``[x, y, z]`` instead of (n, 3)
-rows, which numpy processes several times faster; and the gather every hot loop uses."""
+rows, which numpy processes several times faster; and the gather every hot loop uses.
+"""
 
 import numpy as np
 

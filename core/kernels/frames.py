@@ -14,11 +14,19 @@ from .vectors import cross3, dot3, gather, least_aligned_axis, set_rows
 
 # Below this many sets, one LAPACK call beats the closed form's per-call overhead.
 _FEW = 256
+
+
 # Second moments in the order the sums are given: xx, xy, xz, yy, yz, zz.
 PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+
 _FIRST, _SECOND = np.array(PAIRS).T
+
+
 # A symmetric matrix's nine entries, row by row, as rows of PAIRS.
 _MATRIX = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])
+
+
 # Components for cross products: a x b = a[_NEXT] b[_LAST] - a[_LAST] b[_NEXT].
 _NEXT, _LAST = np.array([1, 2, 0]), np.array([2, 0, 1])
 

@@ -1,21 +1,28 @@
 """Rigid (optionally scaled) registration of points onto a surface: ICP with exact
-closest points on the triangles, not on a sampled copy of the mesh."""
+closest points on the triangles, not on a sampled copy of the mesh.
+"""
 
 from dataclasses import dataclass, field
 from itertools import product
 
 import numpy as np
 
-from ._checks import as_points
-from .structure import SearchStructure
+from ..structures.search_structure import SearchStructure
+from ..validation import as_points
 
 METHODS = ("point_to_plane", "point_to_point")
+
+
 # Iterations without a better RMS after which ICP counts as converged (see align).
 STALL_ITERATIONS = 10
+
+
 # A fit whose RMS is above this share of the target's size (its bounding box diagonal)
 # is poor: the right pose leaves only the scan's noise (0.3-0.6% of the size for noise of
 # 0.3-1%), a wrong local minimum several percent (3.5% for Suzanne turned 3 rad).
 POOR_FIT = 0.01
+
+
 # A 180-degree turn of the fitted source about one of its principal axes whose RMS is
 # within this factor of the fit's: the shape is nearly symmetric and the pose ambiguous.
 SYMMETRY_FACTOR = 1.5

@@ -2,9 +2,11 @@
 
 import numpy as np
 
-from .structure import MORTON_BITS, SearchStructure, box_table, morton_codes, squared_box_distance
-from .tree import FlatTree, run_starts
-from .vectors import gather
+from ..kernels.boxes import box_table, squared_box_distance
+from ..kernels.morton import MORTON_BITS, morton_codes
+from ..kernels.vectors import gather
+from ..tree.flat_tree import FlatTree, run_starts
+from .search_structure import SearchStructure
 
 _MAX_LEVEL = MORTON_BITS  # finest grid: 1024 cells along the longest side, as the codes
 

@@ -12,8 +12,8 @@ from functools import cached_property
 
 import numpy as np
 
-from .triangles import TURNS, TriangleFrames, screen_error
-from .vectors import gather
+from ..kernels.triangles import TURNS, TriangleFrames, screen_error
+from ..kernels.vectors import gather
 
 
 class TriangleItems:

@@ -2,10 +2,12 @@
 
 import numpy as np
 
-from .spheres import SphereAccess, item_spheres
-from .structure import SearchStructure, outward_float32
-from .tree import FlatTree
-from .vectors import gather
+from ..kernels.boxes import outward_float32
+from ..kernels.spheres import item_spheres
+from ..kernels.vectors import gather
+from ..tree.flat_tree import FlatTree
+from .search_structure import SearchStructure
+from .sphere_access import SphereAccess
 
 # (query, triangle) sphere tests held at once.
 _PAIR_BUDGET = 1 << 21

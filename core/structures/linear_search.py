@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from .structure import SearchStructure
-from .tree import FlatTree
+from ..tree.flat_tree import FlatTree
+from .search_structure import SearchStructure
 
 # Consecutive items per leaf: bounds the temporaries, prunes nothing.
 _CHUNK = 4096

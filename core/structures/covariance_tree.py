@@ -2,19 +2,24 @@
 
 import numpy as np
 
-from ._checks import check_count, check_length
-from .structure import SearchStructure, outward_float32
-from .frames import moment_sums, principal_frames
-from .tree import BUILD_CHUNK, build_tree, padded_positions, run_starts, segment_chunks, segment_positions
-from .vectors import gather
-
+from ..kernels.boxes import outward_float32
+from ..kernels.frames import moment_sums, principal_frames
+from ..kernels.vectors import gather
+from ..tree.build import BUILD_CHUNK, build_tree
+from ..tree.flat_tree import padded_positions, run_starts, segment_chunks, segment_positions
+from ..validation import check_count, check_length
+from .search_structure import SearchStructure
 
 # A refit takes each inner node's box around the boxes this many levels down rather
 # than around every leaf box beneath it; below this many leaves the levels' call
 # overhead costs more than the pairs it saves, and a refit fits like a build (at 2.7k
 # leaves 11% faster than by levels; at 5.5k and 11k leaves 5% slower).
 REFIT_LEVELS = 4
+
+
 _REFIT_MIN_LEAVES = 1 << 12
+
+
 # Nodes at depths divisible by this take a frame from their own covariance; the others
 # take their parent's frame turned a quarter about z, so they split along its y axis.
 # Every second level: builds 8-13% faster than every level, queries within noise (3 and

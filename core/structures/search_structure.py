@@ -1,85 +1,19 @@
 """The interface every search structure implements, and what they share."""
 
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from functools import partial
-from typing import Optional
 
 import numpy as np
 
-from ._checks import as_max_distance, as_points, as_triangles, check_range, largest_magnitude
-from .items import PointItems, TriangleItems
-from .tree import QUERY_BLOCK, nearest, node_anchors, segment_positions, within
-from .vectors import gather, shifted
-from .version import __version__
-
-
-@dataclass
-class ClosestPoints:
-    """Result of :meth:`SearchStructure.closest_points` for ``n`` query points.
-
-    Attributes
-    ----------
-    points : ndarray, shape (n, 3), float64
-        Closest point on the mesh surface (or the closest cloud point); NaN where
-        nothing lies within ``max_distance``.
-    distances : ndarray, shape (n,), float64
-        Distance to ``points``; inf where nothing lies within ``max_distance``.
-    indices : ndarray, shape (n,), int64
-        Triangle (or cloud point) index, the lowest one among exact ties; -1 where
-        nothing lies within ``max_distance``.
-    barycentric : ndarray, shape (n, 3), float64, or None
-        Weights of the triangle's corners (in the order the triangle lists them) that
-        give ``points``; NaN where not found; None for point clouds.
-    """
-
-    points: np.ndarray
-    distances: np.ndarray
-    indices: np.ndarray
-    barycentric: Optional[np.ndarray]
-
-    @property
-    def found(self):
-        """Boolean mask, shape (n,): a closest point lies within ``max_distance``."""
-        return self.indices >= 0
-
-
-@dataclass
-class ItemsWithin:
-    """Result of :meth:`SearchStructure.within_distance` for ``n`` query points: ``k``
-    (point, item) pairs, point by point.
-
-    Attributes
-    ----------
-    offsets : ndarray, shape (n + 1,), int64
-        The pairs of point ``i`` are ``offsets[i]:offsets[i + 1]``, in no particular
-        order, or nearest first (equal distances by lower index) when asked for.
-    indices : ndarray, shape (k,), int64
-        Triangle (or cloud point) index of each pair.
-    distances : ndarray, shape (k,), float64
-        Distance from the point to the item.
-    points : ndarray, shape (k, 3), float64
-        The closest point on the triangle (or the cloud point itself).
-    barycentric : ndarray, shape (k, 3), float64, or None
-        Weights of the triangle's corners (in the order the triangle lists them) that
-        give ``points``; None for point clouds.
-    """
-
-    offsets: np.ndarray
-    indices: np.ndarray
-    distances: np.ndarray
-    points: np.ndarray
-    barycentric: Optional[np.ndarray]
-
-    @property
-    def counts(self):
-        """Pairs per query point, shape (n,), int64."""
-        return np.diff(self.offsets)
-
-    @property
-    def queries(self):
-        """The query point of each pair, shape (k,), int64."""
-        return np.repeat(np.arange(len(self.offsets) - 1), self.counts)
+from ..kernels.morton import morton_order
+from ..kernels.vectors import gather, shifted
+from ..memory import settle_allocator
+from ..tree.flat_tree import segment_positions
+from ..tree.items import PointItems, TriangleItems
+from ..tree.traversal import QUERY_BLOCK, nearest, node_anchors, within
+from ..validation import as_max_distance, as_points, as_triangles, check_range, largest_magnitude
+from ..version import __version__
+from .results import ClosestPoints, ItemsWithin
 
 
 class SearchStructure:
@@ -133,7 +67,7 @@ class SearchStructure:
 
     def _construct(self, vertices, triangles, options):
         """The build, as a generator (see :meth:`build_in_steps`)."""
-        _settle_allocator()
+        settle_allocator()
         unknown = sorted(set(options) - set(self.defaults))
         if unknown:
             raise TypeError(
@@ -226,13 +160,13 @@ class SearchStructure:
             ``"winding_number"`` (inside where the generalised winding number exceeds
             1/2) on open meshes, meshes with holes or some inverted faces.
         """
-        from .signed import signed_distances
+        from ..measures.signed import signed_distances
 
         return signed_distances(self, points, method, max_distance)
 
     def winding_numbers(self, points):
         """Generalised winding number of the mesh at each point, shape (n,)."""
-        from .signed import winding_numbers
+        from ..measures.winding import winding_numbers
 
         self._check_complete()
         return winding_numbers(self, as_points("points", points))
@@ -262,7 +196,7 @@ class SearchStructure:
                                indices=np.empty(n, dtype=np.int64),
                                barycentric=np.full((n, 3), np.nan) if self.is_mesh else None)
         pairs = np.full((n, 2), -1, dtype=np.int64) if features else None
-        order = _morton_order(local)
+        order = morton_order(local)
         step = self._query_block()
         if workers > 1:
             # Threads gain from longer arrays: more of the time is in numpy's loops, outside the GIL.
@@ -332,7 +266,7 @@ class SearchStructure:
         limit_sq = as_max_distance(max_distance, len(points))
         local = np.subtract(points.T, self.origin[:, None], order="C")
         n = len(points)
-        order = _morton_order(local)
+        order = morton_order(local)
         step = self._query_block()
         blocks = []  # per block: its queries, their pair counts, and the pairs' ids, distances, points, weights
         for start in range(0, n, step):
@@ -618,98 +552,9 @@ def _nearest_first(query, distances, ids, count):
     return by
 
 
-def outward_float32(low, high):
-    """float32 copies of bounds rounded outwards, so the boxes only grow."""
-    low32, high32 = low.astype(np.float32), high.astype(np.float32)
-    # Every value moves out by at least one float32 step, more than the conversion's
-    # half step: |x| 2**-23 is one to two steps, the smallest subnormal covers zero.
-    # About ten times faster than nextafter where the conversion rounded inwards.
-    step, tiny = np.float32(2.0 ** -23), np.float32(np.finfo(np.float32).smallest_subnormal)
-    return low32 - (np.abs(low32) * step + tiny), high32 + (np.abs(high32) * step + tiny)
-
-
-def box_table(low, high):
-    """(6, k) float32 table of box bounds (rows low x, y, z, high x, y, z), rounded outwards."""
-    low32, high32 = outward_float32(low, high)
-    return np.ascontiguousarray(np.concatenate([low32.T, high32.T]))
-
-
-def squared_box_distance(px, py, pz, table, nodes, slack):
-    """Squared distance from float32 points to the boxes ``table[:, nodes]``, less ``slack``."""
-    g = gather(table, nodes, axis=1)
-    total = None
-    slack = np.float32(slack)
-    # Against an array of zeros: against the scalar 0, np.maximum takes 3 times as long
-    # (numpy 1.26 and 2.x).
-    zero = np.zeros(len(nodes), dtype=np.float32)
-    for k, p in enumerate((px, py, pz)):
-        gap = np.maximum(np.maximum(g[k] - p, p - g[k + 3]) - slack, zero)
-        total = gap * gap if total is None else total + gap * gap
-    return total
-
-
-def query_order(points):
-    """The order in which queries are searched: a permutation of ``points`` along a
-    Morton (Z-order) curve.
-
-    Parameters
-    ----------
-    points : array_like, shape (n, 3)
-
-    Returns
-    -------
-    ndarray, shape (n,), int64
-        Consecutive slices of it hold points close together, so searching them one call
-        each (to show progress or to stop in between) costs about what one call for all
-        does: at 1M triangles 100k points in slices of 16k in this order took 1.0-1.06
-        times as long, in a random order 1.3-1.4 times.
-    """
-    return _morton_order(np.ascontiguousarray(as_points("points", points).T))
-
-
-def _morton_order(columns):
-    """Permutation that sorts points (rows x, y, z, shape (3, n)) along a Morton
-    (Z-order) curve."""
-    if columns.shape[1] < 2:
-        return np.arange(columns.shape[1])
-    low = [float(c.min()) for c in columns]
-    extent = max(float(c.max()) - lo for c, lo in zip(columns, low))
-    return np.argsort(morton_codes(columns, low, extent, _ORDER_BITS).astype(np.uint16), kind="stable")
-
-
-# Bits of a Morton code per axis (_spread_bits's masks hold exactly 10).
-MORTON_BITS = 10
-# The queries' order needs only 32 cells a side: their codes fit 16 bits, which numpy
-# sorts by radix, 10 times as fast as 64-bit codes (queries ran 2-5% faster, 1k-1M
-# triangles), and blocks of queries stay compact.
-_ORDER_BITS = 5
-
-
-def morton_codes(columns, low, extent, bits=MORTON_BITS):
-    """Morton (Z-order) codes, uint64, of points (three 1D arrays, x, y, z) in the cube
-    of side ``extent`` from ``low``, ``2**bits`` cells a side (the last closed)."""
-    code = np.zeros(len(columns[0]), dtype=np.uint64)
-    extent = extent or 1.0  # every point in one cell
-    for k, (column, lo) in enumerate(zip(columns, low)):
-        # Divide first: 1024 / extent overflows for extents below about 1e-302.
-        cell = ((column - lo) / extent * float(1 << bits)).astype(np.intp)
-        np.minimum(cell, (1 << bits) - 1, out=cell)
-        code |= gather(_SPREAD_BITS, cell) << np.uint64(k)
-    return code
-
-
-def _spread_bits(v):
-    """Insert two zero bits between each of the low 10 bits."""
-    v = v & np.uint64(0x3FF)
-    v = (v | (v << np.uint64(16))) & np.uint64(0x030000FF)
-    v = (v | (v << np.uint64(8))) & np.uint64(0x0300F00F)
-    v = (v | (v << np.uint64(4))) & np.uint64(0x030C30C3)
-    v = (v | (v << np.uint64(2))) & np.uint64(0x09249249)
-    return v
-
-
 # The key under which a pickled structure records the release that pickled it.
 _PICKLED_BY = "closest_surface_version"
+
 
 # The share of a build's progress that the tree's levels take (the rest: items and bounds;
 # 48% of a covariance tree's build at 1M triangles, 50% at 16k).
@@ -724,27 +569,3 @@ def _rescaled(steps, low, high):
         except StopIteration as done:
             return done.value
         yield low + (high - low) * fraction
-
-
-# glibc's malloc hands the free memory at the top of its heap back to the system once
-# more than twice its mmap threshold lies there, and raises that threshold (from 128 kB,
-# up to 32 MB) to the largest mmapped block freed. The build and search loops allocate
-# and free temporaries of some hundred kB by the thousand: with the starting threshold
-# their pages went back and forth, and faulting them in again took a fifth of the time
-# at 4k triangles (builds and near queries; 2-10% at 62k). Freeing one untouched 31 MB
-# block first, as any process that once held such an array has done, lets them reuse
-# the heap's pages. Elsewhere (other allocators, or thresholds set by mallopt) it is a
-# free allocation of untouched memory.
-_SETTLING_BYTES = 31 << 20
-_allocator_settled = False
-
-
-def _settle_allocator():
-    global _allocator_settled
-    if not _allocator_settled:
-        np.empty(_SETTLING_BYTES, dtype=np.uint8)  # freed at once
-        _allocator_settled = True
-
-
-# Every MORTON_BITS value spread: one take per axis instead of the shifts.
-_SPREAD_BITS = _spread_bits(np.arange(1 << MORTON_BITS, dtype=np.uint64))

@@ -14,11 +14,9 @@ Two ways to decide inside from outside:
 
 import numpy as np
 
-from .tree import segment_positions
+from .winding import winding_numbers
 
 METHODS = ("pseudonormal", "winding_number")
-# Nodes farther than this many times their radius are summed as dipoles.
-_DIPOLE_RATIO = 2.5
 
 
 def signed_distances(structure, points, method="pseudonormal", max_distance=None):
@@ -40,80 +38,6 @@ def signed_distances(structure, points, method="pseudonormal", max_distance=None
         inside[found] = winding_numbers(structure, points[found]) > 0.5
     result.distances = np.where(inside, -result.distances, result.distances)
     return result
-
-
-def winding_numbers(structure, points):
-    """Generalised winding number of the mesh at each point, shape (n,), float64.
-
-    About 1 inside a closed outward-oriented mesh, 0 outside, fractional near holes.
-    """
-    if not structure.is_mesh:
-        raise TypeError("winding numbers need a mesh (triangles)")
-    data = _dipoles(structure)
-    tree = structure.tree
-    local = np.asarray(points, dtype=np.float64).reshape(-1, 3) - structure.origin
-    total = np.zeros(len(local))
-    q = np.arange(len(local))
-    nodes = np.zeros(len(local), dtype=np.int64)
-    while q.size:
-        offset = data["centre"][nodes] - local[q]
-        distance = np.linalg.norm(offset, axis=1)
-        far = distance > _DIPOLE_RATIO * data["radius"][nodes]
-        if far.any():
-            contribution = np.einsum("ij,ij->i", data["area"][nodes[far]], offset[far]) / distance[far] ** 3
-            total += np.bincount(q[far], weights=contribution, minlength=len(local))
-        near_leaf = ~far & (tree.child_count[nodes] == 0)
-        if near_leaf.any():
-            lq, leaves = q[near_leaf], nodes[near_leaf]
-            counts = tree.item_count[leaves]
-            items = segment_positions(tree.item_start[leaves], counts)
-            iq = np.repeat(lq, counts)
-            total += np.bincount(iq, weights=_solid_angles(structure, local[iq], items), minlength=len(local))
-        inner = ~far & ~near_leaf
-        counts = tree.child_count[nodes[inner]]
-        q, nodes = np.repeat(q[inner], counts), segment_positions(tree.first_child[nodes[inner]], counts)
-    return total / (4.0 * np.pi)
-
-
-def _solid_angles(structure, local_points, items):
-    """Signed solid angle of triangles (leaf-order ``items``) seen from each point."""
-    a, b, c = (corner - local_points for corner in structure._items.corners_of(items))
-    la, lb, lc = (np.linalg.norm(v, axis=1) for v in (a, b, c))
-    numerator = np.einsum("ij,ij->i", a, np.cross(b, c))
-    denominator = (la * lb * lc + np.einsum("ij,ij->i", a, b) * lc
-                   + np.einsum("ij,ij->i", b, c) * la + np.einsum("ij,ij->i", c, a) * lb)
-    return 2.0 * np.arctan2(numerator, denominator)
-
-
-def _dipoles(structure):
-    """Per node: area-weighted normal sum, area centroid and a radius holding every corner."""
-    return structure._items.derived("dipoles", lambda: _node_dipoles(structure))
-
-
-def _node_dipoles(structure):
-    a, b, c = structure._items.corners
-    area = 0.5 * np.cross(b - a, c - a)  # area vectors, leaf order
-    size = np.linalg.norm(area, axis=1)
-    centroid = (a + b + c) / 3.0
-    tree = structure.tree
-    k = tree.node_count
-    node_area = np.empty((k, 3))
-    node_centre = np.empty((k, 3))
-    node_radius = np.empty(k)
-    for depth in range(tree.depth + 1):
-        nodes = tree.level(depth)
-        counts = tree.item_count[nodes]
-        positions = segment_positions(tree.item_start[nodes], counts)
-        seg = np.cumsum(counts) - counts
-        weight = np.add.reduceat(size[positions], seg)
-        node_area[nodes] = np.add.reduceat(area[positions], seg, axis=0)
-        weighted = np.add.reduceat(centroid[positions] * size[positions, None], seg, axis=0)
-        plain = np.add.reduceat(centroid[positions], seg, axis=0) / counts[:, None]
-        node_centre[nodes] = np.where(weight[:, None] > 0, weighted / np.maximum(weight, 1e-300)[:, None], plain)
-        owner = np.repeat(node_centre[nodes], counts, axis=0)
-        reach = np.max([np.linalg.norm(corner[positions] - owner, axis=1) for corner in (a, b, c)], axis=0)
-        node_radius[nodes] = np.maximum.reduceat(reach, seg)
-    return {"area": node_area, "centre": node_centre, "radius": node_radius}
 
 
 def _pseudonormals(structure, indices, features):

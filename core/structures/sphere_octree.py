@@ -2,11 +2,13 @@
 
 import numpy as np
 
-from ._checks import check_count, check_length
-from .spheres import SphereAccess, item_spheres
-from .structure import SearchStructure, box_table, outward_float32, squared_box_distance
-from .tree import build_tree
-from .vectors import gather
+from ..kernels.boxes import box_table, outward_float32, squared_box_distance
+from ..kernels.spheres import item_spheres
+from ..kernels.vectors import gather
+from ..tree.build import build_tree
+from ..validation import check_count, check_length
+from .search_structure import SearchStructure
+from .sphere_access import SphereAccess
 
 
 class SphereOctree(SphereAccess, SearchStructure):

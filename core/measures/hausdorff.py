@@ -5,7 +5,7 @@ from typing import Optional
 
 import numpy as np
 
-from ._checks import as_points, check_count, check_length
+from ..validation import as_points, check_count, check_length
 
 # Every point of a triangle lies within its longest edge over sqrt(3) of one of its
 # corners (the equilateral triangle's circumradius is the worst case; an obtuse one's

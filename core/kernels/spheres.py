@@ -76,18 +76,3 @@ def item_spheres(items):
     if not items.is_mesh:
         return items.corner_columns[0].copy(), np.zeros(items.count)
     return sphere_columns(*(list(corner) for corner in items.corner_columns))
-
-
-class SphereAccess:
-    """For structures built on the triangles' bounding spheres."""
-
-    def spheres(self):
-        """Bounding sphere of every triangle in triangle order, world space.
-
-        Returns
-        -------
-        centres : ndarray, shape (m, 3), float64
-        radii : ndarray, shape (m,), float64
-        """
-        centres, radii = item_spheres(self._items)
-        return centres.T[self._inverse] + self.origin, radii[self._inverse]

@@ -8,301 +8,38 @@ point to anything under a node; :func:`nearest` (and :func:`within` for every it
 within reach) does the rest for all of them.
 """
 
-from dataclasses import dataclass
 from functools import partial
 
 import numpy as np
 
-from .vectors import gather
+from ..kernels.vectors import gather
+from .flat_tree import segment_positions
 
 _NO_ITEM = np.iinfo(np.int64).max
+
+
 # Items evaluated per batch of (query, item) pairs: keeps temporaries in cache-sized
 # blocks and memory bounded for structures with large leaves.
 _ITEM_BATCH = 1 << 16
+
+
 # Queries traversed together: fewer, longer numpy calls. 8192 made queries near the
 # surface 5-10% faster than 4096 at 1k-1M triangles, and far from it -2% to +12% (noisy);
 # 12288 and 16384 gained no more.
 QUERY_BLOCK = 8192
-# Items a build handles at once: the per-level temporaries stay in cache. 64k against
-# 32k: builds 5-6% faster at 62k triangles (a level is one chunk, half the calls),
-# within noise at 248k-1M; queries after it tested 0-1.2% more boxes.
-BUILD_CHUNK = 1 << 16
-
-
-@dataclass
-class FlatTree:
-    """Node arrays of a tree, breadth-first.
-
-    Attributes
-    ----------
-    first_child, child_count : ndarray, shape (k,), int64
-        Children of node ``i`` are ``first_child[i] : first_child[i] + child_count[i]``;
-        ``child_count == 0`` marks a leaf.
-    item_start, item_count : ndarray, shape (k,), int64
-        The node's items in leaf order.
-    level_start : ndarray, shape (depth + 2,), int64
-        Nodes of depth ``d`` are ``level_start[d] : level_start[d + 1]``.
-    """
-
-    first_child: np.ndarray
-    child_count: np.ndarray
-    item_start: np.ndarray
-    item_count: np.ndarray
-    level_start: np.ndarray
-
-    @property
-    def fanout(self):
-        """Children of every inner node when they all have the same number, else 0."""
-        if not hasattr(self, "_fanout"):
-            counts = np.unique(self.child_count[self.child_count > 0])
-            self._fanout = int(counts[0]) if len(counts) == 1 else 0
-        return self._fanout
-
-    @property
-    def leaves_in_item_order(self):
-        """Leaf ids by their first item (ties in node order): their items are then
-        0..m-1 in turn. Read-only, computed once."""
-        if not hasattr(self, "_leaves_in_item_order"):
-            leaves = np.flatnonzero(self.child_count == 0)
-            self._leaves_in_item_order = leaves[np.argsort(self.item_start[leaves], kind="stable")]
-            self._leaves_in_item_order.flags.writeable = False
-        return self._leaves_in_item_order
-
-    @property
-    def node_count(self):
-        return len(self.child_count)
-
-    @property
-    def depth(self):
-        """Depth of the deepest level (the root has depth 0)."""
-        return len(self.level_start) - 2
-
-    def level(self, depth):
-        """Node ids at ``depth`` (empty beyond the deepest level)."""
-        if depth < 0 or depth > self.depth:
-            return np.empty(0, dtype=np.int64)
-        return np.arange(self.level_start[depth], self.level_start[depth + 1])
-
-    def merge_up(self, per_item, reduce):
-        """Per node, ``reduce`` (a ufunc like ``np.minimum``) over its items' values.
-
-        ``per_item`` is (m,) or (m, c) in leaf order. Leaves reduce their items; inner
-        nodes reduce their children's results, level by level upwards: O(m + nodes).
-        """
-        out = np.empty((self.node_count,) + per_item.shape[1:], dtype=per_item.dtype)
-        # reduceat wants increasing starts: in item order the leaves' items are 0..m-1
-        # in turn, so each leaf reduces its own slice of ``per_item`` as it is.
-        leaves = self.leaves_in_item_order
-        out[leaves] = reduce.reduceat(per_item, self.item_start[leaves], axis=0)
-        for depth in range(self.depth - 1, -1, -1):
-            nodes = self.level(depth)
-            inner = nodes[self.child_count[nodes] > 0]
-            if inner.size:
-                # The children of a level's inner nodes are the next level's nodes, in order.
-                first = self.first_child[inner]
-                block = out[first[0]:first[-1] + self.child_count[inner[-1]]]
-                out[inner] = reduce.reduceat(block, first - first[0], axis=0)
-        return out
-
-
-
-def segment_positions(starts, counts):
-    """Concatenate ``arange(s, s + c)`` over the pairs of ``starts`` and ``counts``."""
-    total = int(counts.sum())
-    if total == 0:
-        return np.empty(0, dtype=np.int64)
-    offsets = np.cumsum(counts) - counts
-    return np.repeat(starts - offsets, counts) + np.arange(total)
-
-
-def padded_positions(starts, counts, width):
-    """(width, k) table of segment positions: column i holds ``starts[i]`` onwards,
-    the segment's last position repeated past its ``counts[i]`` (min and max are unchanged)."""
-    return starts + np.minimum(np.arange(width)[:, None], np.maximum(counts - 1, 0))
-
-
-def segment_chunks(counts, size):
-    """Split consecutive segments of ``counts`` into runs of about ``size`` elements.
-
-    Returns ``(first, last)`` index pairs: segments ``first:last`` hold at most ``size``
-    elements together, unless a single segment is larger on its own.
-    """
-    ends = np.cumsum(counts)
-    if not len(counts):
-        return []
-    if ends[-1] <= size:  # small trees: one chunk, no search
-        return [(0, len(counts))]
-    chunks, first = [], 0
-    while first < len(counts):
-        begin = ends[first - 1] if first else 0
-        last = max(first + 1, int(np.searchsorted(ends, begin + size, side="right")))
-        chunks.append((first, last))
-        first = last
-    return chunks
-
-
-def build_tree(fields, split, max_depth=48, expected_depth=1):
-    """Build a :class:`FlatTree` over items, level by level: a generator that yields,
-    after each level, the estimated fraction built (levels done over
-    ``expected_depth + 1``, kept below 1) and returns ``(tree, order)``.
-
-    Parameters
-    ----------
-    fields : list of ndarray, each shape (m,)
-        Per-item values the split needs (say, sort point coordinates), in item order.
-        The builder keeps them permuted with the items so that every node's values are
-        a contiguous slice, and processes each level in chunks of whole nodes of about
-        ``BUILD_CHUNK`` items: the temporaries stay in cache.
-    split : callable
-        ``split(values, seg, counts, depth) -> (labels, n_groups, splits)``, called
-        with consecutive nodes of one level: ``values`` are the item ids followed by
-        ``fields``, each sliced to those nodes' items; node ``i`` owns
-        ``values[k][seg[i]:seg[i] + counts[i]]``. ``splits`` (k,) bool says which nodes
-        divide; ``labels`` gives, for every item of the dividing nodes in node order, a
-        group in ``0..n_groups-1`` (integers, or bool for two groups). Empty groups are
-        dropped; a division that leaves everything in one group falls back to halving
-        the range, so that the build always terminates. Calls come in breadth-first
-        node order, once for every node.
-    max_depth : int
-        Nodes at this depth become leaves (whatever ``split`` says).
-    expected_depth : int
-        The depth the leaves are expected at, for the fractions yielded.
-
-    Returns
-    -------
-    tree : FlatTree
-    order : ndarray, shape (m,), int64
-        Item ids in leaf order.
-    """
-    count = len(fields[0]) if fields else 0
-    order = np.empty(count, dtype=np.int64)
-    # Items of nodes still dividing, node after node; leaves leave these arrays.
-    active = [np.arange(count, dtype=np.int64)] + [np.asarray(f) for f in fields]
-    starts = np.zeros(1, dtype=np.int64)  # each node's first position in the final order
-    counts = np.array([count], dtype=np.int64)
-    levels = []  # per level: item starts, item counts, child counts
-    for depth in range(max_depth + 1):
-        seg = np.cumsum(counts) - counts
-        ends = seg + counts
-        child_counts = np.zeros(len(counts), dtype=np.int64)
-        moved, child_starts, child_sizes = [], [], []  # positions in ``active`` of the next level's items
-        for first, last in segment_chunks(counts, BUILD_CHUNK):
-            lo, hi = seg[first], ends[last - 1]
-            values = [a[lo:hi] for a in active]
-            c_counts, c_seg = counts[first:last], seg[first:last] - lo
-            labels, n_groups, splits = split(values, c_seg, c_counts, depth)
-            if depth == max_depth:
-                splits = np.zeros(last - first, dtype=bool)
-            if not splits.all():
-                done = ~splits
-                order[segment_positions(starts[first:last][done], c_counts[done])] = values[0][np.repeat(done, c_counts)]
-            if splits.any():
-                n_groups = max(n_groups, 2)
-                perm, sizes = _group_within_nodes(labels, n_groups, c_counts[splits])
-                # Index arrays composed, one take per field and level: no masked copies.
-                moved.append(lo + (perm if splits.all() else gather(np.flatnonzero(np.repeat(splits, c_counts)), perm)))
-                # Each group's first position, from one running count over the flat
-                # (node, group) sizes: reductions along rows of (k, 2) arrays are slow.
-                sizes = sizes.ravel()
-                node_starts = starts[first:last][splits]
-                before = np.cumsum(sizes) - sizes
-                offsets = before + np.repeat(node_starts - before[::n_groups], n_groups)
-                nonempty = sizes > 0
-                if nonempty.all():
-                    child_counts[first:last][splits] = n_groups
-                    child_starts.append(offsets)
-                    child_sizes.append(sizes)
-                else:
-                    child_counts[first + np.flatnonzero(splits)] = nonempty.reshape(-1, n_groups).sum(axis=1)
-                    child_starts.append(offsets[nonempty])
-                    child_sizes.append(sizes[nonempty])
-        levels.append((starts, counts, child_counts))
-        if not moved:
-            break
-        yield min((depth + 1) / (expected_depth + 1), 0.99)
-        moved = np.concatenate(moved)
-        active = [gather(a, moved) for a in active]
-        starts, counts = np.concatenate(child_starts), np.concatenate(child_sizes)
-    sizes = [len(level[0]) for level in levels]
-    child_count = np.concatenate([level[2] for level in levels])
-    first_child = 1 + np.cumsum(child_count) - child_count
-    tree = FlatTree(
-        first_child=np.where(child_count > 0, first_child, -1),
-        child_count=child_count,
-        item_start=np.concatenate([level[0] for level in levels]),
-        item_count=np.concatenate([level[1] for level in levels]),
-        level_start=np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
-    )
-    return tree, order
-
-
-def _group_within_nodes(labels, n_groups, node_counts):
-    """Stable permutation grouping each node's items by label, and the group sizes.
-
-    The nodes' items are consecutive, ``node_counts`` of them each. A node whose items
-    all share one label is halved instead (its first half labelled 0, the rest 1), so
-    that every node divides. Returns ``perm`` with ``new[i] = old[perm[i]]`` and
-    ``sizes`` (nodes, n_groups).
-    """
-    starts = np.cumsum(node_counts) - node_counts
-    if n_groups == 2:
-        return _split_within_nodes(labels, starts, node_counts)
-    labels = np.asarray(labels)
-    single = np.minimum.reduceat(labels, starts) == np.maximum.reduceat(labels, starts)
-    labels = _halve(labels, single, starts, node_counts)
-    # A stable sort by (node, label) is the permutation. Keys of 16 bits sort by radix,
-    # in O(items): 6-10 times as fast as placing each group's items by a running count
-    # (63k items in 8 groups); wider keys take a merge sort, still about twice as fast.
-    groups = len(node_counts) * n_groups
-    kind = np.uint16 if groups <= 1 << 16 else np.int64
-    key = np.repeat(np.arange(0, groups, n_groups, dtype=kind), node_counts) + labels.astype(kind)
-    sizes = np.bincount(key, minlength=groups).reshape(len(node_counts), n_groups)
-    return np.argsort(key, kind="stable"), sizes
-
-
-def _split_within_nodes(labels, starts, node_counts):
-    """:func:`_group_within_nodes` for labels 0 and 1 (binary trees): one count of ones
-    per node finds the nodes to halve and sizes the groups, and the items of each kind,
-    in order, are written where their nodes' zeros and ones go (group steps of builds
-    43-50% faster at 62k-1M triangles than placing every item by a running count)."""
-    ones_mask = np.asarray(labels, dtype=bool)  # bool labels (a byte each) or 0/1 integers
-    ones = np.add.reduceat(ones_mask, starts, dtype=np.intp)
-    single = (ones == 0) | (ones == node_counts)
-    if single.any():
-        ones_mask = _halve(ones_mask, single, starts, node_counts)
-        ones[single] = node_counts[single] - node_counts[single] // 2
-    sizes = np.empty((len(ones), 2), dtype=np.intp)  # np.stack costs 10 us a call
-    np.subtract(node_counts, ones, out=sizes[:, 0])
-    sizes[:, 1] = ones
-    # In the new order each node holds its zeros, then its ones.
-    to_ones = np.repeat(np.tile(np.array([False, True]), len(ones)), sizes.ravel())
-    perm = np.empty(len(ones_mask), dtype=np.intp)
-    perm[to_ones] = np.flatnonzero(ones_mask)
-    perm[~to_ones] = np.flatnonzero(~ones_mask)
-    return perm, sizes
-
-
-def _halve(labels, single, starts, node_counts):
-    """``labels`` with each node where ``single`` holds labelled 0 in its first half
-    and 1 in the rest."""
-    if not single.any():
-        return labels
-    node = np.repeat(np.arange(len(node_counts)), node_counts)
-    rank = np.arange(len(labels)) - np.repeat(starts, node_counts)
-    stuck = single[node]
-    labels = labels.copy()
-    labels[stuck] = rank[stuck] >= (node_counts[node[stuck]] // 2)
-    return labels
 
 
 # Fanouts up to this expand by one strided write per child (binary trees, octrees).
 _STRIDED_FANOUT = 8
+
 
 # Every this many levels, each query's upper bound is tightened from the anchor points
 # of the nodes it keeps. Anchors made queries at 1M triangles 9-14% faster than two
 # re-seeding descents did; since the traversal starts below the seed path, every second
 # level is 1-6% faster far from the surface than every third, and within 2% near it.
 ANCHOR_EVERY = 2
+
+
 # Leaves kept by the traversal wait until there are this many (query, leaf) pairs per
 # query: fewer, longer batches; near the surface 3-7% faster than visiting every level's.
 LEAF_WAIT = 2
@@ -492,15 +229,6 @@ def _tighten_by_anchors(items, anchors, q, nodes, px, py, pz, normals, prune_sq)
     # The margin covers the rounding of the squared distance (a few units in the last place).
     sq *= 1.0 + 1e-12
     np.minimum.at(prune_sq, q, sq)
-
-
-def run_starts(values):
-    """Boolean mask of the first element of each run of equal values."""
-    flags = np.empty(len(values), dtype=bool)
-    if len(values):
-        flags[0] = True
-        np.not_equal(values[1:], values[:-1], out=flags[1:])
-    return flags
 
 
 def _first_minimum(q, values, count):

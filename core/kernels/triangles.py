@@ -17,18 +17,24 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._checks import as_points
+from ..validation import as_points
 from .vectors import cross3, dot3, gather, least_aligned_axis, set_rows, sub3
 
 # Below this height relative to the longest edge a triangle is treated as a segment:
 # the third corner moves by at most a few units in the last place.
 _DEGENERATE_HEIGHT = 4.0 * np.finfo(np.float64).eps
+
+
 # Triangles framed at once: 16k made frames 5-8% faster than 8k at 4k-248k triangles.
 _CHUNK = 1 << 14
+
+
 # Cyclic turns of the corners (0, 1, 2), by the input corner that comes first: frame
 # corner k is input corner TURNS[first, k], and input corner j frame corner
 # _FRAME_CORNERS[first, j].
 TURNS = np.array([[0, 1, 2], [1, 2, 0], [2, 0, 1]])
+
+
 _FRAME_CORNERS = np.argsort(TURNS, axis=1)
 
 
@@ -273,11 +279,17 @@ def closest_points_on_triangles(points, a, b, c):
 
 # Stored float64 rows: A (3), ex (3), ey (3), L, cx, cy.
 _STORED = 12
+
+
 # Rows of _fields: A, ex, ey, ez (3 each), L, AC's unit vector and length, BC's unit
 # vector and length, the interior's y floor, cx, cy; a distance needs all but the last two.
 _SCREENED = 20
+
+
 # See screen_error.
 _SCREEN_RELATIVE = 4e-6
+
+
 _SCREEN_FLOOR = 1e-21
 
 
