@@ -3,6 +3,7 @@
 import numpy as np
 
 from ..tree.flat_tree import segment_positions
+from ..tree.traversal import traverse
 
 # Nodes farther than this many times their radius are summed as dipoles.
 _DIPOLE_RATIO = 2.5
@@ -15,30 +16,46 @@ def winding_numbers(structure, points):
     """
     if not structure.is_mesh:
         raise TypeError("winding numbers need a mesh (triangles)")
-    data = _dipoles(structure)
-    tree = structure.tree
     local = np.asarray(points, dtype=np.float64).reshape(-1, 3) - structure.origin
-    total = np.zeros(len(local))
-    q = np.arange(len(local))
-    nodes = np.zeros(len(local), dtype=np.int64)
-    while q.size:
-        offset = data["centre"][nodes] - local[q]
+    collector = WindingCollector(structure, local)
+    n = len(local)
+    traverse(structure.tree, collector, np.arange(n), np.zeros(n, dtype=np.int64))
+    return collector.total / (4.0 * np.pi)
+
+
+class WindingCollector:
+    """The traversal's result set for winding numbers: a node far enough from a query
+    (beyond ``_DIPOLE_RATIO`` times its radius) is summed whole as a dipole and not
+    descended into; the triangles of the near leaves are summed exactly."""
+
+    def __init__(self, structure, local):
+        self.structure, self.local = structure, local
+        self.dipoles = _dipoles(structure)
+        self.total = np.zeros(len(local))
+
+    def joining(self, depth):
+        return False
+
+    def prune(self, depth, q, nodes):
+        data, n = self.dipoles, len(self.local)
+        offset = data["centre"][nodes] - self.local[q]
         distance = np.linalg.norm(offset, axis=1)
         far = distance > _DIPOLE_RATIO * data["radius"][nodes]
         if far.any():
             contribution = np.einsum("ij,ij->i", data["area"][nodes[far]], offset[far]) / distance[far] ** 3
-            total += np.bincount(q[far], weights=contribution, minlength=len(local))
-        near_leaf = ~far & (tree.child_count[nodes] == 0)
-        if near_leaf.any():
-            lq, leaves = q[near_leaf], nodes[near_leaf]
-            counts = tree.item_count[leaves]
-            items = segment_positions(tree.item_start[leaves], counts)
-            iq = np.repeat(lq, counts)
-            total += np.bincount(iq, weights=_solid_angles(structure, local[iq], items), minlength=len(local))
-        inner = ~far & ~near_leaf
-        counts = tree.child_count[nodes[inner]]
-        q, nodes = np.repeat(q[inner], counts), segment_positions(tree.first_child[nodes[inner]], counts)
-    return total / (4.0 * np.pi)
+            self.total += np.bincount(q[far], weights=contribution, minlength=n)
+        return q, nodes, ~far, None
+
+    def leaves(self, q, leaves, bound):
+        tree = self.structure.tree
+        counts = tree.item_count[leaves]
+        items = segment_positions(tree.item_start[leaves], counts)
+        iq = np.repeat(q, counts)
+        self.total += np.bincount(iq, weights=_solid_angles(self.structure, self.local[iq], items),
+                                  minlength=len(self.local))
+
+    def level_done(self, depth, q, nodes):
+        pass
 
 
 def _solid_angles(structure, local_points, items):

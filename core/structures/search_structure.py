@@ -1,7 +1,6 @@
 """The interface every search structure implements, and what they share."""
 
 from concurrent.futures import ThreadPoolExecutor
-from functools import partial
 
 import numpy as np
 
@@ -10,7 +9,9 @@ from ..kernels.vectors import gather, shifted
 from ..memory import settle_allocator
 from ..tree.flat_tree import segment_positions
 from ..tree.items import PointItems, TriangleItems
-from ..tree.traversal import QUERY_BLOCK, nearest, node_anchors, within
+from ..tree.nearest import nearest, node_anchors
+from ..tree.queries import QUERY_BLOCK, QueryBlock, SearchedTree
+from ..tree.within import within
 from ..validation import as_max_distance, as_points, as_triangles, check_range, largest_magnitude
 from ..version import __version__
 from .results import ClosestPoints, ItemsWithin
@@ -203,14 +204,12 @@ class SearchStructure:
             step *= 2
         blocks = [order[start:start + step] for start in range(0, n, step)]
 
+        searched = self._searched()
+
         def search(block):
             px, py, pz = gather(local, block, axis=1)
-            lower_bound, coords32, error = self._screening(px, py, pz)
             block_normals = None if normals is None else tuple(np.ascontiguousarray(normals[block, k]) for k in range(3))
-            best_sq, best_id = nearest(
-                self.tree, self._items, self._order, lower_bound, px, py, pz,
-                limit_sq[block], block_normals, self._seed_side, coords32, self._anchors, error,
-            )
+            best_sq, best_id = nearest(searched, QueryBlock.of(searched, px, py, pz, limit_sq[block], block_normals))
             # Answered while the block is in cache: 12-22% less time than answering all
             # points at the end.
             self._answer_block(result, pairs, block, best_sq, best_id, px, py, pz)
@@ -269,12 +268,11 @@ class SearchStructure:
         order = morton_order(local)
         step = self._query_block()
         blocks = []  # per block: its queries, their pair counts, and the pairs' ids, distances, points, weights
+        searched = self._searched()
         for start in range(0, n, step):
             block = order[start:start + step]
             px, py, pz = gather(local, block, axis=1)
-            lower_bound, coords32, error = self._screening(px, py, pz)
-            iq, pos, sq, closest, weights = within(self.tree, self._items, lower_bound, px, py, pz, limit_sq[block],
-                                                   coords32, error)
+            iq, pos, sq, closest, weights = within(searched, QueryBlock.of(searched, px, py, pz, limit_sq[block]))
             ids, distances = gather(self._order, pos), np.sqrt(sq)
             by = _nearest_first(iq, distances, ids, len(block)) if nearest_first else _by_query(iq, len(block))
             iq, ids, distances = (gather(a, by) for a in (iq, ids, distances))
@@ -301,15 +299,10 @@ class SearchStructure:
                 result.barycentric[to] = weights
         return result
 
-    def _screening(self, px, py, pz):
-        """For a block of queries (local coordinates): the float32 lower bound on node
-        distances, the float32 coordinates it takes, and the error of the items'
-        float32 screen (None where items are measured exactly at once); the slack and
-        the error cover float32's rounding for these points."""
-        point_bound = max(largest_magnitude(c) for c in (px, py, pz))
-        slack = 4e-6 * (point_bound + self._extent)
-        coords32 = tuple(c.astype(np.float32) for c in (px, py, pz))
-        return partial(self._lower_bound, slack=slack), coords32, self._items.screen_error(point_bound, self._extent)
+    def _searched(self):
+        """The tree and items as the traversal sees them (a :class:`SearchedTree`)."""
+        return SearchedTree(self.tree, self._items, self._order, self._lower_bound, self._extent,
+                            self._seed_side, self._anchors)
 
     def refit(self, vertices, triangles=None, tight=False):
         """Move the vertices (same count) and update the bounds.

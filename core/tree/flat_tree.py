@@ -35,6 +35,14 @@ class FlatTree:
         return self._fanout
 
     @property
+    def is_leaf(self):
+        """Boolean mask, shape (k,): the node has no children. Read-only, computed once."""
+        if not hasattr(self, "_is_leaf"):
+            self._is_leaf = self.child_count == 0
+            self._is_leaf.flags.writeable = False
+        return self._is_leaf
+
+    @property
     def leaves_in_item_order(self):
         """Leaf ids by their first item (ties in node order): their items are then
         0..m-1 in turn. Read-only, computed once."""

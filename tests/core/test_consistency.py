@@ -319,7 +319,7 @@ def test_normals_with_nothing_facing_find_nothing(structure_cls):
 
 
 def test_workers_give_identical_results(structure_cls):
-    from core.tree.traversal import QUERY_BLOCK
+    from core.tree.queries import QUERY_BLOCK
 
     rng = np.random.default_rng(15)
     vertices, triangles = random_mesh(rng, 300, 500)
@@ -459,7 +459,7 @@ def test_within_distance_scales_and_far_from_origin(structure_cls, scale, offset
 
 
 def test_within_distance_checks_its_input_and_reports_progress(structure_cls):
-    from core.tree.traversal import QUERY_BLOCK
+    from core.tree.queries import QUERY_BLOCK
 
     rng, vertices, triangles, _ = mesh_or_cloud(26, False, 100, 150, 0)
     structure = structure_cls(vertices, triangles)

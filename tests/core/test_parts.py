@@ -695,9 +695,10 @@ def test_traversal_skips_empty_leaves():
     # No builder makes empty leaves, but the FlatTree format allows them: here the
     # root's first child is one, so it is every query's seed leaf and its only leaf
     # at depth 1. With the zero lower bound every node is visited.
-    from core.tree.items import PointItems
     from core.tree.flat_tree import FlatTree
-    from core.tree.traversal import nearest
+    from core.tree.items import PointItems
+    from core.tree.nearest import nearest
+    from core.tree.queries import QueryBlock, SearchedTree
 
     tree = FlatTree(
         first_child=np.array([1, -1, 3, -1, -1]),
@@ -709,10 +710,9 @@ def test_traversal_skips_empty_leaves():
     rng = np.random.default_rng(5)
     cloud = rng.normal(size=(5, 3))
     queries = rng.normal(size=(20, 3))
-    best_sq, best_id = nearest(
-        tree, PointItems(cloud), np.arange(5), lambda px, py, pz, nodes: np.zeros(len(nodes)),
-        *queries.T.copy(), np.full(20, np.inf),
-    )
+    searched = SearchedTree(tree, PointItems(cloud), np.arange(5), lambda px, py, pz, nodes, slack: np.zeros(len(nodes)),
+                            extent=float(np.abs(cloud).max()))
+    best_sq, best_id = nearest(searched, QueryBlock.of(searched, *queries.T.copy(), np.full(20, np.inf)))
     squared = ((queries[:, None] - cloud[None]) ** 2).sum(axis=2)
     np.testing.assert_array_equal(best_id, squared.argmin(axis=1))
     np.testing.assert_allclose(best_sq, squared.min(axis=1), rtol=1e-15)
@@ -738,15 +738,17 @@ def test_outward_float32_bounds_enclose_their_float64_values():
 
 def test_seed_side_descent_needs_a_binary_tree():
     # The descent takes the child it passed by as the other of two: an octree would lose subtrees.
-    from core.tree import traversal as tree_module
+    from core.tree.nearest import nearest
+    from core.tree.queries import QueryBlock, SearchedTree
 
     vertices, triangles = sphere_mesh(12)
     octree = core.SphereOctree(vertices, triangles, min_count=2)
     assert octree.tree.depth > 0 and octree.tree.fanout != 2
     points = np.zeros(4)
-    with pytest.raises(ValueError, match="seed_side needs a binary tree"):
-        tree_module.nearest(octree.tree, octree._items, octree._order, None, points, points, points, points,
+    searched = SearchedTree(octree.tree, octree._items, octree._order, octree._lower_bound, 1.0,
                             seed_side=lambda *args: None)
+    with pytest.raises(ValueError, match="seed_side needs a binary tree"):
+        nearest(searched, QueryBlock.of(searched, points, points, points, points))
 
 
 def test_query_order_is_a_permutation_in_compact_slices():
