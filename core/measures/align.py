@@ -256,7 +256,7 @@ def _shrank(transform, size, structure):
     """Whether ``transform`` shrinks points of ``size`` (see :func:`_size`) to (nearly) a
     point against the target's size: with a free scale, ICP can fit every point onto one
     spot of the surface."""
-    return _scale_of(transform) * size < 1e-6 * 2.0 * structure._extent
+    return _scale_of(transform) * size < 1e-6 * 2.0 * structure.extent
 
 
 def _scale_of(transform):

@@ -137,7 +137,7 @@ def hausdorff_samples(structure, subdivisions=1):
         raise TypeError("hausdorff_samples needs a mesh search structure (built with triangles)")
     check_count("subdivisions", subdivisions)
     s = subdivisions
-    items = structure._items
+    items = structure.items
     a, b, c = items.corners
     vertices, triangles = items.vertices, items.triangles
     # Points on edges once per edge, not once per triangle that has it (a third fewer

@@ -25,7 +25,7 @@ def signed_distances(structure, points, method="pseudonormal", max_distance=None
         raise TypeError("signed distances need a mesh (triangles): a point cloud has no inside")
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}; got {method!r}")
-    result, features = structure._closest_with_features(points, max_distance)
+    result, features = structure.closest_features(points, max_distance)
     found = result.found
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if method == "pseudonormal":
@@ -43,7 +43,7 @@ def signed_distances(structure, points, method="pseudonormal", max_distance=None
 def _pseudonormals(structure, indices, features):
     """Angle-weighted pseudo-normal of each closest feature (face, edge or vertex)."""
     topology = _topology(structure)
-    triangles = structure._triangles[indices]
+    triangles = structure.triangles[indices]
     normals = topology["face"][indices].copy()
     vertex = (features[:, 0] >= 0) & (features[:, 0] == features[:, 1])
     edge = (features[:, 0] >= 0) & ~vertex
@@ -60,17 +60,17 @@ def _pseudonormals(structure, indices, features):
 
 def _topology(structure):
     """Face normals and the angle-weighted vertex and summed edge pseudo-normals."""
-    return structure._items.derived("pseudonormal tables", lambda: _pseudonormal_tables(structure))
+    return structure.derived("pseudonormal tables", lambda: _pseudonormal_tables(structure))
 
 
 def _pseudonormal_tables(structure):
-    corners = [corner[structure._inverse] for corner in structure._items.corners]  # input order
+    corners = [corner[structure.leaf_positions] for corner in structure.items.corners]  # input order
     a, b, c = corners
     cross = np.cross(b - a, c - a)
     length = np.linalg.norm(cross, axis=1)
-    degenerate = structure._items.frames.degenerate[structure._inverse]
+    degenerate = structure.items.frames.degenerate[structure.leaf_positions]
     face = np.where(degenerate[:, None], 0.0, cross / np.maximum(length, 1e-300)[:, None])
-    triangles = structure._triangles
+    triangles = structure.triangles
     n = structure.vertex_count
     vertex = np.zeros((n, 3))
     for k in range(3):

@@ -60,7 +60,7 @@ class WindingCollector:
 
 def _solid_angles(structure, local_points, items):
     """Signed solid angle of triangles (leaf-order ``items``) seen from each point."""
-    a, b, c = (corner - local_points for corner in structure._items.corners_of(items))
+    a, b, c = (corner - local_points for corner in structure.items.corners_of(items))
     la, lb, lc = (np.linalg.norm(v, axis=1) for v in (a, b, c))
     numerator = np.einsum("ij,ij->i", a, np.cross(b, c))
     denominator = (la * lb * lc + np.einsum("ij,ij->i", a, b) * lc
@@ -70,11 +70,11 @@ def _solid_angles(structure, local_points, items):
 
 def _dipoles(structure):
     """Per node: area-weighted normal sum, area centroid and a radius holding every corner."""
-    return structure._items.derived("dipoles", lambda: _node_dipoles(structure))
+    return structure.derived("dipoles", lambda: _node_dipoles(structure))
 
 
 def _node_dipoles(structure):
-    a, b, c = structure._items.corners
+    a, b, c = structure.items.corners
     area = 0.5 * np.cross(b - a, c - a)  # area vectors, leaf order
     size = np.linalg.norm(area, axis=1)
     centroid = (a + b + c) / 3.0

@@ -81,7 +81,7 @@ class BucketGrid(SearchStructure):
             item_count=item_count.astype(np.int64),
             level_start=level_start,
         )
-        return tree, order.astype(np.int64)
+        return tree, order.astype(np.int64), None
 
     def _choose_levels(self, sorted_code, count):
         resolution = self.options["resolution"]
@@ -96,14 +96,15 @@ class BucketGrid(SearchStructure):
             best = level
         return best
 
-    def _fit_bounds(self, refit=False):
+    def _fit_bounds(self, built):
+        """The float32 box table (see ``box_table``) of every cell's items' corners."""
         corners = self._items.corner_columns
         low, high = ([self.tree.merge_up(reduce.reduce([c[k] for c in corners]), reduce) for k in range(3)]
                      for reduce in (np.minimum, np.maximum))
-        self._boxes = box_table(np.stack(low, axis=1), np.stack(high, axis=1))
+        return box_table(np.stack(low, axis=1), np.stack(high, axis=1))
 
     def _lower_bound(self, px, py, pz, nodes, slack):
-        return squared_box_distance(px, py, pz, self._boxes, nodes, slack)
+        return squared_box_distance(px, py, pz, self.bounds, nodes, slack)
 
     def cells(self, depth):
         """The grid cells of the nodes at ``depth`` (cubes, the finest grid at the
@@ -119,7 +120,7 @@ class BucketGrid(SearchStructure):
 
     def _node_box_frames(self, depth):
         nodes = self.tree.level(depth)
-        return None, self._boxes[:3, nodes].T.astype(np.float64), self._boxes[3:, nodes].T.astype(np.float64)
+        return None, self.bounds[:3, nodes].T.astype(np.float64), self.bounds[3:, nodes].T.astype(np.float64)
 
 
 def _stable_order(code):

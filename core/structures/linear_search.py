@@ -35,10 +35,10 @@ class LinearSearch(SearchStructure):
                 level_start=np.array([0, 1, 1 + leaves]),
             )
         yield 1.0  # the tree, in one stage
-        return tree, np.arange(m, dtype=np.int64)
+        return tree, np.arange(m, dtype=np.int64), None
 
-    def _fit_bounds(self, refit=False):
-        pass
+    def _fit_bounds(self, built):
+        return None  # every item is a candidate
 
     def _lower_bound(self, px, py, pz, nodes, slack):
         return np.zeros(len(nodes), dtype=np.float32)

@@ -88,11 +88,11 @@ class SearchStructure:
         self.origin = (columns.min(axis=1) + columns.max(axis=1)) / 2.0
         local = shifted(vertices, -self.origin)
         self._extent = largest_magnitude(local)
-        self.tree, self._order = yield from _rescaled(self._build(self._make_items(local, None)), 0.0, _TREE_SHARE)
+        self.tree, self._order, built = yield from _rescaled(self._build(self._make_items(local, None)), 0.0, _TREE_SHARE)
         self._inverse = np.empty_like(self._order)  # the permutation inverted, in O(m)
         self._inverse[self._order] = np.arange(len(self._order))
         self._items = self._make_items(local, self._order)
-        yield from _rescaled(self._prepare_items(built=True), _TREE_SHARE, 1.0)
+        yield from _rescaled(self._prepare_items(building=True, built=built), _TREE_SHARE, 1.0)
 
     def __getstate__(self):
         # Pickled as the arrays it holds, marked with the release that laid them out.
@@ -118,6 +118,33 @@ class SearchStructure:
     def item_count(self):
         """Number of triangles (or cloud points)."""
         return len(self._order)
+
+    @property
+    def extent(self):
+        """Largest coordinate magnitude of the vertices relative to ``origin``."""
+        return self._extent
+
+    @property
+    def triangles(self):
+        """The triangles as given (checked, int64), shape (m, 3); None for a point cloud."""
+        return self._triangles
+
+    @property
+    def items(self):
+        """What is searched, in leaf order and relative to ``origin``: ``TriangleItems``
+        (``vertices``, ``triangles``, ``corners``, ``frames``) or ``PointItems``."""
+        return self._items
+
+    @property
+    def leaf_positions(self):
+        """Position in leaf order (in ``items``) of each triangle or point, shape (m,)."""
+        return self._inverse
+
+    def derived(self, name, compute):
+        """``compute()``, once per set of vertices: tables derived from the items (the
+        signed distances' pseudo-normals, the winding numbers' dipoles) live as long as
+        they do and go with a refit."""
+        return self._items.derived(name, compute)
 
     def closest_points(self, points, max_distance=None, normals=None, progress=None, workers=1):
         """Closest point on the surface (or in the cloud) for each query point.
@@ -172,8 +199,19 @@ class SearchStructure:
         self._check_complete()
         return winding_numbers(self, as_points("points", points))
 
-    def _closest_with_features(self, points, max_distance):
-        """Closest points plus the corner pair of the feature each lies on (see TriangleFrames.closest)."""
+    def closest_features(self, points, max_distance=None):
+        """:meth:`closest_points` (meshes), and the feature each closest point lies on.
+
+        Returns
+        -------
+        result : ClosestPoints
+        features : ndarray, shape (n, 2), int64
+            The corners (0, 1, 2, in the triangle's order) of the feature: the same
+            corner twice for a vertex, two corners for an edge, -1 and -1 for the face
+            (and where nothing was found).
+        """
+        if not self.is_mesh:
+            raise TypeError("a point cloud has no features: closest_features needs a mesh")
         return self._search(points, max_distance, None, None, features=True)
 
     def _search(self, points, max_distance, normals, progress, workers=1, features=False):
@@ -422,30 +460,40 @@ class SearchStructure:
         """Queries traversed together; structures with very wide nodes use fewer."""
         return QUERY_BLOCK
 
-    # Subclasses provide these.
+    # The contract: a structure is a builder and a bound. ``_build`` makes the tree,
+    # ``_fit_bounds`` returns the bounds (a small record of the structure's own, kept
+    # as ``self.bounds``) and ``_lower_bound`` reads them; ``_refit_bounds`` may fit
+    # cheaper bounds after a refit; the rest is optional.
     def _check_options(self):
         pass
 
     def _build(self, items):
         """A generator that yields the fraction of its work done (rising, from 0 to 1)
-        after each stage (a level of the tree) and returns ``(FlatTree, order)`` for
-        the items (input order)."""
+        after each stage (a level of the tree) and returns ``(FlatTree, order, built)``
+        for the items (input order): ``order`` the item ids in leaf order, ``built``
+        what the build found that the first fit uses (a record of the structure's
+        own), or None."""
         raise NotImplementedError
 
-    def _finish_build(self):
-        """Complete the build with the items in leaf order (``self._items``), before
-        the bounds are fitted: what is cheaper there than in input order."""
+    def _finish_build(self, built):
+        """Complete what the build found with the items in leaf order (``self._items``),
+        what is cheaper there than in input order; returns what ``_fit_bounds`` takes."""
+        return built
 
-    def _fit_bounds(self, refit=False):
-        """Compute node bounds from ``self._items`` (leaf order) and ``self.tree``.
-
-        ``refit`` says the tree is kept from an earlier build: a structure may then take
-        bounds that still enclose their items but are cheaper to compute.
-        """
+    def _fit_bounds(self, built):
+        """The node bounds of ``self.tree`` around ``self._items`` (leaf order), from
+        what the build found (``built``, finished), or None on a refit (the tree kept
+        from the build)."""
         raise NotImplementedError
+
+    def _refit_bounds(self):
+        """The bounds after a refit that need not be tight: they must still enclose
+        the items, and may be cheaper to compute. By default as tight as at the build."""
+        return self._fit_bounds(None)
 
     def _lower_bound(self, px, py, pz, nodes, slack):
-        """Squared lower bound on the distance from each point to anything under its node.
+        """Squared lower bound on the distance from each point to anything under its
+        node, from ``self.bounds``.
 
         ``px, py, pz`` are float32; the bound must hold after subtracting ``slack`` from
         every distance computed from them (the float32 rounding it allows for).
@@ -461,17 +509,18 @@ class SearchStructure:
         return None, low, high
 
     # Shared machinery.
-    def _prepare_items(self, refit=False, built=False):
+    def _prepare_items(self, refit=False, building=False, built=None):
         """What queries need from the items (leaf order): their kernels' tables and the
-        bounds; ``built`` right after ``_build``, which ``_finish_build`` completes. A
-        generator: yields the fraction of this work done after each stage."""
+        bounds; ``building`` right after ``_build`` (with what it found, ``built``),
+        ``refit`` after a refit that need not be tight. A generator: yields the fraction
+        of this work done after each stage."""
         with self._items.holding_corners():
-            if built:
-                self._finish_build()
+            if building:
+                built = self._finish_build(built)
                 yield 0.25
             self._items.prepare()
             yield 0.45
-            self._fit_bounds(refit)
+            self.bounds = self._refit_bounds() if refit else self._fit_bounds(built)
         self._anchors = node_anchors(self.tree, self._items)
 
     def _make_items(self, local_vertices, order, turns=None, leaf_triangles=None):

@@ -1,5 +1,7 @@
 """The seed's octree of bounding spheres."""
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..kernels.boxes import box_table, outward_float32, squared_box_distance
@@ -9,6 +11,16 @@ from ..tree.build import build_tree
 from ..validation import check_count, check_length
 from .search_structure import SearchStructure
 from .sphere_access import SphereAccess
+
+
+@dataclass
+class CentreBoxes:
+    """A sphere octree's bounds: per node the float32 box table (see ``box_table``) of
+    its sphere centres, and its largest radius (float64, and float32 rounded up)."""
+
+    table: np.ndarray
+    max_radius: np.ndarray
+    max_radius32: np.ndarray
 
 
 class SphereOctree(SphereAccess, SearchStructure):
@@ -52,26 +64,24 @@ class SphereOctree(SphereAccess, SearchStructure):
         expected_depth = int(np.ceil(np.log(max(items.count / min_count, 1)) / np.log(8)))
         tree, order = yield from build_tree(list(centres), split, expected_depth=expected_depth)
         # The first fit takes these in leaf order instead of computing them again.
-        self._built_spheres = gather(centres, order, axis=1), gather(radii, order)
-        return tree, order
+        return tree, order, (gather(centres, order, axis=1), gather(radii, order))
 
-    def _fit_bounds(self, refit=False):
-        built = self.__dict__.pop("_built_spheres", None)
+    def _fit_bounds(self, built):
         centres, radii = built if built is not None else item_spheres(self._items)
-        self._max_radius = self.tree.merge_up(radii, np.maximum)
+        max_radius = self.tree.merge_up(radii, np.maximum)
         low, high = ([self.tree.merge_up(c, reduce) for c in centres] for reduce in (np.minimum, np.maximum))
-        self._boxes = box_table(np.stack(low, axis=1), np.stack(high, axis=1))
-        self._max_radius32 = outward_float32(self._max_radius, self._max_radius)[1]
+        return CentreBoxes(box_table(np.stack(low, axis=1), np.stack(high, axis=1)), max_radius,
+                           outward_float32(max_radius, max_radius)[1])
 
     def _lower_bound(self, px, py, pz, nodes, slack):
-        box = np.sqrt(squared_box_distance(px, py, pz, self._boxes, nodes, slack))
-        gap = np.maximum(box - gather(self._max_radius32, nodes), np.zeros_like(box))
+        box = np.sqrt(squared_box_distance(px, py, pz, self.bounds.table, nodes, slack))
+        gap = np.maximum(box - gather(self.bounds.max_radius32, nodes), np.zeros_like(box))
         return gap * gap
 
     def _node_box_frames(self, depth):
         """Box of the sphere centres enlarged by the largest radius: it holds every triangle."""
         nodes = self.tree.level(depth)
-        radius = self._max_radius[nodes, None]
-        low = self._boxes[:3, nodes].T.astype(np.float64) - radius
-        high = self._boxes[3:, nodes].T.astype(np.float64) + radius
+        radius = self.bounds.max_radius[nodes, None]
+        low = self.bounds.table[:3, nodes].T.astype(np.float64) - radius
+        high = self.bounds.table[3:, nodes].T.astype(np.float64) + radius
         return None, low, high

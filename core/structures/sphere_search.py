@@ -1,5 +1,7 @@
 """The seed's bounding sphere per triangle, pruning the careful checks."""
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..kernels.boxes import outward_float32
@@ -11,6 +13,15 @@ from .sphere_access import SphereAccess
 
 # (query, triangle) sphere tests held at once.
 _PAIR_BUDGET = 1 << 21
+
+
+@dataclass
+class NodeSpheres:
+    """A sphere search's bounds: per node (the root first, which bounds nothing), the
+    float32 sphere centre, rows x, y, z, and radius rounded outwards."""
+
+    centre: list
+    radius: np.ndarray
 
 
 class SphereSearch(SphereAccess, SearchStructure):
@@ -32,20 +43,21 @@ class SphereSearch(SphereAccess, SearchStructure):
             level_start=np.array([0, 1, 1 + m]),
         )
         yield 1.0  # the tree, in one stage
-        return tree, np.arange(m, dtype=np.int64)
+        return tree, np.arange(m, dtype=np.int64), None
 
-    def _fit_bounds(self, refit=False):
+    def _fit_bounds(self, built):
         centres, radii = item_spheres(self._items)
         # Node 0 is the root, which bounds nothing (radius inf gives a bound of 0).
-        self._centre = [np.concatenate([[0.0], centres[k]]).astype(np.float32) for k in range(3)]
-        self._radius = outward_float32(np.zeros(1), np.concatenate([[np.inf], radii]))[1]
+        return NodeSpheres(centre=[np.concatenate([[0.0], centres[k]]).astype(np.float32) for k in range(3)],
+                           radius=outward_float32(np.zeros(1), np.concatenate([[np.inf], radii]))[1])
 
     def _lower_bound(self, px, py, pz, nodes, slack):
-        dx = px - gather(self._centre[0], nodes)
-        dy = py - gather(self._centre[1], nodes)
-        dz = pz - gather(self._centre[2], nodes)
+        centre, radius = self.bounds.centre, self.bounds.radius
+        dx = px - gather(centre[0], nodes)
+        dy = py - gather(centre[1], nodes)
+        dz = pz - gather(centre[2], nodes)
         distance = np.sqrt(dx * dx + dy * dy + dz * dz)
-        gap = np.maximum(distance - gather(self._radius, nodes) - np.float32(slack), np.zeros_like(distance))
+        gap = np.maximum(distance - gather(radius, nodes) - np.float32(slack), np.zeros_like(distance))
         return gap * gap
 
     def _query_block(self):

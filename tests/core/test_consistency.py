@@ -552,7 +552,7 @@ def test_build_in_steps_stops_when_closed_and_checks_input_at_the_first_step(str
     vertices, triangles = random_mesh(rng, 300, 600)
     fits = []
     fit_bounds = structure_cls._fit_bounds
-    monkeypatch.setattr(structure_cls, "_fit_bounds", lambda self, refit=False: fits.append(refit) or fit_bounds(self, refit))
+    monkeypatch.setattr(structure_cls, "_fit_bounds", lambda self, built: fits.append(built) or fit_bounds(self, built))
     steps = structure_cls.build_in_steps(vertices, triangles)
     next(steps)
     steps.close()
@@ -561,7 +561,7 @@ def test_build_in_steps_stops_when_closed_and_checks_input_at_the_first_step(str
     with pytest.raises(StopIteration):
         next(steps)
     structure_cls(vertices, triangles)
-    assert fits == [False]
+    assert len(fits) == 1
     bad = structure_cls.build_in_steps(vertices, triangles + len(vertices))
     with pytest.raises(ValueError, match="triangles"):
         next(bad)

@@ -201,27 +201,27 @@ def test_turned_frames_settle_ties_for_the_longest_edge_by_input_order():
 
 @pytest.mark.parametrize("deformation", ["random", "twist"])
 def test_covariance_tree_refit_boxes_from_levels_down_hold_their_triangles(monkeypatch, deformation):
-    from core.structures import covariance_tree
+    from core.structures import oriented_boxes
 
     # Large trees refit inner boxes from the boxes REFIT_LEVELS down: force it on a small one.
-    monkeypatch.setattr(covariance_tree, "_REFIT_MIN_LEAVES", 0)
+    monkeypatch.setattr(oriented_boxes, "_REFIT_MIN_LEAVES", 0)
     rng = np.random.default_rng(19)
     vertices, triangles = sphere_mesh(40)
     moved = _deformed(vertices, deformation, rng)
     structure = core.CovarianceTree(vertices, triangles)
     tree = structure.tree
-    assert tree.depth > covariance_tree.REFIT_LEVELS + 2
+    assert tree.depth > oriented_boxes.REFIT_LEVELS + 2
     structure.refit(moved)
     local = moved - structure.origin
     for node in range(tree.node_count):
         items = structure._order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
-        corners = local[triangles[items].ravel()] @ structure._axes[:, node].reshape(3, 3).T
-        assert np.all(corners >= structure._low[node] - 1e-12) and np.all(corners <= structure._high[node] + 1e-12), node
+        corners = local[triangles[items].ravel()] @ structure.bounds.frames.axes[:, node].reshape(3, 3).T
+        assert np.all(corners >= structure.bounds.low[node] - 1e-12) and np.all(corners <= structure.bounds.high[node] + 1e-12), node
     # The boxes hold the tight ones (around every leaf box beneath), and some are looser.
-    refitted = structure._low.copy(), structure._high.copy()
+    refitted = structure.bounds.low.copy(), structure.bounds.high.copy()
     with structure._items.holding_corners():
-        structure._fit_bounds()
-    tight = structure._low.copy(), structure._high.copy()
+        structure.bounds = structure._fit_bounds(None)
+    tight = structure.bounds.low.copy(), structure.bounds.high.copy()
     assert np.all(refitted[0] <= tight[0] + 1e-12) and np.all(refitted[1] >= tight[1] - 1e-12)
     assert np.any(refitted[0] < tight[0] - 1e-9)
     points = rng.normal(size=(800, 3)) * 1.3
@@ -230,8 +230,8 @@ def test_covariance_tree_refit_boxes_from_levels_down_hold_their_triangles(monke
         structure.refit(moved, tight=option)
         np.testing.assert_allclose(structure.closest_points(points).distances, distances, rtol=1e-12, atol=1e-12)
     # tight=True fits every box around all the leaf boxes beneath, as a build does.
-    np.testing.assert_array_equal(structure._low, tight[0])
-    np.testing.assert_array_equal(structure._high, tight[1])
+    np.testing.assert_array_equal(structure.bounds.low, tight[0])
+    np.testing.assert_array_equal(structure.bounds.high, tight[1])
     with pytest.raises(TypeError, match="tight must be True or False"):
         structure.refit(moved, tight="yes")
 
@@ -246,16 +246,16 @@ def test_covariance_tree_refit_fits_every_leaf_to_its_corners(mesh):
     rng = np.random.default_rng(23)
     for moved in (_deformed(vertices, "twist", rng), _deformed(vertices, "random", rng)):
         structure.refit(moved)  # the second reuses the first's tables
-    tables = structure._refit_plan[1][0][1]
+    tables = structure.bounds.frames.refit_plan.steps[0].tables
     assert len(tables) > 1 and len({rows.shape[0] for _, rows in tables}) > 1
     tree = structure.tree
     leaves = tree.leaves_in_item_order
     corners = (moved - structure.origin)[triangles[structure._order]]  # (item, corner, xyz), leaf order
     owner = np.repeat(np.arange(len(leaves)), tree.item_count[leaves])
-    projected = np.einsum("mij,mcj->mci", structure._axes[:, leaves].T.reshape(-1, 3, 3)[owner], corners)
+    projected = np.einsum("mij,mcj->mci", structure.bounds.frames.axes[:, leaves].T.reshape(-1, 3, 3)[owner], corners)
     first = tree.item_start[leaves]
-    np.testing.assert_allclose(structure._low[leaves], np.minimum.reduceat(projected.min(axis=1), first), rtol=0, atol=1e-12)
-    np.testing.assert_allclose(structure._high[leaves], np.maximum.reduceat(projected.max(axis=1), first), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(structure.bounds.low[leaves], np.minimum.reduceat(projected.min(axis=1), first), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(structure.bounds.high[leaves], np.maximum.reduceat(projected.max(axis=1), first), rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
@@ -285,9 +285,9 @@ def test_refit_lets_the_old_items_go_before_it_fits_the_bounds(structure_cls, mo
     alive_during_fit = []
     prepare = type(structure)._prepare_items
 
-    def spy(self, refit):
+    def spy(self, **how):
         alive_during_fit.append(old() is not None)
-        return prepare(self, refit)
+        return prepare(self, **how)
 
     monkeypatch.setattr(type(structure), "_prepare_items", spy)
     structure.refit(vertices * 1.1)
@@ -347,30 +347,30 @@ def test_covariance_tree_exact_box_items_fits_small_nodes_to_their_corners():
     exact = 0
     for node in range(tree.node_count):
         items = structure._order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
-        corners = local[triangles[items].ravel()] @ structure._axes[:, node].reshape(3, 3).T
+        corners = local[triangles[items].ravel()] @ structure.bounds.frames.axes[:, node].reshape(3, 3).T
         if tree.item_count[node] <= 64:  # leaves and small inner nodes touch their corners
-            np.testing.assert_allclose(structure._low[node], corners.min(axis=0), rtol=0, atol=1e-12)
-            np.testing.assert_allclose(structure._high[node], corners.max(axis=0), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(structure.bounds.low[node], corners.min(axis=0), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(structure.bounds.high[node], corners.max(axis=0), rtol=0, atol=1e-12)
             exact += tree.child_count[node] > 0
         else:
-            assert np.all(corners >= structure._low[node] - 1e-12) and np.all(corners <= structure._high[node] + 1e-12)
+            assert np.all(corners >= structure.bounds.low[node] - 1e-12) and np.all(corners <= structure.bounds.high[node] + 1e-12)
     assert exact > 10
     # Without the option those inner boxes hold the leaf boxes, and some overshoot.
-    assert np.all(unions._low <= structure._low + 1e-12) and np.all(unions._high >= structure._high - 1e-12)
-    assert np.any(unions._low < structure._low - 1e-6)
+    assert np.all(unions.bounds.low <= structure.bounds.low + 1e-12) and np.all(unions.bounds.high >= structure.bounds.high - 1e-12)
+    assert np.any(unions.bounds.low < structure.bounds.low - 1e-6)
     points = rng.normal(size=(800, 3)) * 1.3
     _, distances, _ = closest_on_mesh(points, vertices, triangles)
     np.testing.assert_allclose(structure.closest_points(points).distances, distances, rtol=1e-12, atol=1e-12)
     # A refit takes looser boxes; a tight one fits as the build did.
-    built = structure._low.copy(), structure._high.copy()
+    built = structure.bounds.low.copy(), structure.bounds.high.copy()
     structure.refit(vertices)
-    assert np.any(structure._low < built[0] - 1e-6)
+    assert np.any(structure.bounds.low < built[0] - 1e-6)
     structure.refit(vertices, tight=True)
-    np.testing.assert_array_equal(structure._low, built[0])
-    np.testing.assert_array_equal(structure._high, built[1])
+    np.testing.assert_array_equal(structure.bounds.low, built[0])
+    np.testing.assert_array_equal(structure.bounds.high, built[1])
     # Every inner node exact: no union left.
     every = core.CovarianceTree(vertices, triangles, exact_box_items=len(triangles))
-    assert np.all(every._low >= built[0] - 1e-12) and np.all(every._high <= built[1] + 1e-12)
+    assert np.all(every.bounds.low >= built[0] - 1e-12) and np.all(every.bounds.high <= built[1] + 1e-12)
     np.testing.assert_allclose(every.closest_points(points).distances, distances, rtol=1e-12, atol=1e-12)
 
 
@@ -384,24 +384,24 @@ def test_covariance_tree_inner_boxes_are_the_union_of_the_leaf_boxes_beneath():
     structure = core.CovarianceTree(vertices, triangles, exact_box_items=0)
     tree = structure.tree
     local = vertices - structure.origin
-    frames = structure._axes.T.reshape(-1, 3, 3)
+    frames = structure.bounds.frames.axes.T.reshape(-1, 3, 3)
     bits = (np.arange(8)[:, None] >> np.arange(3)) & 1
     leaves = np.flatnonzero(tree.child_count == 0)
     leaf_corners = {}
     for leaf in leaves:
         items = structure._order[tree.item_start[leaf]:tree.item_start[leaf] + tree.item_count[leaf]]
         corners = local[triangles[items].ravel()] @ frames[leaf].T
-        np.testing.assert_allclose(structure._low[leaf], corners.min(axis=0), rtol=0, atol=1e-12)
-        np.testing.assert_allclose(structure._high[leaf], corners.max(axis=0), rtol=0, atol=1e-12)
-        box = np.where(bits, structure._high[leaf], structure._low[leaf])
+        np.testing.assert_allclose(structure.bounds.low[leaf], corners.min(axis=0), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(structure.bounds.high[leaf], corners.max(axis=0), rtol=0, atol=1e-12)
+        box = np.where(bits, structure.bounds.high[leaf], structure.bounds.low[leaf])
         leaf_corners[tree.item_start[leaf]] = box @ frames[leaf]
     starts = np.array(sorted(leaf_corners))
     shared = 0
     for node in np.flatnonzero(tree.child_count > 0):
         inside = (starts >= tree.item_start[node]) & (starts < tree.item_start[node] + tree.item_count[node])
         corners = np.concatenate([leaf_corners[s] for s in starts[inside]]) @ frames[node].T
-        np.testing.assert_allclose(structure._low[node], corners.min(axis=0), rtol=0, atol=1e-12)
-        np.testing.assert_allclose(structure._high[node], corners.max(axis=0), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(structure.bounds.low[node], corners.min(axis=0), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(structure.bounds.high[node], corners.max(axis=0), rtol=0, atol=1e-12)
         children = tree.first_child[node] + np.arange(2)
         shared += all(np.allclose(frames[c], frames[node][[1, 0, 2]] * [[1], [-1], [1]]) for c in children)
     assert shared > 20  # the children's boxes were reused there
@@ -423,7 +423,7 @@ def _reference_table_widths(counts, chunk):
 
 @pytest.mark.parametrize("seed", range(6))
 def test_table_widths_follow_their_rule(seed):
-    from core.structures.covariance_tree import _table_widths
+    from core.structures.oriented_boxes import _table_widths
 
     rng = np.random.default_rng(seed)
     counts = np.concatenate([rng.integers(1, int(rng.choice([5, 9, 40, 300, 5000])), int(rng.integers(1, 20000))),
@@ -436,7 +436,7 @@ def test_covariance_tree_small_boxes_are_exact_in_every_table_width():
     # Nodes of up to exact_box_items triangles are fitted to their corners in padded
     # tables of several widths (a mesh large enough for more than one): every such box
     # must be the exact extremes of its corners in its frame, whichever table it was in.
-    from core.structures.covariance_tree import _table_widths
+    from core.structures.oriented_boxes import _table_widths
     from core.tree.build import BUILD_CHUNK
 
     rng = np.random.default_rng(41)
@@ -448,12 +448,12 @@ def test_covariance_tree_small_boxes_are_exact_in_every_table_width():
     leaves = tree.leaves_in_item_order
     assert len(np.unique(_table_widths(tree.item_count[leaves], BUILD_CHUNK))) >= 2
     local = vertices - structure.origin
-    frames = structure._axes.T.reshape(-1, 3, 3)
+    frames = structure.bounds.frames.axes.T.reshape(-1, 3, 3)
     for node in small:
         items = structure._order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
         corners = local[triangles[items].ravel()] @ frames[node].T
-        np.testing.assert_allclose(structure._low[node], corners.min(axis=0), rtol=0, atol=1e-12)
-        np.testing.assert_allclose(structure._high[node], corners.max(axis=0), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(structure.bounds.low[node], corners.min(axis=0), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(structure.bounds.high[node], corners.max(axis=0), rtol=0, atol=1e-12)
     assert len(small) > len(leaves)  # inner nodes were fitted exactly too
 
 
@@ -508,7 +508,7 @@ def test_covariance_tree_splits_along_principal_axes_through_centroids():
     depth_of = np.repeat(np.arange(tree.depth + 1), np.diff(tree.level_start))
     principal = 0
     for node in np.flatnonzero(tree.child_count > 0):
-        frame = structure._axes[:, node].reshape(3, 3)
+        frame = structure.bounds.frames.axes[:, node].reshape(3, 3)
         np.testing.assert_allclose(frame @ frame.T, np.eye(3), atol=1e-12)
         assert np.linalg.det(frame) == pytest.approx(1.0)
         own = centroids[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
@@ -519,11 +519,11 @@ def test_covariance_tree_splits_along_principal_axes_through_centroids():
                 principal += 1
         else:  # its parent's frame, turned so that x is the parent's y axis
             parent = np.flatnonzero((tree.first_child <= node) & (node < tree.first_child + tree.child_count))[0]
-            above = structure._axes[:, parent].reshape(3, 3)
+            above = structure.bounds.frames.axes[:, parent].reshape(3, 3)
             np.testing.assert_allclose(frame, [above[1], -above[0], above[2]], atol=0)
         # The split plane is normal to x through the centroid (float32 rows), and the
         # children hold the centroids on either side of it.
-        axis, offset = structure._split[:3, node].astype(np.float64), float(structure._split[3, node])
+        axis, offset = structure.bounds.frames.split[:3, node].astype(np.float64), float(structure.bounds.frames.split[3, node])
         np.testing.assert_allclose(axis, frame[0], atol=1e-7)
         assert offset == pytest.approx(float(own.mean(axis=0) @ frame[0]), abs=1e-6 * np.abs(own).max())
         sides = []
