@@ -1,7 +1,20 @@
-"""Everything that needs Blender: settings, operators, panel, drawing, command line."""
+"""Everything that needs Blender, in layers whose imports run one way:
 
-from . import (align, build, command_line, cursor_undo, file_handlers, legend, measure, menus, overlay, panel, settings, snap,
-               surface, undo_state)
+- ``ui/``: the panel, menus, viewport overlay and legend, file handlers, command line;
+- ``operators/``: the tools, their options and what they share;
+- ``scene/``: reading and writing Blender data (sources, targets and the search cache,
+  attributes, files, units, progress);
+- ``state/``: what the add-on keeps (scene settings, the undo states of what is shown,
+  the last result);
+- ``common.py`` (errors, object kinds, handlers) and ``drawing/`` (numpy-only geometry
+  and colours) under all of them; ``core`` beneath.
+"""
+
+from .operators import align, build, measure, snap
+from .scene import cursor_undo
+from .scene import surface
+from .state import settings, undo_state
+from .ui import command_line, file_handlers, legend, menus, overlay, panel
 
 _modules = (settings, file_handlers, cursor_undo, undo_state, overlay, legend, build, snap, measure, align, panel, menus,
             command_line)

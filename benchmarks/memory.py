@@ -46,7 +46,7 @@ def scene(subdivisions):
 
 
 def run(calls, undo):
-    undo_state = sys.modules[blender_env.MODULE].addon.undo_state
+    undo_state = sys.modules[blender_env.MODULE].addon.state.undo_state
     figures = [resident_mb()]
     checkpoints = {}
     start = time.perf_counter()

@@ -250,7 +250,7 @@ def operator_row(repeat):
     def fresh_source():
         source.data.vertices.foreach_set("co", co)
         source.data.update()
-        sys.modules[blender_env.MODULE].addon.surface.clear_cache()
+        sys.modules[blender_env.MODULE].addon.scene.surface.clear_cache()
         bpy.ops.object.select_all(action='DESELECT')
         source.select_set(True)
 
@@ -283,7 +283,7 @@ def overlay_row(repeat):
     scene.closest_surface.target = target
     bpy.ops.closest_surface.build_tree()
     scene.closest_surface.show_overlay = True
-    overlay = sys.modules[blender_env.MODULE].addon.overlay
+    overlay = sys.modules[blender_env.MODULE].addon.ui.overlay
     first, _ = best_of(1, lambda: overlay.render_offscreen(scene, camera, 1280, 720))
     frame, _ = best_of(max(repeat, 5), lambda: overlay.render_offscreen(scene, camera, 1280, 720))
     return {"first_frame": first, "frame": frame, "note": overlay.note(),

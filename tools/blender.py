@@ -44,7 +44,7 @@ def main(argv):
             print(f"cannot open {files[0]}: {str(error).removeprefix('Error: ').strip()}", file=sys.stderr)
             return 2
     addon = sys.modules[blender_env.MODULE].addon
-    return addon.command_line.run(command[1:])
+    return addon.ui.command_line.run(command[1:])
 
 
 if __name__ == "__main__":

@@ -43,7 +43,7 @@ def run(output):
 
     blender_env.enable_from_source()
     output.mkdir(parents=True, exist_ok=True)
-    operator_base = sys.modules[blender_env.MODULE].addon.operator_base
+    results = sys.modules[blender_env.MODULE].addon.state.results
     target, source = make_scene(bpy, np)
     timings = {}
 
@@ -51,7 +51,7 @@ def run(output):
         start = time.perf_counter()
         operator(**options)
         timings[name] = time.perf_counter() - start
-        return dict(operator_base.last_result)
+        return results.last()
 
     built = step("build_seconds", bpy.ops.closest_surface.build_tree)["surfaces"][0]
     before = step("measure_before_seconds", bpy.ops.closest_surface.measure, source=source.name)["statistics"]
@@ -101,7 +101,7 @@ def draw_pictures(bpy, np, output, source, width=800, height=600):
     scene.render.resolution_percentage = 100
     scene.view_settings.view_transform = 'Standard'  # show the heatmap's colours as they are
     settings = scene.closest_surface
-    overlay = sys.modules[blender_env.MODULE].addon.overlay
+    overlay = sys.modules[blender_env.MODULE].addon.ui.overlay
     source.hide_render = True
     written = []
     try:
@@ -129,7 +129,7 @@ def draw_pictures(bpy, np, output, source, width=800, height=600):
 
 def _heatmap_picture(bpy, np, output, source, width, height):
     """The noisy sphere coloured by its signed distance to Suzanne, with the legend."""
-    legend = sys.modules[blender_env.MODULE].addon.legend
+    legend = sys.modules[blender_env.MODULE].addon.ui.legend
     bpy.ops.closest_surface.measure(source=source.name, use_signed=True, sign_method='winding_number',
                                     use_heatmap=True, heatmap_range='FIXED', heatmap_min=-0.6, heatmap_max=0.6)
     scene = bpy.context.scene

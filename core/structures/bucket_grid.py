@@ -30,6 +30,7 @@ class BucketGrid(SearchStructure):
     """
 
     defaults = {"bucket_size": 4, "resolution": None}
+    leaf_option = "bucket_size"
 
     def _check_options(self):
         size = self.options["bucket_size"]

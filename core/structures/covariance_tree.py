@@ -53,6 +53,7 @@ class CovarianceTree(SearchStructure):
     """
 
     defaults = {"leaf_size": 8, "min_diagonal": 0.0, "exact_box_items": 32}
+    leaf_option = "leaf_size"
 
     def _check_options(self):
         check_count("leaf_size", self.options["leaf_size"])

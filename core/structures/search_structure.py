@@ -37,6 +37,8 @@ class SearchStructure:
 
     #: Options a structure accepts and their defaults; subclasses override.
     defaults = {}
+    #: The option that sets how many items a leaf (or a cell) holds, or None.
+    leaf_option = None
 
     def __init__(self, vertices, triangles=None, **options):
         for _ in self._construct(vertices, triangles, options):

@@ -40,6 +40,7 @@ class SphereOctree(SphereAccess, SearchStructure):
     """
 
     defaults = {"min_count": 8, "min_diagonal": 0.0}
+    leaf_option = "min_count"
 
     def _check_options(self):
         check_count("min_count", self.options["min_count"])

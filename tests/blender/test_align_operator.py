@@ -72,7 +72,7 @@ def test_a_wrong_pose_is_reported_as_a_poor_fit_never_as_aligned(bpy, scene, cap
     report = bpy.context.scene.closest_surface.last_report
     assert report.startswith("Poor fit, moved 'Scan' onto 'Model'") and "Aligned" not in report
     assert "Warning: The fit is poor" in capfd.readouterr().out
-    assert sys.modules[blender_env.MODULE].addon.operator_base.last_result["poor"] is True
+    assert sys.modules[blender_env.MODULE].addon.state.results.last()["poor"] is True
 
 
 def test_the_reported_rms_before_is_where_the_source_started(bpy, scene):
@@ -82,7 +82,7 @@ def test_the_reported_rms_before_is_where_the_source_started(bpy, scene):
     target, scan = scan_scene(bpy, degrees=150.0)
     _, distances = expected_snap(bpy, world_positions(scan), [target])
     assert bpy.ops.closest_surface.align(target="Model", use_principal_axes=True) == {'FINISHED'}
-    result = sys.modules[blender_env.MODULE].addon.operator_base.last_result
+    result = sys.modules[blender_env.MODULE].addon.state.results.last()
     assert result["rms_before"] == pytest.approx(np.sqrt(np.mean(distances ** 2)), rel=1e-5)
     assert result["rms_after"] < 1e-5 and result["poor"] is False
     assert bpy.context.scene.closest_surface.last_report.startswith("Aligned 'Scan' onto 'Model'")

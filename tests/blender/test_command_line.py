@@ -101,7 +101,7 @@ def test_launcher_usage_errors(tmp_path):
 
 def test_the_registered_command_handler_runs_in_process(bpy, scene):
     """``blender -c closest_surface`` calls the handler registered with register_cli_command."""
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     assert command_line._handle is not None
     add_target(bpy)
     assert command_line.run(["build", "--target", "Target"]) == 0
@@ -111,7 +111,7 @@ def test_the_registered_command_handler_runs_in_process(bpy, scene):
 @pytest.mark.parametrize("command, option", [("snap", "--json"), ("snap", "--save"), ("measure", "--csv"),
                                              ("measure", "--legend")])
 def test_an_output_in_a_missing_folder_stops_before_any_work(bpy, scene, tmp_path, capfd, command, option):
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     add_target(bpy)
     source = add_source(bpy)
     before = world_positions(source)
@@ -123,7 +123,7 @@ def test_an_output_in_a_missing_folder_stops_before_any_work(bpy, scene, tmp_pat
 
 
 def test_a_legend_that_cannot_be_written_is_refused_before_any_work(bpy, scene, tmp_path, capfd):
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     add_target(bpy)
     source = add_source(bpy)
     taken = tmp_path / "legend.png"
@@ -134,7 +134,7 @@ def test_a_legend_that_cannot_be_written_is_refused_before_any_work(bpy, scene, 
 
 
 def test_outputs_relative_to_the_blend_file(bpy, scene, tmp_path):
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     add_target(bpy)
     bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "scene.blend"))
     assert command_line.run(["build", "--target", "Target", "--json", "//build.json"]) == 0
@@ -142,23 +142,21 @@ def test_outputs_relative_to_the_blend_file(bpy, scene, tmp_path):
 
 
 def test_progress_line_on_the_command_line(bpy, scene, capfd):
-    progress = sys.modules[blender_env.MODULE].addon.progress
-    progress.command_line = True
-    try:
-        with progress.Progress(bpy.context, "Snapping", delay=0.0) as p:
-            p.update(5, 10)
-            p.update(10, 10)
-    finally:
-        progress.command_line = False
+    # In background mode (the command line, scripts) Blender shows no progress: a line does.
+    progress = sys.modules[blender_env.MODULE].addon.scene.progress
+    assert bpy.app.background
+    with progress.Progress(bpy.context, "Snapping", delay=0.0) as p:
+        p.update(5, 10)
+        p.update(10, 10)
     err = capfd.readouterr().err
     assert "Snapping:  50.0% (5/10)" in err and "Snapping: 100.0% (10/10)" in err
 
 
 def test_a_build_shows_its_progress_on_the_command_line(bpy, scene, capfd, monkeypatch):
     addon = sys.modules[blender_env.MODULE].addon
-    monkeypatch.setattr(addon.progress.Progress.__init__, "__defaults__", (0.0,))  # no delay
+    monkeypatch.setattr(addon.scene.progress.Progress.__init__, "__defaults__", (0.0,))  # no delay
     add_target(bpy)
-    assert addon.command_line.run(["build", "--target", "Target"]) == 0
+    assert addon.ui.command_line.run(["build", "--target", "Target"]) == 0
     lines = capfd.readouterr().err.split("\r")
     built = [line for line in lines if line.startswith("Building the search tree:")]
     # The first stage's line (then one per half second at most), and the end's.
@@ -168,7 +166,7 @@ def test_a_build_shows_its_progress_on_the_command_line(bpy, scene, capfd, monke
 
 
 def test_origins_align_normal_in_process(bpy, scene):
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     bpy.ops.mesh.primitive_plane_add(size=20.0, rotation=(0.4, 0.2, 0.0))
     bpy.context.object.name = "Slope"
     bpy.ops.mesh.primitive_cone_add(location=(0.5, 1.0, 2.0), rotation=(1.0, 0.0, 0.3))
@@ -181,7 +179,7 @@ def test_origins_align_normal_in_process(bpy, scene):
 
 
 def test_cursor_align_normal_in_process(bpy, scene):
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     bpy.ops.mesh.primitive_plane_add(size=20.0, rotation=(0.4, 0.2, 0.0))
     bpy.context.object.name = "Slope"
     bpy.context.scene.cursor.location = (0.5, 1.0, 2.0)
@@ -215,7 +213,7 @@ _NUMBER_OPTIONS = [
 def test_every_number_option_of_every_command_is_refused_with_status_2(bpy, scene, tmp_path, capfd):
     """NaN, inf, -inf, negative and huge values: each exits 2 with the option named, the
     scene unchanged and nothing saved, and the --json error record written."""
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     parser = command_line._parser()
     add_target(bpy)
     select_only(bpy, add_source(bpy))
@@ -252,7 +250,7 @@ def test_every_number_option_of_every_command_is_refused_with_status_2(bpy, scen
 
 
 def test_a_missing_target_names_the_flag(bpy, scene, capfd):
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     select_only(bpy, add_source(bpy))
     assert command_line.run(["snap"]) == 2
     assert "no target: give --target NAME or --target-collection NAME" in capfd.readouterr().err
@@ -298,7 +296,7 @@ def test_save_refuses_to_overwrite_a_scene_from_a_newer_blender(bpy, scene, tmp_
 
 
 def test_save_into_a_read_only_mount_is_refused_before_the_work(bpy, scene, capfd):
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     add_target(bpy)
     source = add_source(bpy)
     before = world_positions(source)
@@ -309,7 +307,7 @@ def test_save_into_a_read_only_mount_is_refused_before_the_work(bpy, scene, capf
 
 
 def test_bare_and_dot_relative_outputs_are_written_in_the_working_folder(bpy, scene, tmp_path, monkeypatch):
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     monkeypatch.chdir(tmp_path)
     (tmp_path / "out").mkdir()
     add_target(bpy)
@@ -322,7 +320,7 @@ def test_bare_and_dot_relative_outputs_are_written_in_the_working_folder(bpy, sc
 
 
 def test_no_output_overwrites_another(bpy, scene, tmp_path, capfd):
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     add_target(bpy)
     add_source(bpy)
     report, table = tmp_path / "report.json", tmp_path / "report.csv"
@@ -336,7 +334,7 @@ def test_no_output_overwrites_another(bpy, scene, tmp_path, capfd):
 
 
 def test_objects_chooses_what_snap_and_origins_move(bpy, scene):
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     target = add_target(bpy)
     one, two = add_source(bpy, name="One"), add_source(bpy, name="Two", location=(0.0, 2.0, 0.0))
     select_only(bpy, two)  # the selection the file was saved with
@@ -355,7 +353,7 @@ def test_objects_chooses_what_snap_and_origins_move(bpy, scene):
 def test_a_failure_of_the_work_exits_1_and_records_it(bpy, scene, tmp_path, capfd):
     from scenes import scan_scene
 
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     _, scan = scan_scene(bpy)
     before = tuple(map(tuple, scan.matrix_world))
     out = tmp_path / "align.json"
@@ -371,7 +369,7 @@ def test_outputs_get_the_permissions_a_new_file_gets(bpy, scene, tmp_path):
     import os
     import stat
 
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     add_target(bpy)
     out = tmp_path / "build.json"
     mask = os.umask(0o027)
@@ -386,7 +384,7 @@ def test_outputs_get_the_permissions_a_new_file_gets(bpy, scene, tmp_path):
 
 
 def test_a_refused_command_leaves_the_selection_and_threads_as_they_were(bpy, scene, capfd):
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     add_target(bpy)
     add_source(bpy, name="One")
     two = add_source(bpy, name="Two")
@@ -401,7 +399,7 @@ def test_a_refused_command_leaves_the_selection_and_threads_as_they_were(bpy, sc
 
 
 def test_fail_above_and_below_gate_the_exit_status_after_every_report(bpy, scene, tmp_path, capfd):
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     target = add_target(bpy)
     source = add_source(bpy)
     _, distances = expected_snap(bpy, world_positions(source), [target])
@@ -430,7 +428,7 @@ def test_fail_above_and_below_gate_the_exit_status_after_every_report(bpy, scene
 
 
 def test_bands_on_the_command_line(bpy, scene, tmp_path, capfd):
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     target = add_target(bpy)
     source = add_source(bpy)
     _, distances = expected_snap(bpy, world_positions(source), [target])
@@ -444,7 +442,7 @@ def test_bands_on_the_command_line(bpy, scene, tmp_path, capfd):
 
 
 def test_worst_spots_and_extremes_on_the_command_line(bpy, scene, tmp_path):
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     target = add_target(bpy)
     source = add_source(bpy)
     points = world_positions(source)
@@ -509,7 +507,7 @@ def test_measure_from_files_with_no_blend(bpy, scene, tmp_path, target_format, s
 
 
 def test_bad_input_files_are_refused_before_any_work(bpy, scene, tmp_path, capfd):
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     add_target(bpy)
     source = add_source(bpy)
     empty, garbage, unknown = tmp_path / "empty.stl", tmp_path / "garbage.ply", tmp_path / "scan.xyz"

@@ -108,7 +108,7 @@ def test_heatmap_colours_follow_the_ramp(bpy, scene, signed):
     assert attribute.domain == 'POINT' and attribute.data_type == 'FLOAT_COLOR'
     assert probe.data.color_attributes.active_color.name == "surface_distance_color"
     colours = np.array([d.color[:] for d in attribute.data])
-    texture = addon().heatmap.ramp_texture(signed)
+    texture = addon().scene.heatmap.ramp_texture(signed)
     reach = np.abs(stored).max()
     low, high = (-reach, reach) if signed else (0.0, stored.max())
     expected = np.array([texture.color_ramp.evaluate(float((d - low) / (high - low)))[:] for d in stored])
@@ -189,10 +189,10 @@ def test_closest_points_need_a_scale(bpy, scene):
 def test_legend_and_histogram_drawn_offscreen(bpy, scene):
     ball, probe = ball_and_probe(bpy)
     bpy.ops.closest_surface.measure(target="Ball", use_heatmap=True)
-    legend = addon().legend
+    legend = addon().ui.legend
     data = legend.current()
     assert data is not None and legend._state["handle"] is not None
-    addon().offscreen.enable_gpu(bpy.context.scene)
+    addon().ui.offscreen.enable_gpu(bpy.context.scene)
     pixels = legend.render_offscreen(data, 400, 360)
     (bx0, by0, bx1, by1), (hx0, hy0, hx1, hy1) = legend.layout(400, 360)
     middle = (bx0 + bx1) // 2

@@ -231,7 +231,7 @@ def _check_success(bpy, tool, target, source, probe, element, before):
         _, end = closest(world_positions(source))
         assert np.sqrt(np.mean(end ** 2)) <= np.sqrt(np.mean(start ** 2)) + 1e-9
     else:
-        assert addon().operator_base.last_result["surfaces"][0]["target"] == "T"
+        assert addon().state.results.last()["surfaces"][0]["target"] == "T"
 
 
 def _target_cases():
@@ -266,7 +266,7 @@ def test_every_kind_of_target_on_the_command_line(bpy, scene, kind, capfd):
     for command in ("measure", "snap", "build"):
         args = [command, "--target", "T"] + (["--source", "S"] if command != "build" else [])
         before = snapshot(bpy)
-        status = addon().command_line.run(args)
+        status = addon().ui.command_line.run(args)
         err = capfd.readouterr().err
         assert "Traceback" not in err
         if "FACES" in TARGET_ELEMENTS.get(kind, ()):
@@ -308,7 +308,7 @@ def test_every_kind_of_source(bpy, scene, kind, tool):
     elif tool == "origins":
         np.testing.assert_allclose(source.matrix_world.translation, closest(origin)[0][0], atol=1e-5)
     else:
-        assert addon().operator_base.last_result["rms_after"] <= addon().operator_base.last_result["rms_before"]
+        assert addon().state.results.last()["rms_after"] <= addon().state.results.last()["rms_before"]
 
 
 # --- Modes ---------------------------------------------------------------------------
@@ -430,7 +430,7 @@ def test_every_kind_of_source_on_the_command_line(bpy, scene, kind, capfd):
         args = [command, "--target", "T"] + (["--source", "S"] if command != "origins" else ["--objects", "S"])
         works = {"snap": SOURCE_KINDS, "measure": SOURCE_KINDS, "align": ALIGNED_KINDS, "origins": set(KINDS)}[command]
         before = snapshot(bpy)
-        status = addon().command_line.run(args)
+        status = addon().ui.command_line.run(args)
         err = capfd.readouterr().err
         assert "Traceback" not in err
         if kind in works:
@@ -447,7 +447,7 @@ def test_every_situation_on_the_command_line(bpy, scene, situation, capfd):
         target, source = _source_scene(bpy, "MESH")
         usable = _situate(bpy, target if role == "target" else source, situation)
         before = snapshot(bpy)
-        status = addon().command_line.run(["snap", "--target", "T", "--source", "S"])
+        status = addon().ui.command_line.run(["snap", "--target", "T", "--source", "S"])
         err = capfd.readouterr().err
         assert "Traceback" not in err
         assert status == (0 if usable else 2), (role, err)

@@ -65,10 +65,10 @@ script = {"events": []}
 @pytest.fixture(scope="module")
 def driven(bpy):
     addon = sys.modules[blender_env.MODULE].addon
-    classes = [_driven(addon.snap.CLOSEST_SURFACE_OT_snap, "snap"),
-               _driven(addon.measure.CLOSEST_SURFACE_OT_measure, "measure"),
-               _driven(addon.align.CLOSEST_SURFACE_OT_align, "align"),
-               _driven(addon.build.CLOSEST_SURFACE_OT_build_tree, "build_tree")]
+    classes = [_driven(addon.operators.snap.CLOSEST_SURFACE_OT_snap, "snap"),
+               _driven(addon.operators.measure.CLOSEST_SURFACE_OT_measure, "measure"),
+               _driven(addon.operators.align.CLOSEST_SURFACE_OT_align, "align"),
+               _driven(addon.operators.build.CLOSEST_SURFACE_OT_build_tree, "build_tree")]
     for cls in classes:
         bpy.utils.register_class(cls)
     yield bpy.ops.closest_surface_test
@@ -81,15 +81,15 @@ def small_steps(bpy, monkeypatch):
     """Slices of 50 points and of 2 ICP iterations, so that the test scenes take several
     timer events."""
     addon = sys.modules[blender_env.MODULE].addon
-    for module in (addon.snap, addon.measure):
+    for module in (addon.operators.snap, addon.operators.measure):
         monkeypatch.setattr(module, "STEP_POINTS", 50)
-    monkeypatch.setattr(addon.align, "_ITERATIONS_PER_STEP", 2)
+    monkeypatch.setattr(addon.operators.align, "_ITERATIONS_PER_STEP", 2)
     log.clear()
     script["events"] = []
 
 
 def cached_surface(name):
-    return sys.modules[blender_env.MODULE].addon.surface.cached_surface(name)
+    return sys.modules[blender_env.MODULE].addon.scene.surface.cached_surface(name)
 
 
 def _timer_steps():
@@ -247,7 +247,7 @@ def test_a_failure_on_a_later_step_removes_the_timer(bpy, scene, driven, small_s
         yield
         raise ArithmeticError("planted failure")
 
-    monkeypatch.setattr(sys.modules[blender_env.MODULE].addon.snap, "closest_in_slices", failing)
+    monkeypatch.setattr(sys.modules[blender_env.MODULE].addon.operators.snap, "closest_in_slices", failing)
     add_target(bpy)
     select_only(bpy, add_source(bpy))
     with pytest.raises(RuntimeError, match="planted failure"):

@@ -198,8 +198,8 @@ def test_undo_redo_what_is_shown_beside_the_scene(bpy, scene):
     corners = local_positions(bpy, "Source")
 
     def shown():
-        matches, legend = addon.overlay._matches["sets"], addon.legend.current()
-        summary = addon.measure.last_measurement["summary"]
+        matches, legend = addon.state.shown.matches(), addon.ui.legend.current()
+        summary = addon.operators.measure.last_measurement["summary"]
         return (tuple(sorted(matches)), tuple(m[2].tobytes() for m in matches.values()),
                 None if legend is None else (legend.low, legend.high, legend.counts.tobytes()),
                 None if summary is None else (summary["count"], summary["mean"]),
@@ -234,7 +234,7 @@ def test_hausdorff_with_too_many_samples_is_refused(bpy, scene, monkeypatch):
     # triangle: the target's 42 + 4 * 80 = 362, the source's 642 + 4 * 1280 = 5762.
     add_source(bpy, name="Small", subdivisions=2, location=(3.0, 0.0, 0.0))
     select_only(bpy, add_source(bpy, subdivisions=4))
-    measure = sys.modules[blender_env.MODULE].addon.measure
+    measure = sys.modules[blender_env.MODULE].addon.operators.measure
     call = lambda: bpy.ops.closest_surface.measure(target="Small", use_hausdorff=True, hausdorff_subdivisions=2)
     monkeypatch.setattr(measure, "MAX_HAUSDORFF_SAMPLES", 361)
     assert_cancelled(bpy, call, r"The Hausdorff distance at 2 subdivisions would search up to 362 samples of 'Small' "
@@ -288,7 +288,7 @@ def test_undo_gives_the_viewports_their_colours_back(bpy, scene):
 def test_states_beside_the_scene_are_kept_for_the_undo_steps_only(bpy, scene):
     # Each kept state holds its matches and measurement arrays: as many as Blender keeps
     # undo steps, plus the one shown.
-    undo_state = sys.modules[blender_env.MODULE].addon.undo_state
+    undo_state = sys.modules[blender_env.MODULE].addon.state.undo_state
     add_target(bpy)
     select_only(bpy, add_source(bpy))
     edit = bpy.context.preferences.edit

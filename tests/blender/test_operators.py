@@ -124,7 +124,7 @@ def test_snap_facing_leaves_vertices_in_no_face_unfiltered(bpy, scene, mode):
     expected[:, 2] = [1.1, 1.1, 1.1, 1.0, 1.0, 1.0]
     np.testing.assert_allclose(world_positions(mixed), expected, atol=1e-6)
     # Reported, with the count in the result (the command line's --json).
-    assert sys.modules[blender_env.MODULE].addon.operator_base.last_result["facing_unfiltered"] == 3
+    assert sys.modules[blender_env.MODULE].addon.state.results.last()["facing_unfiltered"] == 3
 
 
 def test_snap_onto_a_collection_takes_the_closest_over_all(bpy, scene):
@@ -331,7 +331,7 @@ def test_cache_follows_changes_to_the_target(bpy, scene, change):
 
 
 def test_an_edit_of_a_few_target_vertices_refits_the_cached_tree_and_moving_all_rebuilds(bpy, scene):
-    surfaces = sys.modules[blender_env.MODULE].addon.surface
+    surfaces = sys.modules[blender_env.MODULE].addon.scene.surface
     target = add_target(bpy)
     settings = bpy.context.scene.closest_surface
     assert bpy.ops.closest_surface.build_tree(target="Target") == {'FINISHED'}
@@ -370,7 +370,7 @@ def test_an_edit_of_a_few_target_vertices_refits_the_cached_tree_and_moving_all_
 
 
 def test_trees_of_deleted_and_renamed_targets_are_dropped_at_the_next_build(bpy, scene):
-    surfaces = sys.modules[blender_env.MODULE].addon.surface
+    surfaces = sys.modules[blender_env.MODULE].addon.scene.surface
     for name in ("Gone", "Renamed", "Kept", "Next"):
         add_target(bpy, name)
         assert bpy.ops.closest_surface.build_tree(target=name) == {'FINISHED'}

@@ -75,7 +75,7 @@ def drawn(pixels, at, radius=2):
 
 
 def render(bpy, camera):
-    return addon().overlay.render_offscreen(bpy.context.scene, camera, WIDTH, HEIGHT)
+    return addon().ui.overlay.render_offscreen(bpy.context.scene, camera, WIDTH, HEIGHT)
 
 
 def box_edge_midpoints(corners):
@@ -88,7 +88,7 @@ def box_edge_midpoints(corners):
 def test_root_box_edges_appear_where_they_project(bpy, slab):
     _, camera = slab
     pixels = render(bpy, camera)
-    root = addon().surface.cached_surface("Slab").structure.node_boxes(0)
+    root = addon().scene.surface.cached_surface("Slab").structure.node_boxes(0)
     # The root box holds the slab: its outline is at least the slab's.
     assert np.all(np.abs(root[0]).max(axis=0) >= [2.0, 1.0, 0.5])
     assert drawn(pixels, project(bpy, camera, box_edge_midpoints(root))).all()
@@ -107,7 +107,7 @@ def test_the_tree_of_edges_or_points_is_drawn(bpy, slab, element):
     _, camera = slab
     bpy.context.scene.closest_surface.target_element = element
     assert bpy.ops.closest_surface.build_tree() == {'FINISHED'}
-    surface = addon().surface.cached_surface("Slab")
+    surface = addon().scene.surface.cached_surface("Slab")
     assert surface.element == element
     settings = bpy.context.scene.closest_surface
     settings.overlay_depth = 1
@@ -124,7 +124,7 @@ def test_depth_setting_changes_what_is_drawn(bpy, slab):
     deeper = render(bpy, camera)[:, :, 3] > 0.1
     assert deeper.sum() > 0 and (root != deeper).sum() > 50
     # Every depth-2 box is drawn where it projects: its top face's edge midpoints.
-    corners = addon().surface.cached_surface("Slab").structure.node_boxes(2)
+    corners = addon().scene.surface.cached_surface("Slab").structure.node_boxes(2)
     assert len(corners) >= 2
     assert drawn(render(bpy, camera), project(bpy, camera, box_edge_midpoints(corners))).all()
 
@@ -135,9 +135,9 @@ def test_nothing_is_drawn_when_toggled_off(bpy, slab):
     assert bpy.ops.closest_surface.overlay() == {'FINISHED'}
     assert not bpy.context.scene.closest_surface.show_overlay
     assert not (render(bpy, camera)[:, :, 3] > 0.1).any()
-    assert not addon().overlay.is_enabled()
+    assert not addon().ui.overlay.is_enabled()
     assert bpy.ops.closest_surface.overlay() == {'FINISHED'}
-    assert addon().overlay.is_enabled()
+    assert addon().ui.overlay.is_enabled()
 
 
 def test_match_lines_end_on_the_closest_points(bpy, slab):
@@ -168,7 +168,7 @@ def test_match_lines_end_on_the_closest_points(bpy, slab):
 
 def test_overlay_follows_the_object_transform(bpy, slab):
     box, camera = slab
-    root = addon().surface.cached_surface("Slab").structure.node_boxes(0)
+    root = addon().scene.surface.cached_surface("Slab").structure.node_boxes(0)
     box.location.x += 0.3
     bpy.context.view_layer.update()
     pixels = render(bpy, camera)
@@ -181,13 +181,13 @@ def test_overlay_follows_the_object_transform(bpy, slab):
 def test_overlay_redraws_a_refitted_tree(bpy, slab):
     box, camera = slab
     render(bpy, camera)
-    structure = addon().surface.cached_surface("Slab").structure
+    structure = addon().scene.surface.cached_surface("Slab").structure
     corner = max(box.data.vertices, key=lambda v: v.co.x + v.co.y + v.co.z)
     corner.co.x, corner.co.y = 2.8, 1.6  # one of eight vertices: the tree is refitted
     box.data.update()
     bpy.context.view_layer.update()
     assert bpy.ops.closest_surface.build_tree() == {'FINISHED'}
-    assert addon().surface.cached_surface("Slab").structure is structure
+    assert addon().scene.surface.cached_surface("Slab").structure is structure
     root = structure.node_boxes(0)
     assert root[0, :, 0].max() >= corner.co.x and root[0, :, 1].max() >= corner.co.y
     pixels = render(bpy, camera)
@@ -199,12 +199,12 @@ def test_handlers_and_batches_are_gone_after_unregister(bpy, slab):
 
     _, camera = slab
     render(bpy, camera)
-    overlay = addon().overlay
+    overlay = addon().ui.overlay
     assert overlay.is_enabled() and overlay._state["batches"]
     addon_utils.disable(blender_env.MODULE, default_set=True)
     try:
         assert overlay._state["handle"] is None and overlay._state["batches"] is None
-        assert not overlay._matches["sets"]
+        assert not addon().state.shown.matches()
         handler_modules = {getattr(h, "__module__", "") for name in ("load_pre", "load_post", "undo_pre", "undo_post", "redo_post")
                            for h in getattr(bpy.app.handlers, name)}
         assert not any("closest_surface" in m for m in handler_modules)
@@ -218,7 +218,7 @@ def test_loading_a_file_removes_the_handler_and_toggling_meanwhile_is_safe(bpy, 
     settings.show_overlay = False
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
     settings.show_overlay = True
-    assert addon().overlay.is_enabled()
+    assert addon().ui.overlay.is_enabled()
     errors = []
 
     @bpy.app.handlers.persistent
@@ -235,6 +235,6 @@ def test_loading_a_file_removes_the_handler_and_toggling_meanwhile_is_safe(bpy, 
     finally:
         bpy.app.handlers.load_post.remove(toggle_during_load)
     assert not errors
-    assert not addon().overlay.is_enabled()
+    assert not addon().ui.overlay.is_enabled()
     bpy.ops.wm.open_mainfile(filepath=str(path))
-    assert not addon().overlay.is_enabled()
+    assert not addon().ui.overlay.is_enabled()

@@ -56,7 +56,7 @@ class Layout:
 
 @pytest.fixture
 def panels(bpy):
-    return sys.modules[blender_env.MODULE].addon.panel.classes
+    return sys.modules[blender_env.MODULE].addon.ui.panel.classes
 
 
 def test_every_panel_draws_with_real_names(bpy, scene, panels):
@@ -88,7 +88,7 @@ def test_every_panel_draws_with_real_names(bpy, scene, panels):
 def test_the_snap_menu_lists_the_snapping_tools_until_unregistered(bpy, scene):
     import addon_utils
 
-    menus = sys.modules[blender_env.MODULE].addon.menus
+    menus = sys.modules[blender_env.MODULE].addon.ui.menus
     assert menus.draw_snap_menu in bpy.types.VIEW3D_MT_snap._dyn_ui_initialize()
     calls = []
     menus.draw_snap_menu(types.SimpleNamespace(layout=Layout(bpy, calls)), bpy.context)

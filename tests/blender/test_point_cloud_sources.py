@@ -53,7 +53,7 @@ def test_facing_only_takes_the_nearest_face_for_points_and_says_so(bpy, scene):
     expected, _ = expected_snap(bpy, world_positions(cloud), [target])
     assert bpy.ops.closest_surface.snap(target="Target", use_facing=True) == {'FINISHED'}
     np.testing.assert_allclose(world_positions(cloud), expected, atol=float32_tolerance(expected))
-    assert sys.modules[blender_env.MODULE].addon.operator_base.last_result["facing_unfiltered"] == len(expected)
+    assert sys.modules[blender_env.MODULE].addon.state.results.last()["facing_unfiltered"] == len(expected)
 
 
 def test_measure_stores_distances_closest_points_colours_and_the_points_beyond(bpy, scene, capfd):

@@ -227,7 +227,7 @@ def _undo_state(bpy):
 
     import blender_env
 
-    return sys.modules[blender_env.MODULE].addon.undo_state
+    return sys.modules[blender_env.MODULE].addon.state.undo_state
 
 
 def test_memory_stays_bounded_over_repeated_measurements(bpy, scene, monkeypatch):
@@ -261,7 +261,7 @@ def test_undo_states_do_not_keep_old_target_structures_alive(bpy, scene):
 
     import blender_env
 
-    surface = sys.modules[blender_env.MODULE].addon.surface
+    surface = sys.modules[blender_env.MODULE].addon.scene.surface
     target = add_target(bpy)
     select_only(bpy, add_source(bpy))
     assert bpy.ops.closest_surface.measure('EXEC_DEFAULT', True, target="Target") == {'FINISHED'}
@@ -358,7 +358,7 @@ def test_legend_labels_and_reports_use_one_unit_of_the_scene(bpy, scene, system,
     select_only(bpy, add_source(bpy))
     _, distances = expected_snap(bpy, world_positions(bpy.data.objects["Source"]), [target])
     assert bpy.ops.closest_surface.measure(target="Target", use_heatmap=True) == {'FINISHED'}
-    labels = sys.modules[blender_env.MODULE].addon.legend.current().labels
+    labels = sys.modules[blender_env.MODULE].addon.ui.legend.current().labels
     numbers = r"-?[\d.]+(?:e[-+]?\d+)?"
     suffixes = {re.sub(numbers, "", label).strip() for label in labels}
     assert len(suffixes) == 1, labels

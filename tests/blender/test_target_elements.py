@@ -108,7 +108,7 @@ def test_what_needs_faces_is_refused_for_edges_and_points(bpy, scene, element):
 
 @pytest.mark.parametrize("element", ['EDGES', 'POINTS'])
 def test_an_edit_of_a_few_target_vertices_refits_the_edges_or_points(bpy, scene, element):
-    surfaces = sys.modules[blender_env.MODULE].addon.surface
+    surfaces = sys.modules[blender_env.MODULE].addon.scene.surface
     target = add_target(bpy)
     source = add_source(bpy)
     assert bpy.ops.closest_surface.build_tree(target="Target", target_element=element) == {'FINISHED'}
@@ -140,7 +140,7 @@ def test_align_a_copy_onto_a_point_cloud_point_to_point(bpy, scene):
 
 
 def test_command_line_element(bpy, scene):
-    command_line = sys.modules[blender_env.MODULE].addon.command_line
+    command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     cloud = point_cloud(bpy)
     source = add_source(bpy)
     assert command_line.run(["measure", "--source", "Source", "--target", "Cloud", "--element", "points"]) == 0

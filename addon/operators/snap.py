@@ -7,14 +7,15 @@ import numpy as np
 from bpy.props import BoolProperty, FloatProperty, StringProperty
 from mathutils import Vector
 
-from . import overlay, units
-from .common import UserError, check_editable
-from .cursor_undo import move_cursor
+from ..common import UserError, check_editable
+from ..scene import units
+from ..scene.cursor_undo import move_cursor
+from ..scene.progress import Progress
+from ..scene.sources import measured_noun, resolve_sources
+from ..scene.surface import closest_in_slices, closest_on_surfaces
+from ..state import shown
 from .operator_base import STEP_POINTS, ReportingOperator, SteppedOperator, poll_modes
-from .progress import Progress
 from .properties import AlignNormalProperties, LimitProperties, OffsetProperties, TargetProperties
-from .sources import measured_noun, resolve_sources
-from .surface import closest_in_slices, closest_on_surfaces, resolve_targets
 
 
 class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties, OffsetProperties, bpy.types.Operator):
@@ -48,7 +49,7 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
 
     def _steps(self, context, interactive):
         start = time.perf_counter()
-        targets = resolve_targets(context, self.target, self.target_collection)
+        targets = self.targets(context)
         if self.use_facing:
             self._need_faces(context, "Facing Only")
         sources = resolve_sources(context, targets, self.source, self.vertex_group)
@@ -67,7 +68,7 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
         # Nothing is written until every vertex has its match: a cancel changes nothing.
         moved = far = 0
         with_modifiers = []
-        overlay.store_matches(context.scene, self, {s.obj.name: (s.world, m.points, m.distances) for s, m in per_source})
+        shown.store_matches(context.scene, self, {s.obj.name: (s.world, m.points, m.distances) for s, m in per_source})
         placed, stuck = [], {}
         for source, matches in per_source:  # every new position checked before any is written
             movable = source.movable
@@ -151,7 +152,7 @@ class CLOSEST_SURFACE_OT_snap_origins(ReportingOperator, TargetProperties, Limit
         return poll_modes(cls, context, {'OBJECT'}, "Works in Object Mode")
 
     def _run(self, context):
-        targets = resolve_targets(context, self.target, self.target_collection)
+        targets = self.targets(context)
         if self.use_align_normal:
             self._need_faces(context, "Align to Normal")
         objects = [o for o in context.selected_objects if o not in targets]

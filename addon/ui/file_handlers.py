@@ -3,8 +3,10 @@
 import bpy
 from bpy.app.handlers import persistent
 
-from . import overlay, surface, undo_state
-from .common import add_handlers, remove_handlers
+from ..common import add_handlers, remove_handlers
+from ..scene import surface
+from ..state import undo_state
+from . import overlay
 
 
 @persistent

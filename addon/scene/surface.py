@@ -14,12 +14,11 @@ import time
 import bpy
 import numpy as np
 
-from .. import core
-from .common import (NothingToSearch, UserError, check_evaluated, check_target_type, is_collection_instance,
-                     is_target_type, run_through, target_object)
+from ... import core
+from ..common import (NothingToSearch, UserError, check_evaluated, is_collection_instance, is_target_type,
+                     target_object)
 from .mesh_data import read_corner_vertices, read_point_positions, read_vertices, to_world
 from .progress import progress_part
-from .settings import scene_settings, structure_options
 
 _cache = {}
 # A target with as many vertices and triangles as when its tree was built, at most this
@@ -241,7 +240,7 @@ def closest_in_slices(surfaces, points, slice_size=None, normals=None, progress=
 
 
 def resolve_targets(context, target="", collection=""):
-    """Target objects: the named object or collection, else the panel's settings."""
+    """Target objects: the named object, or the search targets of the named collection."""
     if target:
         objects = [target_object(target)]
     elif collection:
@@ -263,31 +262,18 @@ def resolve_targets(context, target="", collection=""):
             raise UserError(f"The target collection '{collection}' holds no objects to search (meshes, curves, "
                             "surfaces, texts, metaballs, point clouds, collection instances) enabled in the viewport")
     else:
-        settings = scene_settings(context)
-        if settings.target_collection is not None:
-            return resolve_targets(context, collection=settings.target_collection.name)
-        if settings.target is None:
-            raise UserError("No target: set Target in the Closest Surface panel or pass target='Name'")
-        # The panel's field offers targets only, but a script can assign any object.
-        objects = [check_target_type(settings.target)]
+        raise ValueError("resolve_targets needs a target or a collection name")
     return objects
 
 
-def target_surfaces(context, objects, structure="", leaf_size=0, element="", role="target"):
-    """The cached :class:`TargetSurface` of each object (structure settings and target
-    element from the panel unless given; ``role`` names the objects in messages)."""
-    return run_through(target_surface_steps(context, objects, structure, leaf_size, element, role))
-
-
-def target_surface_steps(context, objects, structure="", leaf_size=0, element="", role="target", progress=None):
-    """:func:`target_surfaces` as a generator that yields after each stage of a build
-    (not at all when the cache is up to date) and returns the surfaces, so that a tool
-    answers Esc while a large tree is built; ``progress(done, total)`` follows the builds."""
-    settings = scene_settings(context)
-    structure = structure or settings.structure
-    options = structure_options(structure, leaf_size or settings.leaf_size)
+def target_surface_steps(context, objects, structure, options, element, role="target", progress=None):
+    """The cached :class:`TargetSurface` of each object, ``structure`` (a name of
+    ``core.STRUCTURES``) built with ``options`` over its ``element`` ("FACES", "EDGES"
+    or "POINTS"), as a generator that yields after each stage of a build (not at all
+    when the cache is up to date) and returns the surfaces, so that a tool answers Esc
+    while a large tree is built; ``progress(done, total)`` follows the builds and
+    ``role`` names the objects in messages."""
     depsgraph = context.evaluated_depsgraph_get()
-    element = element or settings.target_element
     surfaces = []
     for number, obj in enumerate(objects):
         part = None if progress is None else progress_part(progress, number, len(objects))

@@ -11,42 +11,14 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from .drawing import geometry
-from . import undo_state
-from .common import is_target_type
+from ..common import is_target_type, redraw_all
+from ..drawing import geometry
+from ..scene.surface import cached_surface
+from ..state import shown
+from ..state.settings import scene_settings, subscribe_show_overlay
 from .offscreen import draw_pixels
-from .settings import scene_settings
-from .surface import cached_surface
-
 
 _state = {"handle": None, "key": None, "batches": None, "note": ""}
-# Last matches per source object: (source points, closest points, distances), world
-# space, as undo_state shows them.
-_matches = {"version": 0, "sets": {}}
-
-
-def store_matches(scene, operator, matches):
-    """Remember a snap's matches for drawing, as part of ``scene``'s undo step that
-    ``operator`` records (see :func:`matches_with`)."""
-    undo_state.record(scene, operator, matches=matches_with(matches))
-
-
-def matches_with(matches):
-    """The matches drawn, ``{source name: (source points, closest points, distances)}``,
-    with those of ``matches`` replacing the ones of the same sources: the "matches" part
-    of undo_state. The arrays are kept as given (not copied: undo states share them), so
-    the caller must not change them afterwards."""
-    kept = dict(undo_state.current("matches") or {})
-    kept.update({name: tuple(np.asarray(a) for a in arrays) for name, arrays in matches.items()})
-    return kept
-
-
-def _show_matches(sets):
-    _matches["sets"] = dict(sets or {})
-    _matches["version"] += 1
-
-
-undo_state.add_part("matches", _show_matches)
 
 
 def clear():
@@ -113,8 +85,8 @@ def overlay_data(scene):
         data.box_lines = np.concatenate(boxes)
     if spheres:
         data.sphere_lines = np.concatenate(spheres)
-    if settings.overlay_show_matches and _matches["sets"]:
-        sources, closest, distances = (np.concatenate(parts) for parts in zip(*_matches["sets"].values()))
+    if settings.overlay_show_matches and shown.matches():
+        sources, closest, distances = (np.concatenate(parts) for parts in zip(*shown.matches().values()))
         keep = geometry.capped(len(distances), budget * 4)
         lines, found = geometry.match_lines(sources[keep], closest[keep])
         colours = geometry.distance_colours(distances[keep][found])
@@ -176,7 +148,7 @@ def _current_batches(scene):
     key = (
         tuple(s.revision for _, s in surfaces), settings.overlay_depth, settings.overlay_levels,
         settings.overlay_show_tree, settings.overlay_show_spheres, settings.overlay_show_matches,
-        settings.overlay_max_nodes, _matches["version"],
+        settings.overlay_max_nodes, shown.matches_version(),
     )
     if _state["key"] != key:
         data = overlay_data(scene)
@@ -249,11 +221,9 @@ def is_enabled():
     return _state["handle"] is not None
 
 
-def on_show_overlay(settings, context):
-    """Update callback of the show_overlay setting."""
+def _on_show_overlay(settings, context):
+    """Follow the Show Overlay setting."""
     set_enabled(settings.show_overlay)
-    from .common import redraw_all
-
     redraw_all(context)
 
 
@@ -277,9 +247,11 @@ _register_classes, _unregister_classes = bpy.utils.register_classes_factory(clas
 
 def register():
     _register_classes()
+    subscribe_show_overlay(_on_show_overlay)
 
 
 def unregister():
+    subscribe_show_overlay(None)
     set_enabled(False)
     clear()
     _unregister_classes()

@@ -4,9 +4,10 @@ import json
 
 import bpy
 
-from . import heatmap, overlay, units
-from .settings import scene_settings
-from .surface import cached_surface
+from ..scene import heatmap, units
+from ..scene.surface import cached_surface
+from ..state.settings import scene_settings
+from . import overlay
 
 
 class SidebarPanel:

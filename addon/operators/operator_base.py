@@ -1,14 +1,11 @@
 """What every Closest Surface operator shares: reports, targets, the poll for modes."""
 
-from .common import NothingToSearch, UserError, WorkFailed, redraw_all, run_through
-from .progress import Progress, progress_part
+from ..common import NothingToSearch, UserError, WorkFailed, redraw_all, run_through
+from ..scene.progress import Progress, progress_part
+from ..scene.surface import target_surface_steps
+from ..state import results
+from ..state.settings import scene_settings
 from .properties import check_options
-from .settings import scene_settings
-from .surface import resolve_targets, target_surface_steps
-
-#: What the last operator found, for the command line's --json (message plus details).
-last_result = {}
-
 
 # Edit Modes of objects whose shape the tools cannot move or measure, as messages name them.
 _OTHER_EDIT_MODES = {
@@ -53,16 +50,14 @@ class ReportingOperator:
             return self._refuse(error)
 
     def _refuse(self, error):
-        """Report a :class:`UserError` and cancel (the command line reads ``last_result``'s
-        ``bad_input`` to tell bad input from a failure of the work)."""
-        last_result.clear()
-        last_result.update(operator=self.bl_idname, error=str(error), bad_input=not isinstance(error, WorkFailed))
+        """Report a :class:`UserError` and cancel (the result's ``bad_input`` tells bad
+        input from a failure of the work)."""
+        results.record(operator=self.bl_idname, error=str(error), bad_input=not isinstance(error, WorkFailed))
         self.report({'ERROR'}, str(error))
         return {'CANCELLED'}
 
     def _finish(self, context, message, **details):
-        last_result.clear()
-        last_result.update(operator=self.bl_idname, message=message, **details)
+        results.record(operator=self.bl_idname, message=message, **details)
         scene_settings(context).last_report = message
         self.report({'INFO'}, message)
         redraw_all(context)
@@ -77,18 +72,18 @@ class ReportingOperator:
         """:meth:`_surfaces` as a generator that yields after each stage of a build, with
         its progress shown (see :func:`target_surface_steps`)."""
         if targets is None:
-            targets = resolve_targets(context, self.target, self.target_collection)
-        structure, leaf_size = self.structure_choice()
+            targets = self.targets(context)
+        structure, options = self.structure_choice(context)
         element = self.element(context)
         with Progress(context, "Building the search tree") as progress:
             if len(targets) == 1:
                 return targets, (yield from target_surface_steps(
-                    context, targets, structure, leaf_size, element, progress=progress.update))
+                    context, targets, structure, options, element, progress=progress.update))
             kept, surfaces, skipped = [], [], []
             for number, obj in enumerate(targets):
                 try:
                     surfaces += yield from target_surface_steps(
-                        context, [obj], structure, leaf_size, element,
+                        context, [obj], structure, options, element,
                         progress=progress_part(progress.update, number, len(targets)))
                 except NothingToSearch as error:
                     skipped.append(obj.name)

@@ -8,8 +8,8 @@ sampled once into a lookup table and applied to every vertex with numpy.
 import bpy
 import numpy as np
 
-from .drawing import colours
-from . import undo_state
+from ..drawing import colours
+from ..state import undo_state
 
 COLOR_ATTRIBUTE = "surface_distance_color"
 _RAMPS = {

@@ -5,7 +5,7 @@ world space."""
 
 import numpy as np
 
-from .common import SOURCE_KINDS, UserError, a_kind, check_editable, check_evaluated, source_object
+from ..common import SOURCE_KINDS, UserError, a_kind, check_editable, check_evaluated, source_object
 from .mesh_data import (EditMeshAccess, read_corner_vertices, read_point_positions, read_point_selection, read_vertices,
                         to_local, to_world, world_matrix, write_point_positions, write_point_selection, write_vertices)
 from .surface import check_positions

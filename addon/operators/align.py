@@ -4,14 +4,14 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from mathutils import Matrix
 
-from .. import core
-from .drawing.geometry import capped
-from . import units
-from .common import UserError, WorkFailed, check_editable, check_evaluated, put_transform, source_object, transform_state
+from ... import core
+from ..common import UserError, WorkFailed, check_editable, check_evaluated, put_transform, source_object, transform_state
+from ..drawing.geometry import capped
+from ..scene import units
+from ..scene.progress import Progress
+from ..scene.surface import read_surface
 from .operator_base import SteppedOperator, poll_modes
-from .progress import Progress
 from .properties import LimitProperties, TargetProperties
-from .surface import read_surface
 
 # Points used from the source: more only slow the fit down.
 _MAX_POINTS = 200_000
@@ -146,9 +146,7 @@ def _continued(first, latest, iterations):
 
 
 def resolve_single_target(operator, context):
-    from .surface import resolve_targets
-
-    targets = resolve_targets(context, operator.target, operator.target_collection)
+    targets = operator.targets(context)
     if len(targets) != 1:
         raise UserError(f"Align needs one target object; the collection has {len(targets)}: name one with target=")
     return targets

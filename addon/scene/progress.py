@@ -1,13 +1,10 @@
 """Progress for long work: the window manager's progress in the UI, a line on stderr
-on the command line (where Blender shows nothing)."""
+in background mode (the command line and scripts, where Blender shows nothing)."""
 
 import sys
 import time
 
 import bpy
-
-# Set by the command line while it runs an operator.
-command_line = False
 
 
 def progress_part(progress, number, count):
@@ -40,7 +37,7 @@ class Progress:
             if not self.began:
                 self.wm.progress_begin(0, 1000)
             self.wm.progress_update(int(1000 * done / max(total, 1)))
-        if command_line and (now - self.last_line > 0.5 or done >= total):
+        if bpy.app.background and (now - self.last_line > 0.5 or done >= total):
             sys.stderr.write(f"\r{self.label}: {100 * done / max(total, 1):5.1f}% ({done}/{total})")
             if done >= total:
                 sys.stderr.write("\n")

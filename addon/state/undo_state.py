@@ -23,7 +23,7 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
-from .common import add_handlers, remove_handlers
+from ..common import add_handlers, remove_handlers
 
 #: Bytes of arrays the states of earlier undo steps may hold together.
 MAX_BYTES = 256 * 2**20

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import bpy
 
-from .common import UserError
+from ..common import UserError
 
 #: Version of the summary records (``--json``, the JSON beside an exported CSV); see docs/summary.md.
 SUMMARY_SCHEMA = 1
@@ -70,7 +70,7 @@ def write_text(path, text):
 
 
 def summary_record(result, **extra):
-    """The summary record of an operator's ``result`` (its ``last_result``): the schema
+    """The summary record of an operator's ``result`` (as ``state.results`` holds it): the schema
     version, ``extra`` (say the command), then the result's fields."""
     return {"schema": SUMMARY_SCHEMA, **extra, **result}
 

@@ -14,9 +14,10 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from .. import core
-from . import file_inputs, operator_base, output_files, progress
-from .common import UserError
+from ... import core
+from ..common import UserError
+from ..scene import file_inputs, output_files
+from ..state import results
 
 COMMAND_ID = "closest_surface"
 _handle = None
@@ -225,7 +226,7 @@ def _gate(args):
     above, below = getattr(args, "fail_above", None), getattr(args, "fail_below", None)
     if above is None and below is None:
         return None
-    from .measure import last_measurement
+    from ..operators.measure import last_measurement
 
     distances = np.concatenate([row.distances for row in last_measurement["rows"]])
     check = {"passed": True, "message": "check passed", "fail_fraction": args.fail_fraction}
@@ -318,8 +319,7 @@ def _run_checked(args, paths):
         settings.threads = args.threads
     if objects is not None:
         _select(objects)
-    operator_base.last_result.clear()
-    progress.command_line = True
+    results.clear()
     try:
         operator(**options)
     except RuntimeError as error:
@@ -327,10 +327,8 @@ def _run_checked(args, paths):
         for obj in view_layer.objects:
             obj.select_set(obj in selected)
         message = str(error).removeprefix("Error: ").strip()
-        raise _Stop(BAD_INPUT if operator_base.last_result.get("bad_input") else FAILED, message) from None
-    finally:
-        progress.command_line = False
-    result = dict(operator_base.last_result)
+        raise _Stop(BAD_INPUT if results.last().get("bad_input") else FAILED, message) from None
+    result = results.last()
     print(result["message"])
     check = _gate(args)
     record = output_files.summary_record(dict(result, status="ok" if check is None or check["passed"] else "failed check",
@@ -389,7 +387,7 @@ def _select(objects):
 
 
 def _write_csv(path, summary):
-    from .measure import write_measurement
+    from ..operators.measure import write_measurement
 
     for written in write_measurement(path, summary):
         print(f"wrote {written}")

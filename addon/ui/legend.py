@@ -4,22 +4,10 @@ while a heatmap is shown, and offscreen for the command line's --legend PNG."""
 import bpy
 import numpy as np
 
-from . import undo_state
+from ..state import undo_state
 from .offscreen import draw_pixels, pixel_projection
 
 _state = {"handle": None, "data": None}
-
-
-class LegendData:
-    """What the legend shows: the ramp, its range, units and the histogram."""
-
-    def __init__(self, lut, low, high, counts, title, labels=None):
-        self.lut = np.asarray(lut, dtype=np.float32)
-        self.low, self.high = float(low), float(high)
-        self.counts = np.asarray(counts)
-        self.title = title
-        # Text at the bottom, middle and top of the bar (values with units).
-        self.labels = labels or [f"{v:.4g}" for v in (low, (low + high) / 2, high)]
 
 
 def layout(width, height):

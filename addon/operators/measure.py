@@ -9,16 +9,17 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
-from .. import core
-from .drawing import colours
-from . import heatmap, legend, output_files, overlay, undo_state, units
-from .common import UserError, check_editable
+from ... import core
+from ..common import UserError, check_editable
+from ..drawing import colours
+from ..scene import heatmap, output_files, units
+from ..scene.progress import Progress
+from ..scene.sources import measured_noun, resolve_sources
+from ..scene.surface import closest_in_slices, target_surface_steps
+from ..state import shown, undo_state
+from ..state.settings import scene_settings
 from .operator_base import STEP_POINTS, SteppedOperator, poll_modes
-from .progress import Progress
 from .properties import LimitProperties, TargetProperties
-from .settings import scene_settings
-from .sources import measured_noun, resolve_sources
-from .surface import closest_in_slices, resolve_targets, target_surface_steps
 
 ATTRIBUTE = "surface_distance"
 CLOSEST_ATTRIBUTE = "surface_closest"
@@ -159,7 +160,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
             bands = units.parse_lengths(context.scene, self.bands, "Tolerance Bands") if self.bands.strip() else []
         except ValueError as error:
             raise UserError(str(error)) from None
-        targets = resolve_targets(context, self.target, self.target_collection)
+        targets = self.targets(context)
         if self.use_hausdorff:
             self._need_faces(context, "The Hausdorff distance between surfaces")
             if len(targets) != 1:
@@ -212,7 +213,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
             texture = heatmap.ramp_texture(bool(sign))
             length = units.length_format(context.scene, (low, high))
             labels = [length(v) for v in (low, (low + high) / 2, high)]
-            legend_data = legend.LegendData(heatmap.ramp_lut(texture), low, high, counts,
+            legend_data = shown.LegendData(heatmap.ramp_lut(texture), low, high, counts,
                                            "Signed distance" if sign else "Distance", labels)
         if self.use_select_beyond:
             summary["selected_beyond_tolerance"] = int((np.abs(distances) > self.tolerance).sum())
@@ -220,16 +221,16 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
         drawn = {row.name: (row.world, row.points, row.distances) for row in rows}
         message = format_summary(summary, units.length_format(context.scene, [summary.get("max") or 0.0], digits=6),
                                  measured_noun(sources))
-        shown = dict(matches=overlay.matches_with(drawn), legend=legend_data,
+        state = dict(matches=shown.matches_with(drawn), legend=legend_data,
                      measurement={"rows": rows, "summary": summary, "message": message})
         if self.use_heatmap:
-            shown["shading"] = heatmap.show_attribute_colours(context)
+            state["shading"] = heatmap.show_attribute_colours(context)
             unshown = [f"'{s.obj.name}'" for s in sources if s.obj.type != 'MESH']
             if unshown:
                 self.report({'WARNING'}, f"Heatmap: Solid shading shows attribute colours on meshes only; the points of "
                             f"{', '.join(unshown)} hold theirs in the attribute '{heatmap.COLOR_ATTRIBUTE}' "
                             "(for a material's Attribute node)")
-        undo_state.record(context.scene, self, **shown)
+        undo_state.record(context.scene, self, **state)
         scene_settings(context).last_measure = json.dumps(summary)
         return self._finish(context, message, statistics=summary)
 
@@ -243,7 +244,8 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
         result = {}
         step, workers = STEP_POINTS if interactive else None, context.scene.closest_surface.threads
         for source in sources:
-            own = (yield from target_surface_steps(context, [source.obj], element="FACES", role="source"))[0]
+            own = (yield from target_surface_steps(context, [source.obj], *self.structure_choice(context), "FACES",
+                                                   role="source"))[0]
             self._check_hausdorff_samples(source.obj.name, own.structure)
             (a, covering_a), (b, covering_b) = (core.hausdorff_samples(surface.structure, self.hausdorff_subdivisions)
                                                 for surface in (own, surfaces[0]))

@@ -10,7 +10,7 @@ import uuid
 
 from bpy.app.handlers import persistent
 
-from .common import add_handlers, put_transform, remove_handlers, transform_state
+from ..common import add_handlers, put_transform, remove_handlers, transform_state
 
 _moves = {}
 _undoing = {"step": ""}

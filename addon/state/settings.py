@@ -3,8 +3,8 @@
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, PointerProperty, StringProperty
 
-from .. import core
-from .common import is_target_type
+from ... import core
+from ..common import is_target_type
 
 _STRUCTURE_ITEMS = [
     (name, name, (cls.__doc__ or "").strip().splitlines()[0]) for name, cls in core.STRUCTURES.items()
@@ -15,18 +15,25 @@ ELEMENT_ITEMS = [
     ('EDGES', "Edges", "The closest point on the target's edges (wireframes, outlines, loose edges)"),
     ('POINTS', "Points", "The closest of the target's vertices (point clouds, scans without faces)"),
 ]
-# The per-structure option that the panel's "Leaf Size" controls.
-_LEAF_OPTION = {"CovarianceTree": "leaf_size", "SphereOctree": "min_count", "BucketGrid": "bucket_size"}
 
 
 def _is_target_type(_self, obj):
     return is_target_type(obj)
 
 
-def _show_overlay(settings, context):
-    from . import overlay
+# Called as ``f(settings, context)`` when Show Overlay changes: the overlay subscribes
+# when it registers, so that the settings need not know the drawing code.
+_show_overlay_listener = [None]
 
-    overlay.on_show_overlay(settings, context)
+
+def subscribe_show_overlay(listener):
+    """Have ``listener(settings, context)`` called when Show Overlay changes (None: nobody)."""
+    _show_overlay_listener[0] = listener
+
+
+def _show_overlay(settings, context):
+    if _show_overlay_listener[0] is not None:
+        _show_overlay_listener[0](settings, context)
 
 
 class ClosestSurfaceSettings(bpy.types.PropertyGroup):
@@ -86,12 +93,6 @@ class ClosestSurfaceSettings(bpy.types.PropertyGroup):
     last_measure: StringProperty(
         name="Last Measurement", description="Statistics of the last measurement, as JSON",
     )
-
-
-def structure_options(structure, leaf_size):
-    """Build options of ``structure`` for the panel's leaf size."""
-    option = _LEAF_OPTION.get(structure)
-    return {option: leaf_size} if option else {}
 
 
 def scene_settings(context):

@@ -14,9 +14,10 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from mathutils import Vector
 
-from .. import core
-from .common import UserError
-from .settings import ELEMENT_ITEMS
+from ... import core
+from ..common import UserError, check_target_type
+from ..scene.surface import resolve_targets
+from ..state.settings import ELEMENT_ITEMS, scene_settings
 
 STRUCTURE_ITEMS = [('PANEL', "Panel Setting", "Use the structure chosen in the Closest Surface panel")] + [
     (name, name, (cls.__doc__ or "").strip().splitlines()[0]) for name, cls in core.STRUCTURES.items()
@@ -67,13 +68,28 @@ class TargetProperties:
     leaf_size: IntProperty(options={'SKIP_SAVE'}, name="Leaf Size", default=0, soft_min=0, soft_max=256,
                            description="Items per leaf; 0 uses the panel's setting")
 
-    def structure_choice(self):
-        """(structure name or '' for the panel's, leaf size or 0 for the panel's)."""
-        return ("" if self.structure == 'PANEL' else self.structure), self.leaf_size
+    def structure_choice(self, context):
+        """The structure searched and its build options: this call's, else the panel's."""
+        settings = scene_settings(context)
+        name = settings.structure if self.structure == 'PANEL' else self.structure
+        leaf_option = core.STRUCTURES[name].leaf_option
+        return name, {leaf_option: self.leaf_size or settings.leaf_size} if leaf_option else {}
+
+    def targets(self, context):
+        """The target objects: this call's target or collection, else the panel's."""
+        if self.target or self.target_collection:
+            return resolve_targets(context, self.target, self.target_collection)
+        settings = scene_settings(context)
+        if settings.target_collection is not None:
+            return resolve_targets(context, collection=settings.target_collection.name)
+        if settings.target is None:
+            raise UserError("No target: set Target in the Closest Surface panel or pass target='Name'")
+        # The panel's field offers targets only, but a script can assign any object.
+        return [check_target_type(settings.target)]
 
     def element(self, context):
         """The target element searched: this call's, else the panel's."""
-        return context.scene.closest_surface.target_element if self.target_element == 'PANEL' else self.target_element
+        return scene_settings(context).target_element if self.target_element == 'PANEL' else self.target_element
 
 
 class LimitProperties:

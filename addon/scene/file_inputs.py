@@ -5,7 +5,7 @@ from pathlib import Path
 
 import bpy
 
-from .common import UserError
+from ..common import UserError
 
 # Importer operator and whether it takes forward/up axes, per file extension.
 IMPORTERS = {

@@ -1,0 +1,2 @@
+"""The tools (build, snap, cursor and origins, measure, align), their options and what
+they share."""
