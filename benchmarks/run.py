@@ -375,6 +375,30 @@ def plot(results, path):
     fig.savefig(path, dpi=110)
 
 
+def print_extras(results):
+    """The threads, range, operator, overlay and memory figures, a line each."""
+    for entry in results["levels"]:
+        if "workers" in entry:
+            w = entry["workers"]
+            print(f"{entry['triangles']:>9} triangles: 2 threads {w['speedup']:.2f}x one thread (near queries)")
+        for r in entry.get("range", []):
+            print(f"{entry['triangles']:>9} triangles: within {r['reach_edges']:g} mean edge(s), {r['pairs'] / RANGE_QUERIES:.1f} "
+                  f"pairs per query: {r['ours']:.3f} s ({r['nearest_first']:.3f} s nearest first) against "
+                  f"BVHTree.find_nearest_range's {r['bvh']:.3f} s = {r['ratio']:.2f}x ({r['nearest_first_ratio']:.2f}x)")
+    if "operator" in results:
+        op = results["operator"]
+        print(f"snap operator end to end: {op['operator_total']:.2f} s for {op['source_vertices']} vertices onto "
+              f"{op['target_triangles']} triangles = {op['ratio']:.2f}x the core's build plus query")
+    if "overlay" in results:
+        ov = results["overlay"]
+        print(f"overlay at 991k triangles, 1280x720 offscreen: first frame {ov['first_frame'] * 1000:.0f} ms "
+              f"(builds the batches), then {ov['frame'] * 1000:.1f} ms per frame; {ov['note'] or 'all nodes shown'}")
+    job = results["job_memory"]
+    print(f"peak process memory: {results['peak_memory_mb']:.0f} MB for the whole benchmark; "
+          f"{job['peak_mb']:.0f} MB for one job at {job['triangles']} triangles in its own process "
+          f"(mesh from Blender, {job['structure']} build, both query sets, refit; {job['after_import_mb']:.0f} MB of it is bpy and numpy)")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5], help="Subdivision levels (0: 968 triangles, 5: 1M)")
@@ -425,26 +449,7 @@ def main():
     results["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     results["job_memory"] = memory_row(max(args.levels), args.queries)
     print_table(results)
-    for entry in results["levels"]:
-        if "workers" in entry:
-            w = entry["workers"]
-            print(f"{entry['triangles']:>9} triangles: 2 threads {w['speedup']:.2f}x one thread (near queries)")
-        for r in entry.get("range", []):
-            print(f"{entry['triangles']:>9} triangles: within {r['reach_edges']:g} mean edge(s), {r['pairs'] / RANGE_QUERIES:.1f} "
-                  f"pairs per query: {r['ours']:.3f} s ({r['nearest_first']:.3f} s nearest first) against "
-                  f"BVHTree.find_nearest_range's {r['bvh']:.3f} s = {r['ratio']:.2f}x ({r['nearest_first_ratio']:.2f}x)")
-    if "operator" in results:
-        op = results["operator"]
-        print(f"snap operator end to end: {op['operator_total']:.2f} s for {op['source_vertices']} vertices onto "
-              f"{op['target_triangles']} triangles = {op['ratio']:.2f}x the core's build plus query")
-    if "overlay" in results:
-        ov = results["overlay"]
-        print(f"overlay at 991k triangles, 1280x720 offscreen: first frame {ov['first_frame'] * 1000:.0f} ms "
-              f"(builds the batches), then {ov['frame'] * 1000:.1f} ms per frame; {ov['note'] or 'all nodes shown'}")
-    job = results["job_memory"]
-    print(f"peak process memory: {results['peak_memory_mb']:.0f} MB for the whole benchmark; "
-          f"{job['peak_mb']:.0f} MB for one job at {job['triangles']} triangles in its own process "
-          f"(mesh from Blender, {job['structure']} build, both query sets, refit; {job['after_import_mb']:.0f} MB of it is bpy and numpy)")
+    print_extras(results)
     args.output.mkdir(parents=True, exist_ok=True)
     stem = "quick" if args.quick else "full"
     (args.output / f"{stem}.json").write_text(json.dumps(results, indent=2))

@@ -151,6 +151,40 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
 
     def _steps(self, context, interactive):
         start = time.perf_counter()
+        bands, targets, sources = self._checked_inputs(context)
+        targets, surfaces = yield from self._surface_steps(context, targets)
+        if self.use_hausdorff:  # refused before the searches; the sources' own surfaces when they are built
+            self._check_hausdorff_samples(targets[0].name, surfaces[0].structure)
+        sign = self.sign_method if self.use_signed else None
+        per_source = []
+        with Progress(context, "Measuring") as progress:
+            for source in sources:
+                per_source.append((source, (yield from closest_in_slices(
+                    surfaces, source.world, STEP_POINTS if interactive else None, progress=progress.update, sign=sign,
+                    workers=context.scene.closest_surface.threads))))
+        distances = np.concatenate([m.distances for _, m in per_source])
+        summary = core.distance_statistics(distances, self.limit(), bands)
+        low, high = colours.colour_range(distances, bool(sign), *self._fixed_range())
+        counts, edges = core.histogram(distances, low, high, self.histogram_bins)
+        summary.update(
+            sources=[s.obj.name for s in sources], targets=[t.name for t in targets], signed=bool(sign),
+            sign_method=sign, max_distance=self.limit(), histogram={"counts": counts.tolist(), "edges": edges.tolist()},
+        )
+        summary.update(_extremes(per_source, targets, bool(sign), self.worst_count, self.worst_radius))
+        if self.use_hausdorff:
+            summary["hausdorff"] = yield from self._hausdorff(context, sources, surfaces, interactive)
+        rows = self._store(per_source, targets, bool(sign), low, high)
+        if self.use_select_beyond:
+            summary["selected_beyond_tolerance"] = int((np.abs(distances) > self.tolerance).sum())
+        summary["seconds"] = time.perf_counter() - start
+        message = format_summary(summary, units.length_format(context.scene, [summary.get("max") or 0.0], digits=6),
+                                 measured_noun(sources))
+        self._record_shown(context, sources, rows, summary, message, bool(sign), (low, high, counts))
+        scene_settings(context).last_measure = json.dumps(summary)
+        return self._finish(context, message, statistics=summary)
+
+    def _checked_inputs(self, context):
+        """The tolerance bands, targets and sources, every option checked before any work."""
         # A fixed range also spans the histogram, with or without the heatmap.
         if self.heatmap_range == 'FIXED' and not self.heatmap_max > self.heatmap_min:
             raise UserError("The heatmap's Range Max must be above Range Min")
@@ -177,27 +211,11 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
             check_editable(source.obj)
             if self.use_store_closest and source.has_zero_scale():
                 raise UserError(f"'{source.obj.name}' has a zero scale: its own space cannot hold the closest points")
-        targets, surfaces = yield from self._surface_steps(context, targets)
-        if self.use_hausdorff:  # refused before the searches; the sources' own surfaces when they are built
-            self._check_hausdorff_samples(targets[0].name, surfaces[0].structure)
-        sign = self.sign_method if self.use_signed else None
-        per_source = []
-        with Progress(context, "Measuring") as progress:
-            for source in sources:
-                per_source.append((source, (yield from closest_in_slices(
-                    surfaces, source.world, STEP_POINTS if interactive else None, progress=progress.update, sign=sign,
-                    workers=context.scene.closest_surface.threads))))
-        distances = np.concatenate([m.distances for _, m in per_source])
-        summary = core.distance_statistics(distances, self.limit(), bands)
-        low, high = colours.colour_range(distances, bool(sign), *self._fixed_range())
-        counts, edges = core.histogram(distances, low, high, self.histogram_bins)
-        summary.update(
-            sources=[s.obj.name for s in sources], targets=[t.name for t in targets], signed=bool(sign),
-            sign_method=sign, max_distance=self.limit(), histogram={"counts": counts.tolist(), "edges": edges.tolist()},
-        )
-        summary.update(_extremes(per_source, targets, bool(sign), self.worst_count, self.worst_radius))
-        if self.use_hausdorff:
-            summary["hausdorff"] = yield from self._hausdorff(context, sources, surfaces, interactive)
+        return bands, targets, sources
+
+    def _store(self, per_source, targets, signed, low, high):
+        """Write each source's distances (and closest points, heatmap colours, selection)
+        into it; returns the :class:`MeasuredSource` rows."""
         rows = []
         for source, matches in per_source:
             source.store_attribute(ATTRIBUTE, matches.distances)
@@ -205,22 +223,23 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
                 source.store_position_attribute(CLOSEST_ATTRIBUTE, matches.points)
             rows.append(MeasuredSource(source.obj.name, source.indices, source.world, matches, targets))
             if self.use_heatmap:
-                heatmap.apply(source, matches.distances, bool(sign), low, high, clamp=self.heatmap_clamp)
+                heatmap.apply(source, matches.distances, signed, low, high, clamp=self.heatmap_clamp)
             if self.use_select_beyond:
                 source.select(~(np.abs(matches.distances) <= self.tolerance))
+        return rows
+
+    def _record_shown(self, context, sources, rows, summary, message, signed, histogram):
+        """Record what the overlay, the legend and Export Measurement show of this
+        measurement, with this operator's undo step."""
+        low, high, counts = histogram
         legend_data = None
         if self.use_heatmap:
-            texture = heatmap.ramp_texture(bool(sign))
+            texture = heatmap.ramp_texture(signed)
             length = units.length_format(context.scene, (low, high))
             labels = [length(v) for v in (low, (low + high) / 2, high)]
             legend_data = shown.LegendData(heatmap.ramp_lut(texture), low, high, counts,
-                                           "Signed distance" if sign else "Distance", labels)
-        if self.use_select_beyond:
-            summary["selected_beyond_tolerance"] = int((np.abs(distances) > self.tolerance).sum())
-        summary["seconds"] = time.perf_counter() - start
+                                           "Signed distance" if signed else "Distance", labels)
         drawn = {row.name: (row.world, row.points, row.distances) for row in rows}
-        message = format_summary(summary, units.length_format(context.scene, [summary.get("max") or 0.0], digits=6),
-                                 measured_noun(sources))
         state = dict(matches=shown.matches_with(drawn), legend=legend_data,
                      measurement={"rows": rows, "summary": summary, "message": message})
         if self.use_heatmap:
@@ -231,8 +250,6 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
                             f"{', '.join(unshown)} hold theirs in the attribute '{heatmap.COLOR_ATTRIBUTE}' "
                             "(for a material's Attribute node)")
         undo_state.record(context.scene, self, **state)
-        scene_settings(context).last_measure = json.dumps(summary)
-        return self._finish(context, message, statistics=summary)
 
     def _fixed_range(self):
         return (self.heatmap_min, self.heatmap_max) if self.heatmap_range == 'FIXED' else (None, None)

@@ -89,15 +89,27 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
                 source.select(~found)
             if any(m.show_viewport for m in source.obj.modifiers):
                 with_modifiers.append(source.obj.name)
+        message = self._reported(context, targets, sources, moved, far, time.perf_counter() - start)
+        self._warn(stuck, with_modifiers, unfiltered)
+        return self._finish(context, message, moved=moved, left=far, sources=[s.obj.name for s in sources],
+                            facing_unfiltered=unfiltered)
+
+    def _reported(self, context, targets, sources, moved, far, seconds):
+        """The snap's report: how many moved, and why the rest were left in place."""
         names = ", ".join(f"'{t.name}'" for t in targets)
         length = units.length_format(context.scene, [self.max_distance])
-        message = f"Snapped {moved} {measured_noun(sources)} onto {names} in {time.perf_counter() - start:.2f} s"
+        message = f"Snapped {moved} {measured_noun(sources)} onto {names} in {seconds:.2f} s"
         if far:
             what = {(True, False): "facing none of the target's faces",
                     (False, True): f"farther than {length(self.max_distance)}",
                     (True, True): f"farther than {length(self.max_distance)} or facing none of the target's faces within it",
                     }.get((self.use_facing, self.use_max_distance), "with no match")
             message += f"; {far} {what} left in place" + (" (now selected)" if sources[0].edit_mode else "")
+        return message
+
+    def _warn(self, stuck, with_modifiers, unfiltered):
+        """Warn of the vertices a shape key could not move, of modifiers not applied, and
+        of points Facing Only could not filter."""
         for name, (key, count) in stuck.items():
             if count:
                 self.report({'WARNING'}, f"{count} vertices of '{name}' left in place: its active shape key '{key}' does "
@@ -107,8 +119,6 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
         if unfiltered:
             self.report({'WARNING'}, f"Facing Only: {unfiltered} vertices in no face (or only in faces of no area) or "
                         "points of point clouds or curves have no normal of their own and took the nearest face")
-        return self._finish(context, message, moved=moved, left=far, sources=[s.obj.name for s in sources],
-                            facing_unfiltered=unfiltered)
 
 
 class CLOSEST_SURFACE_OT_snap_cursor(ReportingOperator, TargetProperties, OffsetProperties, AlignNormalProperties,

@@ -29,34 +29,45 @@ def _parser():
         description="Exact closest points on mesh surfaces: build, snap, measure, align.",
     )
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _command(commands, "build", "build the search structure over the target and report it")
+    _snap_arguments(_command(commands, "snap", "move the source's vertices onto the target surface"))
+    _measure_arguments(_command(commands, "measure", "measure distances from the source's vertices to the target"))
+    _placing_arguments(_command(commands, "cursor", "move the 3D cursor onto the target surface"),
+                       _command(commands, "origins", "move the selected objects' origins onto the target surface"))
+    _align_arguments(_command(commands, "align", "move the source object onto the target surface by ICP (its transform)"))
+    return parser
 
-    def command(name, help_text):
-        sub = commands.add_parser(name, help=help_text, description=help_text)
-        sub.add_argument("--target", default="", help="target object: a mesh, curve, surface, text, metaball or point cloud (default: the scene's panel setting)")
-        sub.add_argument("--target-collection", default="", help="use every object that can be a target in this collection")
-        sub.add_argument("--element", choices=["faces", "edges", "points"],
-                         help="what of the target to search (default: the panel setting, faces in a new scene)")
-        sub.add_argument("--structure", default="PANEL", choices=["PANEL", *core.STRUCTURES], help="search structure")
-        sub.add_argument("--leaf-size", type=_positive_int, default=0, help="items per leaf (default: panel setting)")
-        sub.add_argument("--threads", type=_positive_int, help="threads searching blocks of points at once")
-        sub.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
-        sub.add_argument("--save", metavar="FILE", help="save the scene to FILE afterwards")
-        sub.add_argument("--overwrite-newer", action="store_true",
-                         help="let --save overwrite a scene saved by a newer Blender (refused otherwise)")
-        return sub
 
-    def files(sub, sources=True):
-        sub.add_argument("--target-file", metavar="FILE", help="read the target from FILE (PLY, OBJ, STL, glTF)")
-        if sources:
-            sub.add_argument("--source-file", action="append", default=[], metavar="FILE",
-                             help="read a source from FILE (PLY, OBJ, STL, glTF; repeat it, or give a glob)")
-        sub.add_argument("--import-scale", type=_positive_float, default=1.0, metavar="S",
-                         help="scale what the files hold by S (say 0.001 for millimetres in a metre scene)")
-        sub.add_argument("--forward", choices=file_inputs.AXES, help="the files' forward axis (PLY, OBJ, STL)")
-        sub.add_argument("--up", choices=file_inputs.AXES, help="the files' up axis (PLY, OBJ, STL)")
+def _command(commands, name, help_text):
+    """A subcommand with the options every command takes."""
+    sub = commands.add_parser(name, help=help_text, description=help_text)
+    sub.add_argument("--target", default="", help="target object: a mesh, curve, surface, text, metaball or point cloud (default: the scene's panel setting)")
+    sub.add_argument("--target-collection", default="", help="use every object that can be a target in this collection")
+    sub.add_argument("--element", choices=["faces", "edges", "points"],
+                     help="what of the target to search (default: the panel setting, faces in a new scene)")
+    sub.add_argument("--structure", default="PANEL", choices=["PANEL", *core.STRUCTURES], help="search structure")
+    sub.add_argument("--leaf-size", type=_positive_int, default=0, help="items per leaf (default: panel setting)")
+    sub.add_argument("--threads", type=_positive_int, help="threads searching blocks of points at once")
+    sub.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
+    sub.add_argument("--save", metavar="FILE", help="save the scene to FILE afterwards")
+    sub.add_argument("--overwrite-newer", action="store_true",
+                     help="let --save overwrite a scene saved by a newer Blender (refused otherwise)")
+    return sub
 
-    command("build", "build the search structure over the target and report it")
-    snap = command("snap", "move the source's vertices onto the target surface")
+
+def _file_arguments(sub, sources=True):
+    """Options reading the target (and sources) from files."""
+    sub.add_argument("--target-file", metavar="FILE", help="read the target from FILE (PLY, OBJ, STL, glTF)")
+    if sources:
+        sub.add_argument("--source-file", action="append", default=[], metavar="FILE",
+                         help="read a source from FILE (PLY, OBJ, STL, glTF; repeat it, or give a glob)")
+    sub.add_argument("--import-scale", type=_positive_float, default=1.0, metavar="S",
+                     help="scale what the files hold by S (say 0.001 for millimetres in a metre scene)")
+    sub.add_argument("--forward", choices=file_inputs.AXES, help="the files' forward axis (PLY, OBJ, STL)")
+    sub.add_argument("--up", choices=file_inputs.AXES, help="the files' up axis (PLY, OBJ, STL)")
+
+
+def _snap_arguments(snap):
     snap.add_argument("--source", default="", help="mesh, point cloud or curves object to move (default: the selected objects)")
     snap.add_argument("--objects", nargs="+", metavar="NAME",
                       help="select these objects first and move their vertices (instead of the selection saved in the file)")
@@ -65,8 +76,10 @@ def _parser():
     snap.add_argument("--max-distance", type=_non_negative, help="leave vertices farther than this")
     snap.add_argument("--influence", type=_fraction, default=1.0, help="fraction of the way to move, 0 to 1")
     snap.add_argument("--facing", action="store_true", help="ignore target faces pointing away from the vertex normal")
-    files(snap)
-    measure = command("measure", "measure distances from the source's vertices to the target")
+    _file_arguments(snap)
+
+
+def _measure_arguments(measure):
     measure.add_argument("--source", default="", help="mesh, point cloud or curves object to measure (default: the selected objects)")
     measure.add_argument("--max-distance", type=_non_negative, help="count vertices beyond this separately")
     measure.add_argument("--signed", action="store_true", help="signed distances: negative inside the target")
@@ -83,7 +96,7 @@ def _parser():
                          help="also store each vertex's closest point (object space) in the 'surface_closest' attribute")
     measure.add_argument("--csv", metavar="FILE", help="write per-vertex distances as CSV (and a JSON summary beside it)")
     measure.add_argument("--legend", metavar="FILE", help="write the heatmap legend and histogram as PNG")
-    files(measure)
+    _file_arguments(measure)
     measure.add_argument("--worst", type=_non_negative_int, default=0, metavar="N",
                          help="list the N largest deviations, one per place, with where they are")
     measure.add_argument("--worst-radius", type=_non_negative, default=0.0, metavar="R",
@@ -97,16 +110,19 @@ def _parser():
                          "(inside by more than -VALUE)")
     measure.add_argument("--fail-fraction", type=_fraction, default=0.0, metavar="F",
                          help="fail only when more than this fraction of the points is beyond the tolerance (default 0)")
-    cursor = command("cursor", "move the 3D cursor onto the target surface")
+
+
+def _placing_arguments(cursor, origins):
     cursor.add_argument("--offset", type=_finite, default=0.0, help="distance to keep along the surface normal")
     cursor.add_argument("--align-normal", action="store_true", help="also turn the cursor's Z axis along the surface normal")
-    origins = command("origins", "move the selected objects' origins onto the target surface")
     origins.add_argument("--objects", nargs="+", metavar="NAME",
                          help="the objects to move (instead of the selection saved in the file)")
     origins.add_argument("--offset", type=_finite, default=0.0, help="distance to keep along the surface normal")
     origins.add_argument("--max-distance", type=_non_negative, help="leave objects farther than this")
     origins.add_argument("--align-normal", action="store_true", help="also turn each object's Z axis along the surface normal")
-    align = command("align", "move the source object onto the target surface by ICP (its transform)")
+
+
+def _align_arguments(align):
     align.add_argument("--source", default="", help="object to move (default: the active object)")
     align.add_argument("--method", default="point_to_plane", choices=["point_to_plane", "point_to_point"])
     align.add_argument("--scale", action="store_true", help="also fit a uniform scale (point_to_point)")
@@ -114,8 +130,7 @@ def _parser():
     align.add_argument("--overlap", type=_fraction, default=1.0, help="use this fraction of the closest pairs (trimming)")
     align.add_argument("--iterations", type=_positive_int, default=100)
     align.add_argument("--coarse", action="store_true", help="start from principal axes (large misalignments)")
-    files(align)
-    return parser
+    _file_arguments(align)
 
 
 def _ranged(convert, check, words):

@@ -70,77 +70,17 @@ class CovarianceTree(SearchStructure):
         scale = np.ldexp(1.0, -max(int(np.frexp(self._extent)[1]), -1000))
         sort = [(c * scale).astype(np.float32) for c in sum(corners) / len(corners)]
         leaf_size = self.options["leaf_size"]
-        min_diagonal = self.options["min_diagonal"]
-        frames, split_offsets = [], []
-        # Per depth: the frames of the dividing nodes in node order, and how many nodes
-        # the calls so far have handled.
-        dividing, handled = {}, {}
-
-        def split(values, seg, counts, depth):
-            ids, coords = values[0], values[1:]
-            splits = counts > leaf_size
-            if min_diagonal > 0:
-                own = [c[:, ids] for c in corners]
-                low = np.minimum.reduceat(np.minimum.reduce(own), seg, axis=1)
-                high = np.maximum.reduceat(np.maximum.reduce(own), seg, axis=1)
-                splits &= np.linalg.norm(high - low, axis=0) > min_diagonal
-            first = handled.get(depth, 0)
-            handled[depth] = first + len(counts)
-            if not first:  # a new level: the one above is complete, older ones are done
-                dividing.pop(depth - 2, None)
-            own_frames = depth % FRAME_EVERY == 0
-            # Only dividing nodes need a frame here (a leaf's comes from its corners);
-            # small trees pay per call, so the common case, where all divide, masks nothing.
-            every = bool(splits.all())
-            divide = slice(None) if every else np.flatnonzero(splits)
-            owned = counts[divide]
-            kept = coords if every else [c[np.repeat(splits, counts)] for c in coords]
-            starts = np.cumsum(owned) - owned
-            if own_frames:  # leaves keep the identity until their corners' frames replace it
-                mean, dividing_frames = principal_frames(moment_sums([kept], starts, owned), owned)
-                if every:
-                    rotation = dividing_frames
-                else:
-                    rotation = np.broadcast_to(np.eye(3), (len(counts), 3, 3)).copy()
-                    rotation[divide] = dividing_frames
-            else:
-                # A dividing node always has two children: node i of this level is a
-                # child of the (i // 2)-th dividing node of the level above.
-                if not first:
-                    dividing[depth - 1] = np.concatenate(dividing[depth - 1])
-                parent = dividing[depth - 1][(first + np.arange(len(counts))) // 2]
-                rotation = np.stack([parent[:, 1], -parent[:, 0], parent[:, 2]], axis=1)
-                dividing_frames = rotation if every else rotation[divide]
-            if (depth + 1) % FRAME_EVERY:  # the next level turns these frames
-                dividing.setdefault(depth, []).append(dividing_frames)
-            frames.append(rotation)
-            # Which side of the plane through the centroid, normal to the x axis.
-            axis = dividing_frames[:, 0]
-            axis32 = axis.astype(np.float32)
-            x = kept[0] * np.repeat(axis32[:, 0], owned)
-            x += kept[1] * np.repeat(axis32[:, 1], owned)
-            x += kept[2] * np.repeat(axis32[:, 2], owned)
-            if own_frames:
-                plane = mean[0] * axis[:, 0] + mean[1] * axis[:, 1] + mean[2] * axis[:, 2]
-            else:
-                plane = np.add.reduceat(x, starts) / owned if owned.size else np.zeros(0)
-            if every:
-                split_offsets.append(plane)
-            else:
-                split_offsets.append(np.zeros(len(counts)))  # leaves have no split plane
-                split_offsets[-1][divide] = plane
-            return x >= np.repeat(plane.astype(np.float32), owned), 2, splits
-
+        split = _PrincipalSplit(corners, leaf_size, self.options["min_diagonal"])
         expected_depth = int(np.ceil(np.log2(max(items.count / leaf_size, 1))))
         tree, order = yield from build_tree(sort, split, expected_depth=expected_depth)
-        rotation = np.concatenate(frames)
+        rotation = np.concatenate(split.frames)
         # Each inner node's split plane, x axis and centroid offset along it: the seeding
         # descent goes to the query's own side of each split (child boxes overlap, and
         # near the surface a query is often inside both).
-        split = np.ascontiguousarray(np.concatenate([rotation[:, 0].T, (np.concatenate(split_offsets) / scale)[None]]),
-                                     dtype=np.float32)
+        planes = np.ascontiguousarray(np.concatenate([rotation[:, 0].T, (np.concatenate(split.offsets) / scale)[None]]),
+                                      dtype=np.float32)
         # The leaves' frames come from their corners, in leaf order (_finish_build).
-        return tree, order, _BuiltFrames(rotation, split)
+        return tree, order, _BuiltFrames(rotation, planes)
 
     def _finish_build(self, built):
         # Leaves bound only a few triangles, whose centroids alone leave the frame
@@ -202,3 +142,84 @@ class CovarianceTree(SearchStructure):
         nodes = self.tree.level(depth)
         boxes = self.bounds
         return boxes.frames.axes[:, nodes].T.reshape(-1, 3, 3), boxes.low[nodes], boxes.high[nodes]
+
+
+class _PrincipalSplit:
+    """The covariance tree's split rule for ``build_tree``: a node divides at the plane
+    through its sort points' centroid normal to its frame's x axis. The frame is the
+    node's own principal axes at depths divisible by ``FRAME_EVERY``, else its parent's
+    turned a quarter about z. Collects every node's frame and split offset, level by
+    level, in node order."""
+
+    def __init__(self, corners, leaf_size, min_diagonal):
+        self.corners, self.leaf_size, self.min_diagonal = corners, leaf_size, min_diagonal
+        self.frames, self.offsets = [], []
+        # Per depth: the frames of the dividing nodes in node order, and how many nodes
+        # the calls so far have handled.
+        self.dividing, self.handled = {}, {}
+
+    def __call__(self, values, seg, counts, depth):
+        ids, coords = values[0], values[1:]
+        splits = self._splits(ids, seg, counts)
+        first = self.handled.get(depth, 0)
+        self.handled[depth] = first + len(counts)
+        if not first:  # a new level: the one above is complete, older ones are done
+            self.dividing.pop(depth - 2, None)
+        # Only dividing nodes need a frame here (a leaf's comes from its corners);
+        # small trees pay per call, so the common case, where all divide, masks nothing.
+        every = bool(splits.all())
+        divide = slice(None) if every else np.flatnonzero(splits)
+        owned = counts[divide]
+        kept = coords if every else [c[np.repeat(splits, counts)] for c in coords]
+        starts = np.cumsum(owned) - owned
+        mean, dividing_frames = self._frames(depth, first, counts, divide, every, kept, starts, owned)
+        # Which side of the plane through the centroid, normal to the x axis.
+        axis = dividing_frames[:, 0]
+        axis32 = axis.astype(np.float32)
+        x = kept[0] * np.repeat(axis32[:, 0], owned)
+        x += kept[1] * np.repeat(axis32[:, 1], owned)
+        x += kept[2] * np.repeat(axis32[:, 2], owned)
+        if mean is not None:
+            plane = mean[0] * axis[:, 0] + mean[1] * axis[:, 1] + mean[2] * axis[:, 2]
+        else:
+            plane = np.add.reduceat(x, starts) / owned if owned.size else np.zeros(0)
+        if every:
+            self.offsets.append(plane)
+        else:
+            self.offsets.append(np.zeros(len(counts)))  # leaves have no split plane
+            self.offsets[-1][divide] = plane
+        return x >= np.repeat(plane.astype(np.float32), owned), 2, splits
+
+    def _splits(self, ids, seg, counts):
+        """Which nodes divide: more than ``leaf_size`` items, and a corner box's diagonal
+        above ``min_diagonal``."""
+        splits = counts > self.leaf_size
+        if self.min_diagonal > 0:
+            own = [c[:, ids] for c in self.corners]
+            low = np.minimum.reduceat(np.minimum.reduce(own), seg, axis=1)
+            high = np.maximum.reduceat(np.maximum.reduce(own), seg, axis=1)
+            splits &= np.linalg.norm(high - low, axis=0) > self.min_diagonal
+        return splits
+
+    def _frames(self, depth, first, counts, divide, every, kept, starts, owned):
+        """The frames of this call's nodes (recorded) and of the dividing ones (returned,
+        with their sort points' mean where the frames are their own, else None)."""
+        if depth % FRAME_EVERY == 0:  # leaves keep the identity until their corners' frames replace it
+            mean, dividing_frames = principal_frames(moment_sums([kept], starts, owned), owned)
+            if every:
+                rotation = dividing_frames
+            else:
+                rotation = np.broadcast_to(np.eye(3), (len(counts), 3, 3)).copy()
+                rotation[divide] = dividing_frames
+        else:
+            # A dividing node always has two children: node i of this level is a
+            # child of the (i // 2)-th dividing node of the level above.
+            if not first:
+                self.dividing[depth - 1] = np.concatenate(self.dividing[depth - 1])
+            parent = self.dividing[depth - 1][(first + np.arange(len(counts))) // 2]
+            rotation = np.stack([parent[:, 1], -parent[:, 0], parent[:, 2]], axis=1)
+            mean, dividing_frames = None, rotation if every else rotation[divide]
+        if (depth + 1) % FRAME_EVERY:  # the next level turns these frames
+            self.dividing.setdefault(depth, []).append(dividing_frames)
+        self.frames.append(rotation)
+        return mean, dividing_frames

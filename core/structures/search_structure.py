@@ -323,6 +323,11 @@ class SearchStructure:
             blocks.append((block, np.bincount(iq, minlength=len(block)), ids, distances, closest, weights))
             if progress is not None:
                 progress(min(start + step, n), n)
+        return self._pairs_by_point(blocks, n)
+
+    def _pairs_by_point(self, blocks, n):
+        """The :class:`ItemsWithin` of ``n`` points from the pairs of each block of them
+        (its queries, their pair counts, and the pairs' ids, distances, points, weights)."""
         counts = np.zeros(n, dtype=np.int64)
         for block, block_counts, *_ in blocks:
             counts[block] = block_counts

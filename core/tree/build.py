@@ -67,25 +67,13 @@ def build_tree(fields, split, max_depth=48, expected_depth=1):
                 done = ~splits
                 order[segment_positions(starts[first:last][done], c_counts[done])] = values[0][np.repeat(done, c_counts)]
             if splits.any():
-                n_groups = max(n_groups, 2)
-                perm, sizes = _group_within_nodes(labels, n_groups, c_counts[splits])
+                perm, groups, group_starts, group_sizes = _divide(labels, max(n_groups, 2), c_counts[splits],
+                                                                  starts[first:last][splits])
                 # Index arrays composed, one take per field and level: no masked copies.
                 moved.append(lo + (perm if splits.all() else gather(np.flatnonzero(np.repeat(splits, c_counts)), perm)))
-                # Each group's first position, from one running count over the flat
-                # (node, group) sizes: reductions along rows of (k, 2) arrays are slow.
-                sizes = sizes.ravel()
-                node_starts = starts[first:last][splits]
-                before = np.cumsum(sizes) - sizes
-                offsets = before + np.repeat(node_starts - before[::n_groups], n_groups)
-                nonempty = sizes > 0
-                if nonempty.all():
-                    child_counts[first:last][splits] = n_groups
-                    child_starts.append(offsets)
-                    child_sizes.append(sizes)
-                else:
-                    child_counts[first + np.flatnonzero(splits)] = nonempty.reshape(-1, n_groups).sum(axis=1)
-                    child_starts.append(offsets[nonempty])
-                    child_sizes.append(sizes[nonempty])
+                child_counts[first + np.flatnonzero(splits)] = groups
+                child_starts.append(group_starts)
+                child_sizes.append(group_sizes)
         levels.append((starts, counts, child_counts))
         if not moved:
             break
@@ -93,17 +81,38 @@ def build_tree(fields, split, max_depth=48, expected_depth=1):
         moved = np.concatenate(moved)
         active = [gather(a, moved) for a in active]
         starts, counts = np.concatenate(child_starts), np.concatenate(child_sizes)
+    return _flat_tree(levels), order
+
+
+def _divide(labels, n_groups, node_counts, node_starts):
+    """The children of dividing nodes (``node_counts`` items each, the first at
+    ``node_starts`` in the final order) from their items' ``labels``: the permutation
+    grouping their items, the children per node, and each child's first position and
+    size (empty groups dropped)."""
+    perm, sizes = _group_within_nodes(labels, n_groups, node_counts)
+    # Each group's first position, from one running count over the flat (node, group)
+    # sizes: reductions along rows of (k, 2) arrays are slow.
+    sizes = sizes.ravel()
+    before = np.cumsum(sizes) - sizes
+    offsets = before + np.repeat(node_starts - before[::n_groups], n_groups)
+    nonempty = sizes > 0
+    if nonempty.all():
+        return perm, n_groups, offsets, sizes
+    return perm, nonempty.reshape(-1, n_groups).sum(axis=1), offsets[nonempty], sizes[nonempty]
+
+
+def _flat_tree(levels):
+    """The :class:`FlatTree` of ``levels``, per level (item starts, item counts, child counts)."""
     sizes = [len(level[0]) for level in levels]
     child_count = np.concatenate([level[2] for level in levels])
     first_child = 1 + np.cumsum(child_count) - child_count
-    tree = FlatTree(
+    return FlatTree(
         first_child=np.where(child_count > 0, first_child, -1),
         child_count=child_count,
         item_start=np.concatenate([level[0] for level in levels]),
         item_count=np.concatenate([level[1] for level in levels]),
         level_start=np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
     )
-    return tree, order
 
 
 def _group_within_nodes(labels, n_groups, node_counts):
