@@ -138,6 +138,11 @@ class SearchStructure:
         return self._items
 
     @property
+    def leaf_order(self):
+        """Index of each triangle (or point) of ``items``, in leaf order, shape (m,)."""
+        return self._order
+
+    @property
     def leaf_positions(self):
         """Position in leaf order (in ``items``) of each triangle or point, shape (m,)."""
         return self._inverse

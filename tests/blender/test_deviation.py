@@ -109,12 +109,17 @@ def test_heatmap_colours_follow_the_ramp(bpy, scene, signed):
     assert probe.data.color_attributes.active_color.name == "surface_distance_color"
     colours = np.array([d.color[:] for d in attribute.data])
     texture = addon().scene.heatmap.ramp_texture(signed)
-    reach = np.abs(stored).max()
-    low, high = (-reach, reach) if signed else (0.0, stored.max())
-    expected = np.array([texture.color_ramp.evaluate(float((d - low) / (high - low)))[:] for d in stored])
+    # The brute-force distances, signed as measured (the signs are checked above).
+    _, _, distances, _, _, _ = oracle(bpy, probe, ball)
+    np.testing.assert_allclose(np.abs(stored), distances, rtol=1e-6, atol=1e-6)
+    if signed:
+        distances = np.where(stored < 0, -distances, distances)
+    reach = np.abs(distances).max()
+    low, high = (-reach, reach) if signed else (0.0, distances.max())
+    expected = np.array([texture.color_ramp.evaluate(float((d - low) / (high - low)))[:] for d in distances])
     np.testing.assert_allclose(colours, expected, atol=2e-3)
     summary = json.loads(bpy.context.scene.closest_surface.last_measure)
-    counts, edges = np.histogram(stored, bins=20, range=(low, high))
+    counts, edges = np.histogram(distances, bins=20, range=(low, high))
     assert summary["histogram"]["counts"] == counts.tolist()
 
 

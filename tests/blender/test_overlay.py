@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import blender_env
-from scenes import select_only
+from scenes import evaluated_surface, select_only
 
 WIDTH, HEIGHT = 160, 120
 
@@ -78,6 +78,14 @@ def render(bpy, camera):
     return addon().ui.overlay.render_offscreen(bpy.context.scene, camera, WIDTH, HEIGHT)
 
 
+def slab_box():
+    """The slab's own box, corners (1, 8, 3) (bit k of a corner's index: high along axis
+    k): the root box of its tree, whose principal axes are the slab's (4 x 2 x 1, all
+    different) and which holds exactly its corners."""
+    bits = (np.arange(8)[:, None] >> np.arange(3)) & 1
+    return (np.where(bits, 1.0, -1.0) * [2.0, 1.0, 0.5])[None]
+
+
 def box_edge_midpoints(corners):
     """Midpoints of the 12 edges of each box (k, 8, 3) -> (12k, 3): an edge joins two
     corners whose indices differ in one bit (bit k chooses the side along axis k)."""
@@ -88,9 +96,7 @@ def box_edge_midpoints(corners):
 def test_root_box_edges_appear_where_they_project(bpy, slab):
     _, camera = slab
     pixels = render(bpy, camera)
-    root = addon().scene.surface.cached_surface("Slab").structure.node_boxes(0)
-    # The root box holds the slab: its outline is at least the slab's.
-    assert np.all(np.abs(root[0]).max(axis=0) >= [2.0, 1.0, 0.5])
+    root = slab_box()
     assert drawn(pixels, project(bpy, camera, box_edge_midpoints(root))).all()
     # The box is hollow from above, and nothing is drawn well outside it.
     outside = np.abs(root[0, :, :2]).max(axis=0) + 0.3
@@ -109,22 +115,26 @@ def test_the_tree_of_edges_or_points_is_drawn(bpy, slab, element):
     assert bpy.ops.closest_surface.build_tree() == {'FINISHED'}
     surface = addon().scene.surface.cached_surface("Slab")
     assert surface.element == element
-    settings = bpy.context.scene.closest_surface
-    settings.overlay_depth = 1
-    corners = surface.structure.node_boxes(1)
-    assert len(corners) == 2
-    assert drawn(render(bpy, camera), project(bpy, camera, box_edge_midpoints(corners))).all()
+    # The root box of the slab's edges or corners is the slab's box too.
+    assert drawn(render(bpy, camera), project(bpy, camera, box_edge_midpoints(slab_box()))).all()
 
 
 def test_depth_setting_changes_what_is_drawn(bpy, slab):
-    _, camera = slab
+    box, camera = slab
     settings = bpy.context.scene.closest_surface
     root = render(bpy, camera)[:, :, 3] > 0.1
     settings.overlay_depth = 2
     deeper = render(bpy, camera)[:, :, 3] > 0.1
     assert deeper.sum() > 0 and (root != deeper).sum() > 50
-    # Every depth-2 box is drawn where it projects: its top face's edge midpoints.
-    corners = addon().scene.surface.cached_surface("Slab").structure.node_boxes(2)
+    # The bucket grid draws its occupied cells: at depth d the cubes of side 4 / 2**d
+    # from the slab's low corner that hold a triangle's centroid.
+    settings.structure, settings.leaf_size = 'BucketGrid', 1
+    assert bpy.ops.closest_surface.build_tree() == {'FINISHED'}
+    vertices, triangles, _ = evaluated_surface(bpy, box)
+    size = 4.0 / 4
+    cells = np.unique(np.minimum(np.floor((vertices[triangles].mean(axis=1) - [-2.0, -1.0, -0.5]) / size), 3), axis=0)
+    bits = (np.arange(8)[:, None] >> np.arange(3)) & 1
+    corners = [-2.0, -1.0, -0.5] + (cells[:, None, :] + bits[None]) * size
     assert len(corners) >= 2
     assert drawn(render(bpy, camera), project(bpy, camera, box_edge_midpoints(corners))).all()
 
@@ -168,7 +178,7 @@ def test_match_lines_end_on_the_closest_points(bpy, slab):
 
 def test_overlay_follows_the_object_transform(bpy, slab):
     box, camera = slab
-    root = addon().scene.surface.cached_surface("Slab").structure.node_boxes(0)
+    root = slab_box()
     box.location.x += 0.3
     bpy.context.view_layer.update()
     pixels = render(bpy, camera)

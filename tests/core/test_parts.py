@@ -156,7 +156,7 @@ def test_refit_frames_are_the_frames_of_the_moved_triangles(deformation):
     rng = np.random.default_rng(29)
     vertices, triangles = sphere_mesh(40)
     structure = core.CovarianceTree(vertices, triangles)
-    before = structure._items.frames.first_corner.copy()
+    before = structure.items.frames.first_corner.copy()
     if deformation == "degenerate":  # every third triangle's corners made one point or a line
         moved = vertices.copy()
         moved[triangles[::3, 1]] = moved[triangles[::3, 0]]
@@ -164,8 +164,8 @@ def test_refit_frames_are_the_frames_of_the_moved_triangles(deformation):
     else:
         moved = _deformed(vertices, deformation, rng)
     structure.refit(moved)
-    refitted = structure._items.frames
-    fresh = TriangleFrames(*structure._items.corner_columns)
+    refitted = structure.items.frames
+    fresh = TriangleFrames(*structure.items.corner_columns)
     assert (refitted.first_corner != before).mean() > 0.05  # many turned again
     np.testing.assert_array_equal(refitted.first_corner, fresh.first_corner)
     np.testing.assert_array_equal(refitted.table, fresh.table)
@@ -214,13 +214,12 @@ def test_covariance_tree_refit_boxes_from_levels_down_hold_their_triangles(monke
     structure.refit(moved)
     local = moved - structure.origin
     for node in range(tree.node_count):
-        items = structure._order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
+        items = structure.leaf_order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
         corners = local[triangles[items].ravel()] @ structure.bounds.frames.axes[:, node].reshape(3, 3).T
         assert np.all(corners >= structure.bounds.low[node] - 1e-12) and np.all(corners <= structure.bounds.high[node] + 1e-12), node
     # The boxes hold the tight ones (around every leaf box beneath), and some are looser.
     refitted = structure.bounds.low.copy(), structure.bounds.high.copy()
-    with structure._items.holding_corners():
-        structure.bounds = structure._fit_bounds(None)
+    structure.refit(moved, tight=True)
     tight = structure.bounds.low.copy(), structure.bounds.high.copy()
     assert np.all(refitted[0] <= tight[0] + 1e-12) and np.all(refitted[1] >= tight[1] - 1e-12)
     assert np.any(refitted[0] < tight[0] - 1e-9)
@@ -250,7 +249,7 @@ def test_covariance_tree_refit_fits_every_leaf_to_its_corners(mesh):
     assert len(tables) > 1 and len({rows.shape[0] for _, rows in tables}) > 1
     tree = structure.tree
     leaves = tree.leaves_in_item_order
-    corners = (moved - structure.origin)[triangles[structure._order]]  # (item, corner, xyz), leaf order
+    corners = (moved - structure.origin)[triangles[structure.leaf_order]]  # (item, corner, xyz), leaf order
     owner = np.repeat(np.arange(len(leaves)), tree.item_count[leaves])
     projected = np.einsum("mij,mcj->mci", structure.bounds.frames.axes[:, leaves].T.reshape(-1, 3, 3)[owner], corners)
     first = tree.item_start[leaves]
@@ -281,7 +280,7 @@ def test_refit_lets_the_old_items_go_before_it_fits_the_bounds(structure_cls, mo
     structure = structure_cls(vertices, triangles)
     structure.signed_distances(vertices[:5])
     structure.winding_numbers(vertices[:5])
-    old = weakref.ref(structure._items)
+    old = weakref.ref(structure.items)
     alive_during_fit = []
     prepare = type(structure)._prepare_items
 
@@ -346,7 +345,7 @@ def test_covariance_tree_exact_box_items_fits_small_nodes_to_their_corners():
     local = vertices - structure.origin
     exact = 0
     for node in range(tree.node_count):
-        items = structure._order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
+        items = structure.leaf_order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
         corners = local[triangles[items].ravel()] @ structure.bounds.frames.axes[:, node].reshape(3, 3).T
         if tree.item_count[node] <= 64:  # leaves and small inner nodes touch their corners
             np.testing.assert_allclose(structure.bounds.low[node], corners.min(axis=0), rtol=0, atol=1e-12)
@@ -389,7 +388,7 @@ def test_covariance_tree_inner_boxes_are_the_union_of_the_leaf_boxes_beneath():
     leaves = np.flatnonzero(tree.child_count == 0)
     leaf_corners = {}
     for leaf in leaves:
-        items = structure._order[tree.item_start[leaf]:tree.item_start[leaf] + tree.item_count[leaf]]
+        items = structure.leaf_order[tree.item_start[leaf]:tree.item_start[leaf] + tree.item_count[leaf]]
         corners = local[triangles[items].ravel()] @ frames[leaf].T
         np.testing.assert_allclose(structure.bounds.low[leaf], corners.min(axis=0), rtol=0, atol=1e-12)
         np.testing.assert_allclose(structure.bounds.high[leaf], corners.max(axis=0), rtol=0, atol=1e-12)
@@ -450,7 +449,7 @@ def test_covariance_tree_small_boxes_are_exact_in_every_table_width():
     local = vertices - structure.origin
     frames = structure.bounds.frames.axes.T.reshape(-1, 3, 3)
     for node in small:
-        items = structure._order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
+        items = structure.leaf_order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
         corners = local[triangles[items].ravel()] @ frames[node].T
         np.testing.assert_allclose(structure.bounds.low[node], corners.min(axis=0), rtol=0, atol=1e-12)
         np.testing.assert_allclose(structure.bounds.high[node], corners.max(axis=0), rtol=0, atol=1e-12)
@@ -473,7 +472,7 @@ def test_node_boxes_hold_their_items(structure_cls):
             # Box axes from its corners: corner 0 is (low, low, low); 1, 2, 4 step along x, y, z.
             origin = box[0]
             axes = np.stack([box[1] - origin, box[2] - origin, box[4] - origin])
-            items = structure._order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
+            items = structure.leaf_order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
             corners = vertices[triangles[items].ravel()]
             local = np.linalg.lstsq(axes.T, (corners - origin).T, rcond=None)[0].T if np.linalg.matrix_rank(axes) == 3 else None
             if local is not None:
@@ -504,7 +503,7 @@ def test_covariance_tree_splits_along_principal_axes_through_centroids():
     vertices = (vertices + rng.normal(scale=0.03, size=vertices.shape)) * [4.0, 1.5, 0.5] + 1e4
     structure = core.CovarianceTree(vertices, triangles, leaf_size=4)
     tree = structure.tree
-    centroids = (vertices[triangles].mean(axis=1) - structure.origin)[structure._order]
+    centroids = (vertices[triangles].mean(axis=1) - structure.origin)[structure.leaf_order]
     depth_of = np.repeat(np.arange(tree.depth + 1), np.diff(tree.level_start))
     principal = 0
     for node in np.flatnonzero(tree.child_count > 0):
@@ -544,7 +543,7 @@ def test_bucket_grid_cells_are_the_cubes_holding_the_centroids():
         np.testing.assert_allclose(cells[:, 7] - cells[:, 0], edge, rtol=1e-9)
         nodes = grid.tree.level(depth)
         for cell, node in zip(cells, nodes):
-            items = grid._order[grid.tree.item_start[node]:grid.tree.item_start[node] + grid.tree.item_count[node]]
+            items = grid.leaf_order[grid.tree.item_start[node]:grid.tree.item_start[node] + grid.tree.item_count[node]]
             centroids = (vertices + 50.0)[triangles[items]].mean(axis=1)
             assert np.all(centroids >= cell[0] - 1e-9 * edge) and np.all(centroids <= cell[7] + 1e-9 * edge)
 
@@ -745,7 +744,7 @@ def test_seed_side_descent_needs_a_binary_tree():
     octree = core.SphereOctree(vertices, triangles, min_count=2)
     assert octree.tree.depth > 0 and octree.tree.fanout != 2
     points = np.zeros(4)
-    searched = SearchedTree(octree.tree, octree._items, octree._order, octree._lower_bound, 1.0,
+    searched = SearchedTree(octree.tree, octree.items, octree.leaf_order, octree._lower_bound, 1.0,
                             seed_side=lambda *args: None)
     with pytest.raises(ValueError, match="seed_side needs a binary tree"):
         nearest(searched, QueryBlock.of(searched, points, points, points, points))
