@@ -18,7 +18,7 @@ from ..scene.sources import measured_noun, resolve_sources
 from ..scene.surface import closest_in_slices, target_surface_steps
 from ..state import shown, undo_state
 from ..state.settings import scene_settings
-from .operator_base import STEP_POINTS, SteppedOperator, poll_modes
+from .operator_base import STEP_POINTS, PointTool, SteppedOperator
 from .properties import LimitProperties, TargetProperties
 
 ATTRIBUTE = "surface_distance"
@@ -75,7 +75,7 @@ class MeasuredSource:
 MAX_HAUSDORFF_SAMPLES = 20_000_000
 
 
-class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitProperties, bpy.types.Operator):
+class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, LimitProperties, bpy.types.Operator):
     """Measure the distance from vertices (Edit Mode: the selected ones; Object Mode: all of the selected meshes', point clouds' and curves objects') to the target surface, and store it in the 'surface_distance' attribute. Esc cancels"""
 
     bl_idname = "closest_surface.measure"
@@ -141,11 +141,6 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
     )
     histogram_bins: IntProperty(options={'SKIP_SAVE'}, name="Histogram Bins", default=20, soft_min=2, soft_max=200,
                                  description="Bars of the legend's histogram and of the summary's")
-
-    @classmethod
-    def poll(cls, context):
-        return poll_modes(cls, context, {'OBJECT', 'EDIT_MESH', 'EDIT_POINTCLOUD', 'EDIT_CURVES'},
-                          "Works in Object Mode, or Edit Mode of meshes, point clouds or Curves (hair) objects")
 
     cancel_label = "Measurement cancelled"
 

@@ -28,6 +28,16 @@ def poll_modes(cls, context, modes, message):
     return True
 
 
+class PointTool:
+    """The poll of the tools that read or move points: Object Mode, or the Edit Modes
+    whose points are the shape drawn."""
+
+    @classmethod
+    def poll(cls, context):
+        return poll_modes(cls, context, {'OBJECT', 'EDIT_MESH', 'EDIT_POINTCLOUD', 'EDIT_CURVES'},
+                          "Works in Object Mode, or Edit Mode of meshes, point clouds or Curves (hair) objects")
+
+
 # Events a running modal tool lets through: looking around in the viewport. The rest
 # (edits, deletions, mode changes) wait, so the scene stays as the tool found it.
 _VIEW_EVENTS = {

@@ -14,11 +14,11 @@ from ..scene.progress import Progress
 from ..scene.sources import measured_noun, resolve_sources
 from ..scene.surface import closest_in_slices, closest_on_surfaces
 from ..state import shown
-from .operator_base import STEP_POINTS, ReportingOperator, SteppedOperator, poll_modes
+from .operator_base import STEP_POINTS, PointTool, ReportingOperator, SteppedOperator, poll_modes
 from .properties import AlignNormalProperties, LimitProperties, OffsetProperties, TargetProperties
 
 
-class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties, OffsetProperties, bpy.types.Operator):
+class CLOSEST_SURFACE_OT_snap(PointTool, SteppedOperator, TargetProperties, LimitProperties, OffsetProperties, bpy.types.Operator):
     """Move vertices onto the closest point of the target surface (Edit Mode: the selected vertices or points; Object Mode: every vertex or point of the selected meshes, point clouds and curves objects). Esc cancels"""
 
     bl_idname = "closest_surface.snap"
@@ -39,11 +39,6 @@ class CLOSEST_SURFACE_OT_snap(SteppedOperator, TargetProperties, LimitProperties
         "so thin shells do not snap through to their back side (vertices in no face and points of point clouds or curves "
         "have no normal of their own and take the nearest face)",
     )
-
-    @classmethod
-    def poll(cls, context):
-        return poll_modes(cls, context, {'OBJECT', 'EDIT_MESH', 'EDIT_POINTCLOUD', 'EDIT_CURVES'},
-                          "Works in Object Mode, or Edit Mode of meshes, point clouds or Curves (hair) objects")
 
     cancel_label = "Snap cancelled"
 
