@@ -150,3 +150,74 @@ def all_pairs(points, vertices, triangles=None, exact=False):
     corners = [np.tile(vertices[triangles[:, k]], (n, 1)) for k in range(3)]
     closest, sq = closest_on_triangles(np.repeat(points, m, axis=0), *corners)
     return np.sqrt(sq).reshape(n, m), closest.reshape(n, m, 3)
+
+
+def exact_features(p, a, b, c):
+    """The features the closest point of triangle (a, b, c) to ``p`` lies on, in exact
+    rational arithmetic: {"face"}, or the edges ("edge", i, j) (corners sorted) that reach
+    it inside their span, or the corners ("corner", i) at it. Several where a degenerate
+    triangle's edges overlap or corners coincide; a corner wins over the edges that end
+    there. Degenerate triangles have no face."""
+    P, *corners = ([Fraction(float(x)) for x in v] for v in (p, a, b, c))
+
+    def sub(u, v):
+        return [x - y for x, y in zip(u, v)]
+
+    def dot(u, v):
+        return sum(x * y for x, y in zip(u, v))
+
+    e0, e1, w = sub(corners[1], corners[0]), sub(corners[2], corners[0]), sub(P, corners[0])
+    d00, d01, d11, d20, d21 = dot(e0, e0), dot(e0, e1), dot(e1, e1), dot(w, e0), dot(w, e1)
+    det = d00 * d11 - d01 * d01
+    if det != 0:
+        beta, gamma = (d11 * d20 - d01 * d21) / det, (d00 * d21 - d01 * d20) / det
+        if beta > 0 and gamma > 0 and beta + gamma < 1:
+            return {"face"}
+    found = []
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        x, y = corners[i], corners[j]
+        d = sub(y, x)
+        length = dot(d, d)
+        t = Fraction(0) if length == 0 else min(max(dot(sub(P, x), d) / length, Fraction(0)), Fraction(1))
+        q = [xi + t * di for xi, di in zip(x, d)]
+        found.append((dot(sub(P, q), sub(P, q)), q, ("edge", *sorted((i, j))) if 0 < t < 1 else None))
+    nearest = min(squared for squared, _, _ in found)
+    at = next(q for squared, q, _ in found if squared == nearest)
+    on_corners = {("corner", k) for k in range(3) if corners[k] == at}
+    return on_corners or {feature for squared, _, feature in found if squared == nearest and feature}
+
+
+def solid_angle_winding(points, vertices, triangles):
+    """Winding numbers by brute force: the signed solid angles of every triangle."""
+    a, b, c = (vertices[triangles[:, k]][None] - points[:, None] for k in range(3))
+    la, lb, lc = (np.linalg.norm(v, axis=2) for v in (a, b, c))
+    dot = lambda u, v: np.einsum("pti,pti->pt", u, v)
+    angles = 2 * np.arctan2(dot(a, np.cross(b, c)), la * lb * lc + dot(a, b) * lc + dot(b, c) * la + dot(c, a) * lb)
+    return angles.sum(axis=1) / (4 * np.pi)
+
+
+def minimal_sphere_radius(a, b, c):
+    """Radius of the smallest sphere holding triangle (a, b, c): half its longest edge when
+    the third corner lies within that sphere, else the circumradius."""
+    pairs = [(a, b, c), (b, c, a), (c, a, b)]
+    p, q, r = max(pairs, key=lambda t: np.dot(t[1] - t[0], t[1] - t[0]))
+    mid, half = (p + q) / 2, np.linalg.norm(q - p) / 2
+    if np.linalg.norm(r - mid) <= half * (1 + 1e-12):
+        return half
+    # Circumradius R = |ab| |bc| |ca| / (4 area).
+    ab, bc, ca = np.linalg.norm(b - a), np.linalg.norm(c - b), np.linalg.norm(a - c)
+    area = np.linalg.norm(np.cross(b - a, c - a)) / 2
+    return ab * bc * ca / (4 * area)
+
+
+def worst_spots(points, distances, count, radius):
+    """The ``count`` largest |distances|, each farther than ``radius`` from those taken
+    before it: greedy suppression, one point at a time."""
+    candidates = sorted((i for i in range(len(points)) if np.isfinite(distances[i])), key=lambda i: (-abs(distances[i]), i))
+    spots = []
+    for i in candidates:
+        if len(spots) == count:
+            break
+        if all(np.linalg.norm(points[i] - points[j]) > radius for j in spots):
+            spots.append(i)
+    return spots

@@ -4,10 +4,19 @@ Geometry is read with plain per-element Python access (not the add-on's bulk pat
 and world space is applied here independently of the add-on.
 """
 
+import sys
+
 import numpy as np
 import pytest
 
+import blender_env
+
 from oracle import closest_on_mesh
+
+
+def addon():
+    """The add-on's package, as the tests enabled it from this source tree."""
+    return sys.modules[blender_env.MODULE].addon
 
 
 def world_positions(obj, key=None):

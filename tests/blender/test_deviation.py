@@ -10,17 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import blender_env
 from oracle import closest_on_mesh, closest_on_triangles, hausdorff_samples
-from scenes import (edit_with_selection, evaluated_surface, float32_tolerance, geometry_nodes, select_only,
+from scenes import (addon, edit_with_selection, evaluated_surface, float32_tolerance, geometry_nodes, select_only,
                     world_positions)
 from scenes import assert_cancelled
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def addon():
-    return sys.modules[blender_env.MODULE].addon
 
 
 def ball_and_probe(bpy, ball_scale=(1.0, 1.0, 1.0)):

@@ -10,14 +10,11 @@ and never raises anything else. Which cells succeed is part of the specification
 so a tool that refused everything would fail here too.
 """
 
-import sys
-
 import numpy as np
 import pytest
 
-import blender_env
 from oracle import closest_on_mesh
-from scenes import add_cloud, add_curves, add_source, select_only, world_positions
+from scenes import addon, add_cloud, add_curves, add_source, select_only, world_positions
 
 # Every object type of Blender 5.0, plus an empty instancing a collection, and curves
 # without a bevel (a wire: edges only).
@@ -172,10 +169,6 @@ def refused(bpy, call):
     assert len(message.strip()) > 20 and "Traceback" not in message, message
     assert snapshot(bpy) == before
     return message
-
-
-def addon():
-    return sys.modules[blender_env.MODULE].addon
 
 
 # --- Targets of every kind ---------------------------------------------------------

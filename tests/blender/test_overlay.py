@@ -1,12 +1,10 @@
 """The overlay drawn offscreen through Mesa from a known camera, checked by pixels."""
 
-import sys
-
 import numpy as np
 import pytest
 
 import blender_env
-from scenes import evaluated_surface, select_only
+from scenes import addon, evaluated_surface, select_only
 
 WIDTH, HEIGHT = 160, 120
 
@@ -27,10 +25,6 @@ def gpu_ready(bpy):
         gpu.types.GPUOffScreen(4, 4).free()
     except Exception as error:  # no Mesa: drawing cannot be tested here
         pytest.skip(f"headless GPU drawing unavailable ({error}); install libegl1 libegl-mesa0 libgl1-mesa-dri")
-
-
-def addon():
-    return sys.modules[blender_env.MODULE].addon
 
 
 @pytest.fixture

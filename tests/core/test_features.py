@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import core
+from oracle import exact_features
 
 STRUCTURES = list(core.STRUCTURES.values())
 
@@ -60,43 +61,6 @@ def test_pseudonormal_signs_at_sharp_uneven_fans_equal_the_exact_inside(structur
     np.testing.assert_array_equal((signed < 0)[clear], inside[clear])
     winding = structure.winding_numbers(points)
     np.testing.assert_array_equal((winding > 0.5)[clear], inside[clear])
-
-
-def exact_features(p, a, b, c):
-    """The features the closest point of triangle (a, b, c) to ``p`` lies on, in exact
-    rational arithmetic: {"face"}, or the edges ("edge", i, j) (corners sorted) that reach
-    it inside their span, or the corners ("corner", i) at it. Several where a degenerate
-    triangle's edges overlap or corners coincide; a corner wins over the edges that end
-    there. Degenerate triangles have no face."""
-    from fractions import Fraction
-
-    P, *corners = ([Fraction(float(x)) for x in v] for v in (p, a, b, c))
-
-    def sub(u, v):
-        return [x - y for x, y in zip(u, v)]
-
-    def dot(u, v):
-        return sum(x * y for x, y in zip(u, v))
-
-    e0, e1, w = sub(corners[1], corners[0]), sub(corners[2], corners[0]), sub(P, corners[0])
-    d00, d01, d11, d20, d21 = dot(e0, e0), dot(e0, e1), dot(e1, e1), dot(w, e0), dot(w, e1)
-    det = d00 * d11 - d01 * d01
-    if det != 0:
-        beta, gamma = (d11 * d20 - d01 * d21) / det, (d00 * d21 - d01 * d20) / det
-        if beta > 0 and gamma > 0 and beta + gamma < 1:
-            return {"face"}
-    found = []
-    for i, j in ((0, 1), (1, 2), (2, 0)):
-        x, y = corners[i], corners[j]
-        d = sub(y, x)
-        length = dot(d, d)
-        t = Fraction(0) if length == 0 else min(max(dot(sub(P, x), d) / length, Fraction(0)), Fraction(1))
-        q = [xi + t * di for xi, di in zip(x, d)]
-        found.append((dot(sub(P, q), sub(P, q)), q, ("edge", *sorted((i, j))) if 0 < t < 1 else None))
-    nearest = min(squared for squared, _, _ in found)
-    at = next(q for squared, q, _ in found if squared == nearest)
-    on_corners = {("corner", k) for k in range(3) if corners[k] == at}
-    return on_corners or {feature for squared, _, feature in found if squared == nearest and feature}
 
 
 def kernel_feature(p, a, b, c):

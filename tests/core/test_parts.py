@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 import core
-from oracle import closest_on_mesh, closest_on_triangles, exact_squared_distance
+from oracle import (closest_on_mesh, closest_on_triangles, exact_squared_distance, minimal_sphere_radius,
+                    worst_spots as oracle_worst_spots)
 from meshes import STRUCTURES, random_mesh, run_steps, sphere_mesh
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -84,20 +85,8 @@ def test_bounding_spheres_enclose_and_are_minimal():
         assert np.all(np.linalg.norm(corner - centres, axis=1) <= radii * (1 + 1e-12))
     # By hand: the sphere on the longest edge when it holds the third corner, else the circumsphere.
     for i in range(len(a)):
-        expected = _minimal_sphere_radius(a[i], b[i], c[i])
+        expected = minimal_sphere_radius(a[i], b[i], c[i])
         assert radii[i] == pytest.approx(expected, rel=1e-9, abs=1e-12), i
-
-
-def _minimal_sphere_radius(a, b, c):
-    pairs = [(a, b, c), (b, c, a), (c, a, b)]
-    p, q, r = max(pairs, key=lambda t: np.dot(t[1] - t[0], t[1] - t[0]))
-    mid, half = (p + q) / 2, np.linalg.norm(q - p) / 2
-    if np.linalg.norm(r - mid) <= half * (1 + 1e-12):
-        return half
-    # Circumradius R = |ab| |bc| |ca| / (4 area).
-    ab, bc, ca = np.linalg.norm(b - a), np.linalg.norm(c - b), np.linalg.norm(a - c)
-    area = np.linalg.norm(np.cross(b - a, c - a)) / 2
-    return ab * bc * ca / (4 * area)
 
 
 def test_bounding_sphere_right_and_equilateral_by_hand():
@@ -782,18 +771,6 @@ def test_distance_statistics_std_and_bands_against_plain_python():
     assert "bands" not in core.distance_statistics(distances)
 
 
-def _worst_spots_by_hand(points, distances, count, radius):
-    """Greedy suppression, one point at a time."""
-    candidates = sorted((i for i in range(len(points)) if np.isfinite(distances[i])), key=lambda i: (-abs(distances[i]), i))
-    spots = []
-    for i in candidates:
-        if len(spots) == count:
-            break
-        if all(np.linalg.norm(points[i] - points[j]) > radius for j in spots):
-            spots.append(i)
-    return spots
-
-
 @pytest.mark.parametrize("radius", [0.0, 0.05, 0.3, 10.0])
 def test_worst_spots_name_different_places_as_greedy_suppression_does(radius):
     rng = np.random.default_rng(4)
@@ -803,7 +780,7 @@ def test_worst_spots_name_different_places_as_greedy_suppression_does(radius):
     distances[5] = distances[9] = 7.0  # a tie: the lower index first
     for count in (0, 1, 8, 500):
         spots = core.worst_spots(points, distances, count, radius)
-        assert spots.tolist() == _worst_spots_by_hand(points, distances, count, radius)
+        assert spots.tolist() == oracle_worst_spots(points, distances, count, radius)
 
 
 def test_worst_spots_refuse_bad_input():

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import core
-from oracle import closest_on_mesh, hausdorff_samples as oracle_samples
+from oracle import closest_on_mesh, hausdorff_samples as oracle_samples, solid_angle_winding
 from core.measures.signed import METHODS as SIGN_METHODS
 from meshes import STRUCTURES, sphere_mesh
 
@@ -103,15 +103,6 @@ def test_some_flipped_faces():
     pseudo = structure.signed_distances(points, method="pseudonormal")
     assert np.any((pseudo.distances < 0) != inside)
     np.testing.assert_allclose(np.abs(pseudo.distances), np.abs(winding.distances), rtol=1e-12)
-
-
-def solid_angle_winding(points, vertices, triangles):
-    """Winding numbers by brute force: the signed solid angles of every triangle."""
-    a, b, c = (vertices[triangles[:, k]][None] - points[:, None] for k in range(3))
-    la, lb, lc = (np.linalg.norm(v, axis=2) for v in (a, b, c))
-    dot = lambda u, v: np.einsum("pti,pti->pt", u, v)
-    angles = 2 * np.arctan2(dot(a, np.cross(b, c)), la * lb * lc + dot(a, b) * lc + dot(b, c) * la + dot(c, a) * lb)
-    return angles.sum(axis=1) / (4 * np.pi)
 
 
 @pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
