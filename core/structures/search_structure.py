@@ -11,7 +11,7 @@ from ..tree.flat_tree import segment_positions
 from ..tree.items import PointItems, TriangleItems
 from ..tree.nearest import nearest, node_anchors
 from ..tree.queries import QUERY_BLOCK, QueryBlock, SearchedTree
-from ..tree.within import within
+from ..tree.within import order_by_query, order_nearest_first, within
 from ..validation import as_max_distance, as_points, as_triangles, check_range, largest_magnitude
 from ..version import __version__
 from .results import ClosestPoints, ItemsWithin
@@ -319,7 +319,7 @@ class SearchStructure:
             px, py, pz = gather(local, block, axis=1)
             iq, pos, sq, closest, weights = within(searched, QueryBlock.of(searched, px, py, pz, limit_sq[block]))
             ids, distances = gather(self._order, pos), np.sqrt(sq)
-            by = _nearest_first(iq, distances, ids, len(block)) if nearest_first else _by_query(iq, len(block))
+            by = order_nearest_first(iq, distances, ids, len(block)) if nearest_first else order_by_query(iq, len(block))
             iq, ids, distances = (gather(a, by) for a in (iq, ids, distances))
             if self._cloud is not None:  # the input points themselves
                 closest = gather(self._cloud, ids, axis=0)
@@ -582,28 +582,6 @@ class SearchStructure:
         low = np.minimum.reduceat(np.minimum.reduce(corners), seg, axis=0)
         high = np.maximum.reduceat(np.maximum.reduce(corners), seg, axis=0)
         return nodes, low, high
-
-
-def _by_query(query, count, first=None):
-    """A stable order of pairs (after ``first``, an order of them) by their ``query``
-    in ``0..count-1``: by radix where the queries fit 16 bits."""
-    key = query if first is None else gather(query, first)
-    by = np.argsort(key.astype(np.uint16 if count <= 1 << 16 else np.int64), kind="stable")
-    return by if first is None else gather(first, by)
-
-
-def _nearest_first(query, distances, ids, count):
-    """The order of (query, item) pairs by query (``0..count-1``), then distance, then
-    id: by distance, then stably by query, and the runs of equal distances by id: a
-    third of the time of ``np.lexsort`` on the three."""
-    by = _by_query(query, count, np.argsort(distances))  # ties are ordered below
-    q, d = gather(query, by), gather(distances, by)
-    tied = (q[1:] == q[:-1]) & (d[1:] == d[:-1])
-    if tied.any():
-        run = np.cumsum(np.concatenate([[True], ~tied]))  # a label per run of equal (query, distance)
-        at = np.flatnonzero(np.concatenate([[False], tied]) | np.concatenate([tied, [False]]))
-        by[at] = gather(by, gather(at, np.lexsort((gather(ids, gather(by, at)), gather(run, at)))))
-    return by
 
 
 # The key under which a pickled structure records the release that pickled it.

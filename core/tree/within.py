@@ -75,3 +75,25 @@ class WithinCollector:
         inside = np.flatnonzero(sq <= gather(block.limit_sq, iq))
         self.found.append((gather(iq, inside), gather(pos, inside), gather(sq, inside),
                            *(None if rows is None else gather(rows, inside, axis=1) for rows in (closest, weights))))
+
+
+def order_by_query(query, count, first=None):
+    """A stable order of pairs (after ``first``, an order of them) by their ``query``
+    in ``0..count-1``: by radix where the queries fit 16 bits."""
+    key = query if first is None else gather(query, first)
+    by = np.argsort(key.astype(np.uint16 if count <= 1 << 16 else np.int64), kind="stable")
+    return by if first is None else gather(first, by)
+
+
+def order_nearest_first(query, distances, ids, count):
+    """The order of (query, item) pairs by query (``0..count-1``), then distance, then
+    id: by distance, then stably by query, and the runs of equal distances by id: a
+    third of the time of ``np.lexsort`` on the three."""
+    by = order_by_query(query, count, np.argsort(distances))  # ties are ordered below
+    q, d = gather(query, by), gather(distances, by)
+    tied = (q[1:] == q[:-1]) & (d[1:] == d[:-1])
+    if tied.any():
+        run = np.cumsum(np.concatenate([[True], ~tied]))  # a label per run of equal (query, distance)
+        at = np.flatnonzero(np.concatenate([[False], tied]) | np.concatenate([tied, [False]]))
+        by[at] = gather(by, gather(at, np.lexsort((gather(ids, gather(by, at)), gather(run, at)))))
+    return by
