@@ -9,12 +9,15 @@ STAMP := $(VENV)/.installed-$(shell cksum < requirements.txt | cut -d' ' -f1)
 # runs every test under tests/core.
 VENV2 := .venv-numpy2
 STAMP2 := $(VENV2)/.installed-$(shell cksum < requirements-numpy2.txt | cut -d' ' -f1)
+# Mutation testing (make mutate): mutmut, pinned, in a third environment.
+VENV3 := .venv-mutate
+STAMP3 := $(VENV3)/.installed-$(shell cksum < requirements-mutate.txt | cut -d' ' -f1)
 
 # A test still running after 10 minutes (each takes seconds) prints every thread's stack,
 # so that a hang shows where it is.
 HANG_REPORT := -o faulthandler_timeout=600
 
-.PHONY: test demo dist bench system-packages clean
+.PHONY: test demo dist bench mutate system-packages clean
 
 $(STAMP): requirements.txt
 	@command -v $(PYTHON) >/dev/null || { echo "Python 3.11 is required (the bpy 5.0.1 wheel is built for it); set PYTHON=/path/to/python3.11" >&2; exit 1; }
@@ -27,6 +30,12 @@ $(STAMP2): requirements-numpy2.txt
 	rm -rf $(VENV2)
 	$(PYTHON) -m venv $(VENV2)
 	$(VENV2)/bin/pip install --quiet --disable-pip-version-check -r requirements-numpy2.txt
+	touch $@
+
+$(STAMP3): requirements-mutate.txt
+	rm -rf $(VENV3)
+	$(PYTHON) -m venv $(VENV3)
+	$(VENV3)/bin/pip install --quiet --disable-pip-version-check -r requirements-mutate.txt
 	touch $@
 
 system-packages:
@@ -44,6 +53,9 @@ dist: $(STAMP)
 
 bench: $(STAMP) system-packages
 	$(PY) benchmarks/run.py $(BENCH_ARGS)
+
+mutate: $(STAMP3)
+	$(VENV3)/bin/python tools/mutate.py $(MUTATE_ARGS)
 
 clean:
 	rm -rf dist demo_output build

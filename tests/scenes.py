@@ -231,6 +231,17 @@ def edit_with_selection(bpy, obj, indices):
     bpy.ops.object.mode_set(mode='EDIT')
 
 
+def source_over_target(bpy, mode="OBJECT", selected=None):
+    """A target (:func:`add_target`) and the source (:func:`add_source`), selected; in
+    ``mode`` "EDIT" in Edit Mode with the vertices ``selected`` (default: all) selected."""
+    add_target(bpy)
+    source = add_source(bpy)
+    select_only(bpy, source)
+    if mode == "EDIT":
+        edit_with_selection(bpy, source, range(len(source.data.vertices)) if selected is None else selected)
+    return source
+
+
 def undo_redo_check(bpy, call, read):
     """Run ``call`` as one undo step: undo restores ``read()`` exactly, redo re-applies it."""
     bpy.ops.ed.undo_push(message="before")

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import blender_env
-from scenes import add_source, add_target, assert_cancelled, edit_with_selection, local_positions, select_only, undo_redo_check
+from scenes import (add_source, add_target, assert_cancelled, edit_with_selection, local_positions, select_only,
+                    source_over_target, undo_redo_check)
 
 
 def test_no_target(bpy, scene):
@@ -172,11 +173,7 @@ def test_undo_redo_origins(bpy, scene):
 
 @pytest.mark.parametrize("mode", ["OBJECT", "EDIT"])
 def test_undo_redo_measure_attribute(bpy, scene, mode):
-    add_target(bpy)
-    source = add_source(bpy)
-    select_only(bpy, source)
-    if mode == "EDIT":
-        edit_with_selection(bpy, source, range(0, 40, 2))
+    source_over_target(bpy, mode, range(0, 40, 2))
 
     def read():
         obj = bpy.data.objects["Source"]

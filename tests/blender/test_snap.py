@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from scenes import (add_cloud, add_curves, add_source, add_target, edit_with_selection, expected_snap, float32_tolerance,
-                    local_positions, select_only, undo_redo_check, world_positions)
+                    local_positions, select_only, source_over_target, undo_redo_check, world_positions)
 
 
 @pytest.mark.parametrize("make_source", [add_source, add_cloud, add_curves], ids=["mesh", "point cloud", "curves"])
@@ -36,12 +36,7 @@ def test_edit_mode_snaps_only_selected_vertices(bpy, scene):
 
 @pytest.mark.parametrize("mode", ["OBJECT", "EDIT"])
 def test_snap_is_one_undo_step_and_redo_reapplies(bpy, scene, mode):
-    add_target(bpy)
-    source = add_source(bpy)
-    select_only(bpy, source)
-    if mode == "EDIT":
-        bpy.ops.object.mode_set(mode='EDIT')
-        bpy.ops.mesh.select_all(action='SELECT')
+    source_over_target(bpy, mode)
     # From Python, ('EXEC_DEFAULT', True) asks for the undo step a UI click makes.
     undo_redo_check(bpy, lambda: bpy.ops.closest_surface.snap('EXEC_DEFAULT', True, target="Target"),
                     lambda: local_positions(bpy, "Source").tobytes())

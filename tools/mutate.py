@@ -1,0 +1,157 @@
+"""Mutation testing of the core with mutmut: does a test fail when the code is wrong?
+
+mutmut changes one thing at a time in a module (an operator, a constant, a comparison)
+and runs the tests that reach the changed function; a mutant is *killed* when a test
+fails, *survives* when every test passes. Each module runs in its own scratch copy
+under ``--output`` (``core/``, ``tools/`` and the core tests), with the tests that
+exercise it (``TESTS``), so that its coverage pass stays short.
+
+Usage::
+
+    python tools/mutate.py                                   # every module, a sample of each
+    python tools/mutate.py --modules core/kernels/triangles.py --sample 0   # one module, every mutant
+    python tools/mutate.py --sample 25 --seed 3
+
+Writes ``report.json`` and ``report.md`` to ``--output`` (default ``build/mutation``):
+per module the mutants generated, checked, killed, survived, without a test reaching
+them and timed out, the score (killed over checked), and each survivor's change as
+``mutmut show`` prints it. ``docs/mutation.md`` says how to read it and lists the
+survivors that cannot change any answer.
+"""
+
+import argparse
+import json
+import random
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+# The core tests that exercise each module (the rest of its reach is covered by these
+# too); a module not listed takes DEFAULT_TESTS.
+FAST = ["tests/core/test_parts.py", "tests/core/test_features.py", "tests/core/test_validation.py",
+        "tests/core/test_bounds.py"]
+DEFAULT_TESTS = FAST + ["tests/core/test_consistency.py"]
+TESTS = {
+    "core/kernels/triangles.py": FAST + ["tests/core/test_signed.py"],
+    "core/kernels/spheres.py": FAST,
+    "core/kernels/frames.py": FAST,
+    "core/kernels/boxes.py": FAST,
+    "core/kernels/morton.py": FAST,
+    "core/kernels/vectors.py": FAST,
+    "core/measures/align.py": ["tests/core/test_align.py"],
+    "core/measures/signed.py": ["tests/core/test_signed.py", "tests/core/test_features.py"],
+    "core/measures/winding.py": ["tests/core/test_signed.py", "tests/core/test_features.py"],
+    "core/measures/hausdorff.py": ["tests/core/test_signed.py", "tests/core/test_parts.py"],
+    "core/measures/statistics.py": ["tests/core/test_parts.py"],
+    "core/measures/tables.py": ["tests/core/test_parts.py"],
+    "core/validation.py": ["tests/core/test_validation.py", "tests/core/test_bounds.py"],
+}
+# Status of a mutant by mutmut's exit code for it (mutmut.stats.status_by_exit_code).
+STATUS = {1: "killed", 3: "killed", 0: "survived", 5: "no tests", 33: "no tests", 34: "skipped", 36: "timeout",
+          -24: "timeout", 24: "timeout", 152: "timeout", 255: "timeout", -11: "segfault", -9: "segfault", None: "not checked"}
+
+
+def modules():
+    """Every core module with code to mutate."""
+    return sorted(str(p.relative_to(ROOT)) for p in (ROOT / "core").rglob("*.py")
+                  if p.name not in {"__init__.py", "version.py"})
+
+
+def scratch(module, output):
+    """A copy of the core, the tools and the core tests for ``module``, with its mutmut
+    configuration; returns its folder."""
+    folder = output / module.replace("/", "_").removesuffix(".py")
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir(parents=True)
+    ignore = shutil.ignore_patterns("__pycache__", ".hypothesis")
+    for part in ("core", "tools", "tests/core"):
+        shutil.copytree(ROOT / part, folder / part, ignore=ignore)
+    for name in ("conftest.py", "oracle.py", "meshes.py"):
+        shutil.copy(ROOT / "tests" / name, folder / "tests" / name)
+    tests = "\n    ".join(TESTS.get(module, DEFAULT_TESTS))
+    (folder / "setup.cfg").write_text(
+        f"[mutmut]\nsource_paths = {module}\npytest_add_cli_args_test_selection = {tests}\n"
+        "pytest_add_cli_args = -p no:cacheprovider -x -q\nalso_copy = core/\n    tools/\n    tests/\n"
+    )
+    return folder
+
+
+def mutmut(folder, *args):
+    return subprocess.run([sys.executable, "-m", "mutmut", *args], cwd=folder, capture_output=True, text=True)
+
+
+def exit_codes(folder, module):
+    meta = folder / "mutants" / (module + ".meta")
+    return json.loads(meta.read_text())["exit_code_by_key"] if meta.exists() else {}
+
+
+def run_module(module, output, sample, rng):
+    """Mutate ``module``: every mutant, or ``sample`` of them chosen by ``rng``."""
+    folder = scratch(module, output)
+    start = time.perf_counter()
+    if sample:
+        # A run for a name that matches nothing makes the mutants and the coverage
+        # pass, then stops: the names to sample from.
+        mutmut(folder, "run", "no mutant has this name")
+        names = sorted(exit_codes(folder, module))
+        chosen = sorted(rng.sample(names, min(sample, len(names))))
+        if chosen:
+            mutmut(folder, "run", *chosen)
+    else:
+        mutmut(folder, "run")
+        chosen = sorted(exit_codes(folder, module))
+    codes = exit_codes(folder, module)
+    statuses = {name: STATUS.get(codes.get(name), "suspicious") for name in chosen}
+    counts = {status: sum(1 for s in statuses.values() if s == status) for status in set(STATUS.values())}
+    checked = sum(counts[s] for s in ("killed", "survived", "no tests", "timeout"))
+    survivors = [name for name, s in statuses.items() if s in ("survived", "no tests")]
+    return {
+        "module": module, "generated": len(codes), "checked": checked, "killed": counts["killed"],
+        "survived": counts["survived"], "no_tests": counts["no tests"], "timeout": counts["timeout"],
+        "score": counts["killed"] / checked if checked else None, "seconds": round(time.perf_counter() - start),
+        "survivors": {name: mutmut(folder, "show", name).stdout.strip() for name in survivors},
+    }
+
+
+def write_report(rows, output):
+    (output / "report.json").write_text(json.dumps(rows, indent=2))
+    killed, checked = sum(r["killed"] for r in rows), sum(r["checked"] for r in rows)
+    lines = ["# Mutation report", "", f"{killed} of {checked} mutants killed "
+             f"({100 * killed / max(checked, 1):.1f}%).", "",
+             "| module | generated | checked | killed | survived | no tests | timeout | score | seconds |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        score = "-" if r["score"] is None else f"{100 * r['score']:.1f}%"
+        lines.append(f"| {r['module']} | {r['generated']} | {r['checked']} | {r['killed']} | {r['survived']} | "
+                     f"{r['no_tests']} | {r['timeout']} | {score} | {r['seconds']} |")
+    for r in rows:
+        for name, diff in r["survivors"].items():
+            lines += ["", f"## {name}", "", "```diff", diff, "```"]
+    (output / "report.md").write_text("\n".join(lines) + "\n")
+    return killed, checked
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--modules", nargs="+", default=None, help="core modules to mutate (default: all)")
+    parser.add_argument("--sample", type=int, default=20, help="mutants per module, chosen at random (0: all)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--output", type=Path, default=ROOT / "build" / "mutation")
+    args = parser.parse_args()
+    rng = random.Random(args.seed)
+    rows = []
+    for module in args.modules or modules():
+        row = run_module(module, args.output, args.sample, rng)
+        rows.append(row)
+        score = "-" if row["score"] is None else f"{100 * row['score']:.1f}%"
+        print(f"{module}: {row['killed']} of {row['checked']} killed ({score}) in {row['seconds']} s", flush=True)
+        write_report(rows, args.output)
+    killed, checked = write_report(rows, args.output)
+    print(f"{killed} of {checked} mutants killed; report in {args.output / 'report.md'}")
+
+
+if __name__ == "__main__":
+    main()
