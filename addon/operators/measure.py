@@ -23,6 +23,7 @@ from .properties import LimitProperties, TargetProperties
 
 ATTRIBUTE = "surface_distance"
 CLOSEST_ATTRIBUTE = "surface_closest"
+OFFSET_ATTRIBUTE = "surface_offset"
 #: The last measurement, per source: what the CSV export writes (as undo_state shows it).
 last_measurement = {"rows": [], "summary": None, "message": ""}
 undo_state.add_part("measurement",
@@ -118,6 +119,11 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
         description="Also store each vertex's closest surface point, in the object's own space, in the "
         "'surface_closest' attribute (a vertex not measured keeps its own position), for Geometry Nodes to snap, blend or offset "
         "without changing the mesh",
+    )
+    use_store_offset: BoolProperty(
+        options={'SKIP_SAVE'}, name="Store Offsets", default=False,
+        description="Also store each vertex's offset to its closest surface point, X, Y and Z in world axes, in the "
+        "'surface_offset' attribute (NaN where nothing was found or the vertex was not measured)",
     )
     use_base_mesh: BoolProperty(
         options={'SKIP_SAVE'}, name="Base Mesh", default=False,
@@ -216,6 +222,8 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
             source.store_attribute(ATTRIBUTE, matches.distances)
             if self.use_store_closest:
                 source.store_position_attribute(CLOSEST_ATTRIBUTE, matches.points)
+            if self.use_store_offset:
+                source.store_vector_attribute(OFFSET_ATTRIBUTE, matches.points - source.world)
             rows.append(MeasuredSource(source.obj.name, source.indices, source.world, matches, targets))
             if self.use_heatmap:
                 heatmap.apply(source, matches.distances, signed, low, high, clamp=self.heatmap_clamp)

@@ -74,6 +74,13 @@ class _Source:
         full[self.indices] = to_local(world, self.matrix)
         self._store(self.obj.data.attributes, name, 'FLOAT_VECTOR', "float_vector", "vector", full)
 
+    def store_vector_attribute(self, name, vectors, fill=np.nan):
+        """Write a vector point attribute of directions in world axes: ``vectors`` (k, 3)
+        for the chosen vertices, ``fill`` elsewhere."""
+        full = np.full((self.vertex_count, 3), fill, dtype=np.float32)
+        full[self.indices] = vectors
+        self._store(self.obj.data.attributes, name, 'FLOAT_VECTOR', "float_vector", "vector", full)
+
     def store_colour_attribute(self, name, rgba, fill=(0.5, 0.5, 0.5, 1.0)):
         """Write a point colour attribute (for a mesh, made the displayed one): ``rgba``
         for the chosen vertices, ``fill`` elsewhere."""

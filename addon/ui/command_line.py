@@ -92,6 +92,9 @@ def _measure_arguments(measure):
     measure.add_argument("--heatmap", action="store_true", help="colour the source's vertices by distance")
     measure.add_argument("--range", nargs=2, type=_finite, metavar=("LOW", "HIGH"), help="fixed heatmap range")
     measure.add_argument("--tolerance", type=_non_negative, help="select the vertices farther than this")
+    measure.add_argument("--store-offset", action="store_true",
+                         help="also store each vertex's offset to its closest point, X, Y, Z in world axes, in the "
+                         "'surface_offset' attribute")
     measure.add_argument("--store-closest", action="store_true",
                          help="also store each vertex's closest point (object space) in the 'surface_closest' attribute")
     measure.add_argument("--csv", metavar="FILE", help="write per-vertex distances as CSV (and a JSON summary beside it)")
@@ -174,7 +177,7 @@ def _operator_call(args):
                        sign_method='winding_number' if args.winding_number else 'pseudonormal',
                        use_hausdorff=args.hausdorff, hausdorff_subdivisions=args.hausdorff_subdivisions,
                        use_heatmap=args.heatmap or bool(args.legend),
-                       use_store_closest=args.store_closest)
+                       use_store_closest=args.store_closest, use_store_offset=args.store_offset)
         if args.range:
             options.update(heatmap_range='FIXED', heatmap_min=args.range[0], heatmap_max=args.range[1])
         if args.tolerance is not None:

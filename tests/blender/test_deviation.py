@@ -161,6 +161,27 @@ def test_closest_points_stored_in_the_objects_own_space(bpy, scene, mode):
     np.testing.assert_array_equal(stored[~chosen], own[~chosen])
 
 
+@pytest.mark.parametrize("how", ["operator", "edit mode", "command line"])
+def test_offsets_stored_in_world_axes(bpy, scene, how):
+    ball, probe = ball_and_probe(bpy)
+    probe.rotation_euler, probe.scale = (0.3, -0.2, 0.5), (1.2, 0.8, -1.0)  # turned and mirrored
+    ball.location = (0.1, 0.0, 0.2)
+    bpy.context.view_layer.update()
+    points, closest, _, _, _, _ = oracle(bpy, probe, ball)
+    chosen = np.arange(len(points)) % 4 != 1 if how == "edit mode" else np.ones(len(points), dtype=bool)
+    if how == "edit mode":
+        edit_with_selection(bpy, probe, np.flatnonzero(chosen))
+    if how == "command line":
+        assert addon().ui.command_line.run(["measure", "--source", "Probe", "--target", "Ball", "--store-offset"]) == 0
+    else:
+        assert bpy.ops.closest_surface.measure(target="Ball", use_store_offset=True) == {'FINISHED'}
+        if how == "edit mode":
+            bpy.ops.object.mode_set(mode='OBJECT')
+    stored = np.array([d.vector[:] for d in probe.data.attributes["surface_offset"].data])
+    np.testing.assert_allclose(stored[chosen], (closest - points)[chosen], atol=float32_tolerance(closest))
+    assert np.isnan(stored[~chosen]).all()
+
+
 def test_geometry_nodes_snap_by_the_stored_closest_points(bpy, scene):
     ball, probe = ball_and_probe(bpy)
     probe.rotation_euler = (0.3, -0.2, 0.5)
