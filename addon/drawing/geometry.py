@@ -83,3 +83,11 @@ def match_lines(sources, targets):
     keep = np.all(np.isfinite(targets), axis=1)
     lines = np.stack([sources[keep], targets[keep]], axis=1).reshape(-1, 3)
     return np.ascontiguousarray(lines, dtype=np.float32), keep
+
+
+def spot_markers(positions, size):
+    """Three crossed segments, along x, y and z, of length ``2 size`` centred on each
+    position: (6k, 3) float32 segment end points."""
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    arms = np.repeat(np.eye(3) * size, 2, axis=0) * np.tile([[-1.0], [1.0]], (3, 1))  # (6, 3)
+    return np.ascontiguousarray((positions[:, None, :] + arms[None]).reshape(-1, 3), dtype=np.float32)

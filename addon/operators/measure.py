@@ -171,10 +171,12 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
             sources=[s.obj.name for s in sources], targets=[t.name for t in targets], signed=bool(sign),
             sign_method=sign, max_distance=self.limit(), histogram={"counts": counts.tolist(), "edges": edges.tolist()},
         )
-        summary.update(_extremes(per_source, targets, bool(sign), self.worst_count, self.worst_radius))
+        rows = [MeasuredSource(source.obj.name, source.indices, source.world, matches, targets)
+                for source, matches in per_source]
+        summary.update(_extremes(rows, bool(sign), self.worst_count, self.worst_radius))
         if self.use_hausdorff:
             summary["hausdorff"] = yield from self._hausdorff(context, sources, surfaces, interactive)
-        rows = self._store(per_source, targets, bool(sign), low, high)
+        self._store(per_source, bool(sign), low, high)
         if self.use_select_beyond:
             summary["selected_beyond_tolerance"] = int((np.abs(distances) > self.tolerance).sum())
         summary["seconds"] = time.perf_counter() - start
@@ -214,22 +216,19 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
                 raise UserError(f"'{source.obj.name}' has a zero scale: its own space cannot hold the closest points")
         return bands, targets, sources
 
-    def _store(self, per_source, targets, signed, low, high):
-        """Write each source's distances (and closest points, heatmap colours, selection)
-        into it; returns the :class:`MeasuredSource` rows."""
-        rows = []
+    def _store(self, per_source, signed, low, high):
+        """Write each source's distances (and closest points, offsets, heatmap colours,
+        selection) into it."""
         for source, matches in per_source:
             source.store_attribute(ATTRIBUTE, matches.distances)
             if self.use_store_closest:
                 source.store_position_attribute(CLOSEST_ATTRIBUTE, matches.points)
             if self.use_store_offset:
                 source.store_vector_attribute(OFFSET_ATTRIBUTE, matches.points - source.world)
-            rows.append(MeasuredSource(source.obj.name, source.indices, source.world, matches, targets))
             if self.use_heatmap:
                 heatmap.apply(source, matches.distances, signed, low, high, clamp=self.heatmap_clamp)
             if self.use_select_beyond:
                 source.select(~(np.abs(matches.distances) <= self.tolerance))
-        return rows
 
     def _record_shown(self, context, sources, rows, summary, message, signed, histogram):
         """Record what the overlay, the legend and Export Measurement show of this
@@ -295,25 +294,27 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
                             f"'{name}' (at most {MAX_HAUSDORFF_SAMPLES:,}): lower Hausdorff Subdivisions")
 
 
-def _extremes(per_source, targets, signed, count, radius):
+def _extremes(rows, signed, count, radius):
     """Where the largest deviation lies (and the most negative, signed), and with ``count``
     the worst spots (see ``core.worst_spots``), each as source, index, world position,
-    closest point, distance and target."""
-    world = np.concatenate([source.world for source, _ in per_source])
-    distances = np.concatenate([matches.distances for _, matches in per_source])
+    closest point, distance, target, the triangle, edge or vertex matched (``item``) and,
+    for faces, the target's face."""
+    world = np.concatenate([row.world for row in rows])
+    distances = np.concatenate([row.distances for row in rows])
     found = np.isfinite(distances)
     if not found.any():
         return {}
-
-    starts = np.cumsum([0] + [len(source.indices) for source, _ in per_source])
+    starts = np.cumsum([0] + [len(row.indices) for row in rows])
 
     def spot(k):
         number = int(np.searchsorted(starts, k, side="right")) - 1
-        source, matches = per_source[number]
-        local = k - starts[number]
-        return {"source": source.obj.name, "index": int(source.indices[local]), "position": world[k].tolist(),
-                "closest": matches.points[local].tolist(), "distance": float(distances[k]),
-                "target": targets[matches.surface[local]].name}
+        row, local = rows[number], k - starts[number]
+        entry = {"source": row.name, "index": int(row.indices[local]), "position": world[k].tolist(),
+                 "closest": row.points[local].tolist(), "distance": float(distances[k]),
+                 "target": row.targets[row.target[local]], "item": int(row.items[local])}
+        if row.faces is not None:
+            entry["face"] = int(row.faces[local])
+        return entry
 
     magnitude = np.where(found, np.abs(distances), -np.inf)
     result = {"largest": spot(int(np.argmax(magnitude)))}

@@ -70,6 +70,10 @@ class ClosestSurfaceSettings(bpy.types.PropertyGroup):
     overlay_show_tree: BoolProperty(name="Nodes", default=True, description="Draw the node boxes (oriented for the covariance tree)")
     overlay_show_spheres: BoolProperty(name="Spheres", default=False, description="Draw the triangles' bounding spheres (sphere structures)")
     overlay_show_matches: BoolProperty(name="Matches", default=True, description="Draw lines from measured points to their closest points, coloured by distance")
+    overlay_show_spots: BoolProperty(
+        name="Spots", default=True,
+        description="Mark the last measurement's worst spots (or its largest deviation), numbered, with their distances",
+    )
     overlay_max_nodes: IntProperty(
         name="Node Limit", default=20000, min=1, max=1000000,
         description="Draw at most this many nodes so the viewport stays interactive",

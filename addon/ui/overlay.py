@@ -13,12 +13,15 @@ from mathutils import Matrix
 
 from ..common import is_target_type, redraw_all
 from ..drawing import geometry
+from ..scene import units
 from ..scene.surface import cached_surface
 from ..state import shown
 from ..state.settings import scene_settings, subscribe_show_overlay
 from .offscreen import draw_pixels
 
-_state = {"handle": None, "key": None, "batches": None, "note": ""}
+_state = {"handle": None, "labels": None, "key": None, "batches": None, "note": ""}
+# The worst spots' markers and labels.
+SPOT_COLOUR = (1.0, 0.25, 0.55, 1.0)
 
 
 def clear():
@@ -34,7 +37,8 @@ class OverlayData:
     box_lines, sphere_lines, match_lines : ndarray (2k, 3) float32
     match_colours : ndarray (2k, 4) float32
     dots : ndarray (n, 3) float32 (closest points)
-    models : list of (4, 4) matrices, one per surface: current transform over build-time transform
+    spot_lines : ndarray (6k, 3) float32
+        A cross at each of the last measurement's worst spots (see :func:`spots`).
     shown, total : int
         Nodes drawn and nodes in the chosen depth range.
     """
@@ -45,7 +49,28 @@ class OverlayData:
         self.match_lines = np.empty((0, 3), np.float32)
         self.match_colours = np.empty((0, 4), np.float32)
         self.dots = np.empty((0, 3), np.float32)
+        self.spot_lines = np.empty((0, 3), np.float32)
         self.shown = self.total = 0
+
+
+def spots(scene):
+    """The spots the overlay marks: the last measurement's worst spots, or else its
+    largest deviation; ``(positions (k, 3), labels, marker size)``, the labels numbered
+    with their distances in the scene's unit."""
+    from ..operators.measure import last_measurement
+
+    summary = last_measurement["summary"]
+    if not summary or not scene.closest_surface.overlay_show_spots:
+        return np.empty((0, 3)), [], 0.0
+    if "largest" not in summary:  # nothing was found within reach
+        return np.empty((0, 3)), [], 0.0
+    marked = summary.get("worst") or [summary["largest"]]
+    positions = np.array([s["position"] for s in marked], dtype=np.float64)
+    length = units.length_format(scene, [abs(s["distance"]) for s in marked])
+    labels = [f"{number}: {length(s['distance'])}" for number, s in enumerate(marked, 1)]
+    measured = np.concatenate([row.world for row in last_measurement["rows"]])
+    size = summary.get("worst_radius") or 0.02 * float(np.linalg.norm(np.ptp(measured, axis=0)))
+    return positions, labels, 0.5 * size
 
 
 def overlay_surfaces(scene):
@@ -93,6 +118,8 @@ def overlay_data(scene):
         data.match_lines = lines
         data.match_colours = np.repeat(colours, 2, axis=0)
         data.dots = np.ascontiguousarray(closest[keep][found], dtype=np.float32)
+    positions, _, size = spots(scene)
+    data.spot_lines = geometry.spot_markers(positions, size)
     return data
 
 
@@ -112,6 +139,8 @@ def batches_for(data):
     if len(data.match_lines):
         batches["matches"] = (flat, batch_for_shader(flat, 'LINES', {"pos": data.match_lines, "color": data.match_colours}))
         batches["dots"] = (point, batch_for_shader(point, 'POINTS', {"pos": data.dots}))
+    if len(data.spot_lines):
+        batches["spots"] = (uniform, batch_for_shader(uniform, 'LINES', {"pos": data.spot_lines}))
     return batches
 
 
@@ -148,7 +177,7 @@ def _current_batches(scene):
     key = (
         tuple(s.revision for _, s in surfaces), settings.overlay_depth, settings.overlay_levels,
         settings.overlay_show_tree, settings.overlay_show_spheres, settings.overlay_show_matches,
-        settings.overlay_max_nodes, shown.matches_version(),
+        settings.overlay_max_nodes, shown.matches_version(), settings.overlay_show_spots, _measurement_key(),
     )
     if _state["key"] != key:
         data = overlay_data(scene)
@@ -156,6 +185,13 @@ def _current_batches(scene):
         _state["key"] = key
         _state["note"] = f"Showing {data.shown} of {data.total} nodes" if data.shown < data.total else ""
     return _state["batches"], surfaces
+
+
+def _measurement_key():
+    """Changes whenever the last measurement does (undo and redo included)."""
+    from ..operators.measure import last_measurement
+
+    return id(last_measurement["summary"])
 
 
 def _model_matrix(surfaces):
@@ -178,6 +214,49 @@ def draw_scene(scene, viewport_size):
         gpu.matrix.multiply_matrix(_model_matrix(surfaces))
         draw(batches, viewport_size, settings.overlay_line_width, tuple(settings.overlay_box_colour),
              tuple(settings.overlay_sphere_colour))
+    if "spots" in batches:  # where the measurement found them, in front of everything
+        shader, batch = batches["spots"]
+        gpu.state.blend_set('ALPHA')
+        shader.bind()
+        shader.uniform_float("viewportSize", viewport_size)
+        shader.uniform_float("lineWidth", settings.overlay_line_width + 1.0)
+        shader.uniform_float("color", SPOT_COLOUR)
+        batch.draw(shader)
+        gpu.state.blend_set('NONE')
+
+
+def draw_spot_labels(scene, to_pixels, viewport_size):
+    """Write each marked spot's label beside it, in pixel space; ``to_pixels`` maps a
+    world position to its (x, y) pixel, or None where it is not in view."""
+    import blf
+    import gpu
+
+    from .offscreen import pixel_projection
+
+    if not scene.closest_surface.show_overlay:
+        return
+    positions, labels, _ = spots(scene)
+    font = 0
+    with gpu.matrix.push_pop():
+        gpu.matrix.load_matrix(Matrix.Identity(4))
+        gpu.matrix.load_projection_matrix(pixel_projection(*viewport_size))
+        blf.size(font, 13)
+        blf.color(font, *SPOT_COLOUR)
+        for position, label in zip(positions, labels):
+            at = to_pixels(position)
+            if at is not None:
+                blf.position(font, at[0] + 8, at[1] + 6, 0)
+                blf.draw(font, label)
+
+
+def _draw_labels_callback():
+    from bpy_extras.view3d_utils import location_3d_to_region_2d
+
+    context = bpy.context
+    region, view = context.region, context.region_data
+    if context.scene is None or region is None or view is None:
+        return
+    draw_spot_labels(context.scene, lambda p: location_3d_to_region_2d(region, view, p), (region.width, region.height))
 
 
 def _draw_callback():
@@ -198,7 +277,19 @@ def render_offscreen(scene, camera, width, height):
     """
     view = camera.matrix_world.inverted()
     projection = camera.calc_matrix_camera(bpy.context.evaluated_depsgraph_get(), x=width, y=height)
-    return draw_pixels(width, height, view, projection, lambda: draw_scene(scene, (width, height)))
+    matrix = np.array(projection @ view)
+
+    def to_pixels(position):
+        h = matrix @ np.append(position, 1.0)
+        if h[3] <= 0:
+            return None
+        return (h[0] / h[3] + 1) / 2 * width, (h[1] / h[3] + 1) / 2 * height
+
+    def draw_all():
+        draw_scene(scene, (width, height))
+        draw_spot_labels(scene, to_pixels, (width, height))
+
+    return draw_pixels(width, height, view, projection, draw_all)
 
 
 def note():
@@ -211,10 +302,11 @@ def set_enabled(enabled):
     handle = _state["handle"]
     if enabled and handle is None:
         _state["handle"] = bpy.types.SpaceView3D.draw_handler_add(_draw_callback, (), 'WINDOW', 'POST_VIEW')
+        _state["labels"] = bpy.types.SpaceView3D.draw_handler_add(_draw_labels_callback, (), 'WINDOW', 'POST_PIXEL')
     elif not enabled and handle is not None:
         bpy.types.SpaceView3D.draw_handler_remove(handle, 'WINDOW')
-        _state["handle"] = None
-        _state.update(key=None, batches=None)
+        bpy.types.SpaceView3D.draw_handler_remove(_state["labels"], 'WINDOW')
+        _state.update(handle=None, labels=None, key=None, batches=None)
 
 
 def is_enabled():

@@ -120,6 +120,7 @@ class CLOSEST_SURFACE_PT_overlay(SubPanel, bpy.types.Panel):
         row.prop(settings, "overlay_show_tree", toggle=True)
         row.prop(settings, "overlay_show_spheres", toggle=True)
         row.prop(settings, "overlay_show_matches", toggle=True)
+        row.prop(settings, "overlay_show_spots", toggle=True)
         column.prop(settings, "overlay_box_colour")
         column.prop(settings, "overlay_sphere_colour")
         column.prop(settings, "overlay_line_width")

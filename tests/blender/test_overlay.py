@@ -1,10 +1,12 @@
 """The overlay drawn offscreen through Mesa from a known camera, checked by pixels."""
 
+import json
+
 import numpy as np
 import pytest
 
 import blender_env
-from scenes import addon, evaluated_surface, select_only
+from scenes import addon, evaluated_surface, select_only, world_positions
 
 WIDTH, HEIGHT = 160, 120
 
@@ -196,6 +198,32 @@ def test_overlay_redraws_a_refitted_tree(bpy, slab):
     assert root[0, :, 0].max() >= corner.co.x and root[0, :, 1].max() >= corner.co.y
     pixels = render(bpy, camera)
     assert drawn(pixels, project(bpy, camera, box_edge_midpoints(root))).all()
+
+
+def test_worst_spots_are_marked_and_labelled(bpy, slab):
+    _, camera = slab
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=9, y_subdivisions=5, size=3.0, location=(0.0, 0.0, 0.9))
+    probe = bpy.context.object
+    probe.name = "Probe"
+    probe.data.vertices[7].co.z += 0.6  # two vertices stand out
+    probe.data.vertices[30].co.z += 0.4
+    select_only(bpy, probe)
+    assert bpy.ops.closest_surface.measure(target="Slab", worst_count=2, worst_radius=0.5) == {'FINISHED'}
+    summary = json.loads(bpy.context.scene.closest_surface.last_measure)
+    worst = [s["position"] for s in summary["worst"]]
+    np.testing.assert_allclose(worst, world_positions(probe)[[7, 30]], atol=1e-6)
+    settings = bpy.context.scene.closest_surface
+    settings.overlay_show_tree = settings.overlay_show_matches = False
+    pixels = render(bpy, camera)
+    at = project(bpy, camera, np.array(worst))
+    assert drawn(pixels, at).all()  # the crosses
+    colour = pixels[pixels[:, :, 3] > 0.5][:, :3].mean(axis=0)
+    assert colour[0] > colour[1] and colour[2] > colour[1]  # in the spots' pink
+    for x, y in at:  # each label to the right of its cross
+        label = pixels[int(y) + 2:int(y) + 22, int(x) + 10:int(x) + 60, 3]
+        assert (label > 0.1).sum() > 20
+    settings.overlay_show_spots = False
+    assert not (render(bpy, camera)[:, :, 3] > 0.1).any()
 
 
 def test_handlers_and_batches_are_gone_after_unregister(bpy, slab):
