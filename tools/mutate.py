@@ -49,6 +49,11 @@ TESTS = {
     "core/measures/tables.py": ["tests/core/test_parts.py"],
     "core/validation.py": ["tests/core/test_validation.py", "tests/core/test_bounds.py"],
 }
+# Tests left out: the one that counts the page faults of a child process (the allocator's
+# behaviour, not an answer) sees none under mutmut's trampolines.
+DESELECT = "tests/core/test_parts.py::test_searches_and_builds_reuse_heap_pages_instead_of_faulting_them_in"
+# Modules whose changes cannot alter an answer, only the speed: not mutated.
+SPEED_ONLY = {"core/memory.py"}
 # Status of a mutant by mutmut's exit code for it (mutmut.stats.status_by_exit_code).
 STATUS = {1: "killed", 3: "killed", 0: "survived", 5: "no tests", 33: "no tests", 34: "skipped", 36: "timeout",
           -24: "timeout", 24: "timeout", 152: "timeout", 255: "timeout", -11: "segfault", -9: "segfault", None: "not checked"}
@@ -57,7 +62,7 @@ STATUS = {1: "killed", 3: "killed", 0: "survived", 5: "no tests", 33: "no tests"
 def modules():
     """Every core module with code to mutate."""
     return sorted(str(p.relative_to(ROOT)) for p in (ROOT / "core").rglob("*.py")
-                  if p.name not in {"__init__.py", "version.py"})
+                  if p.name not in {"__init__.py", "version.py"} and str(p.relative_to(ROOT)) not in SPEED_ONLY)
 
 
 def scratch(module, output):
@@ -71,11 +76,12 @@ def scratch(module, output):
         shutil.copytree(ROOT / part, folder / part, ignore=ignore)
     for name in ("conftest.py", "oracle.py", "meshes.py"):
         shutil.copy(ROOT / "tests" / name, folder / "tests" / name)
-    tests = "\n    ".join(TESTS.get(module, DEFAULT_TESTS))
-    (folder / "setup.cfg").write_text(
-        f"[mutmut]\nsource_paths = {module}\npytest_add_cli_args_test_selection = {tests}\n"
-        "pytest_add_cli_args = -p no:cacheprovider -x -q\nalso_copy = core/\n    tools/\n    tests/\n"
-    )
+    # One value a line: mutmut passes each line to pytest as one argument.
+    lines = {"source_paths": [module], "pytest_add_cli_args_test_selection": TESTS.get(module, DEFAULT_TESTS),
+             "pytest_add_cli_args": ["-p", "no:cacheprovider", "-x", "-q", f"--deselect={DESELECT}"],
+             "also_copy": ["core/", "tools/", "tests/"]}
+    (folder / "setup.cfg").write_text("[mutmut]\n" + "".join(
+        f"{key} =\n" + "".join(f"    {value}\n" for value in values) for key, values in lines.items()))
     return folder
 
 

@@ -99,6 +99,22 @@ class CLOSEST_SURFACE_PT_results(SubPanel, bpy.types.Panel):
                 grid.label(text=length(h['symmetric_bound']))
                 grid.label(text="Closest approach")
                 grid.label(text=f"{length(h['closest_approach_bound'])} to {length(h['closest_approach'])}")
+            _draw_spots(layout, summary, length)
+
+
+def _draw_spots(layout, summary, length):
+    """The worst spots of a measurement, each with a button that goes to it."""
+    worst = summary.get("worst")
+    if not worst:
+        return
+    column = layout.column(align=True)
+    column.label(text="Worst Spots")
+    for number, spot in enumerate(worst, 1):
+        row = column.row(align=True)
+        row.label(text=f"{number}. {length(spot['distance'])}  {spot['source']} [{spot['index']}]")
+        op = row.operator("closest_surface.select_spot", text="", icon='VIEWZOOM')
+        op.source, op.index, op.location = spot["source"], spot["index"], spot["position"]
+        op.size = summary.get("worst_radius", 0.0)
 
 
 class CLOSEST_SURFACE_PT_overlay(SubPanel, bpy.types.Panel):

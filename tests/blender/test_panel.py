@@ -1,12 +1,14 @@
 """The sidebar panels' draw code, run against a recording layout (no screen in background
 mode): every property and operator it names must exist."""
 
+import json
 import sys
 import types
 
 import pytest
 
 import blender_env
+from scenes import add_source, add_target, assert_cancelled, select_only
 
 
 class OperatorProperties:
@@ -40,8 +42,10 @@ class Layout:
         self.calls.append(("prop", name))
 
     def operator(self, idname, **kwargs):
+        properties = OperatorProperties(self.bpy, idname)
         self.calls.append(("operator", idname))
-        return OperatorProperties(self.bpy, idname)
+        self.calls.append(("operator properties", properties))
+        return properties
 
     def label(self, **kwargs):
         self.calls.append(("label", kwargs.get("text", "")))
@@ -99,3 +103,29 @@ def test_the_snap_menu_lists_the_snapping_tools_until_unregistered(bpy, scene):
         assert menus.draw_snap_menu not in bpy.types.VIEW3D_MT_snap._dyn_ui_initialize()
     finally:
         addon_utils.enable(blender_env.MODULE, default_set=True)
+
+
+def test_worst_spots_are_listed_and_each_button_goes_to_its_vertex(bpy, scene, panels):
+    add_target(bpy)
+    source = add_source(bpy)
+    select_only(bpy, source)
+    assert bpy.ops.closest_surface.measure(target="Target", worst_count=3) == {'FINISHED'}
+    worst = json.loads(bpy.context.scene.closest_surface.last_measure)["worst"]
+    calls = []
+    results = next(cls for cls in panels if cls.__name__ == "CLOSEST_SURFACE_PT_results")
+    results.draw(types.SimpleNamespace(layout=Layout(bpy, calls)), bpy.context)
+    buttons = [value for kind, value in calls if kind == "operator properties"
+               and value._rna.identifier == "CLOSEST_SURFACE_OT_select_spot"]
+    assert [(b.source, b.index) for b in buttons] == [(s["source"], s["index"]) for s in worst]
+    # A button's call selects exactly that vertex, in Object Mode and in Edit Mode.
+    for mode in ('OBJECT', 'EDIT'):
+        bpy.ops.object.mode_set(mode=mode)
+        spot = buttons[1]
+        assert bpy.ops.closest_surface.select_spot(source=spot.source, index=spot.index, location=spot.location,
+                                                   size=spot.size) == {'FINISHED'}
+        bpy.ops.object.mode_set(mode='OBJECT')
+        assert [v.index for v in source.data.vertices if v.select] == [spot.index]
+        assert bpy.context.view_layer.objects.active == source
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.select_spot(source="Source", index=10**6),
+                     "'Source' has 42 vertices, not vertex 1000000: measure again")
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.select_spot(source="Gone", index=0), "No object named 'Gone'")
