@@ -21,7 +21,7 @@ from .kernels.triangles import TrianglePoints, closest_points_on_triangles
 from .measures.align import AlignResult, align
 from .measures.hausdorff import HausdorffResult, hausdorff, hausdorff_samples
 from .measures.statistics import distance_statistics, worst_spots
-from .measures.tables import csv_table, histogram
+from .measures.tables import csv_table, histogram, statistics_table
 from .structures.bucket_grid import BucketGrid
 from .structures.covariance_tree import CovarianceTree
 from .structures.linear_search import LinearSearch
@@ -44,5 +44,5 @@ __all__ = [
     "HausdorffResult", "ItemsWithin", "LinearSearch", "STRUCTURES", "SearchStructure", "SphereOctree",
     "SphereSearch", "TrianglePoints", "__version__", "align", "bounding_spheres", "closest_points_on_triangles",
     "csv_table", "distance_statistics", "hausdorff", "hausdorff_samples", "histogram", "query_order",
-    "worst_spots",
+    "statistics_table", "worst_spots",
 ]

@@ -122,8 +122,8 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
     )
     use_store_offset: BoolProperty(
         options={'SKIP_SAVE'}, name="Store Offsets", default=False,
-        description="Also store each vertex's offset to its closest surface point, X, Y and Z in world axes, in the "
-        "'surface_offset' attribute (NaN where nothing was found or the vertex was not measured)",
+        description="Also store each vertex's offset from its closest surface point, X, Y and Z in world axes (the "
+        "CSV's dx, dy, dz), in the 'surface_offset' attribute (NaN where nothing was found or the vertex was not measured)",
     )
     use_base_mesh: BoolProperty(
         options={'SKIP_SAVE'}, name="Base Mesh", default=False,
@@ -158,8 +158,9 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
             self._check_hausdorff_samples(targets[0].name, surfaces[0].structure)
         sign = self.sign_method if self.use_signed else None
         per_source = []
-        with Progress(context, "Measuring") as progress:
-            for source in sources:
+        for number, source in enumerate(sources, 1):
+            label = "Measuring" if len(sources) == 1 else f"Measuring '{source.obj.name}' ({number}/{len(sources)})"
+            with Progress(context, label, announce=len(sources) > 1) as progress:
                 per_source.append((source, (yield from closest_in_slices(
                     surfaces, source.world, STEP_POINTS if interactive else None, progress=progress.update, sign=sign,
                     workers=context.scene.closest_surface.threads))))
@@ -173,6 +174,9 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
         )
         rows = [MeasuredSource(source.obj.name, source.indices, source.world, matches, targets)
                 for source, matches in per_source]
+        if len(rows) > 1:  # each source's own figures beside the whole's
+            summary["per_source"] = [dict(source=row.name, **core.distance_statistics(row.distances, self.limit(), bands))
+                                     for row in rows]
         summary.update(_extremes(rows, bool(sign), self.worst_count, self.worst_radius))
         if self.use_hausdorff:
             summary["hausdorff"] = yield from self._hausdorff(context, sources, surfaces, interactive)
@@ -223,8 +227,8 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
             source.store_attribute(ATTRIBUTE, matches.distances)
             if self.use_store_closest:
                 source.store_position_attribute(CLOSEST_ATTRIBUTE, matches.points)
-            if self.use_store_offset:
-                source.store_vector_attribute(OFFSET_ATTRIBUTE, matches.points - source.world)
+            if self.use_store_offset:  # as the CSV's dx, dy, dz: from the closest point to the vertex
+                source.store_vector_attribute(OFFSET_ATTRIBUTE, source.world - matches.points)
             if self.use_heatmap:
                 heatmap.apply(source, matches.distances, signed, low, high, clamp=self.heatmap_clamp)
             if self.use_select_beyond:
@@ -359,6 +363,8 @@ def measurement_files(path):
     path = Path(path)
     tables = [path if len(rows) == 1 else path.with_name(f"{path.stem}_{bpy.path.clean_name(row.name)}{path.suffix}")
               for row in rows]
+    if len(rows) > 1:  # and one row per source
+        tables.append(path.with_name(f"{path.stem}_sources{path.suffix}"))
     return tables, path.with_suffix(".json")
 
 
@@ -374,7 +380,11 @@ def write_measurement(path, summary=True):
     ``summary``, its summary record as JSON beside it (see :func:`measurement_files`).
     Returns the files written; each is written whole or not at all."""
     tables, summary_path = measurement_files(path)
-    for table, row in zip(tables, last_measurement["rows"]):
+    rows = last_measurement["rows"]
+    if len(rows) > 1:
+        per_source = last_measurement["summary"]["per_source"]
+        output_files.write_text(tables[-1], core.statistics_table([s["source"] for s in per_source], per_source))
+    for table, row in zip(tables, rows):
         item_name = {"FACES": "triangle", "EDGES": "edge", "POINTS": "vertex"}[row.element]
         names = np.array(row.targets + [""], dtype=object)[row.target]  # -1, no match: no target
         columns = [] if row.faces is None else [("face", row.faces), ("loop_triangle", row.loop_triangles)]

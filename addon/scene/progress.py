@@ -15,18 +15,23 @@ def progress_part(progress, number, count):
 class Progress:
     """Context manager reporting ``update(done, total)`` calls.
 
-    Reports start only after ``delay`` seconds so quick work stays silent.
+    Reports start only after ``delay`` seconds so quick work stays silent; with
+    ``announce`` the label is printed at the start in background mode all the same (one
+    part of several, each of which the command line names).
     """
 
-    def __init__(self, context, label, delay=0.5):
+    def __init__(self, context, label, delay=0.5, announce=False):
         self.wm = context.window_manager
         self.label = label
+        self.announce = announce
         self.delay = delay
         self.start = time.perf_counter()
         self.began = False
         self.last_line = 0.0
 
     def __enter__(self):
+        if self.announce and bpy.app.background:
+            print(f"{self.label}", file=sys.stderr, flush=True)
         return self
 
     def update(self, done, total):

@@ -93,8 +93,8 @@ def _measure_arguments(measure):
     measure.add_argument("--range", nargs=2, type=_finite, metavar=("LOW", "HIGH"), help="fixed heatmap range")
     measure.add_argument("--tolerance", type=_non_negative, help="select the vertices farther than this")
     measure.add_argument("--store-offset", action="store_true",
-                         help="also store each vertex's offset to its closest point, X, Y, Z in world axes, in the "
-                         "'surface_offset' attribute")
+                         help="also store each vertex's offset from its closest point, X, Y, Z in world axes (the "
+                         "CSV's dx, dy, dz), in the 'surface_offset' attribute")
     measure.add_argument("--store-closest", action="store_true",
                          help="also store each vertex's closest point (object space) in the 'surface_closest' attribute")
     measure.add_argument("--csv", metavar="FILE", help="write per-vertex distances as CSV (and a JSON summary beside it)")

@@ -37,3 +37,22 @@ def csv_table(indices, positions, closest, distances, items, item_name="triangle
     quoted = ['"' + str(name).replace('"', '""') + '"' for name in targets]
     body = "".join(f"{line},{name}\n" for line, name in zip(lines.getvalue().splitlines(), quoted))
     return ",".join(names + ["target"]) + "\n" + body
+
+
+def statistics_table(names, summaries):
+    """CSV text with one row per measured object: its name (quoted), then the fields of
+    its ``distance_statistics`` summary (count, beyond, min, max, mean, median, rms, std,
+    p95, and each band's fraction as ``within_<tolerance>``); empty where a field is None.
+    Floats carry 17 significant digits, so they read back exactly."""
+    fields = ["count", "beyond", "min", "max", "mean", "median", "rms", "std", "p95"]
+    tolerances = [band["tolerance"] for band in summaries[0].get("bands", [])] if summaries else []
+    header = ["source"] + fields + [f"within_{t:.17g}" for t in tolerances]
+
+    def cell(value):
+        return "" if value is None else str(value) if isinstance(value, int) else f"{value:.17g}"
+
+    lines = [",".join(header)]
+    for name, summary in zip(names, summaries):
+        values = [summary.get(f) for f in fields] + [band["fraction"] for band in summary.get("bands", [])]
+        lines.append(",".join(['"' + str(name).replace('"', '""') + '"'] + [cell(v) for v in values]))
+    return "\n".join(lines) + "\n"

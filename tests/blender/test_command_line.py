@@ -154,7 +154,7 @@ def test_progress_line_on_the_command_line(bpy, scene, capfd):
 
 def test_a_build_shows_its_progress_on_the_command_line(bpy, scene, capfd, monkeypatch):
     addon = sys.modules[blender_env.MODULE].addon
-    monkeypatch.setattr(addon.scene.progress.Progress.__init__, "__defaults__", (0.0,))  # no delay
+    monkeypatch.setattr(addon.scene.progress.Progress.__init__, "__defaults__", (0.0, False))  # no delay
     add_target(bpy)
     assert addon.ui.command_line.run(["build", "--target", "Target"]) == 0
     lines = capfd.readouterr().err.split("\r")
@@ -504,6 +504,42 @@ def test_measure_from_files_with_no_blend(bpy, scene, tmp_path, target_format, s
     _, distances = expected_snap(bpy, positions, [target])
     np.testing.assert_allclose([float(r["distance"]) for r in rows], distances, rtol=1e-4, atol=1e-5)
     assert json.loads(out.read_text())["statistics"]["count"] == len(rows) >= len(original)
+
+
+def test_several_source_files_each_get_a_row_and_a_table(bpy, scene, tmp_path):
+    """Three scans measured against one target: one summary row and one per-vertex table
+    per scan, each scan's figures those of the oracle's distances for it alone."""
+    import csv
+
+    target = add_target(bpy)
+    scans = []
+    for number, (radius, location) in enumerate([(1.2, (0.3, 0, 0)), (1.6, (0, 0.2, 0)), (2.0, (0, 0, -0.1))]):
+        scan = add_source(bpy, name=f"Scan{number}", subdivisions=1 + number % 2, radius=radius, location=location)
+        _export(bpy, scan, tmp_path / f"scan{number}.ply")
+        scans.append(scan)
+    _export(bpy, target, tmp_path / "part.stl")
+    out, table = tmp_path / "report.json", tmp_path / "report.csv"
+    run = launch("-b", "-c", "closest_surface", "measure", "--target-file", tmp_path / "part.stl",
+                 "--source-file", str(tmp_path / "scan*.ply"), "--bands", "0.1,0.3", "--json", out, "--csv", table)
+    assert run.returncode == 0, run.stderr
+    for number in range(3):  # progress per file, on stderr
+        assert f"({number + 1}/3)" in run.stderr
+    with open(tmp_path / "report_sources.csv") as f:
+        summary_rows = list(csv.DictReader(f))
+    per_source = json.loads(out.read_text())["statistics"]["per_source"]
+    assert [r["source"] for r in summary_rows] == [s["source"] for s in per_source] and len(per_source) == 3
+    for row, entry in zip(summary_rows, per_source):
+        scan = scans[int(entry["source"].removeprefix("scan")[0])]  # imported from scanN.ply
+        with open(tmp_path / f"report_{entry['source']}.csv") as f:
+            positions = np.array([[float(r[k]) for k in ("x", "y", "z")] for r in csv.DictReader(f)])
+        assert np.linalg.norm(positions[:, None] - world_positions(scan)[None], axis=2).min(axis=1).max() < 1e-5
+        _, distances = expected_snap(bpy, positions, [target])
+        assert int(row["count"]) == entry["count"] == len(distances)
+        for field, value in (("mean", distances.mean()), ("max", distances.max()), ("std", distances.std()),
+                             ("rms", np.sqrt(np.mean(distances ** 2)))):
+            assert float(row[field]) == pytest.approx(value, rel=1e-4, abs=1e-5) == entry[field]
+        for tolerance in (0.1, 0.3):
+            assert float(row[f"within_{tolerance:.17g}"]) == pytest.approx(np.mean(distances <= tolerance), abs=1e-9)
 
 
 def test_bad_input_files_are_refused_before_any_work(bpy, scene, tmp_path, capfd):

@@ -178,7 +178,7 @@ def test_offsets_stored_in_world_axes(bpy, scene, how):
         if how == "edit mode":
             bpy.ops.object.mode_set(mode='OBJECT')
     stored = np.array([d.vector[:] for d in probe.data.attributes["surface_offset"].data])
-    np.testing.assert_allclose(stored[chosen], (closest - points)[chosen], atol=float32_tolerance(closest))
+    np.testing.assert_allclose(stored[chosen], (points - closest)[chosen], atol=float32_tolerance(closest))
     assert np.isnan(stored[~chosen]).all()
 
 
