@@ -706,6 +706,24 @@ def test_traversal_skips_empty_leaves():
     np.testing.assert_allclose(best_sq, squared.min(axis=1), rtol=1e-15)
 
 
+@pytest.mark.parametrize("slack", [0.0, 0.05])
+def test_squared_box_distance_is_the_distance_to_each_box_less_the_slack(slack):
+    # Against the point-to-box distance by hand: per axis the gap outside [low, high].
+    from core.kernels.boxes import box_table, squared_box_distance
+
+    rng = np.random.default_rng(41)
+    low = rng.uniform(-2, 1, (300, 3))
+    high = low + rng.uniform(0, 2, (300, 3)) * (rng.random((300, 1)) > 0.1)  # some flat boxes
+    table = box_table(low, high)
+    nodes = rng.integers(0, 300, 5000)
+    points = rng.uniform(-4, 4, (5000, 3)).astype(np.float32)
+    got = squared_box_distance(*points.T, table, nodes, slack)
+    lo, hi = table[:3, nodes].T.astype(np.float64), table[3:, nodes].T.astype(np.float64)
+    gaps = np.maximum(np.maximum(lo - points, points - hi) - slack, 0.0)
+    np.testing.assert_allclose(got, (gaps ** 2).sum(axis=1), rtol=1e-5, atol=1e-6)
+    assert got.dtype == np.float32 and got.shape == (5000,)
+
+
 def test_outward_float32_bounds_enclose_their_float64_values():
     from core.kernels.boxes import outward_float32
 
