@@ -123,6 +123,10 @@ def draw_pictures(bpy, np, output, source, width=800, height=600):
     settings.show_overlay = False
     source.hide_render = False
     written.append(_heatmap_picture(bpy, np, output, source, width, height))
+    addon = sys.modules[blender_env.MODULE].addon
+    addon.ui.report.write_report(output / "report.html", addon.operators.measure.measurement_record(),
+                                 {"scene": "the demo's: a noisy sphere against Suzanne", "signed": "winding number"})
+    written.append(output / "report.html")
     (output / "_render.png").unlink()
     return [p.name for p in written]
 
@@ -130,7 +134,7 @@ def draw_pictures(bpy, np, output, source, width=800, height=600):
 def _heatmap_picture(bpy, np, output, source, width, height):
     """The noisy sphere coloured by its signed distance to Suzanne, with the legend."""
     legend = sys.modules[blender_env.MODULE].addon.ui.legend
-    bpy.ops.closest_surface.measure(source=source.name, use_signed=True, sign_method='winding_number',
+    bpy.ops.closest_surface.measure(source=source.name, use_signed=True, sign_method='winding_number', worst_count=5,
                                     use_heatmap=True, heatmap_range='FIXED', heatmap_min=-0.6, heatmap_max=0.6)
     scene = bpy.context.scene
     scene.display.shading.color_type = 'VERTEX'

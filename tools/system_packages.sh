@@ -1,8 +1,9 @@
 #!/bin/sh
 # Debian packages that give the bpy wheel software OpenGL (Mesa llvmpipe) for
-# headless drawing and Workbench renders. Installed when missing and we are root.
+# headless drawing and Workbench renders, and Chromium, which the report test renders
+# the HTML report in. Installed when missing and we are root.
 set -e
-packages="libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libgl1 libx11-6 libxi6 libxrender1 libxfixes3 libxkbcommon0 libsm6 libxxf86vm1"
+packages="libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libgl1 libx11-6 libxi6 libxrender1 libxfixes3 libxkbcommon0 libsm6 libxxf86vm1 chromium"
 missing=""
 for p in $packages; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"
@@ -15,5 +16,5 @@ if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
 else
   echo "Missing Debian packages for headless drawing:$missing" >&2
   echo "Install them with: sudo apt-get install$missing" >&2
-  echo "(without them the drawing tests and demo pictures cannot run)" >&2
+  echo "(without them the drawing and report tests and the demo pictures cannot run)" >&2
 fi

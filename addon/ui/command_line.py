@@ -18,6 +18,7 @@ from ... import core
 from ..common import UserError
 from ..scene import file_inputs, output_files
 from ..state import results
+from . import report
 
 COMMAND_ID = "closest_surface"
 _handle = None
@@ -99,6 +100,8 @@ def _measure_arguments(measure):
                          help="also store each vertex's closest point (object space) in the 'surface_closest' attribute")
     measure.add_argument("--csv", metavar="FILE", help="write per-vertex distances as CSV (and a JSON summary beside it)")
     measure.add_argument("--legend", metavar="FILE", help="write the heatmap legend and histogram as PNG")
+    measure.add_argument("--report", metavar="FILE", help="write one self-contained HTML page: the heatmap from the front, "
+                         "side and top with the worst spots marked, the legend, statistics, worst spots, inputs and check")
     _file_arguments(measure)
     measure.add_argument("--worst", type=_non_negative_int, default=0, metavar="N",
                          help="list the N largest deviations, one per place, with where they are")
@@ -176,7 +179,7 @@ def _operator_call(args):
                        worst_count=args.worst, worst_radius=args.worst_radius,
                        sign_method='winding_number' if args.winding_number else 'pseudonormal',
                        use_hausdorff=args.hausdorff, hausdorff_subdivisions=args.hausdorff_subdivisions,
-                       use_heatmap=args.heatmap or bool(args.legend),
+                       use_heatmap=args.heatmap or bool(args.legend) or bool(args.report),
                        use_store_closest=args.store_closest, use_store_offset=args.store_offset)
         if args.range:
             options.update(heatmap_range='FIXED', heatmap_min=args.range[0], heatmap_max=args.range[1])
@@ -196,7 +199,7 @@ def _operator_call(args):
 # Exit statuses: success, a failure during the work, bad arguments or inputs, and a
 # measurement beyond --fail-above or --fail-below.
 OK, FAILED, BAD_INPUT, FAILED_CHECK = 0, 1, 2, 3
-_OUTPUTS = ("json", "csv", "legend", "save")
+_OUTPUTS = ("json", "csv", "legend", "report", "save")
 
 
 class _Stop(Exception):
@@ -215,6 +218,7 @@ def run(argv):
         args = _parser().parse_args(argv)
     except SystemExit as stop:
         return int(stop.code or 0)
+    args.argv = [str(a) for a in argv]
     paths = {}
     try:
         paths = _output_paths(args)
@@ -355,6 +359,7 @@ def _run_checked(args, paths):
     # The summary beside the CSV is left to --json when both name one file (one schema).
     _write("csv", paths, lambda path: _write_csv(path, path.with_suffix(".json") != paths.get("json")))
     _write("legend", paths, _write_legend)
+    _write("report", paths, lambda path: _write_report(path, record, args))
     _write("save", paths, lambda path: bpy.ops.wm.save_as_mainfile(filepath=str(path)))
     return check
 
@@ -409,6 +414,21 @@ def _write_csv(path, summary):
 
     for written in write_measurement(path, summary):
         print(f"wrote {written}")
+
+
+def _write_report(path, record, args):
+    inputs = {"command": " ".join([COMMAND_ID, *args.argv])}
+    for option in ("target", "target_file", "source", "source_file", "signed", "winding_number", "max_distance",
+                   "bands", "worst", "fail_above", "fail_below", "fail_fraction"):
+        given = getattr(args, option, None)
+        if given not in (None, "", [], False, 0):
+            inputs[option.replace("_", "-")] = given
+    try:
+        report.write_report(path, record, inputs)
+    except Exception as error:  # noqa: BLE001 - no GPU: say so and fail
+        if isinstance(error, OSError):
+            raise
+        raise _Stop(FAILED, f"cannot draw --report without (software) OpenGL: {error}") from None
 
 
 def _write_legend(path):
