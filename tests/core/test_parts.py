@@ -679,6 +679,15 @@ def test_morton_codes_interleave_the_cell_bits(bits):
     assert morton_codes(list(points.T), list(low), extent, bits).tolist() == expected
 
 
+def test_spread_bits_put_two_zero_bits_between_the_low_ten():
+    # The table morton_codes reads is made at import: the function itself, against the rule.
+    from core.kernels.morton import _spread_bits
+
+    values = np.arange(1 << 12, dtype=np.uint64)  # bits above the tenth are dropped
+    expected = [sum(int(v >> b & 1) << (3 * b) for b in range(10)) for v in values.tolist()]
+    assert _spread_bits(values).tolist() == expected
+
+
 def test_traversal_skips_empty_leaves():
     # No builder makes empty leaves, but the FlatTree format allows them: here the
     # root's first child is one, so it is every query's seed leaf and its only leaf
