@@ -109,7 +109,7 @@ def test_the_registered_command_handler_runs_in_process(bpy, scene):
 
 
 @pytest.mark.parametrize("command, option", [("snap", "--json"), ("snap", "--save"), ("measure", "--csv"),
-                                             ("measure", "--legend")])
+                                             ("measure", "--legend"), ("measure", "--report")])
 def test_an_output_in_a_missing_folder_stops_before_any_work(bpy, scene, tmp_path, capfd, command, option):
     command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     add_target(bpy)
@@ -122,14 +122,15 @@ def test_an_output_in_a_missing_folder_stops_before_any_work(bpy, scene, tmp_pat
     assert "surface_distance" not in source.data.attributes
 
 
-def test_a_legend_that_cannot_be_written_is_refused_before_any_work(bpy, scene, tmp_path, capfd):
+@pytest.mark.parametrize("option, name", [("--legend", "legend.png"), ("--report", "report.html")])
+def test_a_picture_that_cannot_be_written_is_refused_before_any_work(bpy, scene, tmp_path, capfd, option, name):
     command_line = sys.modules[blender_env.MODULE].addon.ui.command_line
     add_target(bpy)
     source = add_source(bpy)
-    taken = tmp_path / "legend.png"
+    taken = tmp_path / name
     taken.mkdir()  # a folder where the file should go
-    assert command_line.run(["measure", "--source", "Source", "--target", "Target", "--legend", str(taken)]) == 2
-    assert f"Cannot write --legend {taken}: it is a folder" in capfd.readouterr().err
+    assert command_line.run(["measure", "--source", "Source", "--target", "Target", option, str(taken)]) == 2
+    assert f"Cannot write {option} {taken}: it is a folder" in capfd.readouterr().err
     assert "surface_distance" not in source.data.attributes
 
 
