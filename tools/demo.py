@@ -1,6 +1,6 @@
 """The main job, headless, on a scene it makes: Suzanne (subdivided) as the target and a
 noisy icosphere as the source. Builds the search tree, measures, snaps, measures again,
-and writes demo.blend and report.json (plus pictures where drawing is available).
+and writes demo.blend and report.json (plus pictures and the HTML report where drawing is available).
 
 Usage: python tools/demo.py [--output demo_output]
 """
@@ -81,7 +81,7 @@ def run(output):
         f"  distance before: mean {before['mean']:.4g}, max {before['max']:.4g}\n"
         f"  distance after:  mean {after['mean']:.3g}, max {after['max']:.3g}\n"
         f"  wrote {output / 'demo.blend'} and {output / 'report.json'}"
-        + (f" and {len(pictures)} pictures" if pictures else " (no pictures: headless drawing unavailable)")
+        + (f" and {len(pictures)} pictures and pages" if pictures else " (no pictures: headless drawing unavailable)")
     )
     return report
 
