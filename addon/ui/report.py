@@ -70,7 +70,7 @@ def _view_pictures(scene, world):
         settings.show_overlay, settings.overlay_show_tree, settings.overlay_show_matches = True, False, False
         settings.overlay_show_spots = True
         camera.data.type, camera.data.ortho_scale = 'ORTHO', 1.15 * size
-        camera.data.clip_end = 10.0 * size
+        camera.data.clip_start, camera.data.clip_end = 0.01 * size, 10.0 * size
         scene.camera = camera
         for name, (direction, up) in VIEWS.items():
             camera.matrix_world = _looking(Vector(centre) + 2.0 * size * Vector(direction), Vector(direction), Vector(up))
