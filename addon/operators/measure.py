@@ -24,10 +24,17 @@ from .properties import LimitProperties, TargetProperties
 ATTRIBUTE = "surface_distance"
 CLOSEST_ATTRIBUTE = "surface_closest"
 OFFSET_ATTRIBUTE = "surface_offset"
-#: The last measurement, per source: what the CSV export writes (as undo_state shows it).
-last_measurement = {"rows": [], "summary": None, "message": ""}
-undo_state.add_part("measurement",
-                    lambda shown: last_measurement.update(shown or {"rows": [], "summary": None, "message": ""}))
+#: The last measurement, per source: what the CSV export writes (as undo_state shows it);
+#: its "version" changes whenever it does (the overlay's spots follow it).
+last_measurement = {"rows": [], "summary": None, "message": "", "version": 0}
+
+
+def _show_measurement(shown):
+    version = last_measurement["version"] + 1
+    last_measurement.update(shown or {"rows": [], "summary": None, "message": ""}, version=version)
+
+
+undo_state.add_part("measurement", _show_measurement)
 
 
 class MeasuredSource:

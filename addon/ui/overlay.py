@@ -191,7 +191,7 @@ def _measurement_key():
     """Changes whenever the last measurement does (undo and redo included)."""
     from ..operators.measure import last_measurement
 
-    return id(last_measurement["summary"])
+    return last_measurement["version"]
 
 
 def _model_matrix(surfaces):
