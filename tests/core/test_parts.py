@@ -749,6 +749,7 @@ def test_outward_float32_bounds_enclose_their_float64_values():
     assert np.all(low.astype(np.float64) < values) and np.all(high.astype(np.float64) > values)
     # At most a few float32 steps out.
     assert np.all(np.abs(high.astype(np.float64) - values) <= 4 * np.spacing(np.abs(values).astype(np.float32)) + 3e-45)
+    assert np.all(np.abs(low.astype(np.float64) - values) <= 4 * np.spacing(np.abs(values).astype(np.float32)) + 3e-45)
 
 
 def test_seed_side_descent_needs_a_binary_tree():
