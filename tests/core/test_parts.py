@@ -767,6 +767,19 @@ def test_seed_side_descent_needs_a_binary_tree():
         nearest(searched, QueryBlock.of(searched, points, points, points, points))
 
 
+@pytest.mark.parametrize("count", [2, 3, 50, 5000])
+def test_query_order_sorts_by_morton_code_keeping_ties_in_order(count):
+    # 32 cells a side over the points' cube, codes interleaved x, y, z by hand; equal
+    # codes (many points share a cell) keep their input order.
+    rng = np.random.default_rng(count)
+    points = np.round(rng.uniform(-1, 1, (count, 3)) * 8) / 8  # on a coarse lattice: ties
+    low, extent = points.min(axis=0), float(np.ptp(points, axis=0).max())
+    cells = np.minimum((points - low) / extent * 32, 31).astype(np.int64)
+    codes = [sum(int(c[axis] >> b & 1) << (3 * b + axis) for b in range(5) for axis in range(3)) for c in cells]
+    expected = sorted(range(count), key=lambda i: (codes[i], i))
+    assert core.query_order(points).tolist() == expected
+
+
 def test_query_order_is_a_permutation_in_compact_slices():
     points = np.random.default_rng(4).uniform(-3.0, 5.0, size=(20000, 3)) + [1e6, 0.0, -2e6]
     order = core.query_order(points)
