@@ -17,7 +17,7 @@ STAMP3 := $(VENV3)/.installed-$(shell cksum < requirements-mutate.txt | cut -d' 
 # so that a hang shows where it is.
 HANG_REPORT := -o faulthandler_timeout=600
 
-.PHONY: test demo dist bench mutate system-packages clean
+.PHONY: test test-blender test-numpy2 demo dist bench mutate system-packages clean
 
 $(STAMP): requirements.txt
 	@command -v $(PYTHON) >/dev/null || { echo "Python 3.11 is required (the bpy 5.0.1 wheel is built for it); set PYTHON=/path/to/python3.11" >&2; exit 1; }
@@ -41,8 +41,14 @@ $(STAMP3): requirements-mutate.txt
 system-packages:
 	@sh tools/system_packages.sh
 
+# The two runs go side by side (two cores): the whole suite in Blender, the core on numpy 2.
 test: $(STAMP) $(STAMP2) system-packages
+	$(MAKE) --no-print-directory -j2 test-blender test-numpy2
+
+test-blender: $(STAMP) system-packages
 	$(PY) -m pytest tests $(HANG_REPORT) $(PYTEST_ARGS)
+
+test-numpy2: $(STAMP2)
 	$(VENV2)/bin/python -m pytest tests/core $(HANG_REPORT) $(PYTEST_ARGS)
 
 demo: $(STAMP) system-packages
