@@ -100,3 +100,9 @@ def test_worst_spots_break_ties_by_lower_index_and_never_take_a_point_twice():
 def test_worst_spots_refuse_bad_counts_and_radii(count, radius, message):
     with pytest.raises(ValueError, match=message):
         core.worst_spots(np.zeros((3, 3)), np.ones(3), count, radius)
+
+
+@pytest.mark.parametrize("count, distances", [(0, [1.0, 2.0]), (3, [np.inf, np.inf])])
+def test_no_worst_spot_is_an_empty_index_array(count, distances):
+    spots = core.worst_spots(np.zeros((2, 3)), distances, count, 1.0)
+    assert spots.shape == (0,) and spots.dtype == np.int64
