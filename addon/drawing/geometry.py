@@ -6,6 +6,8 @@ geometry be tested without Blender.
 
 import numpy as np
 
+from . import colours
+
 # The 12 edges of a box whose corner i has bits (x, y, z) = (i & 1, i >> 1 & 1, i >> 2 & 1).
 BOX_EDGES = np.array([(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7)])
 
@@ -54,26 +56,19 @@ def capped(count, limit):
 
 
 def distance_colours(distances, low=None, high=None, ramp=None):
-    """RGBA colours (n, 4) float32 for distances on a ramp (from ``low`` to ``high``).
+    """RGBA colours (n, 4) float32 for distances on a ramp (from ``low`` to ``high``,
+    by default the finite distances' range), ends clamped.
 
     The default ramp runs blue, cyan, green, yellow, red; NaN and inf get grey.
     """
     distances = np.asarray(distances, dtype=np.float64)
-    finite = np.isfinite(distances)
     if ramp is None:
         ramp = np.array([[0.10, 0.35, 0.95, 1], [0.10, 0.80, 0.90, 1], [0.25, 0.85, 0.30, 1],
                          [0.95, 0.85, 0.15, 1], [0.90, 0.20, 0.15, 1]])
-    ramp = np.asarray(ramp, dtype=np.float64)
-    values = distances[finite]
+    values = distances[np.isfinite(distances)]
     low = float(values.min()) if low is None and values.size else (low or 0.0)
     high = float(values.max()) if high is None and values.size else (high if high is not None else 1.0)
-    span = high - low if high > low else 1.0
-    t = np.clip((np.where(finite, distances, low) - low) / span, 0.0, 1.0) * (len(ramp) - 1)
-    index = np.minimum(t.astype(np.int64), len(ramp) - 2)
-    frac = (t - index)[:, None]
-    colours = ramp[index] * (1 - frac) + ramp[index + 1] * frac
-    colours[~finite] = (0.5, 0.5, 0.5, 1.0)
-    return colours.astype(np.float32)
+    return colours.colours(distances, ramp, low, high if high > low else low + 1.0)
 
 
 def match_lines(sources, targets):

@@ -55,22 +55,29 @@ class OverlayData:
 
 def spots(scene):
     """The spots the overlay marks: the last measurement's worst spots, or else its
-    largest deviation; ``(positions (k, 3), labels, marker size)``, the labels numbered
-    with their distances in the scene's unit."""
+    largest deviation; ``(positions (k, 3), labels)``, the labels numbered with their
+    distances in the scene's unit."""
     from ..operators.measure import last_measurement
 
     summary = last_measurement["summary"]
-    if not summary or not scene.closest_surface.overlay_show_spots:
-        return np.empty((0, 3)), [], 0.0
-    if "largest" not in summary:  # nothing was found within reach
-        return np.empty((0, 3)), [], 0.0
+    if not summary or not scene.closest_surface.overlay_show_spots or "largest" not in summary:
+        return np.empty((0, 3)), []  # nothing measured, or nothing found within reach
     marked = summary.get("worst") or [summary["largest"]]
     positions = np.array([s["position"] for s in marked], dtype=np.float64)
     length = units.length_format(scene, [abs(s["distance"]) for s in marked])
-    labels = [f"{number}: {length(s['distance'])}" for number, s in enumerate(marked, 1)]
-    measured = np.concatenate([row.world for row in last_measurement["rows"]])
-    size = summary.get("worst_radius") or 0.02 * float(np.linalg.norm(np.ptp(measured, axis=0)))
-    return positions, labels, 0.5 * size
+    return positions, [f"{number}: {length(s['distance'])}" for number, s in enumerate(marked, 1)]
+
+
+def _spot_size():
+    """Half the neighbourhood a worst spot stands for (the marker's arm), or of 2% of the
+    measured points' extent (computed when the batches are made, not at every redraw)."""
+    from ..operators.measure import last_measurement
+
+    radius = last_measurement["summary"].get("worst_radius")
+    if not radius:
+        measured = np.concatenate([row.world for row in last_measurement["rows"]])
+        radius = 0.02 * float(np.linalg.norm(np.ptp(measured, axis=0)))
+    return 0.5 * radius
 
 
 def overlay_surfaces(scene):
@@ -118,8 +125,9 @@ def overlay_data(scene):
         data.match_lines = lines
         data.match_colours = np.repeat(colours, 2, axis=0)
         data.dots = np.ascontiguousarray(closest[keep][found], dtype=np.float32)
-    positions, _, size = spots(scene)
-    data.spot_lines = geometry.spot_markers(positions, size)
+    positions, _ = spots(scene)
+    if len(positions):
+        data.spot_lines = geometry.spot_markers(positions, _spot_size())
     return data
 
 
@@ -235,7 +243,7 @@ def draw_spot_labels(scene, to_pixels, viewport_size):
 
     if not scene.closest_surface.show_overlay:
         return
-    positions, labels, _ = spots(scene)
+    positions, labels = spots(scene)
     font = 0
     with gpu.matrix.push_pop():
         gpu.matrix.load_matrix(Matrix.Identity(4))
