@@ -46,7 +46,7 @@ TESTS = {
     "core/measures/winding.py": ["tests/core/test_signed.py", "tests/core/test_features.py"],
     "core/measures/hausdorff.py": ["tests/core/test_signed.py", "tests/core/test_parts.py"],
     "core/measures/statistics.py": ["tests/core/test_statistics.py", "tests/core/test_parts.py"],
-    "core/measures/tables.py": ["tests/core/test_parts.py"],
+    "core/measures/tables.py": ["tests/core/test_tables.py"],
     "core/validation.py": ["tests/core/test_validation.py", "tests/core/test_bounds.py"],
 }
 # Tests left out: the one that counts the page faults of a child process (the allocator's

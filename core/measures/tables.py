@@ -7,7 +7,7 @@ import numpy as np
 
 def histogram(values, low, high, bins=20):
     """Counts (bins,) and edges (bins + 1,) of the finite values over [low, high] (clamped in)."""
-    values = np.asarray(values, dtype=np.float64)
+    values = np.asarray(values)
     values = np.clip(values[np.isfinite(values)], low, high)
     counts, edges = np.histogram(values, bins=bins, range=(low, high))
     return counts, edges
@@ -23,7 +23,7 @@ def csv_table(indices, positions, closest, distances, items, item_name="triangle
 
     Floats are written with 17 significant digits, so they read back exactly.
     """
-    extra = [] if offsets is None else [np.asarray(offsets, dtype=np.float64)]
+    extra = [] if offsets is None else [offsets]
     table = np.column_stack([indices, positions, closest, distances, items, *(values for _, values in columns),
                              *extra])
     names = ["index", "x", "y", "z", "closest_x", "closest_y", "closest_z", "distance", item_name,
@@ -49,6 +49,7 @@ def statistics_table(names, summaries):
     header = ["source"] + fields + [f"within_{t:.17g}" for t in tolerances]
 
     def cell(value):
+        # Counts as integers: a float format would round those beyond 2**53.
         return "" if value is None else str(value) if isinstance(value, int) else f"{value:.17g}"
 
     lines = [",".join(header)]
