@@ -9,15 +9,18 @@ STAMP := $(VENV)/.installed-$(shell cksum < requirements.txt | cut -d' ' -f1)
 # runs every test under tests/core.
 VENV2 := .venv-numpy2
 STAMP2 := $(VENV2)/.installed-$(shell cksum < requirements-numpy2.txt | cut -d' ' -f1)
-# Mutation testing (make mutate): mutmut, pinned, in a third environment.
+# Mutation testing: mutmut, pinned, beside the core's numpy-2 set (make mutate) or beside
+# bpy (make mutate-addon).
 VENV3 := .venv-mutate
-STAMP3 := $(VENV3)/.installed-$(shell cksum < requirements-mutate.txt | cut -d' ' -f1)
+STAMP3 := $(VENV3)/.installed-$(shell cat requirements-numpy2.txt requirements-mutate.txt | cksum | cut -d' ' -f1)
+VENV4 := .venv-mutate-addon
+STAMP4 := $(VENV4)/.installed-$(shell cat requirements.txt requirements-mutate.txt | cksum | cut -d' ' -f1)
 
 # A test still running after 10 minutes (each takes seconds) prints every thread's stack,
 # so that a hang shows where it is.
 HANG_REPORT := -o faulthandler_timeout=600
 
-.PHONY: test test-blender test-numpy2 demo dist bench mutate system-packages clean
+.PHONY: test test-blender test-numpy2 demo dist bench mutate mutate-addon system-packages clean
 
 $(STAMP): requirements.txt
 	@command -v $(PYTHON) >/dev/null || { echo "Python 3.11 is required (the bpy 5.0.1 wheel is built for it); set PYTHON=/path/to/python3.11" >&2; exit 1; }
@@ -32,10 +35,16 @@ $(STAMP2): requirements-numpy2.txt
 	$(VENV2)/bin/pip install --quiet --disable-pip-version-check -r requirements-numpy2.txt
 	touch $@
 
-$(STAMP3): requirements-mutate.txt
+$(STAMP3): requirements-numpy2.txt requirements-mutate.txt
 	rm -rf $(VENV3)
 	$(PYTHON) -m venv $(VENV3)
-	$(VENV3)/bin/pip install --quiet --disable-pip-version-check -r requirements-mutate.txt
+	$(VENV3)/bin/pip install --quiet --disable-pip-version-check -r requirements-numpy2.txt -r requirements-mutate.txt
+	touch $@
+
+$(STAMP4): requirements.txt requirements-mutate.txt
+	rm -rf $(VENV4)
+	$(PYTHON) -m venv $(VENV4)
+	$(VENV4)/bin/pip install --quiet --disable-pip-version-check -r requirements.txt -r requirements-mutate.txt
 	touch $@
 
 system-packages:
@@ -62,6 +71,9 @@ bench: $(STAMP) system-packages
 
 mutate: $(STAMP3)
 	$(VENV3)/bin/python tools/mutate.py $(MUTATE_ARGS)
+
+mutate-addon: $(STAMP4) system-packages
+	$(VENV4)/bin/python tools/mutate.py --addon $(MUTATE_ARGS)
 
 clean:
 	rm -rf dist demo_output build

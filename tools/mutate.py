@@ -1,16 +1,18 @@
-"""Mutation testing of the core with mutmut: does a test fail when the code is wrong?
+"""Mutation testing of the core (and of the add-on) with mutmut: does a test fail when the code is wrong?
 
 mutmut changes one thing at a time in a module (an operator, a constant, a comparison)
 and runs the tests that reach the changed function; a mutant is *killed* when a test
 fails, *survives* when every test passes. Each module runs in its own scratch copy
-under ``--output`` (``core/``, ``tools/`` and the core tests), with the tests that
-exercise it (``TESTS``), so that its coverage pass stays short.
+under ``--output`` (``core/``, ``tools/`` and the core tests; for the add-on the whole
+extension), with the tests that exercise it (``TESTS``), so that its coverage pass
+stays short.
 
 Usage::
 
     python tools/mutate.py                                   # every module, a sample of each
     python tools/mutate.py --modules core/kernels/triangles.py --sample 0   # one module, every mutant
     python tools/mutate.py --sample 25 --seed 3
+    python tools/mutate.py --addon --sample 15               # the add-on, with bpy and mutmut installed
 
 Writes ``report.json`` and ``report.md`` to ``--output`` (default ``build/mutation``):
 per module the mutants generated, checked, killed, survived, without a test reaching
@@ -29,6 +31,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tools"))
+import blender_env  # noqa: E402
 # The core tests that exercise each module (the rest of its reach is covered by these
 # too); a module not listed takes DEFAULT_TESTS.
 FAST = ["tests/core/test_parts.py", "tests/core/test_features.py", "tests/core/test_validation.py",
@@ -48,7 +52,21 @@ TESTS = {
     "core/measures/statistics.py": ["tests/core/test_statistics.py", "tests/core/test_parts.py"],
     "core/measures/tables.py": ["tests/core/test_tables.py"],
     "core/validation.py": ["tests/core/test_validation.py", "tests/core/test_bounds.py"],
+    # The add-on (--addon): option handling, write-back, undo and the command line's exit
+    # codes, with the Blender tests that walk them.
+    "addon/operators/properties.py": ["tests/blender/test_reliability.py",
+                                      "tests/blender/test_operator_errors_and_undo.py"],
+    "addon/operators/operator_base.py": ["tests/blender/test_operator_errors_and_undo.py",
+                                         "tests/blender/test_reliability.py"],
+    "addon/scene/mesh_data.py": ["tests/blender/test_snap.py", "tests/blender/test_operators.py",
+                                 "tests/blender/test_reliability.py"],
+    "addon/scene/sources.py": ["tests/blender/test_snap.py", "tests/blender/test_operators.py",
+                               "tests/blender/test_reliability.py"],
+    "addon/state/undo_state.py": ["tests/blender/test_operator_errors_and_undo.py",
+                                  "tests/blender/test_reliability.py"],
+    "addon/ui/command_line.py": ["tests/blender/test_command_line.py"],
 }
+ADDON_MODULES = [module for module in TESTS if module.startswith("addon/")]
 # Tests left out: the one that counts the page faults of a child process (the allocator's
 # behaviour, not an answer) sees none under mutmut's trampolines.
 DESELECT = "tests/core/test_parts.py::test_searches_and_builds_reuse_heap_pages_instead_of_faulting_them_in"
@@ -66,23 +84,39 @@ def modules():
 
 
 def scratch(module, output):
-    """A copy of the core, the tools and the core tests for ``module``, with its mutmut
-    configuration; returns its folder."""
+    """A copy of the core, the tools and the tests for ``module``, with its mutmut
+    configuration; returns its folder.
+
+    An add-on module is copied where Blender imports it from, under
+    ``bl_ext/<repository>/<extension>/``: mutmut names a mutant by its file's path, and
+    its trampolines switch a function only when that name is the module's own, which in
+    Blender is ``bl_ext.<repository>.<extension>.addon...``."""
     folder = output / module.replace("/", "_").removesuffix(".py")
     shutil.rmtree(folder, ignore_errors=True)
     folder.mkdir(parents=True)
     ignore = shutil.ignore_patterns("__pycache__", ".hypothesis")
-    for part in ("core", "tools", "tests/core"):
-        shutil.copytree(ROOT / part, folder / part, ignore=ignore)
-    for name in ("conftest.py", "oracle.py", "meshes.py"):
+    in_blender = module.startswith("addon/")
+    prefix = copied_at(module).removesuffix(module)
+    for part in ("core", "tools", "addon", "tests") if in_blender else ("core", "tools", "tests/core"):
+        shutil.copytree(ROOT / part, folder / prefix / part, ignore=ignore)
+    for name in ("__init__.py", "blender_manifest.toml") if in_blender else ():
+        shutil.copy(ROOT / name, folder / prefix / name)
+    for name in () if in_blender else ("conftest.py", "oracle.py", "meshes.py"):
         shutil.copy(ROOT / "tests" / name, folder / "tests" / name)
     # One value a line: mutmut passes each line to pytest as one argument.
-    lines = {"source_paths": [module], "pytest_add_cli_args_test_selection": TESTS.get(module, DEFAULT_TESTS),
-             "pytest_add_cli_args": ["-p", "no:cacheprovider", "-x", "-q", f"--deselect={DESELECT}"],
-             "also_copy": ["core/", "tools/", "tests/"]}
+    lines = {"source_paths": [copied_at(module)],
+             "pytest_add_cli_args_test_selection": [prefix + test for test in TESTS.get(module, DEFAULT_TESTS)],
+             "pytest_add_cli_args": ["-p", "no:cacheprovider", "-x", "-q", f"--deselect={prefix}{DESELECT}"],
+             "also_copy": ["bl_ext/"] if in_blender else ["core/", "tools/", "tests/"]}
     (folder / "setup.cfg").write_text("[mutmut]\n" + "".join(
         f"{key} =\n" + "".join(f"    {value}\n" for value in values) for key, values in lines.items()))
     return folder
+
+
+def copied_at(module):
+    """Where ``module`` lies in its scratch folder."""
+    in_blender = module.startswith("addon/")
+    return f"bl_ext/{blender_env.REPO_MODULE}/{blender_env.EXTENSION_ID}/{module}" if in_blender else module
 
 
 def mutmut(folder, *args):
@@ -90,7 +124,7 @@ def mutmut(folder, *args):
 
 
 def exit_codes(folder, module):
-    meta = folder / "mutants" / (module + ".meta")
+    meta = folder / "mutants" / (copied_at(module) + ".meta")
     return json.loads(meta.read_text())["exit_code_by_key"] if meta.exists() else {}
 
 
@@ -142,14 +176,16 @@ def write_report(rows, output):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--modules", nargs="+", default=None, help="core modules to mutate (default: all)")
+    parser.add_argument("--modules", nargs="+", default=None, help="modules to mutate (default: all of the core)")
+    parser.add_argument("--addon", action="store_true",
+                        help="mutate the add-on's modules in ADDON_MODULES instead (run in the bpy environment)")
     parser.add_argument("--sample", type=int, default=20, help="mutants per module, chosen at random (0: all)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--output", type=Path, default=ROOT / "build" / "mutation")
     args = parser.parse_args()
     rng = random.Random(args.seed)
     rows = []
-    for module in args.modules or modules():
+    for module in args.modules or (ADDON_MODULES if args.addon else modules()):
         row = run_module(module, args.output, args.sample, rng)
         rows.append(row)
         score = "-" if row["score"] is None else f"{100 * row['score']:.1f}%"

@@ -2,6 +2,9 @@
 options that are NaN, infinite or out of range, collection instances as targets, targets
 a script set to anything, linked duplicates and what the messages call things."""
 
+import math
+import re
+
 import numpy as np
 import pytest
 
@@ -42,7 +45,7 @@ def test_measure_of_a_named_source_in_edit_mode_stores_its_selection(bpy, scene)
 def _number_options(bpy):
     """(operator, option, extra arguments) for every number option of every tool."""
     cases = []
-    for name in ("snap", "snap_cursor", "snap_origins", "measure", "align", "build_tree"):
+    for name in ("snap", "snap_cursor", "snap_origins", "measure", "align", "build_tree", "select_spot"):
         rna = getattr(bpy.ops.closest_surface, name).get_rna_type()
         for prop in rna.properties:
             if prop.type in {'FLOAT', 'INT'} and not prop.is_hidden:
@@ -68,12 +71,21 @@ def test_every_number_option_refuses_nan_inf_and_values_out_of_range(bpy, scene)
             bad.append(prop.soft_min - (1 if prop.type == 'INT' else max(1.0, abs(prop.soft_min))))
         if prop.soft_max < 1e38 and prop.soft_max < 2**31 - 1:
             bad.append(prop.soft_max + (1 if prop.type == 'INT' else max(1.0, abs(prop.soft_max))))
+        # The range in words; a limit left at the type's extreme is not one to print.
+        largest = 2**31 - 1 if prop.type == 'INT' else float(np.finfo(np.float32).max)
+        words = (f"at least {prop.soft_min:g}" if prop.soft_max >= largest else
+                 f"at most {prop.soft_max:g}" if prop.soft_min <= -largest else
+                 f"{prop.soft_min:g} to {prop.soft_max:g}")
         for value in bad:
-            extra = {"source": "Source"} if name in {"snap", "measure", "align"} else {}
-            assert_cancelled(bpy, lambda: operator(target="Target", **extra, **{prop.identifier: value}),
-                             f"^Error: {prop.name} is ")
+            extra = {"source": "Source"} if name in {"snap", "measure", "align", "select_spot"} else {}
+            given = (value,) + (0,) * (prop.array_length - 1) if prop.array_length else value
+            call = lambda: operator(**extra, **({} if name == "select_spot" else {"target": "Target"}),  # noqa: E731
+                                    **{prop.identifier: given})
+            expected = f"^Error: {prop.name} is " + ("" if math.isnan(value) or math.isinf(value) else
+                                                     re.escape(f"{value:g}, outside its range ({words})"))
+            assert_cancelled(bpy, call, expected)
             checked += 1
-    assert checked > 30
+    assert checked > 30 and ("select_spot", "index") in {(n, p.identifier) for n, p in cases}
 
 
 @pytest.mark.parametrize("operator, options", [
