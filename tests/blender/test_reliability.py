@@ -53,6 +53,16 @@ def _number_options(bpy):
     return cases
 
 
+def _call_with(bpy, name, prop, value, **more):
+    """Calls tool ``name`` on the scene's Source and Target with option ``prop`` set to
+    ``value`` (its first component, for a vector)."""
+    extra = {"source": "Source"} if name in {"snap", "measure", "align", "select_spot"} else {}
+    if name != "select_spot":
+        extra["target"] = "Target"
+    given = (value,) + (0,) * (prop.array_length - 1) if prop.array_length else value
+    return getattr(bpy.ops.closest_surface, name)(**extra, **more, **{prop.identifier: given})
+
+
 def test_every_number_option_refuses_nan_inf_and_values_out_of_range(bpy, scene):
     """Walks every number option of every tool: NaN, inf, -inf, below and above its
     range and a huge value are each refused by name, with the scene as it was."""
@@ -65,7 +75,6 @@ def test_every_number_option_refuses_nan_inf_and_values_out_of_range(bpy, scene)
         ("measure", "heatmap_min"), ("measure", "hausdorff_subdivisions"), ("align", "overlap"), ("align", "iterations")}
     checked = 0
     for name, prop in cases:
-        operator = getattr(bpy.ops.closest_surface, name)
         bad = [] if prop.type == 'INT' else [NAN, INF, -INF]
         if prop.soft_min > -1e38:
             bad.append(prop.soft_min - (1 if prop.type == 'INT' else max(1.0, abs(prop.soft_min))))
@@ -77,13 +86,9 @@ def test_every_number_option_refuses_nan_inf_and_values_out_of_range(bpy, scene)
                  f"at most {prop.soft_max:g}" if prop.soft_min <= -largest else
                  f"{prop.soft_min:g} to {prop.soft_max:g}")
         for value in bad:
-            extra = {"source": "Source"} if name in {"snap", "measure", "align", "select_spot"} else {}
-            given = (value,) + (0,) * (prop.array_length - 1) if prop.array_length else value
-            call = lambda: operator(**extra, **({} if name == "select_spot" else {"target": "Target"}),  # noqa: E731
-                                    **{prop.identifier: given})
             expected = f"^Error: {prop.name} is " + ("" if math.isnan(value) or math.isinf(value) else
                                                      re.escape(f"{value:g}, outside its range ({words})"))
-            assert_cancelled(bpy, call, expected)
+            assert_cancelled(bpy, lambda: _call_with(bpy, name, prop, value), expected)
             checked += 1
     assert checked > 30 and ("select_spot", "index") in {(n, p.identifier) for n, p in cases}
 
@@ -608,15 +613,13 @@ def test_every_number_option_at_huge_values_is_refused_or_leaves_the_scene_finit
     select_only(bpy, add_source(bpy))
     outcomes = set()
     for name, prop in _number_options(bpy):
-        operator = getattr(bpy.ops.closest_surface, name)
-        extra = {"source": "Source"} if name in {"snap", "measure", "align"} else {}
         switches = {"max_distance": {"use_max_distance": True}, "tolerance": {"use_select_beyond": True},
                     "heatmap_min": {"heatmap_range": 'FIXED', "heatmap_max": 3.4e38},
                     "heatmap_max": {"heatmap_range": 'FIXED'}}.get(prop.identifier, {})
         number = int(max(min(value, 2**31 - 1), -2**31)) if prop.type == 'INT' else value
         before = scene_state(bpy)
         try:
-            result = operator(target="Target", **extra, **switches, **{prop.identifier: number})
+            result = _call_with(bpy, name, prop, number, **switches)
         except RuntimeError as error:
             assert str(error).startswith("Error: ") and scene_state(bpy) == before, (name, prop.identifier, error)
             outcomes.add("refused")
