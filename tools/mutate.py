@@ -54,7 +54,7 @@ TESTS = {
     "core/validation.py": ["tests/core/test_validation.py", "tests/core/test_bounds.py"],
     # The add-on (--addon): option handling, write-back, undo and the command line's exit
     # codes, with the Blender tests that walk them.
-    "addon/operators/properties.py": ["tests/blender/test_reliability.py",
+    "addon/operators/properties.py": ["tests/blender/test_reliability.py", "tests/blender/test_operators.py",
                                       "tests/blender/test_operator_errors_and_undo.py"],
     "addon/operators/operator_base.py": ["tests/blender/test_operator_errors_and_undo.py",
                                          "tests/blender/test_reliability.py"],

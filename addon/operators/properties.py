@@ -44,12 +44,9 @@ def check_options(operator):
 
 def _range_text(prop):
     low, high = prop.soft_min, prop.soft_max
-    # An unset limit is the type's extreme: int32's or float32's.
-    largest = 2**31 - 1 if prop.type == 'INT' else _FLOAT32_MAX
-    if high >= largest:
+    # An unset maximum is the type's largest value: int32's or float32's.
+    if high >= (2**31 - 1 if prop.type == 'INT' else _FLOAT32_MAX):
         return f"its range (at least {low:g})"
-    if low <= -largest:
-        return f"its range (at most {high:g})"
     return f"its range ({low:g} to {high:g})"
 
 

@@ -80,14 +80,15 @@ def test_every_number_option_refuses_nan_inf_and_values_out_of_range(bpy, scene)
             bad.append(prop.soft_min - (1 if prop.type == 'INT' else max(1.0, abs(prop.soft_min))))
         if prop.soft_max < 1e38 and prop.soft_max < 2**31 - 1:
             bad.append(prop.soft_max + (1 if prop.type == 'INT' else max(1.0, abs(prop.soft_max))))
-        # The range in words; a limit left at the type's extreme is not one to print.
+        # The range in words; a maximum left at the type's largest value is not one to print
+        # (no option leaves its minimum unset and has a maximum).
         largest = 2**31 - 1 if prop.type == 'INT' else float(np.finfo(np.float32).max)
-        words = (f"at least {prop.soft_min:g}" if prop.soft_max >= largest else
-                 f"at most {prop.soft_max:g}" if prop.soft_min <= -largest else
-                 f"{prop.soft_min:g} to {prop.soft_max:g}")
+        assert prop.soft_min > -largest or prop.soft_max >= largest, prop.identifier
+        words = f"at least {prop.soft_min:g}" if prop.soft_max >= largest else f"{prop.soft_min:g} to {prop.soft_max:g}"
         for value in bad:
-            expected = f"^Error: {prop.name} is " + ("" if math.isnan(value) or math.isinf(value) else
-                                                     re.escape(f"{value:g}, outside its range ({words})"))
+            expected = f"^Error: {prop.name} is " + (
+                "NaN: give a finite number" if math.isnan(value) else "infinite: give a finite number"
+                if math.isinf(value) else re.escape(f"{value:g}, outside its range ({words}): give a number in"))
             assert_cancelled(bpy, lambda: _call_with(bpy, name, prop, value), expected)
             checked += 1
     assert checked > 30 and ("select_spot", "index") in {(n, p.identifier) for n, p in cases}
