@@ -5,10 +5,12 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-$(shell cksum < requirements.txt | cut -d' ' -f1)
-# The core must also run on numpy 2.x (outside Blender): a second, small environment
-# runs every test under tests/core.
+# The core must also run on numpy 2.x (outside Blender) as the library users install: a
+# second, small environment gets the wheel (pip install of this folder as the package
+# closest_surface) and runs every test under tests/core against it.
 VENV2 := .venv-numpy2
 STAMP2 := $(VENV2)/.installed-$(shell cksum < requirements-numpy2.txt | cut -d' ' -f1)
+WHEEL_BUILD := build/wheel
 # Mutation testing: mutmut, pinned, beside the core's numpy-2 set (make mutate) or beside
 # bpy (make mutate-addon).
 VENV3 := .venv-mutate
@@ -58,13 +60,18 @@ test-blender: $(STAMP) system-packages
 	$(PY) -m pytest tests $(HANG_REPORT) $(PYTEST_ARGS)
 
 test-numpy2: $(STAMP2)
-	$(VENV2)/bin/python -m pytest tests/core $(HANG_REPORT) $(PYTEST_ARGS)
+	rm -rf $(WHEEL_BUILD)
+	$(VENV2)/bin/pip wheel --quiet --disable-pip-version-check --no-deps --wheel-dir $(WHEEL_BUILD) .
+	$(VENV2)/bin/pip install --quiet --disable-pip-version-check --no-deps --force-reinstall $(WHEEL_BUILD)/closest_surface-*.whl
+	CLOSEST_SURFACE_INSTALLED=1 $(VENV2)/bin/python -m pytest tests/core $(HANG_REPORT) $(PYTEST_ARGS)
 
 demo: $(STAMP) system-packages
 	$(PY) tools/demo.py --output demo_output
 
+# The Blender extension (zip) and the Python library (wheel).
 dist: $(STAMP)
 	$(PY) tools/build_dist.py --output dist
+	$(PY) -m pip wheel --quiet --disable-pip-version-check --no-deps --wheel-dir dist .
 
 bench: $(STAMP) system-packages
 	$(PY) benchmarks/run.py $(BENCH_ARGS)

@@ -1,5 +1,6 @@
-"""Test set-up: the core on sys.path, an isolated Blender profile, and the rule that in
-CI (``CI=true``) a skipped test is a failure, so a missing install step cannot hide."""
+"""Test set-up: the core as the package ``closest_surface``, an isolated Blender profile,
+and the rule that in CI (``CI=true``) a skipped test is a failure, so a missing install
+step cannot hide."""
 
 import os
 import sys
@@ -12,6 +13,9 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(ROOT / "tools"))
 import blender_env  # noqa: E402
+import core_package  # noqa: E402
+
+core_package.use_source_unless_installed()
 
 # Before any ``import bpy``: never touch the user's real Blender profile.
 blender_env.isolate_profile()

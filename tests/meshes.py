@@ -2,7 +2,7 @@
 
 import numpy as np
 
-import core
+import closest_surface as core
 
 #: Every search structure: the consistency suite runs over each.
 STRUCTURES = list(core.STRUCTURES.values())

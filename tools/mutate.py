@@ -23,6 +23,7 @@ survivors that cannot change any answer.
 
 import argparse
 import json
+import os
 import random
 import shutil
 import subprocess
@@ -87,27 +88,34 @@ def scratch(module, output):
     """A copy of the core, the tools and the tests for ``module``, with its mutmut
     configuration; returns its folder.
 
-    An add-on module is copied where Blender imports it from, under
-    ``bl_ext/<repository>/<extension>/``: mutmut names a mutant by its file's path, and
-    its trampolines switch a function only when that name is the module's own, which in
-    Blender is ``bl_ext.<repository>.<extension>.addon...``."""
+    mutmut names a mutant by its file's path, and its trampolines switch a function only
+    when that name is the function's module's own. So the core is copied as
+    ``closest_surface/`` (the tests import it so, as installed), and the add-on where
+    Blender imports it from, under ``bl_ext/<repository>/<extension>/``."""
     folder = output / module.replace("/", "_").removesuffix(".py")
     shutil.rmtree(folder, ignore_errors=True)
     folder.mkdir(parents=True)
     ignore = shutil.ignore_patterns("__pycache__", ".hypothesis")
-    in_blender = module.startswith("addon/")
-    prefix = copied_at(module).removesuffix(module)
-    for part in ("core", "tools", "addon", "tests") if in_blender else ("core", "tools", "tests/core"):
-        shutil.copytree(ROOT / part, folder / prefix / part, ignore=ignore)
-    for name in ("__init__.py", "blender_manifest.toml") if in_blender else ():
-        shutil.copy(ROOT / name, folder / prefix / name)
-    for name in () if in_blender else ("conftest.py", "oracle.py", "meshes.py"):
-        shutil.copy(ROOT / "tests" / name, folder / "tests" / name)
+    if module.startswith("addon/"):
+        prefix = copied_at(module).removesuffix(module)
+        for part in ("core", "tools", "addon", "tests"):
+            shutil.copytree(ROOT / part, folder / prefix / part, ignore=ignore)
+        for name in ("__init__.py", "blender_manifest.toml"):
+            shutil.copy(ROOT / name, folder / prefix / name)
+        also_copy = ["bl_ext/"]
+    else:
+        prefix = ""
+        shutil.copytree(ROOT / "core", folder / "closest_surface", ignore=ignore)
+        for part in ("tools", "tests/core"):
+            shutil.copytree(ROOT / part, folder / part, ignore=ignore)
+        for name in ("conftest.py", "core_package.py", "oracle.py", "meshes.py"):
+            shutil.copy(ROOT / "tests" / name, folder / "tests" / name)
+        also_copy = ["closest_surface/", "tools/", "tests/"]
     # One value a line: mutmut passes each line to pytest as one argument.
     lines = {"source_paths": [copied_at(module)],
              "pytest_add_cli_args_test_selection": [prefix + test for test in TESTS.get(module, DEFAULT_TESTS)],
              "pytest_add_cli_args": ["-p", "no:cacheprovider", "-x", "-q", f"--deselect={prefix}{DESELECT}"],
-             "also_copy": ["bl_ext/"] if in_blender else ["core/", "tools/", "tests/"]}
+             "also_copy": also_copy}
     (folder / "setup.cfg").write_text("[mutmut]\n" + "".join(
         f"{key} =\n" + "".join(f"    {value}\n" for value in values) for key, values in lines.items()))
     return folder
@@ -115,12 +123,15 @@ def scratch(module, output):
 
 def copied_at(module):
     """Where ``module`` lies in its scratch folder."""
-    in_blender = module.startswith("addon/")
-    return f"bl_ext/{blender_env.REPO_MODULE}/{blender_env.EXTENSION_ID}/{module}" if in_blender else module
+    if module.startswith("addon/"):
+        return f"bl_ext/{blender_env.REPO_MODULE}/{blender_env.EXTENSION_ID}/{module}"
+    return "closest_surface/" + module.removeprefix("core/")
 
 
 def mutmut(folder, *args):
-    return subprocess.run([sys.executable, "-m", "mutmut", *args], cwd=folder, capture_output=True, text=True)
+    # The core tests import closest_surface from the path: the scratch copy's.
+    env = {**os.environ, "CLOSEST_SURFACE_INSTALLED": "1"} if (folder / "closest_surface").is_dir() else None
+    return subprocess.run([sys.executable, "-m", "mutmut", *args], cwd=folder, capture_output=True, text=True, env=env)
 
 
 def exit_codes(folder, module):

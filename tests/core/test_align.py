@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-import core
-from core.measures.align import POOR_FIT, _rodrigues
+import closest_surface as core
+from closest_surface.measures.align import POOR_FIT, _rodrigues
 from meshes import sphere_mesh
 
 
@@ -167,7 +167,7 @@ def test_cycling_between_two_fits_stops_and_returns_the_better(suzanne, monkeypa
     import importlib
     from itertools import cycle
 
-    align_module = importlib.import_module("core.measures.align")
+    align_module = importlib.import_module("closest_surface.measures.align")
     vertices, _, tree = suzanne
     signs = cycle([1.0, -1.0])
 
@@ -197,7 +197,7 @@ def test_a_scale_fit_that_shrinks_the_source_to_a_point_is_reported_not_converge
 def test_principal_axes_never_start_from_a_start_that_shrank_the_source(suzanne, monkeypatch):
     import importlib
 
-    align_module = importlib.import_module("core.measures.align")
+    align_module = importlib.import_module("closest_surface.measures.align")
     vertices, _, tree = suzanne
     rng = np.random.default_rng(11)
     truth = rigid(rng, 20, 0.1)

@@ -6,7 +6,7 @@ exactly, against the brute-force oracle."""
 import numpy as np
 import pytest
 
-import core
+import closest_surface as core
 from oracle import closest_on_mesh
 
 STRUCTURES = list(core.STRUCTURES.values())

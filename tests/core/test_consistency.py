@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 
-import core
+import closest_surface as core
 from meshes import STRUCTURES, random_mesh, run_steps, sphere_mesh
 from oracle import all_pairs, closest_on_mesh, closest_on_triangles, exact_closest_on_mesh
 
@@ -319,7 +319,7 @@ def test_normals_with_nothing_facing_find_nothing(structure_cls):
 
 
 def test_workers_give_identical_results(structure_cls):
-    from core.tree.queries import QUERY_BLOCK
+    from closest_surface.tree.queries import QUERY_BLOCK
 
     rng = np.random.default_rng(15)
     vertices, triangles = random_mesh(rng, 300, 500)
@@ -459,7 +459,7 @@ def test_within_distance_scales_and_far_from_origin(structure_cls, scale, offset
 
 
 def test_within_distance_checks_its_input_and_reports_progress(structure_cls):
-    from core.tree.queries import QUERY_BLOCK
+    from closest_surface.tree.queries import QUERY_BLOCK
 
     rng, vertices, triangles, _ = mesh_or_cloud(26, False, 100, 150, 0)
     structure = structure_cls(vertices, triangles)
@@ -491,7 +491,7 @@ def test_within_distance_checks_its_input_and_reports_progress(structure_cls):
 
 
 def test_pickle_of_another_release_is_refused(structure_cls, monkeypatch):
-    from core.structures import search_structure as structure_module
+    from closest_surface.structures import search_structure as structure_module
 
     vertices, triangles = random_mesh(np.random.default_rng(22), 50, 80)
     monkeypatch.setattr(structure_module, "__version__", "0.0.1")

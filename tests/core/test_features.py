@@ -5,7 +5,7 @@ the exact inside test (and the winding number's)."""
 import numpy as np
 import pytest
 
-import core
+import closest_surface as core
 from oracle import exact_features
 
 STRUCTURES = list(core.STRUCTURES.values())
@@ -65,7 +65,7 @@ def test_pseudonormal_signs_at_sharp_uneven_fans_equal_the_exact_inside(structur
 
 def kernel_feature(p, a, b, c):
     """The feature the core's triangle kernel reports, in the same words."""
-    from core.kernels.triangles import TriangleFrames
+    from closest_surface.kernels.triangles import TriangleFrames
 
     columns = [np.array([[x] for x in corner], dtype=np.float64) for corner in (a, b, c)]
     frames = TriangleFrames(*columns)

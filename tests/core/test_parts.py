@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import core
+import closest_surface as core
 from oracle import (closest_on_mesh, closest_on_triangles, exact_squared_distance, minimal_sphere_radius,
                     worst_spots as oracle_worst_spots)
 from meshes import STRUCTURES, random_mesh, run_steps, sphere_mesh
@@ -39,7 +39,7 @@ def test_closest_points_on_triangles_matches_exact_oracle():
 def test_float32_screen_stays_within_its_error_bound(scale):
     # The search drops a triangle when its float32 distance, less the bound, exceeds
     # another's plus the bound: the bound must hold for every kind of triangle.
-    from core.kernels.triangles import TriangleFrames, screen_error
+    from closest_surface.kernels.triangles import TriangleFrames, screen_error
 
     rng = np.random.default_rng(29)
     n = 4000
@@ -102,7 +102,7 @@ def test_bounding_sphere_right_and_equilateral_by_hand():
 @pytest.mark.parametrize("count", [1, 1023, 1024, 1025, 5000])
 def test_shifted_rows_equal_numpys_broadcast(count):
     # Blocks of rows plus the rest: every size around a block's must add the same bits.
-    from core.kernels.vectors import shifted
+    from closest_surface.kernels.vectors import shifted
 
     rng = np.random.default_rng(count)
     rows = rng.normal(size=(count, 3)) * 10.0 ** rng.integers(-20, 20, size=(count, 1))
@@ -140,7 +140,7 @@ def test_refit_frames_are_the_frames_of_the_moved_triangles(deformation):
     # A refit starts each triangle from its previous turn and turns again only where
     # another edge became the (first) longest: the frames must be those computed afresh
     # from the moved corners (the twist keeps ties between equal edges).
-    from core.kernels.triangles import TriangleFrames
+    from closest_surface.kernels.triangles import TriangleFrames
 
     rng = np.random.default_rng(29)
     vertices, triangles = sphere_mesh(40)
@@ -165,7 +165,7 @@ def test_turned_frames_settle_ties_for_the_longest_edge_by_input_order():
     # Corners handed over turned (as a refit does) must give the frames of the corners
     # in input order, where the first longest edge in input order starts the frame:
     # every tie pattern between equal longest edges, from every previous turn.
-    from core.kernels.triangles import TURNS, TriangleFrames
+    from closest_surface.kernels.triangles import TURNS, TriangleFrames
 
     by_hand = np.array([
         [[0, 0, 0], [2, 0, 0], [1, 3, 0]],  # bc = ca longest
@@ -190,7 +190,7 @@ def test_turned_frames_settle_ties_for_the_longest_edge_by_input_order():
 
 @pytest.mark.parametrize("deformation", ["random", "twist"])
 def test_covariance_tree_refit_boxes_from_levels_down_hold_their_triangles(monkeypatch, deformation):
-    from core.structures import oriented_boxes
+    from closest_surface.structures import oriented_boxes
 
     # Large trees refit inner boxes from the boxes REFIT_LEVELS down: force it on a small one.
     monkeypatch.setattr(oriented_boxes, "_REFIT_MIN_LEAVES", 0)
@@ -411,7 +411,7 @@ def _reference_table_widths(counts, chunk):
 
 @pytest.mark.parametrize("seed", range(6))
 def test_table_widths_follow_their_rule(seed):
-    from core.structures.oriented_boxes import _table_widths
+    from closest_surface.structures.oriented_boxes import _table_widths
 
     rng = np.random.default_rng(seed)
     counts = np.concatenate([rng.integers(1, int(rng.choice([5, 9, 40, 300, 5000])), int(rng.integers(1, 20000))),
@@ -424,8 +424,8 @@ def test_covariance_tree_small_boxes_are_exact_in_every_table_width():
     # Nodes of up to exact_box_items triangles are fitted to their corners in padded
     # tables of several widths (a mesh large enough for more than one): every such box
     # must be the exact extremes of its corners in its frame, whichever table it was in.
-    from core.structures.oriented_boxes import _table_widths
-    from core.tree.build import BUILD_CHUNK
+    from closest_surface.structures.oriented_boxes import _table_widths
+    from closest_surface.tree.build import BUILD_CHUNK
 
     rng = np.random.default_rng(41)
     vertices, triangles = sphere_mesh(128)  # 64k triangles: leaves in more than one table
@@ -484,7 +484,7 @@ def test_covariance_tree_boxes_are_oriented():
 
 
 def test_covariance_tree_splits_along_principal_axes_through_centroids():
-    from core.structures.covariance_tree import FRAME_EVERY
+    from closest_surface.structures.covariance_tree import FRAME_EVERY
 
     # Far from the origin and anisotropic, so that a frame or plane off by the origin shows.
     rng = np.random.default_rng(23)
@@ -538,7 +538,7 @@ def test_bucket_grid_cells_are_the_cubes_holding_the_centroids():
 
 
 def test_moment_sums_of_several_point_sets_are_those_of_their_union():
-    from core.kernels.frames import moment_sums
+    from closest_surface.kernels.frames import moment_sums
 
     rng = np.random.default_rng(4)
     counts = np.array([1, 5, 3])
@@ -556,7 +556,7 @@ def test_moment_sums_of_several_point_sets_are_those_of_their_union():
 
 @pytest.mark.parametrize("k", [500, 20])  # the closed form, and LAPACK for few sets
 def test_principal_frames_agree_with_eigh_and_survive_degenerate_sets(k):
-    from core.kernels.frames import moment_sums, principal_frames
+    from closest_surface.kernels.frames import moment_sums, principal_frames
 
     rng = np.random.default_rng(3)
     n = 7
@@ -585,7 +585,7 @@ def test_principal_frames_agree_with_eigh_and_survive_degenerate_sets(k):
 
 
 def test_build_tree_calls_split_for_every_node_and_stops_at_max_depth():
-    from core.tree.build import build_tree
+    from closest_surface.tree.build import build_tree
 
     calls = []
 
@@ -613,7 +613,7 @@ def test_build_tree_calls_split_for_every_node_and_stops_at_max_depth():
 @pytest.mark.parametrize("n_groups, as_bool, nodes", [(2, False, 200), (2, True, 200), (3, False, 200), (8, False, 200),
                                                       (8, False, 9000)])
 def test_grouping_within_nodes_is_a_stable_sort_by_node_then_label(n_groups, as_bool, nodes):
-    from core.tree.build import _group_within_nodes
+    from closest_surface.tree.build import _group_within_nodes
 
     rng = np.random.default_rng(n_groups)
     node_counts = rng.integers(2, 30, nodes)
@@ -635,7 +635,9 @@ def test_grouping_within_nodes_is_a_stable_sort_by_node_then_label(n_groups, as_
 _FAULTS_SCRIPT = """
 import resource
 import numpy as np
-import core
+import core_package
+core_package.use_source_unless_installed()
+import closest_surface as core
 from meshes import sphere_mesh
 v, t = sphere_mesh(32)  # about 4k triangles
 tree = core.CovarianceTree(v, t)
@@ -669,7 +671,7 @@ def test_searches_and_builds_reuse_heap_pages_instead_of_faulting_them_in():
 
 @pytest.mark.parametrize("bits", [5, 10])
 def test_morton_codes_interleave_the_cell_bits(bits):
-    from core.kernels.morton import morton_codes
+    from closest_surface.kernels.morton import morton_codes
 
     rng = np.random.default_rng(bits)
     points = rng.random((500, 3)) * 7.0 - 2.0
@@ -681,7 +683,7 @@ def test_morton_codes_interleave_the_cell_bits(bits):
 
 def test_spread_bits_put_two_zero_bits_between_the_low_ten():
     # The table morton_codes reads is made at import: the function itself, against the rule.
-    from core.kernels.morton import _spread_bits
+    from closest_surface.kernels.morton import _spread_bits
 
     values = np.arange(1 << 12, dtype=np.uint64)  # bits above the tenth are dropped
     expected = [sum(int(v >> b & 1) << (3 * b) for b in range(10)) for v in values.tolist()]
@@ -692,10 +694,10 @@ def test_traversal_skips_empty_leaves():
     # No builder makes empty leaves, but the FlatTree format allows them: here the
     # root's first child is one, so it is every query's seed leaf and its only leaf
     # at depth 1. With the zero lower bound every node is visited.
-    from core.tree.flat_tree import FlatTree
-    from core.tree.items import PointItems
-    from core.tree.nearest import nearest
-    from core.tree.queries import QueryBlock, SearchedTree
+    from closest_surface.tree.flat_tree import FlatTree
+    from closest_surface.tree.items import PointItems
+    from closest_surface.tree.nearest import nearest
+    from closest_surface.tree.queries import QueryBlock, SearchedTree
 
     tree = FlatTree(
         first_child=np.array([1, -1, 3, -1, -1]),
@@ -718,7 +720,7 @@ def test_traversal_skips_empty_leaves():
 @pytest.mark.parametrize("slack", [0.0, 0.05])
 def test_squared_box_distance_is_the_distance_to_each_box_less_the_slack(slack):
     # Against the point-to-box distance by hand: per axis the gap outside [low, high].
-    from core.kernels.boxes import box_table, squared_box_distance
+    from closest_surface.kernels.boxes import box_table, squared_box_distance
 
     rng = np.random.default_rng(41)
     low = rng.uniform(-2, 1, (300, 3))
@@ -734,7 +736,7 @@ def test_squared_box_distance_is_the_distance_to_each_box_less_the_slack(slack):
 
 
 def test_outward_float32_bounds_enclose_their_float64_values():
-    from core.kernels.boxes import outward_float32
+    from closest_surface.kernels.boxes import outward_float32
 
     rng = np.random.default_rng(23)
     powers = 2.0 ** rng.integers(-149, 60, 5000)
@@ -754,8 +756,8 @@ def test_outward_float32_bounds_enclose_their_float64_values():
 
 def test_seed_side_descent_needs_a_binary_tree():
     # The descent takes the child it passed by as the other of two: an octree would lose subtrees.
-    from core.tree.nearest import nearest
-    from core.tree.queries import QueryBlock, SearchedTree
+    from closest_surface.tree.nearest import nearest
+    from closest_surface.tree.queries import QueryBlock, SearchedTree
 
     vertices, triangles = sphere_mesh(12)
     octree = core.SphereOctree(vertices, triangles, min_count=2)

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-import core
+import closest_surface as core
 from oracle import closest_on_mesh, hausdorff_samples as oracle_samples, solid_angle_winding
-from core.measures.signed import METHODS as SIGN_METHODS
+from closest_surface.measures.signed import METHODS as SIGN_METHODS
 from meshes import STRUCTURES, sphere_mesh
 
 

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-import core
+import closest_surface as core
 
 
 def by_hand(distances, max_distance=None, bands=()):

@@ -7,7 +7,7 @@ import io
 import numpy as np
 import pytest
 
-from core.measures.tables import csv_table, histogram, statistics_table
+from closest_surface.measures.tables import csv_table, histogram, statistics_table
 
 
 def read(text):

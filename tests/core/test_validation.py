@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-import core
+import closest_surface as core
 from meshes import STRUCTURES
 
 TRIANGLE = (np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]]))

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-import core
+import closest_surface as core
 
 ROOT = Path(__file__).resolve().parents[2]
 
