@@ -25,6 +25,7 @@ import argparse
 import json
 import os
 import random
+import re
 import shutil
 import subprocess
 import sys
@@ -102,6 +103,7 @@ def scratch(module, output):
             shutil.copytree(ROOT / part, folder / prefix / part, ignore=ignore)
         for name in ("__init__.py", "blender_manifest.toml"):
             shutil.copy(ROOT / name, folder / prefix / name)
+        _keep_callbacks(folder / copied_at(module))
         also_copy = ["bl_ext/"]
     else:
         prefix = ""
@@ -119,6 +121,17 @@ def scratch(module, output):
     (folder / "setup.cfg").write_text("[mutmut]\n" + "".join(
         f"{key} =\n" + "".join(f"    {value}\n" for value in values) for key, values in lines.items()))
     return folder
+
+
+# Methods Blender calls on registered classes: it checks their argument count, which
+# mutmut's trampolines (``*args, **kwargs``) would change, so a class would not register.
+_CALLBACK = re.compile(r"^(\s*def (execute|invoke|modal|poll|draw|draw_header|cancel|check|description)\(.*\):)\s*$")
+
+
+def _keep_callbacks(path):
+    """Mark the Blender callbacks in ``path`` so that mutmut leaves them whole."""
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(_CALLBACK.sub(r"\1  # pragma: no mutate block", line) for line in lines) + "\n")
 
 
 def copied_at(module):
