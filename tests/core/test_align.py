@@ -146,6 +146,7 @@ def test_point_cloud_target_with_point_to_point():
         ({"max_iterations": 0}, ValueError, "max_iterations must be a whole number >= 1"),
         ({"initial": np.eye(3)}, ValueError, r"initial must be a finite \(4, 4\) transform"),
         ({"max_distance": 1e-9}, ValueError, "fewer than 3 point pairs within max_distance"),
+        ({"tolerance": -1e-3}, ValueError, r"tolerance must be >= 0; got -0.001"),
     ],
 )
 def test_bad_options(suzanne, options, error, message):
@@ -190,7 +191,9 @@ def test_a_scale_fit_that_shrinks_the_source_to_a_point_is_reported_not_converge
     size = np.ptp(vertices, axis=0).max()
     result = core.align(vertices[::4] + 100 * size, tree, method="point_to_point", scale=True)
     assert not result.converged
-    assert result.warnings[0].startswith("the fit shrank the source to a point (scale 0")
+    # The scale of a similarity transform, as the length its matrix gives a unit vector.
+    scale = np.linalg.norm(result.transform[:3, 0])
+    assert result.warnings[0].startswith(f"the fit shrank the source to a point (scale {scale:.3g}): ")
     assert np.all(np.isfinite(result.transform))
 
 
@@ -247,6 +250,29 @@ def test_rms_before_is_where_the_source_starts_even_with_a_coarse_start(suzanne)
     before = np.sqrt(np.mean(closest_on_mesh(turned, vertices, triangles)[1] ** 2))
     assert result.rms_before == pytest.approx(before, rel=1e-9)
     assert result.rms_after < 1e-9 and not result.poor
+
+
+@pytest.mark.parametrize("factor", [1e-9, 0.5, 1.0, 3.0])
+def test_the_scale_read_from_a_similarity_transform_is_its_factor(factor):
+    # What the shrink test and its warning read from a fitted transform.
+    from closest_surface.measures.align import _scale_of
+
+    transform = rigid(np.random.default_rng(8), 70, 2.0)
+    transform[:3, :3] *= factor
+    assert _scale_of(transform) == pytest.approx(factor, rel=1e-12)
+
+
+def test_rms_before_is_where_the_initial_transform_puts_the_source_within_max_distance(suzanne):
+    from oracle import closest_on_mesh
+
+    vertices, triangles, tree = suzanne
+    initial = rigid(np.random.default_rng(5), 150, 0.4)
+    source = apply(np.linalg.inv(initial), vertices[::3] + np.random.default_rng(6).normal(scale=0.05, size=(1, 3)))
+    result = core.align(source, tree, principal_axes=True, initial=initial, max_distance=0.1)
+    distances = closest_on_mesh(apply(initial, source), vertices, triangles)[1]
+    kept = distances[distances <= 0.1]
+    assert 3 <= len(kept) < len(distances)  # some pairs lie beyond max_distance
+    assert result.rms_before == pytest.approx(np.sqrt(np.mean(kept ** 2)), rel=1e-9)
 
 
 def test_a_wrong_local_minimum_is_called_poor_and_a_noisy_right_fit_is_not(suzanne):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import closest_surface as core
-from oracle import exact_features
+from oracle import closest_on_mesh, exact_features
 
 STRUCTURES = list(core.STRUCTURES.values())
 
@@ -61,6 +61,52 @@ def test_pseudonormal_signs_at_sharp_uneven_fans_equal_the_exact_inside(structur
     np.testing.assert_array_equal((signed < 0)[clear], inside[clear])
     winding = structure.winding_numbers(points)
     np.testing.assert_array_equal((winding > 0.5)[clear], inside[clear])
+
+
+def notched_cube():
+    """The cube [0, 2]^3 with the octant [1, 2]^3 cut away, as unit squares split in two
+    (outward): its corner (1, 1, 1) is reflex, so points inside have it as their closest
+    feature, and its fan there is uneven (one or two triangles per face)."""
+    filled = {(i, j, k) for i in (0, 1) for j in (0, 1) for k in (0, 1)} - {(1, 1, 1)}
+    index = {(i, j, k): 9 * i + 3 * j + k for i in range(3) for j in range(3) for k in range(3)}
+    triangles = []
+    for cell in sorted(filled):
+        for axis in range(3):
+            u, w = (axis + 1) % 3, (axis + 2) % 3
+            for step in (1, -1):
+                neighbour = list(cell)
+                neighbour[axis] += step
+                if tuple(neighbour) in filled:
+                    continue
+                base = list(cell)
+                base[axis] += step > 0
+                quad = []
+                for du, dw in ((0, 0), (1, 0), (1, 1), (0, 1)):
+                    corner = list(base)
+                    corner[u] += du
+                    corner[w] += dw
+                    quad.append(index[tuple(corner)])
+                quad = quad if step > 0 else quad[::-1]  # e_u x e_w is +e_axis
+                triangles += [(quad[0], quad[1], quad[2]), (quad[0], quad[2], quad[3])]
+    vertices = np.array(sorted(index, key=index.get), dtype=np.float64)
+    return vertices, np.array(triangles)
+
+
+@pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda cls: cls.__name__)
+def test_pseudonormal_signs_at_a_reflex_corner_equal_the_exact_inside(structure_cls):
+    vertices, triangles = notched_cube()
+    points = np.array([1.0, 1.0, 1.0]) + np.random.default_rng(3).normal(scale=0.3, size=(20000, 3))
+    inside = ((points > 0) & (points < 2)).all(axis=1) & ~(points > 1).all(axis=1)
+    _, distances, _ = closest_on_mesh(points, vertices, triangles)
+    clear = distances > 1e-9
+    structure = structure_cls(vertices, triangles)
+    result, features = structure.closest_features(points)
+    at_corner = (features[:, 0] >= 0) & (features[:, 0] == features[:, 1])
+    corner = structure.triangles[result.indices, np.maximum(features[:, 0], 0)] == 13  # the vertex (1, 1, 1)
+    assert (at_corner & corner & inside & clear).sum() > 1000  # inside points that only the corner's normal signs
+    signed = structure.signed_distances(points).distances
+    np.testing.assert_array_equal((signed < 0)[clear], inside[clear])
+    np.testing.assert_array_equal((structure.winding_numbers(points) > 0.5)[clear], inside[clear])
 
 
 def kernel_feature(p, a, b, c):

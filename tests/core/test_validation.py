@@ -93,3 +93,25 @@ def test_normals_are_validated(structure_cls):
         structure_cls(*TRIANGLE).closest_points(np.zeros((2, 3)), normals=np.ones((1, 3)))
     with pytest.raises(ValueError, match="normals row 0"):
         structure_cls(*TRIANGLE).closest_points(np.zeros((1, 3)), normals=[[np.nan, 0, 0]])
+
+
+@pytest.mark.parametrize("which", ["samples_a", "samples_b"])
+@pytest.mark.parametrize("bad, message", [(np.zeros((0, 3)), "is empty"), (np.zeros((2, 2)), r"must have shape \(n, 3\)"),
+                                          ([[0.0, np.nan, 0.0]], "finite")])
+def test_hausdorff_names_the_samples_it_refuses(which, bad, message):
+    mesh = core.CovarianceTree(*TRIANGLE)
+    good = np.array([[0.2, 0.2, 0.1]])
+    given = {"samples_a": good, "samples_b": good, which: bad}
+    with pytest.raises(ValueError, match=f"^{which} {message}|^{which} row 0"):
+        core.hausdorff(mesh, mesh, **given)
+    with pytest.raises(ValueError, match=f"^{which} {message}|^{which} row 0"):
+        core.HausdorffResult.from_distances(given["samples_a"], [0.0] * len(given["samples_a"]),
+                                            given["samples_b"], [0.0] * len(given["samples_b"]))
+
+
+@pytest.mark.parametrize("given", [TRIANGLE[0], "mesh", None], ids=["an array", "a string", "None"])
+def test_hausdorff_samples_needs_a_mesh_structure(given):
+    with pytest.raises(TypeError, match="hausdorff_samples needs a mesh search structure"):
+        core.hausdorff_samples(given)
+    with pytest.raises(TypeError, match="hausdorff_samples needs a mesh search structure"):
+        core.hausdorff_samples(core.CovarianceTree(TRIANGLE[0]))
