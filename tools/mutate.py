@@ -61,9 +61,11 @@ TESTS = {
     "addon/operators/operator_base.py": ["tests/blender/test_operator_errors_and_undo.py",
                                          "tests/blender/test_reliability.py"],
     "addon/scene/mesh_data.py": ["tests/blender/test_snap.py", "tests/blender/test_operators.py",
-                                 "tests/blender/test_reliability.py"],
+                                 "tests/blender/test_reliability.py", "tests/blender/test_curves_sources.py",
+                                 "tests/blender/test_point_cloud_sources.py"],
     "addon/scene/sources.py": ["tests/blender/test_snap.py", "tests/blender/test_operators.py",
-                               "tests/blender/test_reliability.py"],
+                               "tests/blender/test_reliability.py", "tests/blender/test_curves_sources.py",
+                               "tests/blender/test_point_cloud_sources.py", "tests/blender/test_deviation.py"],
     "addon/state/undo_state.py": ["tests/blender/test_operator_errors_and_undo.py",
                                   "tests/blender/test_reliability.py"],
     "addon/ui/command_line.py": ["tests/blender/test_command_line.py"],
@@ -114,10 +116,14 @@ def scratch(module, output):
             shutil.copy(ROOT / "tests" / name, folder / "tests" / name)
         also_copy = ["closest_surface/", "tools/", "tests/"]
     # One value a line: mutmut passes each line to pytest as one argument.
+    # In the add-on's tests, mutate_children.py counts what Blender processes they launch reach.
+    plugins = ["-p", "mutate_children"] if prefix else []
     lines = {"source_paths": [copied_at(module)],
              "pytest_add_cli_args_test_selection": [prefix + test for test in TESTS.get(module, DEFAULT_TESTS)],
-             "pytest_add_cli_args": ["-p", "no:cacheprovider", "-x", "-q", f"--deselect={prefix}{DESELECT}"],
-             "also_copy": also_copy}
+             "pytest_add_cli_args": ["-p", "no:cacheprovider", *plugins, "-x", "-q", f"--deselect={prefix}{DESELECT}"],
+             "also_copy": also_copy,
+             # The Blender tests launch Blender processes: allow for a machine busy with them.
+             "timeout_multiplier": ["40" if prefix else "15"]}
     (folder / "setup.cfg").write_text("[mutmut]\n" + "".join(
         f"{key} =\n" + "".join(f"    {value}\n" for value in values) for key, values in lines.items()))
     return folder
@@ -142,8 +148,13 @@ def copied_at(module):
 
 
 def mutmut(folder, *args):
-    # The core tests import closest_surface from the path: the scratch copy's.
-    env = {**os.environ, "CLOSEST_SURFACE_INSTALLED": "1"} if (folder / "closest_surface").is_dir() else None
+    if (folder / "closest_surface").is_dir():
+        # The core tests import closest_surface from the path: the scratch copy's.
+        env = {**os.environ, "CLOSEST_SURFACE_INSTALLED": "1"}
+    else:
+        # The add-on's tests load the plugin in tools/ (of the copy mutmut runs in).
+        tools = folder / "mutants" / "bl_ext" / blender_env.REPO_MODULE / blender_env.EXTENSION_ID / "tools"
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(tools), os.environ.get("PYTHONPATH")]))}
     return subprocess.run([sys.executable, "-m", "mutmut", *args], cwd=folder, capture_output=True, text=True, env=env)
 
 

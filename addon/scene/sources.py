@@ -112,7 +112,7 @@ class SourceVertices(_Source):
     - "key": the active shape key's own positions (the mesh's without keys).
     """
 
-    def __init__(self, obj, edit_mode, vertex_group="", read="mix", depsgraph=None):
+    def __init__(self, obj, edit_mode, vertex_group, read, depsgraph):
         mesh = obj.data
         self._key = None
         self._gain = None  # how far the mix moves per unit the active key moves, per vertex
@@ -223,7 +223,7 @@ class SourcePoints(_Source):
     selected ones in its Edit Mode, which works on the object's own data (a curves
     object's points are its control points, a Bezier point's handles moving with it)."""
 
-    def __init__(self, obj, edit_mode, vertex_group=""):
+    def __init__(self, obj, edit_mode, vertex_group):
         if vertex_group:
             raise UserError(f"'{obj.name}' is a {SOURCE_KINDS[obj.type]}, which has no vertex groups: "
                             "clear Vertex Group")

@@ -226,6 +226,22 @@ def test_undo_redo_what_is_shown_beside_the_scene(bpy, scene):
     np.testing.assert_array_equal(local_positions(bpy, "Source"), corners)
 
 
+def test_matches_of_sources_measured_in_turn_are_all_shown_and_undo_takes_back_the_last(bpy, scene):
+    addon = sys.modules[blender_env.MODULE].addon
+    add_target(bpy)
+    first, second = add_source(bpy, name="First"), add_source(bpy, name="Second")
+    second.location.x += 0.2
+    measured = []
+    for source in (first, second):
+        select_only(bpy, source)
+        bpy.ops.ed.undo_push(message="before")
+        assert bpy.ops.closest_surface.measure('EXEC_DEFAULT', True, target="Target") == {'FINISHED'}
+        measured.append(sorted(addon.state.shown.matches()))
+    assert measured == [["First"], ["First", "Second"]]
+    bpy.ops.ed.undo()
+    assert sorted(addon.state.shown.matches()) == ["First"]
+
+
 def test_hausdorff_with_too_many_samples_is_refused(bpy, scene, monkeypatch):
     # At 2 subdivisions a surface's samples are counted as its vertices and 4 per
     # triangle: the target's 42 + 4 * 80 = 362, the source's 642 + 4 * 1280 = 5762.

@@ -17,6 +17,22 @@ def snap(bpy, **options):
     return bpy.ops.closest_surface.snap('EXEC_DEFAULT', True, **options)
 
 
+def test_turning_a_matrix_to_a_normal_keeps_it_where_either_direction_is_undefined(bpy):
+    from mathutils import Matrix, Vector
+
+    turned = sys.modules[blender_env.MODULE].addon.operators.properties.AlignNormalProperties._turned
+    matrix = Matrix.Rotation(0.3, 4, 'X') @ Matrix.Rotation(-1.1, 4, 'Z') @ Matrix.Diagonal((1.0, 2.0, 3.0, 1.0))
+    normal = Vector((0.2, -0.5, 0.8)).normalized()
+    result = turned(None, matrix, normal)
+    # The Z axis along the normal, its length kept, by a rotation (the columns keep their lengths and angles).
+    assert (result.col[2].normalized() - normal).length < 1e-6 and abs(result.col[2].length - 3.0) < 1e-5
+    gram = lambda m: np.array(m.transposed() @ m)  # noqa: E731
+    np.testing.assert_allclose(gram(result), gram(matrix.to_3x3()), atol=1e-5)
+    assert turned(None, matrix, (0.0, 0.0, 0.0)) == matrix.to_3x3()  # a normal blended to nothing
+    flat = matrix @ Matrix.Diagonal((1.0, 1.0, 0.0, 1.0))  # a flat Z scale: no Z axis to turn
+    assert turned(None, flat, normal) == flat.to_3x3()
+
+
 @pytest.mark.parametrize("scale", [(1.2, 0.7, 0.9), (-1.2, 0.7, 0.9)], ids=["nonuniform", "mirrored"])
 def test_snap_with_offset_follows_interpolated_normals(bpy, scene, scale):
     target = add_target(bpy, scale=scale)

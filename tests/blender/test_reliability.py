@@ -182,6 +182,38 @@ def test_linked_duplicates_are_told_they_share_a_mesh(bpy, scene):
                      "'Twin' and the target 'Target' share the mesh 'Suzanne' \\(linked duplicates\\)")
 
 
+def test_point_clouds_sharing_their_data_are_refused_together(bpy, scene):
+    from scenes import add_cloud
+
+    add_target(bpy)
+    cloud = add_cloud(bpy)
+    twin = cloud.copy()
+    twin.name = "Twin"
+    bpy.context.collection.objects.link(twin)
+    select_only(bpy, cloud, twin)
+    assert_cancelled(bpy, lambda: bpy.ops.closest_surface.snap(target="Target"),
+                     "'Cloud' and 'Twin' share the data '.*', which holds one set of vertices for both: select only "
+                     "one of them, or give each its own data")
+
+
+def test_the_bytes_an_undo_state_holds_count_each_buffer_once(bpy):
+    # What the undo states' byte budget adds up: arrays in containers and objects'
+    # attributes, a view as its base, each buffer once however often it is reached.
+    from scenes import addon
+
+    class Holder:
+        pass
+
+    a, b, c, d = (np.zeros(n) for n in (10, 200, 3000, 40000))
+    holder = Holder()
+    holder.d, holder.view, holder.again, holder.me = d, b[5:], a, holder  # a cycle, too
+    values = [a, {"x": b, "y": [a, (c, 7)]}, holder, "text", bpy.context.scene]
+    seen = set()
+    assert addon().state.undo_state._array_bytes(values, seen) == a.nbytes + b.nbytes + c.nbytes + d.nbytes
+    assert addon().state.undo_state._array_bytes([b, holder], seen) == 0  # counted already
+    assert addon().state.undo_state._array_bytes([], set()) == 0
+
+
 @pytest.mark.parametrize("kind, words", [
     ('EMPTY', "an empty"), ('LIGHT', "a light"), ('CAMERA', "a camera"), ('FONT', "a text object"),
     ('GREASEPENCIL', "a grease pencil object"), ('ARMATURE', "an armature"), ('LATTICE', "a lattice"),

@@ -18,6 +18,17 @@ def test_object_mode_snaps_every_vertex_onto_evaluated_world_surface(bpy, scene,
     np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
 
 
+def test_several_sources_each_with_its_own_data_are_snapped_in_one_call(bpy, scene):
+    target = add_target(bpy)
+    sources = [add_source(bpy, name="Source"), add_cloud(bpy, name="Cloud"), add_source(bpy, name="Other")]
+    sources[2].location.x += 0.3
+    select_only(bpy, *sources)
+    expected = [expected_snap(bpy, world_positions(source), [target])[0] for source in sources]
+    assert bpy.ops.closest_surface.snap(target="Target") == {'FINISHED'}
+    for source, points in zip(sources, expected):
+        np.testing.assert_allclose(world_positions(source), points, atol=float32_tolerance(points))
+
+
 def test_edit_mode_snaps_only_selected_vertices(bpy, scene):
     target = add_target(bpy)
     source = add_source(bpy)
