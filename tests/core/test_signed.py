@@ -85,6 +85,46 @@ def test_open_half_sphere_needs_the_winding_number():
     assert np.all(numbers[:300] > 0.5) and np.all(numbers[300:] < 0.5)
 
 
+@pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
+def test_winding_numbers_of_an_open_mesh_are_near_the_exact_sum_and_far_points_skip_its_triangles(
+        structure_cls, monkeypatch):
+    from closest_surface.measures import winding
+
+    vertices, triangles = sphere_mesh(24)
+    bowl = triangles[np.all(vertices[triangles][:, :, 2] <= 1e-9, axis=1)]  # open: every value, not just 0 or 1
+    structure = structure_cls(vertices, bowl)
+    rng = np.random.default_rng(5)
+    points = rng.normal(size=(400, 3))
+    points *= (rng.uniform(0.2, 3.0, 400) / np.linalg.norm(points, axis=1))[:, None]
+    exact = solid_angle_winding(points, vertices, bowl)
+    assert np.ptp(exact) > 0.5
+    # Far nodes summed as dipoles: within the accuracy the method has today.
+    np.testing.assert_allclose(structure.winding_numbers(points), exact, rtol=0, atol=0.05)
+    # Each node's dipole: its triangles' summed area vectors at their area centroid, with
+    # a radius that holds every corner (what decides that a node is far enough).
+    dipoles, tree = winding._dipoles(structure), structure.tree
+    a, b, c = (vertices[bowl[structure.leaf_order, k]] for k in range(3))  # by position in the leaves
+    areas, centroids = 0.5 * np.cross(b - a, c - a), (a + b + c) / 3
+    for node in range(tree.node_count):
+        items = slice(tree.item_start[node], tree.item_start[node] + tree.item_count[node])
+        weight = np.linalg.norm(areas[items], axis=1)
+        centre = weight @ centroids[items] / weight.sum()
+        reach = max(np.linalg.norm(corner[items] - centre, axis=1).max() for corner in (a, b, c))
+        np.testing.assert_allclose(dipoles["area"][node], areas[items].sum(axis=0), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(dipoles["centre"][node] + structure.origin, centre, rtol=1e-12, atol=1e-12)
+        assert dipoles["radius"][node] == pytest.approx(reach, rel=1e-12)
+    # From far enough the whole mesh is one dipole: no triangle is summed exactly.
+    summed = []
+    original = winding._solid_angles
+    monkeypatch.setattr(winding, "_solid_angles", lambda *args: summed.append(len(args[2])) or original(*args))
+    far = rng.normal(size=(50, 3))
+    far *= (50.0 / np.linalg.norm(far, axis=1))[:, None]
+    np.testing.assert_allclose(structure.winding_numbers(far), solid_angle_winding(far, vertices, bowl), atol=1e-5)
+    assert sum(summed) == 0
+    structure.winding_numbers(vertices[bowl[:10, 0]] * 1.01)  # and near it, some are
+    assert sum(summed) > 0
+
+
 def test_some_flipped_faces():
     vertices, triangles = sphere_mesh(24)
     rng = np.random.default_rng(4)
