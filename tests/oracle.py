@@ -102,14 +102,30 @@ def exact_squared_distance(p, a, b, c):
 
 
 def exact_closest_on_mesh(points, vertices, triangles):
-    """Exact distances (n,) and the set of minimising triangle indices per point."""
+    """Exact distances (n,) and the set of minimising triangle indices per point.
+
+    Every triangle that could be closest is compared in rational arithmetic; the others
+    are ruled out soundly first: a triangle whose bounding box is farther (squared, with
+    float64's rounding allowed for) than the exact distance to some triangle cannot win.
+    That candidate is the float64 oracle's nearest, which need not be right: it only
+    sets the bar."""
     vertices = np.asarray(vertices, dtype=np.float64)
+    triangles = np.asarray(triangles)
+    corners = vertices[triangles]
+    low, high = corners.min(axis=1), corners.max(axis=1)
     distances, winners = [], []
     for p in np.asarray(points, dtype=np.float64):
-        sq = [exact_squared_distance(p, *vertices[t]) for t in triangles]
-        low = min(sq)
-        distances.append(float(low) ** 0.5)
-        winners.append({i for i, s in enumerate(sq) if s == low})
+        rows = np.broadcast_to(p, (len(triangles), 3))
+        guess = int(np.argmin(closest_on_triangles(rows, corners[:, 0], corners[:, 1], corners[:, 2])[1]))
+        bar = exact_squared_distance(p, *corners[guess])
+        # Each gap is one rounded subtraction and the sum three more: within 1e-12 relative.
+        gap = np.maximum(np.maximum(low - p, p - high), 0.0)
+        box_sq = np.einsum("ij,ij->i", gap, gap) * (1.0 - 1e-12)
+        candidates = np.flatnonzero(box_sq <= float(bar) * (1.0 + 1e-12))
+        sq = {int(i): exact_squared_distance(p, *corners[i]) for i in candidates}
+        lowest = min(sq.values())
+        distances.append(float(lowest) ** 0.5)
+        winners.append({i for i, s in sq.items() if s == lowest})
     return np.array(distances), winners
 
 

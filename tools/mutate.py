@@ -218,10 +218,10 @@ def main():
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--output", type=Path, default=ROOT / "build" / "mutation")
     args = parser.parse_args()
-    rng = random.Random(args.seed)
     rows = []
     for module in args.modules or (ADDON_MODULES if args.addon else modules()):
-        row = run_module(module, args.output, args.sample, rng)
+        # Seeded by module too: a module's sample is the same whichever others run with it.
+        row = run_module(module, args.output, args.sample, random.Random(f"{args.seed}:{module}"))
         rows.append(row)
         score = "-" if row["score"] is None else f"{100 * row['score']:.1f}%"
         print(f"{module}: {row['killed']} of {row['checked']} killed ({score}) in {row['seconds']} s", flush=True)
