@@ -206,6 +206,24 @@ class SearchStructure:
         self._check_complete()
         return winding_numbers(self, as_points("points", points))
 
+    def contains(self, points):
+        """Whether each point lies inside the mesh: its generalised winding number is
+        above one half, as libigl's and Open3D's occupancy give it.
+
+        For a closed, outward-oriented mesh that is exactly the solid (the winding
+        number is 1 inside, 0 outside); for an open mesh, a mesh with holes or a few
+        inverted faces it is the robust generalisation (Jacobson et al. 2013).
+
+        Parameters
+        ----------
+        points : array_like, shape (n, 3)
+
+        Returns
+        -------
+        ndarray, shape (n,), bool
+        """
+        return self.winding_numbers(points) > 0.5
+
     def closest_features(self, points, max_distance=None):
         """:meth:`closest_points` (meshes), and the feature each closest point lies on.
 

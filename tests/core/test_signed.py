@@ -125,6 +125,30 @@ def test_winding_numbers_of_an_open_mesh_are_near_the_exact_sum_and_far_points_s
     assert sum(summed) > 0
 
 
+@pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
+def test_contains_is_the_solid_of_a_closed_mesh_and_the_winding_rule_on_an_open_one(structure_cls):
+    rng = np.random.default_rng(9)
+    vertices, triangles = torus_mesh()
+    points = rng.uniform(-1.6, 1.6, size=(3000, 3)) * [1, 1, 0.4]
+    ring = np.hypot(np.hypot(points[:, 0], points[:, 1]) - 1.0, points[:, 2])
+    inside, outside = ring < 0.35 * np.cos(np.pi / 20) * np.cos(np.pi / 40) - 0.01, ring > 0.36
+    torus = structure_cls(vertices, triangles)
+    np.testing.assert_array_equal(torus.contains(points[inside | outside]), inside[inside | outside])
+    assert torus.contains([1.0, 0.0, 0.0]).tolist() == [True] and torus.contains([[0.0, 0.0, 0.0]]).tolist() == [False]
+    # An open bowl: inside where the exact winding number is above one half (away from 1/2).
+    vertices, triangles = sphere_mesh(24)
+    bowl = structure_cls(vertices, triangles[np.all(vertices[triangles][:, :, 2] <= 1e-9, axis=1)])
+    points = rng.uniform(-1.5, 1.5, size=(2000, 3))
+    exact = solid_angle_winding(points, vertices, bowl.triangles)
+    clear = np.abs(exact - 0.5) > 0.1
+    np.testing.assert_array_equal(bowl.contains(points)[clear], (exact > 0.5)[clear])
+    assert (exact[clear] > 0.5).any() and (exact[clear] < 0.5).any()
+    with pytest.raises(TypeError, match="winding numbers need a mesh"):
+        structure_cls(vertices).contains(points)
+    with pytest.raises(ValueError, match="points row 0"):
+        bowl.contains([[np.nan, 0.0, 0.0]])
+
+
 def test_some_flipped_faces():
     vertices, triangles = sphere_mesh(24)
     rng = np.random.default_rng(4)
