@@ -5,6 +5,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from ..kernels.morton import morton_order
+from ..kernels.rounded_lengths import correctly_rounded_distances
 from ..kernels.vectors import gather, shifted
 from ..memory import settle_allocator
 from ..tree.flat_tree import segment_positions
@@ -83,8 +84,9 @@ class SearchStructure:
         self._triangles = None if triangles is None else as_triangles(triangles, len(vertices))
         self.vertex_count = len(vertices)
         self._refit_done = True  # False while a refit is under way (see refit_in_steps)
-        # Cloud answers are input points, returned exactly as given.
-        self._cloud = None if self._triangles is not None else vertices
+        # The input vertices: a cloud's answers, and a mesh's where a vertex is closest,
+        # returned exactly as given.
+        self._vertices = vertices
         # Reduced along contiguous rows: min(axis=0) over (n, 3) rows takes 40 times as long.
         columns = np.ascontiguousarray(vertices.T)
         self.origin = (columns.min(axis=1) + columns.max(axis=1)) / 2.0
@@ -275,7 +277,7 @@ class SearchStructure:
             best_sq, best_id = nearest(searched, QueryBlock.of(searched, px, py, pz, limit_sq[block], block_normals))
             # Answered while the block is in cache: 12-22% less time than answering all
             # points at the end.
-            self._answer_block(result, pairs, block, best_sq, best_id, px, py, pz)
+            self._answer_block(result, pairs, block, best_sq, best_id, points, px, py, pz)
             return len(block)
 
         done = 0
@@ -339,8 +341,8 @@ class SearchStructure:
             ids, distances = gather(self._order, pos), np.sqrt(sq)
             by = order_nearest_first(iq, distances, ids, len(block)) if nearest_first else order_by_query(iq, len(block))
             iq, ids, distances = (gather(a, by) for a in (iq, ids, distances))
-            if self._cloud is not None:  # the input points themselves
-                closest = gather(self._cloud, ids, axis=0)
+            if not self.is_mesh:  # the input points themselves
+                closest = gather(self._vertices, ids, axis=0)
             else:
                 closest, weights = (gather(closest, by, axis=1) + self.origin[:, None]).T, gather(weights, by, axis=1).T
             blocks.append((block, np.bincount(iq, minlength=len(block)), ids, distances, closest, weights))
@@ -358,7 +360,7 @@ class SearchStructure:
         np.cumsum(counts, out=offsets[1:])
         k = int(offsets[-1])
         result = ItemsWithin(offsets=offsets, indices=np.empty(k, dtype=np.int64), distances=np.empty(k),
-                             points=np.empty((k, 3)), barycentric=None if self._cloud is not None else np.empty((k, 3)))
+                             points=np.empty((k, 3)), barycentric=np.empty((k, 3)) if self.is_mesh else None)
         # Each block's pairs, grouped by point, go where their points' runs start.
         for block, block_counts, ids, distances, closest, weights in blocks:
             to = np.arange(len(ids)) + np.repeat(offsets[block] - (np.cumsum(block_counts) - block_counts), block_counts)
@@ -438,7 +440,7 @@ class SearchStructure:
             del previous
         else:
             self._items = self._make_items(local, self._order)
-            self._cloud = vertices
+        self._vertices = vertices
         yield from self._prepare_items(refit=not tight)
         self._refit_done = True
 
@@ -459,7 +461,7 @@ class SearchStructure:
         """Points spread over the surface with weights: triangle centroids and areas
         (cloud points and ones for a point cloud), world space."""
         if not self.is_mesh:
-            return self._cloud, np.ones(len(self._cloud))
+            return self._vertices, np.ones(len(self._vertices))
         a, b, c = self._items.corners
         areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
         return (a + b + c) / 3.0 + self.origin, areas + 1e-300
@@ -564,26 +566,57 @@ class SearchStructure:
             leaf_triangles = self._triangles if order is None else gather(self._triangles, order, axis=0)
         return TriangleItems(local_vertices, leaf_triangles, turns)
 
-    def _answer_block(self, result, pairs, block, best_sq, best_id, px, py, pz):
-        """Write the answers for the queries ``block`` (local coordinates ``px, py, pz``)
-        from their nearest items into ``result`` (and the features into ``pairs``)."""
+    def _answer_block(self, result, pairs, block, best_sq, best_id, points, px, py, pz):
+        """Write the answers for the queries ``block`` (world ``points``, local
+        coordinates ``px, py, pz``) from their nearest items into ``result`` (and the
+        features into ``pairs``).
+
+        Where a vertex (or a cloud point) is closest, the answer is that vertex as given
+        and the distance the exact one correctly rounded (from the world coordinates, so
+        as precise far from the origin); a point on an edge is kept between its ends."""
         result.indices[block] = best_id
         found = np.flatnonzero(best_id >= 0)
         if found.size < len(block):  # the rest keep NaN, inf and -1
             block, best_sq, best_id, px, py, pz = (gather(a, found) for a in (block, best_sq, best_id, px, py, pz))
         if not found.size:
             return
-        result.distances[block] = np.sqrt(best_sq)
-        if self._cloud is not None:  # the input points themselves: nothing to compute
-            result.points[block] = gather(self._cloud, best_id, axis=0)
+        queries = gather(points, block, axis=0)
+        if not self.is_mesh:  # the input points themselves: nothing to compute
+            result.points[block] = nearest = gather(self._vertices, best_id, axis=0)
+            result.distances[block] = correctly_rounded_distances(queries, nearest)
             return
-        closest, weights, _, *feature = self._items.closest(px, py, pz, self._inverse[best_id], pairs is not None)
+        result.distances[block] = np.sqrt(best_sq)
+        closest, weights, _, feature = self._items.closest(px, py, pz, self._inverse[best_id], True)
         # Column by column from the (3, k) rows: about a third of the time of rows of three.
         for k in range(3):
             result.points[block, k] = closest[k] + self.origin[k]
             result.barycentric[block, k] = weights[k]
-        if feature:
-            pairs[block] = feature[0]
+        if pairs is not None:
+            pairs[block] = feature
+        # A vertex: the feature found, or a corner the point found is within rounding of
+        # (a projection onto the face that lands on a corner is reported as the face).
+        weights = result.barycentric[block]
+        at_corner = (feature[:, 0] >= 0) & (feature[:, 0] == feature[:, 1])
+        corner = np.where(at_corner, feature[:, 0], weights.argmax(axis=1))
+        on_vertex = np.flatnonzero(at_corner | (weights.max(axis=1) > 1.0 - _NEAR_CORNER))
+        if on_vertex.size:
+            vertex = gather(self._vertices, self._triangles[best_id[on_vertex], corner[on_vertex]], axis=0)
+            rows = block[on_vertex]
+            found_point = result.points[rows]
+            rounding = _POINT_ROUNDING * (self._extent + np.abs(queries[on_vertex] - self.origin).max(axis=1))
+            hit = at_corner[on_vertex] | (np.abs(found_point - vertex).max(axis=1) <= rounding)
+            on_vertex, vertex, rows = on_vertex[hit], vertex[hit], rows[hit]
+            result.points[rows] = vertex
+            result.distances[rows] = correctly_rounded_distances(queries[on_vertex], vertex)
+            result.barycentric[rows] = np.eye(3)[corner[on_vertex]]
+            if pairs is not None:
+                pairs[rows] = corner[on_vertex, None]
+        on_edge = np.flatnonzero((feature[:, 0] >= 0) & (feature[:, 0] != feature[:, 1]))
+        if on_edge.size:
+            rows, triangles = block[on_edge], self._triangles[best_id[on_edge]]
+            ends = [gather(self._vertices, np.take_along_axis(triangles, feature[on_edge, e:e + 1], axis=1)[:, 0], axis=0)
+                    for e in (0, 1)]
+            result.points[rows] = np.clip(result.points[rows], np.minimum(*ends), np.maximum(*ends))
 
     def _level_corner_extents(self, depth):
         """Per node of ``depth``: the axis-aligned box of its items' corners.
@@ -600,6 +633,13 @@ class SearchStructure:
         low = np.minimum.reduceat(np.minimum.reduce(corners), seg, axis=0)
         high = np.maximum.reduceat(np.maximum.reduce(corners), seg, axis=0)
         return nodes, low, high
+
+
+# A found point whose largest weight is within this of 1 may be a corner's: it is, when it
+# lies within _POINT_ROUNDING times the coordinates' magnitude of it (the rounding of the
+# frames and the shift to world coordinates stays under a few units of 2**-52).
+_NEAR_CORNER = 1e-6
+_POINT_ROUNDING = 2.0**-46
 
 
 # The key under which a pickled structure records the release that pickled it.

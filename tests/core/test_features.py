@@ -1,9 +1,12 @@
-"""Which feature of a triangle a closest point lies on, and the signs that depend on it:
+"""Which feature of a triangle a closest point lies on, and what depends on it:
 pseudo-normal signs at sharp, unevenly fanned vertices and edges of a closed mesh equal
-the exact inside test (and the winding number's)."""
+the exact inside test (and the winding number's); a vertex hit is that vertex at the
+correctly rounded distance, an edge hit lies between the edge's ends."""
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
+from hypothesis.extra import numpy as hnp
 
 import closest_surface as core
 from oracle import closest_on_mesh, exact_features
@@ -170,3 +173,79 @@ def test_on_the_line_through_a_corner_across_its_edge_the_corner_is_reported():
     for p, corner in (((0.0, -1.0, 0.3), 0), ((-2.0, 0.0, -0.5), 0), ((1.0, -0.5, 0.0), 1), ((-0.5, 1.0, 1.0), 2)):
         assert exact_features(np.array(p), a, b, c) == {("corner", corner)}
         assert kernel_feature(np.array(p), a, b, c) == ("corner", corner), p
+
+
+def correctly_rounded(p, q):
+    """|p - q| of float64 points, exact (rational) and then rounded to the nearest double."""
+    from decimal import Decimal, localcontext
+    from fractions import Fraction
+
+    square = sum((Fraction(float(a)) - Fraction(float(b))) ** 2 for a, b in zip(p, q))
+    with localcontext() as context:
+        context.prec = 60
+        return float((Decimal(square.numerator) / Decimal(square.denominator)).sqrt())
+
+
+@pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda cls: cls.__name__)
+def test_a_vertex_hit_is_the_vertex_at_the_correctly_rounded_distance(structure_cls):
+    # CGAL's aabb_test_triangle_3: the unit axis points and the origin; from (3, 2, 2) the
+    # projection onto x + y + z = 1 lands on (1, 0, 0), squared distance exactly 12.
+    vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    triangles = np.array([[1, 2, 3], [0, 2, 1], [0, 3, 2], [0, 1, 3]])
+    result = structure_cls(vertices, triangles).closest_points([[3.0, 2.0, 2.0]])
+    assert result.points[0].tolist() == [1.0, 0.0, 0.0] and result.distances[0] == np.sqrt(12.0)
+    assert result.barycentric[0].tolist().count(1.0) == 1
+    # Open3D's test box (corners 0 and 1): a query at a corner is 0 from it, the corner itself.
+    corner = np.array([[x, y, z] for x in (0.0, 1.0) for y in (0.0, 1.0) for z in (0.0, 1.0)])
+    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    box = structure_cls(corner, faces).closest_points(corner)
+    np.testing.assert_array_equal(box.points, corner)
+    assert (box.distances == 0.0).all()
+    # A segment (a degenerate triangle): its ends are 0 from themselves, far from the origin too.
+    for shift in (0.0, 1e6):
+        ends = np.array([[0.1, 0.2, 0.3], [0.7, -0.4, 1.9], [0.4, -0.1, 1.1]]) + shift
+        segment = structure_cls(ends, np.array([[0, 1, 2]])).closest_points(ends[:2])
+        np.testing.assert_array_equal(segment.points, ends[:2])
+        assert (segment.distances == 0.0).all()
+
+
+coordinate = st.floats(-100, 100, allow_nan=False, width=64)
+
+
+@settings(max_examples=60, deadline=None)
+@given(vertices=hnp.arrays(np.float64, st.tuples(st.integers(3, 8), st.just(3)), elements=coordinate),
+       data=st.data(), shift=st.sampled_from([0.0, 1e6]))
+def test_vertex_and_edge_hits_against_exact_arithmetic(vertices, data, shift):
+    n = len(vertices)
+    vertices = vertices + shift
+    triangles = data.draw(hnp.arrays(np.int64, st.tuples(st.integers(1, 8), st.just(3)), elements=st.integers(0, n - 1)))
+    points = data.draw(hnp.arrays(np.float64, st.tuples(st.integers(1, 8), st.just(3)), elements=coordinate)) + shift
+    points = np.vstack([points, vertices[:3] + [[0.0, 0.0, 0.0], [1e-9, 0.0, 0.0], [3.0, -2.0, 5.0]]])
+    for structure_cls in STRUCTURES:
+        structure = structure_cls(vertices, triangles)
+        result, features = structure.closest_features(points)
+        plain = structure.closest_points(points)
+        np.testing.assert_array_equal(plain.points, result.points)
+        np.testing.assert_array_equal(plain.distances, result.distances)
+        for i, (first, second) in enumerate(features):
+            triangle = structure.triangles[result.indices[i]]
+            if first >= 0 and first == second:
+                vertex = vertices[triangle[first]]
+                assert result.points[i].tolist() == vertex.tolist()
+                assert result.distances[i] == correctly_rounded(points[i], vertex)
+            elif first >= 0:
+                ends = vertices[triangle[[first, second]]]
+                assert (result.points[i] >= ends.min(axis=0)).all() and (result.points[i] <= ends.max(axis=0)).all()
+
+
+@pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda cls: cls.__name__)
+def test_cloud_distances_are_correctly_rounded(structure_cls):
+    rng = np.random.default_rng(12)
+    for shift in (0.0, 1e6, 1e15):
+        cloud = rng.normal(size=(300, 3)) + shift
+        points = np.vstack([rng.normal(size=(200, 3)) * 2 + shift, cloud[:20]])
+        result = structure_cls(cloud).closest_points(points)
+        expected = [correctly_rounded(p, q) for p, q in zip(points, cloud[result.indices])]
+        np.testing.assert_array_equal(result.distances, expected)
+        assert (result.distances[-20:] == 0).all()
