@@ -4,11 +4,13 @@ The base's ``core/`` is taken from git (``git archive REV core``) into a tempora
 folder and imported as a second package beside this checkout's; both build the same
 structure over Blender's Suzanne (Subdivision levels as ``benchmarks/run.py``), answer
 the same near and spread queries and refit, their runs taking turns (see
-``run.taking_turns``), and every answer is asserted bit for bit equal. Prints the time
-of each step in both and their ratio (this checkout over the base: below 1 is faster).
+``run.taking_turns``), and every answer is asserted bit for bit equal (with
+``--changed``, for a change meant to alter answers: how many differ and by how much is
+printed instead). Prints the time of each step in both and their ratio (this checkout
+over the base: below 1 is faster).
 
 Usage: python benchmarks/ab.py --base REV [--levels 1 2 3 4] [--queries 100000]
-                               [--repeat 3] [--structure CovarianceTree]
+                               [--repeat 3] [--structure CovarianceTree] [--changed]
 """
 
 import argparse
@@ -37,7 +39,7 @@ def base_core(rev, folder):
     return importlib.import_module("core_base")
 
 
-def compare(level, name, cores, queries, repeat):
+def compare(level, name, cores, queries, repeat, changed=False):
     """Times and answers of both cores' build, queries and refit at one level."""
     vertices, triangles = run.blender_env.suzanne(level)
     moved = vertices * 1.01 + 0.01
@@ -50,7 +52,14 @@ def compare(level, name, cores, queries, repeat):
         answers = run.taking_turns(repeat, {k: (lambda s=s: s.closest_points(points)) for k, s in built.items()})
         first, second = (answers[k][1] for k in cores)
         for field in ("distances", "indices", "points", "barycentric"):
-            assert np.array_equal(getattr(first, field), getattr(second, field), equal_nan=True), (level, key, field)
+            mine, theirs = getattr(first, field), getattr(second, field)
+            if changed:
+                differ = ~((mine == theirs) | (np.isnan(mine) & np.isnan(theirs)))
+                if differ.any():
+                    print(f"  {key} {field}: {int(differ.any(axis=-1).sum() if differ.ndim > 1 else differ.sum())} "
+                          f"answers differ, by up to {float(np.nanmax(np.abs(mine - theirs))):.3g}")
+            else:
+                assert np.array_equal(mine, theirs, equal_nan=True), (level, key, field)
         rows.append((key, answers))
     refits = run.taking_turns(repeat, {k: (lambda s=s: s.refit(moved)) for k, s in built.items()})
     rows.append(("refit", refits))
@@ -64,6 +73,7 @@ def main():
     parser.add_argument("--queries", type=int, default=100_000)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--structure", default="CovarianceTree")
+    parser.add_argument("--changed", action="store_true", help="report differing answers instead of failing on them")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     with tempfile.TemporaryDirectory() as folder:
@@ -71,7 +81,7 @@ def main():
         print(f"{'triangles':>9} {'step':>7} {'this s':>8} {'base s':>8} {'this/base':>9}")
         for level in args.levels:
             count, rows = compare(level, args.structure, cores,
-                                  lambda v, t: run.query_sets(v, t, args.queries, rng)[0], args.repeat)
+                                  lambda v, t: run.query_sets(v, t, args.queries, rng)[0], args.repeat, args.changed)
             for step, times in rows:
                 this, base = times["this"][0], times["base"][0]
                 print(f"{count:>9} {step:>7} {this:8.4f} {base:8.4f} {this / base:9.3f}")

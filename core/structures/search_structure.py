@@ -580,10 +580,9 @@ class SearchStructure:
             block, best_sq, best_id, px, py, pz = (gather(a, found) for a in (block, best_sq, best_id, px, py, pz))
         if not found.size:
             return
-        queries = gather(points, block, axis=0)
         if not self.is_mesh:  # the input points themselves: nothing to compute
             result.points[block] = nearest = gather(self._vertices, best_id, axis=0)
-            result.distances[block] = correctly_rounded_distances(queries, nearest)
+            result.distances[block] = correctly_rounded_distances(gather(points, block, axis=0), nearest)
             return
         result.distances[block] = np.sqrt(best_sq)
         closest, weights, _, feature = self._items.closest(px, py, pz, self._inverse[best_id], True)
@@ -595,25 +594,22 @@ class SearchStructure:
             pairs[block] = feature
         # A vertex: the feature found, or a corner the point found is within rounding of
         # (a projection onto the face that lands on a corner is reported as the face).
-        weights = result.barycentric[block]
-        at_corner = (feature[:, 0] >= 0) & (feature[:, 0] == feature[:, 1])
-        corner = np.where(at_corner, feature[:, 0], weights.argmax(axis=1))
-        on_vertex = np.flatnonzero(at_corner | (weights.max(axis=1) > 1.0 - _NEAR_CORNER))
-        if on_vertex.size:
-            vertex = gather(self._vertices, self._triangles[best_id[on_vertex], corner[on_vertex]], axis=0)
-            rows = block[on_vertex]
-            found_point = result.points[rows]
-            rounding = _POINT_ROUNDING * (self._extent + np.abs(queries[on_vertex] - self.origin).max(axis=1))
-            hit = at_corner[on_vertex] | (np.abs(found_point - vertex).max(axis=1) <= rounding)
-            on_vertex, vertex, rows = on_vertex[hit], vertex[hit], rows[hit]
+        near = np.flatnonzero(np.maximum(np.maximum(weights[0], weights[1]), weights[2]) > 1.0 - _NEAR_CORNER)
+        if near.size:
+            corner = gather(weights, near, axis=1).argmax(axis=0)
+            vertex = gather(self._vertices, self._triangles[gather(best_id, near), corner], axis=0)
+            rows, queries = gather(block, near), gather(points, gather(block, near), axis=0)
+            rounding = _POINT_ROUNDING * (self._extent + np.abs(queries - self.origin).max(axis=1))
+            hit = np.abs(result.points[rows] - vertex).max(axis=1) <= rounding
+            rows, corner, vertex, queries = rows[hit], corner[hit], vertex[hit], queries[hit]
             result.points[rows] = vertex
-            result.distances[rows] = correctly_rounded_distances(queries[on_vertex], vertex)
-            result.barycentric[rows] = np.eye(3)[corner[on_vertex]]
+            result.distances[rows] = correctly_rounded_distances(queries, vertex)
+            result.barycentric[rows] = np.eye(3)[corner]
             if pairs is not None:
-                pairs[rows] = corner[on_vertex, None]
-        on_edge = np.flatnonzero((feature[:, 0] >= 0) & (feature[:, 0] != feature[:, 1]))
+                pairs[rows] = corner[:, None]
+        on_edge = np.flatnonzero(feature[:, 0] != feature[:, 1])
         if on_edge.size:
-            rows, triangles = block[on_edge], self._triangles[best_id[on_edge]]
+            rows, triangles = gather(block, on_edge), self._triangles[gather(best_id, on_edge)]
             ends = [gather(self._vertices, np.take_along_axis(triangles, feature[on_edge, e:e + 1], axis=1)[:, 0], axis=0)
                     for e in (0, 1)]
             result.points[rows] = np.clip(result.points[rows], np.minimum(*ends), np.maximum(*ends))
