@@ -17,6 +17,20 @@ def snap(bpy, **options):
     return bpy.ops.closest_surface.snap('EXEC_DEFAULT', True, **options)
 
 
+@pytest.mark.parametrize("structure, option", [("CovarianceTree", "leaf_size"), ("SphereOctree", "min_count"),
+                                               ("BucketGrid", "bucket_size"), ("LinearSearch", None)])
+def test_the_leaf_size_reaches_the_structure_built(bpy, scene, structure, option):
+    add_target(bpy)
+    surface = sys.modules[blender_env.MODULE].addon.scene.surface
+    for leaf_size in (3, 0):  # this call's, then the panel's
+        bpy.context.scene.closest_surface.leaf_size = 5
+        assert bpy.ops.closest_surface.build_tree(target="Target", structure=structure, leaf_size=leaf_size) == {'FINISHED'}
+        built = surface.cached_surface("Target").structure
+        assert type(built).__name__ == structure
+        if option:
+            assert built.options[option] == (leaf_size or 5)
+
+
 def test_turning_a_matrix_to_a_normal_keeps_it_where_either_direction_is_undefined(bpy):
     from mathutils import Matrix, Vector
 

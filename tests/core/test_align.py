@@ -252,6 +252,11 @@ def test_rms_before_is_where_the_source_starts_even_with_a_coarse_start(suzanne)
     assert result.rms_after < 1e-9 and not result.poor
 
 
+def test_a_rotation_vector_of_zero_turns_nothing():
+    assert _rodrigues(np.zeros(3)).tolist() == np.eye(3).tolist()
+    np.testing.assert_allclose(_rodrigues(np.array([0.0, 0.0, 1e-20])), np.eye(3), rtol=0, atol=1e-19)
+
+
 @pytest.mark.parametrize("factor", [1e-9, 0.5, 1.0, 3.0])
 def test_the_scale_read_from_a_similarity_transform_is_its_factor(factor):
     # What the shrink test and its warning read from a fitted transform.
