@@ -59,7 +59,7 @@ TESTS = {
     "addon/operators/properties.py": ["tests/blender/test_reliability.py", "tests/blender/test_operators.py",
                                       "tests/blender/test_operator_errors_and_undo.py"],
     "addon/operators/operator_base.py": ["tests/blender/test_operator_errors_and_undo.py",
-                                         "tests/blender/test_reliability.py"],
+                                         "tests/blender/test_reliability.py", "tests/blender/test_modal.py"],
     "addon/scene/mesh_data.py": ["tests/blender/test_snap.py", "tests/blender/test_operators.py",
                                  "tests/blender/test_reliability.py", "tests/blender/test_curves_sources.py",
                                  "tests/blender/test_point_cloud_sources.py"],

@@ -242,6 +242,42 @@ def test_matches_of_sources_measured_in_turn_are_all_shown_and_undo_takes_back_t
     assert sorted(addon.state.shown.matches()) == ["First"]
 
 
+def test_a_refusal_is_the_last_result_scripts_read(bpy, scene):
+    addon = sys.modules[blender_env.MODULE].addon
+    add_target(bpy)
+    select_only(bpy, add_source(bpy))
+    with pytest.raises(RuntimeError):
+        bpy.ops.closest_surface.snap(target="Nope")
+    last = addon.state.results.last()
+    assert last == {"operator": "CLOSEST_SURFACE_OT_snap", "error": last["error"], "bad_input": True}
+    assert last["error"].startswith("No object named 'Nope'") or "'Nope'" in last["error"]
+
+
+@pytest.mark.parametrize("collection", [False, True], ids=["one target", "a collection"])
+def test_building_shows_its_progress_and_names_the_targets_it_skips(bpy, scene, capfd, monkeypatch, collection):
+    addon = sys.modules[blender_env.MODULE].addon
+    # Every update printed: the progress starts after half a second, longer than these builds.
+    monkeypatch.setattr(addon.scene.progress.Progress.__init__, "__defaults__", (0.0, False))
+    target = add_target(bpy)
+    options = {"target": "Target"}
+    if collection:
+        group = bpy.data.collections.new("Parts")
+        bpy.context.scene.collection.children.link(group)
+        loose = bpy.data.objects.new("Loose", bpy.data.meshes.new("Loose"))
+        loose.data.from_pydata([(0, 0, 0), (1, 0, 0)], [], [])
+        for obj in (target, loose):
+            group.objects.link(obj)
+        options = {"target_collection": "Parts"}
+    capfd.readouterr()
+    assert bpy.ops.closest_surface.build_tree(**options) == {'FINISHED'}
+    out, err = capfd.readouterr()
+    assert "Building the search tree: 100.0%" in err
+    fractions = [float(part.split("%")[0]) for part in err.split("Building the search tree: ")[1:]]
+    assert fractions == sorted(fractions) and len(fractions) >= 2  # a line at most every half second
+    if collection:
+        assert "Skipped 'Loose': no faces" in out + err
+
+
 def test_hausdorff_with_too_many_samples_is_refused(bpy, scene, monkeypatch):
     # At 2 subdivisions a surface's samples are counted as its vertices and 4 per
     # triangle: the target's 42 + 4 * 80 = 362, the source's 642 + 4 * 1280 = 5762.
