@@ -9,7 +9,7 @@ from hypothesis import given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 
 import closest_surface as core
-from oracle import closest_on_mesh, exact_features
+from oracle import closest_on_mesh, exact_features, exact_squared_distance
 
 STRUCTURES = list(core.STRUCTURES.values())
 
@@ -119,7 +119,11 @@ def kernel_feature(p, a, b, c):
     columns = [np.array([[x] for x in corner], dtype=np.float64) for corner in (a, b, c)]
     frames = TriangleFrames(*columns)
     px, py, pz = (np.array([v], dtype=np.float64) for v in p)
-    _, _, _, pair = frames.closest(px, py, pz, np.array([0]), features=True)
+    _, _, squared, pair = frames.closest(px, py, pz, np.array([0]), features=True)
+    # With the feature, the same squared distance as without it (the exact one, rounded).
+    assert squared[0] == frames.closest(px, py, pz, np.array([0]))[2][0]
+    exact = float(exact_squared_distance(p, a, b, c)) ** 0.5
+    assert abs(squared[0] ** 0.5 - exact) <= 1e-12 * max(exact, np.abs([p, a, b, c]).max())
     i, j = pair[0]
     if i < 0:
         return "face"
@@ -164,6 +168,19 @@ def test_the_feature_reported_in_every_voronoi_region_is_the_exact_one(shape):
     a, b, c = (np.array(v) for v in TRIANGLES[shape])
     for p in _region_queries(a, b, c, np.random.default_rng(3)):
         assert kernel_feature(p, a, b, c) in exact_features(p, a, b, c), (shape, p)
+
+
+@pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda cls: cls.__name__)
+def test_face_normals_are_the_unit_normals_of_the_triangles_asked_for(structure_cls):
+    rng = np.random.default_rng(8)
+    vertices, triangles = rng.normal(size=(60, 3)), rng.integers(0, 60, (80, 3))
+    triangles = triangles[(triangles[:, 0] != triangles[:, 1]) & (triangles[:, 1] != triangles[:, 2])
+                          & (triangles[:, 0] != triangles[:, 2])]
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    expected = np.cross(b - a, c - a)
+    expected /= np.linalg.norm(expected, axis=1, keepdims=True)
+    asked = rng.permutation(len(triangles))[:30]
+    np.testing.assert_allclose(structure_cls(vertices, triangles).face_normals(asked), expected[asked], atol=1e-9)
 
 
 def test_on_the_line_through_a_corner_across_its_edge_the_corner_is_reported():

@@ -568,6 +568,10 @@ def test_principal_frames_agree_with_eigh_and_survive_degenerate_sets(k):
     points[2, :, 2] = 0.0  # a plane
     points[3, :6] = np.vstack([np.eye(3), -np.eye(3)])  # isotropic: every frame is principal
     points[3, 6] = 0.0
+    points[4] = points[3] + rng.normal(size=(n, 3)) * 1e-7  # nearly so: eigenvectors to few digits
+    # Lines along y and z: one pair of rows of A - largest I spans its null space.
+    points[5:7] = 0.0
+    points[5, :, 1], points[6, :, 2] = rng.normal(size=n) + 3.0, rng.normal(size=n) - 1.0
     flat = points.reshape(-1, 3)
     mean, frames = principal_frames(moment_sums([[flat[:, j].copy() for j in range(3)]], np.arange(k) * n, np.full(k, n)), np.full(k, n))
     np.testing.assert_allclose(np.stack(mean, axis=1), points.mean(axis=1), rtol=1e-12, atol=1e-12)
@@ -582,6 +586,8 @@ def test_principal_frames_agree_with_eigh_and_survive_degenerate_sets(k):
     np.testing.assert_allclose(variance[:, 2] / scale[:, 0], values[:, 0] / scale[:, 0], atol=1e-8)
     np.testing.assert_allclose(np.abs(frames[1, 0]), [1.0, 0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(np.abs(frames[2, 2]), [0.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(np.abs(frames[5, 0]), [0.0, 1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(np.abs(frames[6, 0]), [0.0, 0.0, 1.0], atol=1e-12)
 
 
 def test_build_tree_calls_split_for_every_node_and_stops_at_max_depth():
