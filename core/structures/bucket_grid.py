@@ -63,16 +63,15 @@ class BucketGrid(SearchStructure):
         sizes = [len(k) for k in keys]
         level_start = np.r_[0, np.cumsum(sizes)].astype(np.int64)
         first_child, child_count = [], []
-        for depth in range(levels + 1):
-            if depth == levels:
-                first_child.append(np.full(sizes[depth], -1))
-                child_count.append(np.zeros(sizes[depth], dtype=np.int64))
-                continue
+        for depth in range(levels):
             parent_of_child = keys[depth + 1] >> np.uint64(3)
             left = np.searchsorted(parent_of_child, keys[depth], side="left")
             right = np.searchsorted(parent_of_child, keys[depth], side="right")
             first_child.append(level_start[depth + 1] + left)
             child_count.append(right - left)
+        # The buckets: the last level, leaves all.
+        first_child.append(np.full(sizes[levels], -1))
+        child_count.append(np.zeros(sizes[levels], dtype=np.int64))
         item_start = np.concatenate(starts)
         item_count = np.concatenate([np.diff(np.r_[s, items.count]) for s in starts])
         tree = FlatTree(
