@@ -839,3 +839,20 @@ def test_worst_spots_refuse_bad_input():
         core.worst_spots(np.zeros((3, 3)), np.zeros(3), -1, 0.1)
     with pytest.raises(ValueError, match="radius must be a finite number >= 0"):
         core.worst_spots(np.zeros((3, 3)), np.zeros(3), 1, float("nan"))
+
+
+def test_the_covariance_trees_bound_is_the_squared_distance_to_each_node_box():
+    # Points just off each face of every node's box (along the box's own axes): the bound
+    # the search prunes by is the squared gap, in float32.
+    vertices, triangles = sphere_mesh(16)
+    tree = core.CovarianceTree(vertices, triangles, leaf_size=4)
+    for depth in range(tree.tree.depth + 1):
+        rotation, low, high = tree._node_box_frames(depth)
+        nodes = tree.tree.level(depth)
+        for axis in range(3):
+            for side, gap in ((high, 0.3), (low, -0.2)):
+                box_point = (low + high) / 2
+                box_point[:, axis] = side[:, axis] + gap
+                point = np.einsum("kij,ki->kj", rotation, box_point)  # as node_boxes maps corners
+                bound = tree._lower_bound(*(point[:, k].astype(np.float32) for k in range(3)), nodes, 0.0)
+                np.testing.assert_allclose(bound, gap * gap, rtol=1e-4)
