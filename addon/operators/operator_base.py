@@ -100,6 +100,7 @@ class ReportingOperator:
                     what = error.what
                     continue
                 kept.append(obj)
+            progress.update(1, 1)  # all parts done, skipped ones too: the line ends
         if not kept:
             raise UserError(f"None of the {len(targets)} targets has {what}: pick others, or set Target Element")
         if skipped:
