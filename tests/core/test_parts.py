@@ -856,3 +856,31 @@ def test_the_covariance_trees_bound_is_the_squared_distance_to_each_node_box():
                 point = np.einsum("kij,ki->kj", rotation, box_point)  # as node_boxes maps corners
                 bound = tree._lower_bound(*(point[:, k].astype(np.float32) for k in range(3)), nodes, 0.0)
                 np.testing.assert_allclose(bound, gap * gap, rtol=1e-4)
+
+
+def test_linear_search_over_several_leaves_is_the_brute_force_answer():
+    # Past 4096 triangles the exhaustive search holds them in several leaves under one root.
+    from oracle import closest_on_mesh
+
+    rng = np.random.default_rng(21)
+    vertices = rng.normal(size=(3000, 3))
+    triangles = rng.integers(0, 3000, (9000, 3))
+    search = core.LinearSearch(vertices, triangles)
+    tree = search.tree
+    assert tree.level_start.tolist() == [0, 1, 4] and tree.child_count.tolist() == [3, 0, 0, 0]
+    assert tree.first_child.tolist() == [1, -1, -1, -1] and tree.item_count.tolist() == [9000, 4096, 4096, 808]
+    # The flat tree's format: every index array int64.
+    assert {a.dtype for a in (tree.first_child, tree.child_count, tree.item_start, tree.item_count,
+                              tree.level_start)} == {np.dtype(np.int64)}
+    points = rng.normal(size=(150, 3)) * 1.5
+    result = search.closest_points(points)
+    _, distances, _ = closest_on_mesh(points, vertices, triangles)
+    np.testing.assert_allclose(result.distances, distances, rtol=1e-12, atol=1e-12)
+    # And the search for everything within reach runs over every leaf.
+    from oracle import all_pairs
+
+    pairs = search.within_distance(points, 0.1)
+    near = all_pairs(points, vertices, triangles)[0] <= 0.1
+    for i in range(len(points)):
+        assert sorted(pairs.indices[pairs.offsets[i]:pairs.offsets[i + 1]]) == np.flatnonzero(near[i]).tolist()
+    assert near[:, 8192:].any()  # the last leaf's triangles among them
