@@ -39,6 +39,10 @@ import blender_env  # noqa: E402
 # too); a module not listed takes DEFAULT_TESTS.
 FAST = ["tests/core/test_parts.py", "tests/core/test_features.py", "tests/core/test_validation.py",
         "tests/core/test_bounds.py"]
+# The whole consistency suite (every structure against the oracles) for the structures'
+# own builders; the tree's modules, which every search runs through, take the fast tests
+# (exact oracles on adversarial input and hypothesis meshes among them), whose first pass
+# takes a minute rather than five.
 DEFAULT_TESTS = FAST + ["tests/core/test_consistency.py"]
 TESTS = {
     "core/kernels/triangles.py": FAST + ["tests/core/test_signed.py"],
@@ -54,6 +58,9 @@ TESTS = {
     "core/measures/statistics.py": ["tests/core/test_statistics.py", "tests/core/test_parts.py"],
     "core/measures/tables.py": ["tests/core/test_tables.py"],
     "core/validation.py": ["tests/core/test_validation.py", "tests/core/test_bounds.py"],
+    **{f"core/tree/{name}.py": FAST for name in ("build", "flat_tree", "items", "nearest", "queries", "traversal",
+                                                 "within")},
+    **{f"core/structures/{name}.py": FAST for name in ("results", "search_structure", "sphere_access")},
     # The add-on (--addon): option handling, write-back, undo and the command line's exit
     # codes, with the Blender tests that walk them.
     "addon/operators/properties.py": ["tests/blender/test_reliability.py", "tests/blender/test_operators.py",
