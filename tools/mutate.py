@@ -51,6 +51,7 @@ TESTS = {
     "core/kernels/boxes.py": FAST,
     "core/kernels/morton.py": FAST,
     "core/kernels/vectors.py": FAST,
+    "core/kernels/rounded_lengths.py": FAST,
     "core/measures/align.py": ["tests/core/test_align.py"],
     "core/measures/signed.py": ["tests/core/test_signed.py", "tests/core/test_features.py"],
     "core/measures/winding.py": ["tests/core/test_signed.py", "tests/core/test_features.py"],
