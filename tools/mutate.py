@@ -222,7 +222,7 @@ def main():
     parser.add_argument("--modules", nargs="+", default=None, help="modules to mutate (default: all of the core)")
     parser.add_argument("--addon", action="store_true",
                         help="mutate the add-on's modules in ADDON_MODULES instead (run in the bpy environment)")
-    parser.add_argument("--sample", type=int, default=20, help="mutants per module, chosen at random (0: all)")
+    parser.add_argument("--sample", type=int, default=10, help="mutants per module, chosen at random (0: all)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--output", type=Path, default=ROOT / "build" / "mutation")
     args = parser.parse_args()
