@@ -880,7 +880,54 @@ def test_linear_search_over_several_leaves_is_the_brute_force_answer():
     from oracle import all_pairs
 
     pairs = search.within_distance(points, 0.1)
-    near = all_pairs(points, vertices, triangles)[0] <= 0.1
+    distances, closest = all_pairs(points, vertices, triangles)
+    near = distances <= 0.1
     for i in range(len(points)):
-        assert sorted(pairs.indices[pairs.offsets[i]:pairs.offsets[i + 1]]) == np.flatnonzero(near[i]).tolist()
+        found = slice(pairs.offsets[i], pairs.offsets[i + 1])
+        assert sorted(pairs.indices[found]) == np.flatnonzero(near[i]).tolist()
+        np.testing.assert_allclose(pairs.points[found], closest[i, pairs.indices[found]], atol=1e-12)
+        np.testing.assert_allclose(pairs.distances[found], distances[i, pairs.indices[found]], rtol=1e-12, atol=1e-12)
     assert near[:, 8192:].any()  # the last leaf's triangles among them
+
+
+def test_building_in_steps_reports_rising_fractions_between_0_and_1():
+    vertices, triangles = sphere_mesh(16)
+    for cls in (core.CovarianceTree, core.SphereOctree, core.LinearSearch):
+        steps = cls.build_in_steps(vertices, triangles)
+        fractions = []
+        while True:
+            try:
+                fractions.append(next(steps))
+            except StopIteration as built:
+                structure = built.value
+                break
+        assert fractions == sorted(fractions) and 0 < fractions[0] and fractions[-1] <= 1.0, (cls, fractions)
+        assert isinstance(structure, cls)
+
+
+def test_surface_samples_are_the_centroids_weighted_by_area_or_the_cloud_points():
+    vertices, triangles = sphere_mesh(8)
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    for cls in (core.CovarianceTree, core.BucketGrid):
+        samples, weights = cls(vertices, triangles).surface_samples()
+        order = np.lexsort(samples.T)
+        expected = (a + b + c) / 3
+        np.testing.assert_allclose(samples[order], expected[np.lexsort(expected.T)], atol=1e-12)
+        areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+        np.testing.assert_allclose(np.sort(weights), np.sort(areas), rtol=1e-12)
+        cloud, ones = cls(vertices).surface_samples()
+        np.testing.assert_array_equal(cloud, vertices)
+        assert (ones == 1).all()
+
+
+def test_the_spheres_of_sphere_structures_hold_their_triangles_smallest():
+    from oracle import minimal_sphere_radius
+
+    vertices, triangles = sphere_mesh(8)
+    vertices = vertices + [3.0, -2.0, 5.0]  # away from the origin: world space is asked for
+    corners = vertices[triangles]
+    for cls in (core.SphereSearch, core.SphereOctree):
+        centres, radii = cls(vertices, triangles).spheres()
+        reach = np.linalg.norm(corners - centres[:, None], axis=2).max(axis=1)
+        assert np.all(reach <= radii * (1 + 1e-12))
+        np.testing.assert_allclose(radii, [minimal_sphere_radius(*t) for t in corners], rtol=1e-9)
