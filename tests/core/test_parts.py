@@ -931,3 +931,20 @@ def test_the_spheres_of_sphere_structures_hold_their_triangles_smallest():
         reach = np.linalg.norm(corners - centres[:, None], axis=2).max(axis=1)
         assert np.all(reach <= radii * (1 + 1e-12))
         np.testing.assert_allclose(radii, [minimal_sphere_radius(*t) for t in corners], rtol=1e-9)
+
+
+@pytest.mark.parametrize("structure_cls", list(core.STRUCTURES.values()), ids=lambda cls: cls.__name__)
+def test_every_structures_bound_is_a_float32_array_below_the_true_squared_distances(structure_cls):
+    # The traversal's contract: one float32 squared lower bound per (query, node) pair.
+    vertices, triangles = sphere_mesh(8)
+    structure = structure_cls(vertices, triangles)
+    rng = np.random.default_rng(4)
+    nodes = rng.integers(0, structure.tree.node_count, 300)
+    points = (rng.normal(size=(300, 3)) * 2.0).astype(np.float32)
+    bound = structure._lower_bound(*(points[:, k] for k in range(3)), nodes, 0.0)
+    assert bound.dtype == np.float32 and bound.shape == (300,)
+    tree = structure.tree
+    for p, node, b in zip(points.astype(np.float64), nodes, bound):
+        items = structure.leaf_order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
+        nearest = closest_on_mesh(p[None] + structure.origin, vertices, triangles[items])[1][0]
+        assert b <= nearest ** 2 * (1 + 1e-5) + 1e-6
