@@ -948,3 +948,18 @@ def test_every_structures_bound_is_a_float32_array_below_the_true_squared_distan
         items = structure.leaf_order[tree.item_start[node]:tree.item_start[node] + tree.item_count[node]]
         nearest = closest_on_mesh(p[None] + structure.origin, vertices, triangles[items])[1][0]
         assert b <= nearest ** 2 * (1 + 1e-5) + 1e-6
+
+
+@pytest.mark.parametrize("size", [1, 7, 50, 1000])
+def test_segment_chunks_cover_the_segments_in_greedy_runs_of_at_most_size(size):
+    from closest_surface.tree.flat_tree import segment_chunks
+
+    counts = np.random.default_rng(size).integers(0, 30, 200)
+    counts[17] = 3 * size + 5  # one segment larger than a chunk on its own
+    chunks = segment_chunks(counts, size)
+    assert [first for first, _ in chunks] == [0] + [last for _, last in chunks[:-1]] and chunks[-1][1] == len(counts)
+    for first, last in chunks:
+        total = counts[first:last].sum()
+        assert last > first and (total <= size or last == first + 1)
+        assert last == len(counts) or total + counts[last] > size  # greedy: the next one would not fit
+    assert segment_chunks(counts[:0], size) == []
