@@ -963,3 +963,20 @@ def test_segment_chunks_cover_the_segments_in_greedy_runs_of_at_most_size(size):
         assert last > first and (total <= size or last == first + 1)
         assert last == len(counts) or total + counts[last] > size  # greedy: the next one would not fit
     assert segment_chunks(counts[:0], size) == []
+
+
+def test_the_normals_filter_keeps_the_facing_triangles_only():
+    rng = np.random.default_rng(31)
+    vertices, triangles = sphere_mesh(8)
+    triangles = np.vstack([triangles, [[0, 0, 1]]])  # and a degenerate one, which faces every way
+    points = rng.normal(size=(60, 3)) * 1.3
+    normals = rng.normal(size=(60, 3))
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    faces = np.cross(b - a, c - a)
+    for cls in (core.CovarianceTree, core.LinearSearch):
+        result = cls(vertices, triangles).closest_points(points, normals=normals)
+        for i in range(len(points)):
+            keep = (faces @ normals[i] > 0) | (np.linalg.norm(faces, axis=1) == 0)
+            _, expected, _ = closest_on_mesh(points[i:i + 1], vertices, triangles[keep])
+            assert result.distances[i] == pytest.approx(expected[0], rel=1e-12, abs=1e-12)
+            assert keep[result.indices[i]]
