@@ -72,9 +72,7 @@ def expand(q, nodes, tree):
 def visit_leaves(tree, items, q, leaves, normals, visit):
     """``visit(iq, pos)`` the (query, leaf-order item) pairs of the given (query, leaf)
     pairs (in any order), in batches, but the items not facing a query's normal."""
-    counts = gather(tree.item_count, leaves)
-    if not counts.all():  # empty leaves would give zero-length segments below
-        q, leaves, counts = q[counts > 0], leaves[counts > 0], counts[counts > 0]
+    counts = gather(tree.item_count, leaves)  # empty leaves give empty segments: nothing to visit
     ends = np.cumsum(counts)
     cut = 0
     while cut < len(q):

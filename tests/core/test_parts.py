@@ -721,6 +721,13 @@ def test_traversal_skips_empty_leaves():
     squared = ((queries[:, None] - cloud[None]) ** 2).sum(axis=2)
     np.testing.assert_array_equal(best_id, squared.argmin(axis=1))
     np.testing.assert_allclose(best_sq, squared.min(axis=1), rtol=1e-15)
+    # An empty leaf beside a full one at the same depth: the leaves of one level mix them.
+    mixed = FlatTree(first_child=np.array([1, -1, -1]), child_count=np.array([2, 0, 0]),
+                     item_start=np.array([0, 0, 0]), item_count=np.array([5, 0, 5]), level_start=np.array([0, 1, 3]))
+    searched = SearchedTree(mixed, PointItems(cloud), np.arange(5), lambda px, py, pz, nodes, slack: np.zeros(len(nodes)),
+                            extent=float(np.abs(cloud).max()))
+    best_sq, best_id = nearest(searched, QueryBlock.of(searched, *queries.T.copy(), np.full(20, np.inf)))
+    np.testing.assert_array_equal(best_id, squared.argmin(axis=1))
 
 
 @pytest.mark.parametrize("slack", [0.0, 0.05])
