@@ -895,6 +895,11 @@ def test_linear_search_over_several_leaves_is_the_brute_force_answer():
         np.testing.assert_allclose(pairs.points[found], closest[i, pairs.indices[found]], atol=1e-12)
         np.testing.assert_allclose(pairs.distances[found], distances[i, pairs.indices[found]], rtol=1e-12, atol=1e-12)
     assert near[:, 8192:].any()  # the last leaf's triangles among them
+    ordered = search.within_distance(points, 0.1, nearest_first=True)
+    for i in range(len(points)):
+        found = slice(ordered.offsets[i], ordered.offsets[i + 1])
+        order = list(zip(ordered.distances[found].tolist(), ordered.indices[found].tolist()))
+        assert order == sorted(order) and sorted(ordered.indices[found]) == np.flatnonzero(near[i]).tolist()
 
 
 def test_building_in_steps_reports_rising_fractions_between_0_and_1():
