@@ -80,7 +80,8 @@ class SearchStructure:
             )
         self.options = {**self.defaults, **options}
         self._check_options()
-        vertices = check_range("vertices", as_points("vertices", vertices, allow_empty=False))
+        given = vertices
+        vertices = _own(check_range("vertices", as_points("vertices", vertices, allow_empty=False)), given)
         self._triangles = None if triangles is None else as_triangles(triangles, len(vertices))
         self.vertex_count = len(vertices)
         self._refit_done = True  # False while a refit is under way (see refit_in_steps)
@@ -411,7 +412,7 @@ class SearchStructure:
         structure half-way, so that its searches raise until it is refitted again."""
         if not isinstance(tight, (bool, np.bool_)):
             raise TypeError(f"tight must be True or False; got {tight!r}")
-        vertices = check_range("vertices", as_points("vertices", vertices, allow_empty=False))
+        vertices = _own(check_range("vertices", as_points("vertices", vertices, allow_empty=False)), vertices)
         if len(vertices) != self.vertex_count:
             raise ValueError(
                 f"refit needs the same number of vertices as the build ({self.vertex_count}); "
@@ -629,6 +630,12 @@ class SearchStructure:
         low = np.minimum.reduceat(np.minimum.reduce(corners), seg, axis=0)
         high = np.maximum.reduceat(np.maximum.reduce(corners), seg, axis=0)
         return nodes, low, high
+
+
+def _own(vertices, given):
+    """``vertices``, copied where they are the caller's own array: the structure returns
+    them as answers, which the caller changing its array afterwards must not change."""
+    return vertices.copy() if isinstance(given, np.ndarray) and np.may_share_memory(vertices, given) else vertices
 
 
 # A found point whose largest weight is within this of 1 may be a corner's: it is, when it

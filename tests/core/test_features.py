@@ -266,3 +266,14 @@ def test_cloud_distances_are_correctly_rounded(structure_cls):
         expected = [correctly_rounded(p, q) for p, q in zip(points, cloud[result.indices])]
         np.testing.assert_array_equal(result.distances, expected)
         assert (result.distances[-20:] == 0).all()
+
+
+@pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda cls: cls.__name__)
+def test_answers_do_not_follow_the_callers_array_changed_after_the_build(structure_cls):
+    vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    for triangles in (np.array([[0, 1, 2]]), None):
+        structure = structure_cls(vertices, triangles)
+        vertices[1] = 5.0  # the caller reuses its buffer
+        result = structure.closest_points([[2.0, 0.0, 0.0]])
+        assert result.points[0].tolist() == [1.0, 0.0, 0.0] and result.distances[0] == 1.0
+        vertices[1] = [1.0, 0.0, 0.0]
