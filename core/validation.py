@@ -23,6 +23,30 @@ def as_points(name, values, allow_empty=True):
     return np.ascontiguousarray(array, dtype=np.float64)
 
 
+def as_query_points(name, values):
+    """Return query points of any shape (..., 3) as C-contiguous float64 rows (n, 3),
+    with their leading shape ``(...)`` (``()`` for a single point): what the results
+    are shaped back to."""
+    array = _as_float_array(name, values)
+    if array.shape == (0,):  # an empty list: no points
+        array = array.reshape(0, 3)
+    if array.ndim == 0 or array.shape[-1] != 3:
+        raise ValueError(
+            f"{name} must have shape (..., 3), x, y, z along the last axis; got shape {array.shape}"
+        )
+    return as_points(name, array.reshape(-1, 3)), array.shape[:-1]
+
+
+def per_point(value, shape):
+    """``value`` flattened as the points are where it has one entry per point in their
+    leading ``shape`` (a scalar, a flat array or anything else stays as it is)."""
+    try:
+        given = np.shape(value)
+    except ValueError:  # ragged: the checks that follow say what is wrong
+        return value
+    return np.reshape(value, -1) if len(given) > 1 and given == tuple(shape) else value
+
+
 def as_triangles(triangles, n_vertices):
     """Return ``triangles`` as an int64 array of shape (m, 3) indexing vertices."""
     array = np.asarray(triangles)

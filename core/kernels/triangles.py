@@ -17,7 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..validation import as_points
+from ..validation import as_query_points
 from .vectors import cross3, dot3, gather, least_aligned_axis, set_rows, sub3
 
 # Below this height relative to the longest edge a triangle is treated as a segment:
@@ -43,11 +43,11 @@ class TrianglePoints(NamedTuple):
 
     Attributes
     ----------
-    points : ndarray, shape (n, 3), float64
+    points : ndarray, shape (..., 3), float64
         The closest point on each triangle.
-    barycentric : ndarray, shape (n, 3), float64
+    barycentric : ndarray, shape (..., 3), float64
         Weights of the corners ``a, b, c`` that give ``points``; they sum to 1.
-    distances : ndarray, shape (n,), float64
+    distances : ndarray, shape (...), float64
         Euclidean distance from each query point to its closest point.
     """
 
@@ -244,37 +244,41 @@ def closest_points_on_triangles(points, a, b, c):
 
     Parameters
     ----------
-    points : array_like, shape (n, 3)
+    points : array_like, shape (..., 3)
         Query points.
-    a, b, c : array_like, shape (n, 3) or (3,)
-        Triangle corners; a single row is used for every point.
+    a, b, c : array_like, shape (..., 3)
+        Triangle corners, broadcast against ``points`` as numpy does (a single
+        ``(3,)`` corner serves every point).
 
     Returns
     -------
     TrianglePoints
-        ``points`` (n, 3), ``barycentric`` (n, 3) weights of ``a, b, c`` and
-        ``distances`` (n,), all float64.
+        ``points`` (..., 3), ``barycentric`` (..., 3) weights of ``a, b, c`` and
+        ``distances`` (...), all float64, of the broadcast shape.
 
     Raises
     ------
     TypeError, ValueError
-        Non-numeric input, wrong shapes, NaN or infinite coordinates.
+        Non-numeric input, shapes that do not broadcast, NaN or infinite coordinates.
     """
-    points = as_points("points", points)
-    corners = [as_points(name, value) for name, value in (("a", a), ("b", b), ("c", c))]
+    given = [("points", points), ("a", a), ("b", b), ("c", c)]
+    rows = {name: as_query_points(name, value) for name, value in given}
+    try:
+        shape = np.broadcast_shapes(*(leading for _, leading in rows.values()))
+    except ValueError:
+        raise ValueError("points, a, b and c must broadcast to one shape (..., 3); got shapes "
+                         + ", ".join(f"{name} {leading + (3,)}" for name, (_, leading) in rows.items())) from None
+    points, a, b, c = (np.broadcast_to(flat.reshape(leading + (3,)), shape + (3,)).reshape(-1, 3)
+                       for flat, leading in rows.values())
     n = len(points)
-    for name, corner in zip("abc", corners):
-        if len(corner) not in (1, n):
-            raise ValueError(f"{name} must have one row or one row per point ({n}); got {len(corner)} rows")
-    corners = [np.broadcast_to(corner, (n, 3)) for corner in corners]
     # Work relative to each triangle's first corner so that far-from-origin input keeps its digits.
-    shift = corners[0]
-    frames = TriangleFrames(*(np.ascontiguousarray((corner - shift).T) for corner in corners))
-    local = points - shift
+    frames = TriangleFrames(*(np.ascontiguousarray((corner - a).T) for corner in (a, b, c)))
+    local = points - a
     t = np.arange(n)
     closest, weights, sq = frames.closest(local[:, 0], local[:, 1], local[:, 2], t)
     weights = frames.barycentric_in_input_order(weights, t)
-    return TrianglePoints(np.ascontiguousarray(closest.T + shift), np.ascontiguousarray(weights.T), np.sqrt(sq))
+    return TrianglePoints((closest.T + a).reshape(shape + (3,)), np.ascontiguousarray(weights.T).reshape(shape + (3,)),
+                          np.sqrt(sq).reshape(shape))
 
 
 # Stored float64 rows: A (3), ex (3), ey (3), L, cx, cy.

@@ -8,7 +8,8 @@ import numpy as np
 
 @dataclass
 class ClosestPoints:
-    """Result of :meth:`SearchStructure.closest_points` for ``n`` query points.
+    """Result of :meth:`SearchStructure.closest_points` for ``n`` query points (or
+    points of any shape (..., 3): then the arrays below have that leading shape).
 
     Attributes
     ----------
@@ -35,11 +36,19 @@ class ClosestPoints:
         """Boolean mask, shape (n,): a closest point lies within ``max_distance``."""
         return self.indices >= 0
 
+    def reshaped(self, shape):
+        """The same answers for points of leading shape ``shape``: arrays (...) and (..., 3)."""
+        shape = tuple(shape)
+        return ClosestPoints(points=self.points.reshape(shape + (3,)), distances=self.distances.reshape(shape),
+                             indices=self.indices.reshape(shape),
+                             barycentric=None if self.barycentric is None else self.barycentric.reshape(shape + (3,)))
+
 
 @dataclass
 class ItemsWithin:
     """Result of :meth:`SearchStructure.within_distance` for ``n`` query points: ``k``
-    (point, item) pairs, point by point.
+    (point, item) pairs, point by point. Points of any shape (..., 3) are taken in C
+    order (as ``points.reshape(-1, 3)``); ``counts`` has their leading shape.
 
     Attributes
     ----------
@@ -62,13 +71,16 @@ class ItemsWithin:
     distances: np.ndarray
     points: np.ndarray
     barycentric: Optional[np.ndarray]
+    #: The query points' leading shape; None: (n,).
+    shape: Optional[tuple] = None
 
     @property
     def counts(self):
-        """Pairs per query point, shape (n,), int64."""
-        return np.diff(self.offsets)
+        """Pairs per query point, shape (n,) (the points' leading shape), int64."""
+        counts = np.diff(self.offsets)
+        return counts if self.shape is None else counts.reshape(self.shape)
 
     @property
     def queries(self):
-        """The query point of each pair, shape (k,), int64."""
-        return np.repeat(np.arange(len(self.offsets) - 1), self.counts)
+        """The query point of each pair (its row in C order), shape (k,), int64."""
+        return np.repeat(np.arange(len(self.offsets) - 1), np.diff(self.offsets))

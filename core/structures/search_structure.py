@@ -13,7 +13,8 @@ from ..tree.items import PointItems, TriangleItems
 from ..tree.nearest import nearest, node_anchors
 from ..tree.queries import QUERY_BLOCK, QueryBlock, SearchedTree
 from ..tree.within import order_by_query, order_nearest_first, within
-from ..validation import as_max_distance, as_points, as_triangles, check_range, largest_magnitude
+from ..validation import (as_max_distance, as_points, as_query_points, as_triangles, check_range,
+                          largest_magnitude, per_point)
 from ..version import __version__
 from .results import ClosestPoints, ItemsWithin
 
@@ -161,13 +162,14 @@ class SearchStructure:
 
         Parameters
         ----------
-        points : array_like, shape (n, 3)
-            Query points.
-        max_distance : float or array_like, shape (n,), optional
+        points : array_like, shape (..., 3)
+            Query points: any leading shape (a single point, rows, an image of
+            points...), numpy arrays or nested lists.
+        max_distance : float or array_like, shape (...), optional
             Only consider answers within this distance (inclusive); one value for all
             points or one per point. Points with nothing that close get index -1,
             distance inf and NaN coordinates. An upper bound also speeds the search.
-        normals : array_like, shape (n, 3), optional
+        normals : array_like, shape (..., 3), optional
             Meshes only: a direction per point (need not be unit length). Only
             triangles whose normal has a positive dot product with it are considered,
             so that points on one side of a thin shell do not match its back side.
@@ -183,8 +185,14 @@ class SearchStructure:
         Returns
         -------
         ClosestPoints
+            Arrays of shape (...) and (..., 3), the points' leading shape.
         """
-        return self._search(points, max_distance, normals, progress, workers)
+        points, shape = as_query_points("points", points)
+        if normals is not None and self.is_mesh:  # (a cloud's are refused below)
+            normals, normals_shape = as_query_points("normals", normals)
+            if normals_shape != shape:
+                raise ValueError(f"normals must have the points' shape {shape + (3,)}; got {normals_shape + (3,)}")
+        return self._search(points, per_point(max_distance, shape), normals, progress, workers).reshaped(shape)
 
     def signed_distances(self, points, method="pseudonormal", max_distance=None):
         """Like :meth:`closest_points`, with ``distances`` signed: positive outside,
@@ -200,14 +208,25 @@ class SearchStructure:
         """
         from ..measures.signed import signed_distances
 
-        return signed_distances(self, points, method, max_distance)
+        points, shape = as_query_points("points", points)
+        return signed_distances(self, points, method, per_point(max_distance, shape)).reshaped(shape)
 
     def winding_numbers(self, points):
-        """Generalised winding number of the mesh at each point, shape (n,)."""
+        """Generalised winding number of the mesh at each point.
+
+        Parameters
+        ----------
+        points : array_like, shape (..., 3)
+
+        Returns
+        -------
+        ndarray, shape (...), float64
+        """
         from ..measures.winding import winding_numbers
 
         self._check_complete()
-        return winding_numbers(self, as_points("points", points))
+        points, shape = as_query_points("points", points)
+        return winding_numbers(self, points).reshape(shape)
 
     def contains(self, points):
         """Whether each point lies inside the mesh: its generalised winding number is
@@ -219,11 +238,11 @@ class SearchStructure:
 
         Parameters
         ----------
-        points : array_like, shape (n, 3)
+        points : array_like, shape (..., 3)
 
         Returns
         -------
-        ndarray, shape (n,), bool
+        ndarray, shape (...), bool
         """
         return self.winding_numbers(points) > 0.5
 
@@ -233,29 +252,29 @@ class SearchStructure:
         Returns
         -------
         result : ClosestPoints
-        features : ndarray, shape (n, 2), int64
+            Arrays of shape (...) and (..., 3), the points' leading shape.
+        features : ndarray, shape (..., 2), int64
             The corners (0, 1, 2, in the triangle's order) of the feature: the same
             corner twice for a vertex, two corners for an edge, -1 and -1 for the face
             (and where nothing was found).
         """
         if not self.is_mesh:
             raise TypeError("a point cloud has no features: closest_features needs a mesh")
-        return self._search(points, max_distance, None, None, features=True)
+        points, shape = as_query_points("points", points)
+        result, features = self._search(points, per_point(max_distance, shape), None, None, features=True)
+        return result.reshaped(shape), features.reshape(tuple(shape) + (2,))
 
     def _search(self, points, max_distance, normals, progress, workers=1, features=False):
-        """The :class:`ClosestPoints` of the nearest items, and with ``features`` (meshes)
+        """The :class:`ClosestPoints` of the nearest items to ``points`` (checked rows
+        (n, 3), as ``normals``), and with ``features`` (meshes)
         the corner pair of the feature each closest point lies on (see TriangleFrames.closest)."""
         self._check_complete()
         if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
             raise ValueError(f"workers must be a whole number >= 1; got {workers!r}")
-        points = check_range("points", as_points("points", points))
+        points = check_range("points", points)
         limit_sq = as_max_distance(max_distance, len(points))
-        if normals is not None:
-            if not self.is_mesh:
-                raise TypeError("normals filter triangles by facing; a point cloud has none: leave normals=None")
-            normals = as_points("normals", normals)
-            if len(normals) != len(points):
-                raise ValueError(f"normals must have one row per point ({len(points)}); got {len(normals)}")
+        if normals is not None and not self.is_mesh:
+            raise TypeError("normals filter triangles by facing; a point cloud has none: leave normals=None")
         # (3, n) rows: each block's coordinates are then one gather.
         local = np.subtract(points.T, self.origin[:, None], order="C")
         n = len(points)
@@ -302,9 +321,9 @@ class SearchStructure:
 
         Parameters
         ----------
-        points : array_like, shape (n, 3)
-            Query points.
-        max_distance : float or array_like, shape (n,)
+        points : array_like, shape (..., 3)
+            Query points, taken in C order (as ``points.reshape(-1, 3)``).
+        max_distance : float or array_like, shape (...)
             The reach (inclusive): one value for all points or one per point; ``inf``
             takes every item. The pairs found are what memory must hold: some 64 bytes
             each.
@@ -324,11 +343,12 @@ class SearchStructure:
         self._check_complete()
         if not isinstance(nearest_first, (bool, np.bool_)):
             raise TypeError(f"nearest_first must be True or False; got {nearest_first!r}")
-        points = check_range("points", as_points("points", points))
+        points, shape = as_query_points("points", points)
+        check_range("points", points)
         if max_distance is None:
             raise TypeError("within_distance needs max_distance, the reach within which items count "
                             "(a scalar or one per point); for the nearest item alone use closest_points")
-        limit_sq = as_max_distance(max_distance, len(points))
+        limit_sq = as_max_distance(per_point(max_distance, shape), len(points))
         local = np.subtract(points.T, self.origin[:, None], order="C")
         n = len(points)
         order = morton_order(local)
@@ -349,9 +369,9 @@ class SearchStructure:
             blocks.append((block, np.bincount(iq, minlength=len(block)), ids, distances, closest, weights))
             if progress is not None:
                 progress(min(start + step, n), n)
-        return self._pairs_by_point(blocks, n)
+        return self._pairs_by_point(blocks, n, shape)
 
-    def _pairs_by_point(self, blocks, n):
+    def _pairs_by_point(self, blocks, n, shape):
         """The :class:`ItemsWithin` of ``n`` points from the pairs of each block of them
         (its queries, their pair counts, and the pairs' ids, distances, points, weights)."""
         counts = np.zeros(n, dtype=np.int64)
@@ -361,7 +381,8 @@ class SearchStructure:
         np.cumsum(counts, out=offsets[1:])
         k = int(offsets[-1])
         result = ItemsWithin(offsets=offsets, indices=np.empty(k, dtype=np.int64), distances=np.empty(k),
-                             points=np.empty((k, 3)), barycentric=np.empty((k, 3)) if self.is_mesh else None)
+                             points=np.empty((k, 3)), barycentric=np.empty((k, 3)) if self.is_mesh else None,
+                             shape=tuple(shape))
         # Each block's pairs, grouped by point, go where their points' runs start.
         for block, block_counts, ids, distances, closest, weights in blocks:
             to = np.arange(len(ids)) + np.repeat(offsets[block] - (np.cumsum(block_counts) - block_counts), block_counts)
@@ -450,13 +471,14 @@ class SearchStructure:
             raise RuntimeError(f"This {type(self).__name__}'s refit was stopped part-way: refit it again, or build a new one")
 
     def face_normals(self, indices):
-        """Unit normals of triangles ``indices`` (mesh only), shape (k, 3).
+        """Unit normals of triangles ``indices`` (mesh only), any shape (...): shape (..., 3).
 
         Degenerate triangles get an arbitrary unit vector.
         """
         if not self.is_mesh:
             raise TypeError("a point cloud has no face normals")
-        return self._items.frames.normals_of(self._inverse[np.asarray(indices)]).T
+        indices = np.asarray(indices)
+        return self._items.frames.normals_of(self._inverse[indices.reshape(-1)]).T.reshape(indices.shape + (3,))
 
     def surface_samples(self):
         """Points spread over the surface with weights: triangle centroids and areas

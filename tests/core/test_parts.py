@@ -69,7 +69,7 @@ def test_closest_points_on_triangles_regions_by_hand():
 
 
 def test_closest_points_on_triangles_validates():
-    with pytest.raises(ValueError, match="a must have one row or one row per point"):
+    with pytest.raises(ValueError, match=r"must broadcast to one shape .* a \(2, 3\)"):
         core.closest_points_on_triangles(np.zeros((3, 3)), np.zeros((2, 3)), np.zeros((3, 3)), np.zeros((3, 3)))
     with pytest.raises(ValueError, match=r"points row 1 .* must be finite"):
         core.closest_points_on_triangles([[0, 0, 0], [np.nan, 0, 0]], [0, 0, 0], [1, 0, 0], [0, 1, 0])

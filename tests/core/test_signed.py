@@ -134,7 +134,7 @@ def test_contains_is_the_solid_of_a_closed_mesh_and_the_winding_rule_on_an_open_
     inside, outside = ring < 0.35 * np.cos(np.pi / 20) * np.cos(np.pi / 40) - 0.01, ring > 0.36
     torus = structure_cls(vertices, triangles)
     np.testing.assert_array_equal(torus.contains(points[inside | outside]), inside[inside | outside])
-    assert torus.contains([1.0, 0.0, 0.0]).tolist() == [True] and torus.contains([[0.0, 0.0, 0.0]]).tolist() == [False]
+    assert torus.contains([1.0, 0.0, 0.0]).tolist() is True and torus.contains([[0.0, 0.0, 0.0]]).tolist() == [False]
     # An open bowl: inside where the exact winding number is above one half (away from 1/2).
     vertices, triangles = sphere_mesh(24)
     bowl = structure_cls(vertices, triangles[np.all(vertices[triangles][:, :, 2] <= 1e-9, axis=1)])

@@ -39,7 +39,7 @@ def test_bad_build_input(structure_cls, vertices, triangles, error, message):
 @pytest.mark.parametrize(
     "points, max_distance, error, message",
     [
-        (np.zeros((2, 4)), None, ValueError, r"points must have shape \(n, 3\)"),
+        (np.zeros((2, 4)), None, ValueError, r"points must have shape \(\.\.\., 3\).*got shape \(2, 4\)"),
         ([[0, 0, np.nan]], None, ValueError, r"points row 0 .* finite"),
         ([[0, 0, 0], [1, 1, np.inf]], None, ValueError, r"points row 1"),
         ([[0, 0, 0], [1, 1, 1], [-np.inf, 0, 0]], None, ValueError, r"points row 2 .* finite"),
@@ -58,9 +58,9 @@ def test_bad_query_input(structure_cls, points, max_distance, error, message):
         structure.closest_points(points, max_distance=max_distance)
 
 
-def test_single_point_row_is_accepted(structure_cls):
+def test_a_single_point_is_accepted(structure_cls):
     result = structure_cls(*TRIANGLE).closest_points([0.2, 0.2, 1.0])
-    assert result.distances.shape == (1,) and result.distances[0] == pytest.approx(1.0, rel=1e-15)
+    assert result.distances.shape == () and float(result.distances) == pytest.approx(1.0, rel=1e-15)
 
 
 @pytest.mark.parametrize(
@@ -89,7 +89,7 @@ def test_unknown_option_is_named(structure_cls):
 def test_normals_are_validated(structure_cls):
     with pytest.raises(TypeError, match="a point cloud has none"):
         structure_cls(np.eye(3)).closest_points(np.zeros((1, 3)), normals=np.ones((1, 3)))
-    with pytest.raises(ValueError, match=r"normals must have one row per point \(2\)"):
+    with pytest.raises(ValueError, match=r"normals must have the points' shape \(2, 3\); got \(1, 3\)"):
         structure_cls(*TRIANGLE).closest_points(np.zeros((2, 3)), normals=np.ones((1, 3)))
     with pytest.raises(ValueError, match="normals row 0"):
         structure_cls(*TRIANGLE).closest_points(np.zeros((1, 3)), normals=[[np.nan, 0, 0]])
