@@ -10,10 +10,11 @@ from ..kernels.vectors import gather, shifted
 from ..memory import settle_allocator
 from ..tree.flat_tree import segment_positions
 from ..tree.items import PointItems, TriangleItems
+from ..tree.k_nearest import k_nearest
 from ..tree.nearest import nearest, node_anchors
 from ..tree.queries import QUERY_BLOCK, QueryBlock, SearchedTree
 from ..tree.within import order_by_query, order_nearest_first, within
-from ..validation import (as_max_distance, as_points, as_query_points, as_triangles, check_range,
+from ..validation import (as_max_distance, as_points, as_query_points, as_triangles, check_count, check_range,
                           largest_magnitude, per_point)
 from ..version import __version__
 from .results import ClosestPoints, ItemsWithin
@@ -297,7 +298,7 @@ class SearchStructure:
             best_sq, best_id = nearest(searched, QueryBlock.of(searched, px, py, pz, limit_sq[block], block_normals))
             # Answered while the block is in cache: 12-22% less time than answering all
             # points at the end.
-            self._answer_block(result, pairs, block, best_sq, best_id, points, px, py, pz)
+            self._answer_block(result, pairs, block, best_sq, best_id, points, block, px, py, pz)
             return len(block)
 
         done = 0
@@ -370,6 +371,57 @@ class SearchStructure:
             if progress is not None:
                 progress(min(start + step, n), n)
         return self._pairs_by_point(blocks, n, shape)
+
+    def k_closest(self, points, k, max_distance=None, progress=None):
+        """The ``k`` closest triangles (or cloud points) to each query point, nearest first.
+
+        Parameters
+        ----------
+        points : array_like, shape (..., 3)
+            Query points.
+        k : int
+            How many per point, >= 1.
+        max_distance : float or array_like, shape (...), optional
+            Only items within this distance (inclusive) count: one value for all points
+            or one per point. Where fewer than ``k`` lie within it (or the structure
+            holds fewer), the rest are padded with index -1, distance inf and NaN.
+        progress : callable, optional
+            Called as ``progress(done, total)`` after each block of queries; it may
+            raise an exception to cancel the search.
+
+        Returns
+        -------
+        ClosestPoints
+            ``indices``, ``distances`` of shape (..., k) and ``points``, ``barycentric``
+            (..., k, 3): the ``j``-th nearest item in ``[..., j]``, equal distances by
+            lower index. Each answer is computed as :meth:`closest_points` computes
+            it, exact vertices included (``[..., 0]`` is its answer, but where several
+            items share the nearest vertex: then the lowest index).
+        """
+        self._check_complete()
+        check_count("k", k)
+        points, shape = as_query_points("points", points)
+        check_range("points", points)
+        limit_sq = as_max_distance(per_point(max_distance, shape), len(points))
+        n = len(points)
+        local = np.subtract(points.T, self.origin[:, None], order="C")
+        result = ClosestPoints(points=np.full((n * k, 3), np.nan), distances=np.full(n * k, np.inf),
+                               indices=np.full(n * k, -1, dtype=np.int64),
+                               barycentric=np.full((n * k, 3), np.nan) if self.is_mesh else None)
+        order = morton_order(local)
+        # Each query's reach holds some k to a few times k items: fewer queries a block for large k.
+        step = max(64, self._query_block() * 16 // max(k, 16))
+        searched = self._searched()
+        for start in range(0, n, step):
+            block = order[start:start + step]
+            px, py, pz = gather(local, block, axis=1)
+            iq, rank, pos, sq = k_nearest(searched, QueryBlock.of(searched, px, py, pz, limit_sq[block]), k)
+            asked = gather(block, iq)
+            self._answer_block(result, None, asked * k + rank, sq, gather(self._order, pos), points, asked,
+                               *(gather(c, iq) for c in (px, py, pz)))
+            if progress is not None:
+                progress(min(start + step, n), n)
+        return _nearest_first(result.reshaped((n, k))).reshaped(tuple(shape) + (k,))
 
     def _pairs_by_point(self, blocks, n, shape):
         """The :class:`ItemsWithin` of ``n`` points from the pairs of each block of them
@@ -589,10 +641,10 @@ class SearchStructure:
             leaf_triangles = self._triangles if order is None else gather(self._triangles, order, axis=0)
         return TriangleItems(local_vertices, leaf_triangles, turns)
 
-    def _answer_block(self, result, pairs, block, best_sq, best_id, points, px, py, pz):
-        """Write the answers for the queries ``block`` (world ``points``, local
-        coordinates ``px, py, pz``) from their nearest items into ``result`` (and the
-        features into ``pairs``).
+    def _answer_block(self, result, pairs, block, best_sq, best_id, points, asked, px, py, pz):
+        """Write the answers of rows ``block`` of ``result`` (and their features into
+        ``pairs``) from their items ``best_id`` at squared distances ``best_sq``: the
+        answers to the queries ``points[asked]`` (world), at local coordinates ``px, py, pz``.
 
         Where a vertex (or a cloud point) is closest, the answer is that vertex as given
         and the distance the exact one correctly rounded (from the world coordinates, so
@@ -600,12 +652,12 @@ class SearchStructure:
         result.indices[block] = best_id
         found = np.flatnonzero(best_id >= 0)
         if found.size < len(block):  # the rest keep NaN, inf and -1
-            block, best_sq, best_id, px, py, pz = (gather(a, found) for a in (block, best_sq, best_id, px, py, pz))
+            block, asked, best_sq, best_id, px, py, pz = (gather(a, found) for a in (block, asked, best_sq, best_id, px, py, pz))
         if not found.size:
             return
         if not self.is_mesh:  # the input points themselves: nothing to compute
             result.points[block] = nearest = gather(self._vertices, best_id, axis=0)
-            result.distances[block] = correctly_rounded_distances(gather(points, block, axis=0), nearest)
+            result.distances[block] = correctly_rounded_distances(gather(points, asked, axis=0), nearest)
             return
         result.distances[block] = np.sqrt(best_sq)
         closest, weights, _, feature = self._items.closest(px, py, pz, self._inverse[best_id], True)
@@ -621,7 +673,7 @@ class SearchStructure:
         if near.size:
             corner = gather(weights, near, axis=1).argmax(axis=0)
             vertex = gather(self._vertices, self._triangles[gather(best_id, near), corner], axis=0)
-            rows, queries = gather(block, near), gather(points, gather(block, near), axis=0)
+            rows, queries = gather(block, near), gather(points, gather(asked, near), axis=0)
             rounding = _POINT_ROUNDING * (self._extent + np.abs(queries - self.origin).max(axis=1))
             hit = np.abs(result.points[rows] - vertex).max(axis=1) <= rounding
             rows, corner, vertex, queries = rows[hit], corner[hit], vertex[hit], queries[hit]
@@ -652,6 +704,16 @@ class SearchStructure:
         low = np.minimum.reduceat(np.minimum.reduce(corners), seg, axis=0)
         high = np.maximum.reduceat(np.maximum.reduce(corners), seg, axis=0)
         return nodes, low, high
+
+
+def _nearest_first(result):
+    """``result`` (rows of k answers) with each row by distance, then index: an exact
+    vertex's correctly rounded distance may differ by a unit in the last place from
+    the one it was ranked by."""
+    by = np.lexsort((np.where(result.indices < 0, np.iinfo(np.int64).max, result.indices), result.distances), axis=-1)
+    take = (lambda a: np.take_along_axis(a, by, axis=1)), (lambda a: np.take_along_axis(a, by[:, :, None], axis=1))
+    return ClosestPoints(points=take[1](result.points), distances=take[0](result.distances), indices=take[0](result.indices),
+                         barycentric=None if result.barycentric is None else take[1](result.barycentric))
 
 
 def _own(vertices, given):

@@ -63,7 +63,7 @@ class NearestCollector:
             self.visit = partial(_measure, searched, block, state=(self.best_sq, self.best_id))
         # Seed every query with a good upper bound: descend to the leaf whose key is
         # smallest at each step and test that leaf, so that pruning starts at once.
-        seed, self.passed = _descend(searched, block)
+        seed, self.passed = descend(searched, block)
         visit_leaves(searched.tree, searched.items, np.arange(n, dtype=np.int64), seed, block.normals, self.visit)
         self.prune_sq = self._found_sq().copy()
         self.waiting, self.waiting_count = [], 0
@@ -148,7 +148,7 @@ def _first_minimum(q, values, count):
     return first
 
 
-def _descend(searched, block):
+def descend(searched, block):
     """Greedy descent of every query from the root to a leaf, one child per step: the
     query's own side of each split where the structure says it (``seed_side``), else
     the child with the smallest lower bound.
@@ -171,7 +171,7 @@ def _descend(searched, block):
 
 
 def _step_by_side(searched, block, inner, parents):
-    """One step of :func:`_descend` in a binary tree: the child passed by is the other one."""
+    """One step of :func:`descend` in a binary tree: the child passed by is the other one."""
     # Until the first query reaches its leaf, every query descends: no gathers.
     coords = block.coords32 if len(inner) == block.count else (gather(c, inner) for c in block.coords32)
     second = searched.seed_side(*coords, parents)
@@ -180,7 +180,7 @@ def _step_by_side(searched, block, inner, parents):
 
 
 def _step_by_bound(searched, block, inner, parents):
-    """One step of :func:`_descend` to the child with the smallest lower bound."""
+    """One step of :func:`descend` to the child with the smallest lower bound."""
     at, children = expand(np.arange(len(inner)), parents, searched.tree)
     qq = gather(inner, at)
     score = block.bounds(searched, qq, children)

@@ -1,0 +1,60 @@
+"""The k nearest items to every query: the fixed-reach traversal, with a reach that
+holds k items for sure.
+
+Each query's reach is bounded first by k items near it: the greedy descent gives its
+leaf, and the k items around that leaf in leaf order (which keeps near items together)
+are measured exactly; the k-th nearest item lies no farther than the farthest of them.
+Every item within that reach is then found by :func:`within.within`, and each query
+keeps its k nearest, by distance and, among equal distances, by lower index.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+
+from ..kernels.vectors import gather
+from .nearest import descend
+from .within import order_nearest_first, within
+
+
+def k_nearest(searched, block, k):
+    """The ``k`` nearest items of every query of ``block`` (a :class:`QueryBlock`)
+    within its ``limit_sq`` in ``searched`` (a :class:`SearchedTree`), exact.
+
+    Returns
+    -------
+    iq : ndarray, shape (p,), int64
+        The query of each pair, at most ``k`` pairs a query.
+    rank : ndarray, shape (p,), int64
+        Its place among the query's pairs, from 0 (nearest).
+    pos : ndarray, shape (p,), int64
+        The leaf-order position of its item.
+    sq : ndarray, shape (p,), float64
+        Their squared distance.
+    """
+    reach_sq = np.minimum(block.limit_sq, window_reach_sq(searched, block, k))
+    iq, pos, sq = within(searched, replace(block, limit_sq=reach_sq))[:3]
+    by = order_nearest_first(iq, np.sqrt(sq), gather(searched.item_ids, pos), block.count)
+    iq, pos, sq = gather(iq, by), gather(pos, by), gather(sq, by)
+    first = np.searchsorted(iq, np.arange(block.count))  # each query's first pair
+    rank = np.arange(len(iq)) - gather(first, iq)
+    kept = np.flatnonzero(rank < k)
+    return gather(iq, kept), gather(rank, kept), gather(pos, kept), gather(sq, kept)
+
+
+def window_reach_sq(searched, block, k):
+    """Per query, a squared distance within which ``k`` items lie for sure (inf where
+    there are fewer): the farthest of the ``k`` leaf-order items around its seed leaf."""
+    items, tree = searched.items, searched.tree
+    if items.count < k:
+        return np.full(block.count, np.inf)
+    leaf, _ = descend(searched, block)
+    start = np.clip(gather(tree.item_start, leaf) + gather(tree.item_count, leaf) // 2 - k // 2, 0, items.count - k)
+    iq = np.repeat(np.arange(block.count), k)
+    pos = np.repeat(start, k) + np.tile(np.arange(k), block.count)
+    sq = items.squared_distances(gather(block.px, iq), gather(block.py, iq), gather(block.pz, iq), pos)
+    farthest = sq.reshape(block.count, k).max(axis=1)
+    # Margins for the other rounding of the same distances by ``within`` (relative, and
+    # absolute for a query on an item).
+    scale = 1e-12 * (searched.extent + max(float(np.abs(c).max(initial=0.0)) for c in (block.px, block.py, block.pz)))
+    return farthest * (1.0 + 1e-9) + scale * scale
