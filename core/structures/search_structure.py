@@ -298,7 +298,7 @@ class SearchStructure:
             best_sq, best_id = nearest(searched, QueryBlock.of(searched, px, py, pz, limit_sq[block], block_normals))
             # Answered while the block is in cache: 12-22% less time than answering all
             # points at the end.
-            self._answer_block(result, pairs, block, best_sq, best_id, points, block, px, py, pz)
+            self._answer_block(result, pairs, block, best_sq, best_id, points, block, px, py, pz, lowest=True)
             return len(block)
 
         done = 0
@@ -395,8 +395,7 @@ class SearchStructure:
             ``indices``, ``distances`` of shape (..., k) and ``points``, ``barycentric``
             (..., k, 3): the ``j``-th nearest item in ``[..., j]``, equal distances by
             lower index. Each answer is computed as :meth:`closest_points` computes
-            it, exact vertices included (``[..., 0]`` is its answer, but where several
-            items share the nearest vertex: then the lowest index).
+            it, exact vertices included: ``[..., 0]`` is its answer.
         """
         self._check_complete()
         check_count("k", k)
@@ -415,13 +414,31 @@ class SearchStructure:
         for start in range(0, n, step):
             block = order[start:start + step]
             px, py, pz = gather(local, block, axis=1)
-            iq, rank, pos, sq = k_nearest(searched, QueryBlock.of(searched, px, py, pz, limit_sq[block]), k)
-            asked = gather(block, iq)
-            self._answer_block(result, None, asked * k + rank, sq, gather(self._order, pos), points, asked,
+            iq, pos, sq = k_nearest(searched, QueryBlock.of(searched, px, py, pz, limit_sq[block]), k)
+            # The pairs answered as closest_points answers, then ranked as it ranks: by
+            # those distances (a vertex's, correctly rounded, may differ by a unit in the
+            # last place from the one the pairs were found by), then by the squared
+            # distance found (but at a vertex, where every triangle on it is as near),
+            # then by index.
+            asked, count = gather(block, iq), len(iq)
+            pairs = ClosestPoints(points=np.empty((count, 3)), distances=np.empty(count),
+                                  indices=np.empty(count, dtype=np.int64),
+                                  barycentric=np.empty((count, 3)) if self.is_mesh else None)
+            self._answer_block(pairs, None, np.arange(count), sq, gather(self._order, pos), points, asked,
                                *(gather(c, iq) for c in (px, py, pz)))
+            found_sq = sq if not self.is_mesh else np.where(pairs.barycentric.max(axis=1) == 1.0, 0.0, sq)
+            by = np.lexsort((pairs.indices, found_sq, pairs.distances, iq))
+            first = np.searchsorted(gather(iq, by), np.arange(len(block)))
+            rank = np.arange(count) - gather(first, gather(iq, by))
+            kept = gather(by, np.flatnonzero(rank < k))
+            to = gather(asked, kept) * k + gather(rank, np.flatnonzero(rank < k))
+            result.points[to], result.distances[to], result.indices[to] = (
+                gather(pairs.points, kept, axis=0), gather(pairs.distances, kept), gather(pairs.indices, kept))
+            if self.is_mesh:
+                result.barycentric[to] = gather(pairs.barycentric, kept, axis=0)
             if progress is not None:
                 progress(min(start + step, n), n)
-        return _nearest_first(result.reshaped((n, k))).reshaped(tuple(shape) + (k,))
+        return result.reshaped(tuple(shape) + (k,))
 
     def _pairs_by_point(self, blocks, n, shape):
         """The :class:`ItemsWithin` of ``n`` points from the pairs of each block of them
@@ -641,10 +658,12 @@ class SearchStructure:
             leaf_triangles = self._triangles if order is None else gather(self._triangles, order, axis=0)
         return TriangleItems(local_vertices, leaf_triangles, turns)
 
-    def _answer_block(self, result, pairs, block, best_sq, best_id, points, asked, px, py, pz):
+    def _answer_block(self, result, pairs, block, best_sq, best_id, points, asked, px, py, pz, lowest=False):
         """Write the answers of rows ``block`` of ``result`` (and their features into
         ``pairs``) from their items ``best_id`` at squared distances ``best_sq``: the
         answers to the queries ``points[asked]`` (world), at local coordinates ``px, py, pz``.
+        With ``lowest`` (the nearest item alone) a vertex found is answered with the
+        lowest-indexed triangle on it: every one is at that distance exactly.
 
         Where a vertex (or a cloud point) is closest, the answer is that vertex as given
         and the distance the exact one correctly rounded (from the world coordinates, so
@@ -677,6 +696,12 @@ class SearchStructure:
             rounding = _POINT_ROUNDING * (self._extent + np.abs(queries - self.origin).max(axis=1))
             hit = np.abs(result.points[rows] - vertex).max(axis=1) <= rounding
             rows, corner, vertex, queries = rows[hit], corner[hit], vertex[hit], queries[hit]
+            at, answer = self._triangles[gather(best_id, near)[hit], corner], gather(best_id, near)[hit]
+            if lowest:
+                answer = gather(self.derived("first_triangle", self._first_triangles), at)
+                result.indices[rows] = answer
+            # The first of its corners on the vertex (a degenerate triangle may repeat it).
+            corner = np.argmax(self._triangles[answer] == at[:, None], axis=1)
             result.points[rows] = vertex
             result.distances[rows] = correctly_rounded_distances(queries, vertex)
             result.barycentric[rows] = np.eye(3)[corner]
@@ -688,6 +713,13 @@ class SearchStructure:
             ends = [gather(self._vertices, np.take_along_axis(triangles, feature[on_edge, e:e + 1], axis=1)[:, 0], axis=0)
                     for e in (0, 1)]
             result.points[rows] = np.clip(result.points[rows], np.minimum(*ends), np.maximum(*ends))
+
+    def _first_triangles(self):
+        """The lowest index of the triangles on each vertex, shape (v,) (m where none)."""
+        m = len(self._triangles)
+        first = np.full(self.vertex_count, m, dtype=np.int64)
+        np.minimum.at(first, self._triangles.reshape(-1), np.repeat(np.arange(m), 3))
+        return first
 
     def _level_corner_extents(self, depth):
         """Per node of ``depth``: the axis-aligned box of its items' corners.
@@ -704,16 +736,6 @@ class SearchStructure:
         low = np.minimum.reduceat(np.minimum.reduce(corners), seg, axis=0)
         high = np.maximum.reduceat(np.maximum.reduce(corners), seg, axis=0)
         return nodes, low, high
-
-
-def _nearest_first(result):
-    """``result`` (rows of k answers) with each row by distance, then index: an exact
-    vertex's correctly rounded distance may differ by a unit in the last place from
-    the one it was ranked by."""
-    by = np.lexsort((np.where(result.indices < 0, np.iinfo(np.int64).max, result.indices), result.distances), axis=-1)
-    take = (lambda a: np.take_along_axis(a, by, axis=1)), (lambda a: np.take_along_axis(a, by[:, :, None], axis=1))
-    return ClosestPoints(points=take[1](result.points), distances=take[0](result.distances), indices=take[0](result.indices),
-                         barycentric=None if result.barycentric is None else take[1](result.barycentric))
 
 
 def _own(vertices, given):

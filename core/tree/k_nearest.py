@@ -5,7 +5,7 @@ Each query's reach is bounded first by k items near it: the greedy descent gives
 leaf, and the k items around that leaf in leaf order (which keeps near items together)
 are measured exactly; the k-th nearest item lies no farther than the farthest of them.
 Every item within that reach is then found by :func:`within.within`, and each query
-keeps its k nearest, by distance and, among equal distances, by lower index.
+keeps its k nearest, and the items within rounding of the k-th.
 """
 
 from dataclasses import replace
@@ -13,20 +13,22 @@ from dataclasses import replace
 import numpy as np
 
 from ..kernels.vectors import gather
+from ..validation import largest_magnitude
 from .nearest import descend
 from .within import order_nearest_first, within
 
 
 def k_nearest(searched, block, k):
     """The ``k`` nearest items of every query of ``block`` (a :class:`QueryBlock`)
-    within its ``limit_sq`` in ``searched`` (a :class:`SearchedTree`), exact.
+    within its ``limit_sq`` in ``searched`` (a :class:`SearchedTree`), exact, and the
+    items tied with the k-th within rounding: which of them are nearest is for the
+    caller's final distances to decide (an exact vertex's, correctly rounded).
 
     Returns
     -------
     iq : ndarray, shape (p,), int64
-        The query of each pair, at most ``k`` pairs a query.
-    rank : ndarray, shape (p,), int64
-        Its place among the query's pairs, from 0 (nearest).
+        The query of each pair, by query and then nearest first; ``k`` pairs a query
+        or fewer, more where items tie with the k-th.
     pos : ndarray, shape (p,), int64
         The leaf-order position of its item.
     sq : ndarray, shape (p,), float64
@@ -34,12 +36,18 @@ def k_nearest(searched, block, k):
     """
     reach_sq = np.minimum(block.limit_sq, window_reach_sq(searched, block, k))
     iq, pos, sq = within(searched, replace(block, limit_sq=reach_sq))[:3]
-    by = order_nearest_first(iq, np.sqrt(sq), gather(searched.item_ids, pos), block.count)
-    iq, pos, sq = gather(iq, by), gather(pos, by), gather(sq, by)
-    first = np.searchsorted(iq, np.arange(block.count))  # each query's first pair
+    distances = np.sqrt(sq)
+    by = order_nearest_first(iq, distances, gather(searched.item_ids, pos), block.count)
+    iq, pos, sq, distances = (gather(a, by) for a in (iq, pos, sq, distances))
+    first = np.searchsorted(iq, np.arange(block.count + 1))  # each query's first pair
     rank = np.arange(len(iq)) - gather(first, iq)
-    kept = np.flatnonzero(rank < k)
-    return gather(iq, kept), gather(rank, kept), gather(pos, kept), gather(sq, kept)
+    kth = np.full(block.count, np.inf)
+    full = np.flatnonzero(first[1:] - first[:-1] >= k)
+    kth[full] = gather(distances, gather(first, full) + k - 1)
+    # The rounding of a distance by the kernels: a few units of 2**-52 of the coordinates.
+    rounding = 2.0**-40 * (searched.extent + max(largest_magnitude(c) for c in (block.px, block.py, block.pz)))
+    kept = np.flatnonzero((rank < k) | (distances <= gather(kth, iq) + rounding))
+    return gather(iq, kept), gather(pos, kept), gather(sq, kept)
 
 
 def window_reach_sq(searched, block, k):
@@ -56,5 +64,5 @@ def window_reach_sq(searched, block, k):
     farthest = sq.reshape(block.count, k).max(axis=1)
     # Margins for the other rounding of the same distances by ``within`` (relative, and
     # absolute for a query on an item).
-    scale = 1e-12 * (searched.extent + max(float(np.abs(c).max(initial=0.0)) for c in (block.px, block.py, block.pz)))
+    scale = 1e-12 * (searched.extent + max(largest_magnitude(c) for c in (block.px, block.py, block.pz)))
     return farthest * (1.0 + 1e-9) + scale * scale

@@ -43,7 +43,28 @@ def check_against_brute_force(structure, points, vertices, triangles, k, max_dis
         last = result.distances[i, count - 1] if count else -np.inf
         sure = within[:count][distances[i, within[:count]] < last - tol]
         assert set(sure.tolist()) <= set(ids.tolist())
+    # The nearest of each is closest_points' answer, bit for bit.
+    nearest = structure.closest_points(points, max_distance=max_distance)
+    for name in ("points", "distances", "indices") + (("barycentric",) if triangles is not None else ()):
+        np.testing.assert_array_equal(getattr(result, name)[:, 0], getattr(nearest, name))
     return result
+
+
+def test_at_a_shared_vertex_the_lowest_triangle_on_it_answers():
+    # A fan of triangles round vertex 0, listed in a scrambled order; the query's nearest
+    # point is vertex 0, on every one of them at exactly the same distance.
+    angles = np.linspace(0, 2 * np.pi, 13)[:-1]
+    vertices = np.vstack([[0.0, 0, 0], np.c_[np.cos(angles), np.sin(angles), -np.ones(12)]])
+    fan = np.array([[0, 1 + j, 1 + (j + 1) % 12] for j in range(12)])[np.random.default_rng(0).permutation(12)]
+    lowest_on_0 = 0  # every triangle is on vertex 0
+    for structure_cls in STRUCTURES:
+        structure = structure_cls(vertices, fan)
+        points = np.array([[0.0, 0.0, 2.0], [1e-3, -2e-3, 5.0], [0.0, 0.0, 1e6]])
+        result, features = structure.closest_features(points)
+        assert result.indices.tolist() == [lowest_on_0] * 3 and result.points.tolist() == [[0.0, 0, 0]] * 3
+        corner = int(np.flatnonzero(fan[lowest_on_0] == 0)[0])
+        assert features.tolist() == [[corner, corner]] * 3 and (result.barycentric[:, corner] == 1).all()
+        assert (structure.k_closest(points, 12).distances == result.distances[:, None]).all()
 
 
 @pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
