@@ -6,6 +6,7 @@ the triangle's plane when it falls inside, else the nearest of the three clamped
 answer is exact for any float input, needles and degenerate triangles included.
 """
 
+import math
 from fractions import Fraction
 
 import numpy as np
@@ -101,6 +102,16 @@ def exact_squared_distance(p, a, b, c):
     return best
 
 
+def fraction_sqrt(q):
+    """The square root of a non-negative Fraction, within a unit or so in the last place,
+    also where its square under- or overflows float64: brought near 1 by a power of
+    four first (exact), then scaled back by the power of two (exact but for subnormals)."""
+    if q == 0:
+        return 0.0
+    e = (q.numerator.bit_length() - q.denominator.bit_length()) // 2
+    return math.ldexp(math.sqrt(float(q / Fraction(4) ** e)), e)
+
+
 def exact_closest_on_mesh(points, vertices, triangles):
     """Exact distances (n,) and the set of minimising triangle indices per point.
 
@@ -124,7 +135,7 @@ def exact_closest_on_mesh(points, vertices, triangles):
         candidates = np.flatnonzero(box_sq <= float(bar) * (1.0 + 1e-12))
         sq = {int(i): exact_squared_distance(p, *corners[i]) for i in candidates}
         lowest = min(sq.values())
-        distances.append(float(lowest) ** 0.5)
+        distances.append(fraction_sqrt(lowest))
         winners.append({i for i, s in sq.items() if s == lowest})
     return np.array(distances), winners
 
@@ -158,7 +169,7 @@ def all_pairs(points, vertices, triangles=None, exact=False):
     points, vertices = np.asarray(points, dtype=np.float64), np.asarray(vertices, dtype=np.float64)
     n = len(points)
     if exact and triangles is not None:
-        return np.array([[float(exact_squared_distance(p, *vertices[t])) ** 0.5 for t in triangles] for p in points]), None
+        return np.array([[fraction_sqrt(exact_squared_distance(p, *vertices[t])) for t in triangles] for p in points]), None
     if triangles is None:
         closest = np.broadcast_to(vertices, (n,) + vertices.shape)
         return np.linalg.norm(points[:, None] - closest, axis=2), closest

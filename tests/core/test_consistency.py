@@ -14,7 +14,7 @@ from hypothesis.extra import numpy as hnp
 
 import closest_surface as core
 from meshes import STRUCTURES, random_mesh, run_steps, sphere_mesh
-from oracle import all_pairs, closest_on_mesh, closest_on_triangles, exact_closest_on_mesh
+from oracle import all_pairs, closest_on_mesh, closest_on_triangles, exact_closest_on_mesh, fraction_sqrt
 
 REL = 1e-12
 
@@ -44,15 +44,22 @@ def check_exact(structure_cls, vertices, triangles, points, refit_from=None, ref
     tri = vertices[triangles[result.indices]]
     rebuilt = np.einsum("nc,ncj->nj", result.barycentric, tri)
     np.testing.assert_array_less(np.linalg.norm(rebuilt - result.points, axis=1), point_tol)
-    np.testing.assert_array_less(np.abs(np.linalg.norm(result.points - points, axis=1) - result.distances), point_tol)
+    np.testing.assert_array_less(np.abs(scaled_norms(result.points - points) - result.distances), point_tol)
     assert np.all(result.barycentric >= -1e-9) and np.allclose(result.barycentric.sum(axis=1), 1.0)
     return result
+
+
+def scaled_norms(rows):
+    """Row lengths that neither under- nor overflow: of the rows over their largest magnitude."""
+    scale = np.abs(rows).max(axis=1, keepdims=True)
+    scale[scale == 0] = 1.0
+    return np.linalg.norm(rows / scale, axis=1) * scale[:, 0]
 
 
 def _within(result, i, points, vertices, triangles, best, tol):
     from oracle import exact_squared_distance
 
-    d = float(exact_squared_distance(points[i], *vertices[triangles[result.indices[i]]])) ** 0.5
+    d = fraction_sqrt(exact_squared_distance(points[i], *vertices[triangles[result.indices[i]]]))
     return abs(d - best) <= tol
 
 

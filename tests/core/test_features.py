@@ -9,7 +9,7 @@ from hypothesis import given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 
 import closest_surface as core
-from oracle import closest_on_mesh, exact_features, exact_squared_distance
+from oracle import closest_on_mesh, exact_features, exact_squared_distance, fraction_sqrt
 
 STRUCTURES = list(core.STRUCTURES.values())
 
@@ -122,7 +122,7 @@ def kernel_feature(p, a, b, c):
     _, _, squared, pair = frames.closest(px, py, pz, np.array([0]), features=True)
     # With the feature, the same squared distance as without it (the exact one, rounded).
     assert squared[0] == frames.closest(px, py, pz, np.array([0]))[2][0]
-    exact = float(exact_squared_distance(p, a, b, c)) ** 0.5
+    exact = fraction_sqrt(exact_squared_distance(p, a, b, c))
     assert abs(squared[0] ** 0.5 - exact) <= 1e-12 * max(exact, np.abs([p, a, b, c]).max())
     i, j = pair[0]
     if i < 0:

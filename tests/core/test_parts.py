@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 import closest_surface as core
-from oracle import (closest_on_mesh, closest_on_triangles, exact_squared_distance, minimal_sphere_radius,
+from oracle import (closest_on_mesh, closest_on_triangles, exact_squared_distance, fraction_sqrt,
+                    minimal_sphere_radius,
                     worst_spots as oracle_worst_spots)
 from meshes import STRUCTURES, random_mesh, run_steps, sphere_mesh
 
@@ -28,7 +29,7 @@ def test_closest_points_on_triangles_matches_exact_oracle():
     c[60:80] = (a[60:80] + b[60:80]) / 2 + 1e-9 * rng.normal(size=(20, 3))
     points = rng.normal(size=(n, 3)) * 2
     result = core.closest_points_on_triangles(points, a, b, c)
-    exact = np.array([float(exact_squared_distance(p, x, y, z)) ** 0.5 for p, x, y, z in zip(points, a, b, c)])
+    exact = np.array([fraction_sqrt(exact_squared_distance(p, x, y, z)) for p, x, y, z in zip(points, a, b, c)])
     np.testing.assert_allclose(result.distances, exact, rtol=1e-12, atol=1e-13)
     rebuilt = np.einsum("nc,ncj->nj", result.barycentric, np.stack([a, b, c], axis=1))
     np.testing.assert_allclose(rebuilt, result.points, atol=1e-12)
