@@ -8,6 +8,15 @@ import closest_surface as core
 STRUCTURES = list(core.STRUCTURES.values())
 
 
+def small_leaves(structure_cls):
+    """Options that make every structure split small meshes into several levels."""
+    return {
+        core.CovarianceTree: {"leaf_size": 2},
+        core.SphereOctree: {"min_count": 2},
+        core.BucketGrid: {"bucket_size": 1},
+    }.get(structure_cls, {})
+
+
 def run_steps(steps):
     """Everything a generator yields, and the value it returns."""
     yielded = []

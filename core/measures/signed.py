@@ -7,14 +7,14 @@ Two ways to decide inside from outside:
   consistently oriented meshes (Baerentzen and Aanaes 2005), and as fast as the
   unsigned query. Wrong near holes and near faces oriented against their neighbours.
 - ``"winding_number"``: inside where the generalised winding number exceeds 1/2
-  (Jacobson et al. 2013), evaluated hierarchically over the structure's tree (far
-  nodes as dipoles, near triangles exactly). Robust on open meshes, holes and a few
-  flipped faces; costs more.
+  (Jacobson et al. 2013), evaluated hierarchically over the structure's tree within
+  ``winding.SIGN_TOLERANCE`` of the exact sum (so the sign is exact on closed meshes).
+  Robust on open meshes, holes and a few flipped faces; costs more.
 """
 
 import numpy as np
 
-from .winding import winding_numbers
+from .winding import SIGN_TOLERANCE, winding_numbers
 
 METHODS = ("pseudonormal", "winding_number")
 
@@ -35,7 +35,7 @@ def signed_distances(structure, points, method="pseudonormal", max_distance=None
         inside[found] = side < 0
     else:
         inside = np.zeros(len(found), dtype=bool)
-        inside[found] = winding_numbers(structure, points[found]) > 0.5
+        inside[found] = winding_numbers(structure, points[found], SIGN_TOLERANCE) > 0.5
     result.distances = np.where(inside, -result.distances, result.distances)
     return result
 

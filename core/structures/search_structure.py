@@ -212,12 +212,19 @@ class SearchStructure:
         points, shape = as_query_points("points", points)
         return signed_distances(self, points, method, per_point(max_distance, shape)).reshaped(shape)
 
-    def winding_numbers(self, points):
-        """Generalised winding number of the mesh at each point.
+    def winding_numbers(self, points, tolerance=1e-3):
+        """Generalised winding number of the mesh at each point, within ``tolerance`` of
+        the exact sum of the triangles' solid angles (about 1 inside a closed,
+        outward-oriented mesh, 0 outside, fractional near holes).
 
         Parameters
         ----------
         points : array_like, shape (..., 3)
+        tolerance : float, default 1e-3
+            The most any winding number may differ from the exact sum (a bound proven
+            for every point, but for float64's rounding; the errors measured were some
+            100 times smaller). Nodes of the tree far enough for their expansion to stay
+            within it are summed whole; 0 sums every triangle.
 
         Returns
         -------
@@ -227,7 +234,7 @@ class SearchStructure:
 
         self._check_complete()
         points, shape = as_query_points("points", points)
-        return winding_numbers(self, points).reshape(shape)
+        return winding_numbers(self, points, tolerance).reshape(shape)
 
     def contains(self, points):
         """Whether each point lies inside the mesh: its generalised winding number is
@@ -235,7 +242,9 @@ class SearchStructure:
 
         For a closed, outward-oriented mesh that is exactly the solid (the winding
         number is 1 inside, 0 outside); for an open mesh, a mesh with holes or a few
-        inverted faces it is the robust generalisation (Jacobson et al. 2013).
+        inverted faces it is the robust generalisation (Jacobson et al. 2013). The
+        winding numbers are taken within 1/4 (see ``measures.winding.SIGN_TOLERANCE``):
+        the answer is the exact sum's wherever that is more than 1/4 from one half.
 
         Parameters
         ----------
@@ -245,7 +254,9 @@ class SearchStructure:
         -------
         ndarray, shape (...), bool
         """
-        return self.winding_numbers(points) > 0.5
+        from ..measures.winding import SIGN_TOLERANCE
+
+        return self.winding_numbers(points, SIGN_TOLERANCE) > 0.5
 
     def closest_features(self, points, max_distance=None):
         """:meth:`closest_points` (meshes), and the feature each closest point lies on.

@@ -13,7 +13,7 @@ from hypothesis import given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 
 import closest_surface as core
-from meshes import STRUCTURES, random_mesh, run_steps, sphere_mesh
+from meshes import STRUCTURES, random_mesh, run_steps, small_leaves, sphere_mesh
 from oracle import all_pairs, closest_on_mesh, closest_on_triangles, exact_closest_on_mesh, fraction_sqrt
 
 REL = 1e-12
@@ -204,15 +204,6 @@ def test_subnormal_scale_builds_without_overflow(structure_cls):
     result = structure_cls(vertices, triangles, **small_leaves(structure_cls)).closest_points(points)
     assert result.found.all() and np.all(result.indices < len(triangles))
     assert np.all(result.points >= vertices.min(axis=0)) and np.all(result.points <= vertices.max(axis=0))
-
-
-def small_leaves(structure_cls):
-    """Options that make every structure split small meshes into several levels."""
-    return {
-        core.CovarianceTree: {"leaf_size": 2},
-        core.SphereOctree: {"min_count": 2},
-        core.BucketGrid: {"bucket_size": 1},
-    }.get(structure_cls, {})
 
 
 coordinate = st.floats(-100, 100, allow_nan=False, width=64)

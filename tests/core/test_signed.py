@@ -2,11 +2,12 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 import closest_surface as core
 from oracle import closest_on_mesh, hausdorff_samples as oracle_samples, solid_angle_winding
 from closest_surface.measures.signed import METHODS as SIGN_METHODS
-from meshes import STRUCTURES, sphere_mesh
+from meshes import STRUCTURES, small_leaves, sphere_mesh
 
 
 def torus_mesh(major=1.0, minor=0.35, nu=40, nv=20):
@@ -86,7 +87,7 @@ def test_open_half_sphere_needs_the_winding_number():
 
 
 @pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
-def test_winding_numbers_of_an_open_mesh_are_near_the_exact_sum_and_far_points_skip_its_triangles(
+def test_winding_numbers_of_an_open_mesh_are_within_the_tolerance_and_far_points_skip_its_triangles(
         structure_cls, monkeypatch):
     from closest_surface.measures import winding
 
@@ -98,31 +99,76 @@ def test_winding_numbers_of_an_open_mesh_are_near_the_exact_sum_and_far_points_s
     points *= (rng.uniform(0.2, 3.0, 400) / np.linalg.norm(points, axis=1))[:, None]
     exact = solid_angle_winding(points, vertices, bowl)
     assert np.ptp(exact) > 0.5
-    # Far nodes summed as dipoles: within the accuracy the method has today.
-    np.testing.assert_allclose(structure.winding_numbers(points), exact, rtol=0, atol=0.05)
-    # Each node's dipole: its triangles' summed area vectors at their area centroid, with
-    # a radius that holds every corner (what decides that a node is far enough).
-    dipoles, tree = winding._dipoles(structure), structure.tree
-    a, b, c = (vertices[bowl[structure.leaf_order, k]] for k in range(3))  # by position in the leaves
-    areas, centroids = 0.5 * np.cross(b - a, c - a), (a + b + c) / 3
-    for node in range(tree.node_count):
-        items = slice(tree.item_start[node], tree.item_start[node] + tree.item_count[node])
-        weight = np.linalg.norm(areas[items], axis=1)
-        centre = weight @ centroids[items] / weight.sum()
-        reach = max(np.linalg.norm(corner[items] - centre, axis=1).max() for corner in (a, b, c))
-        np.testing.assert_allclose(dipoles["area"][node], areas[items].sum(axis=0), rtol=1e-12, atol=1e-15)
-        np.testing.assert_allclose(dipoles["centre"][node] + structure.origin, centre, rtol=1e-12, atol=1e-12)
-        assert dipoles["radius"][node] == pytest.approx(reach, rel=1e-12)
-    # From far enough the whole mesh is one dipole: no triangle is summed exactly.
+    for tolerance in (0.3, 1e-2, 1e-3, 1e-6, 0.0):
+        np.testing.assert_allclose(structure.winding_numbers(points, tolerance), exact, rtol=0, atol=tolerance + 1e-13)
+    # From far enough the whole mesh is one node: no triangle is summed exactly.
     summed = []
     original = winding._solid_angles
     monkeypatch.setattr(winding, "_solid_angles", lambda *args: summed.append(len(args[2])) or original(*args))
     far = rng.normal(size=(50, 3))
     far *= (50.0 / np.linalg.norm(far, axis=1))[:, None]
-    np.testing.assert_allclose(structure.winding_numbers(far), solid_angle_winding(far, vertices, bowl), atol=1e-5)
+    np.testing.assert_allclose(structure.winding_numbers(far), solid_angle_winding(far, vertices, bowl), atol=1e-3)
     assert sum(summed) == 0
     structure.winding_numbers(vertices[bowl[:10, 0]] * 1.01)  # and near it, some are
     assert sum(summed) > 0
+
+
+@pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
+def test_each_nodes_expansion_is_within_its_proven_error_bound(structure_cls):
+    # The node tables against the node's triangles, and the expansion against the exact
+    # solid angles of the node's triangles, from near the node's sphere to far: within
+    # 4 T / (d - r)^5 everywhere (an expansion one term short would miss it far away).
+    from closest_surface.measures import winding
+
+    vertices, triangles = sphere_mesh(12)
+    vertices = vertices * [1.0, 0.7, 1.3] + np.random.default_rng(1).normal(size=vertices.shape) * 0.03
+    structure = structure_cls(vertices, triangles)
+    tables, tree = winding._expansions(structure), structure.tree
+    a, b, c = (vertices[triangles[structure.leaf_order, k]] for k in range(3))  # by position in the leaves
+    areas, centroids = 0.5 * np.cross(b - a, c - a), (a + b + c) / 3
+    rng = np.random.default_rng(2)
+    for node in range(tree.node_count):
+        items = slice(tree.item_start[node], tree.item_start[node] + tree.item_count[node])
+        if not tree.item_count[node]:
+            continue
+        weight = np.linalg.norm(areas[items], axis=1)
+        centre = weight @ centroids[items] / weight.sum()
+        reach = max(np.linalg.norm(corner[items] - centre, axis=1).max() for corner in (a, b, c))
+        np.testing.assert_allclose(tables.vector_area[node], areas[items].sum(axis=0), rtol=0, atol=1e-13 * weight.sum())
+        np.testing.assert_allclose(tables.centre[node] + structure.origin, centre, rtol=1e-12, atol=1e-12)
+        assert tables.radius[node] == pytest.approx(reach, rel=1e-12)
+        assert tables.area[node] == pytest.approx(weight.sum(), rel=1e-12)
+        directions = rng.normal(size=(40, 3))
+        directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+        distance = reach * np.geomspace(1.05, 200, 40)
+        seen_from = centre + directions * distance[:, None]
+        node_triangles = triangles[structure.leaf_order[items]]
+        exact = solid_angle_winding(seen_from, vertices, node_triangles) * 4 * np.pi
+        y = tables.centre[[node] * 40] - (seen_from - structure.origin)
+        expanded = winding._expansion(tables, np.full(40, node), y, np.linalg.norm(y, axis=1))
+        bound = 4 * tables.third_moment[node] / (distance - reach) ** 5
+        assert np.all(np.abs(expanded - exact) <= bound * (1 + 1e-9) + 1e-14), node
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), tolerance=st.sampled_from([0.3, 0.05, 1e-3, 1e-6]),
+       structure_cls=st.sampled_from(STRUCTURES), scale=st.sampled_from([1e-4, 1.0, 1e5]))
+def test_winding_numbers_within_the_tolerance_on_hypothesis_meshes(seed, tolerance, structure_cls, scale):
+    rng = np.random.default_rng(seed)
+    vertices = rng.normal(size=(int(rng.integers(3, 60)), 3)) * scale + rng.normal(size=3) * scale * 5
+    triangles = rng.integers(0, len(vertices), size=(int(rng.integers(1, 120)), 3))
+    points = np.vstack([rng.normal(size=(30, 3)) * scale * 2 + vertices.mean(axis=0),
+                        vertices[rng.integers(0, len(vertices), 10)] + rng.normal(size=(10, 3)) * scale * 1e-3])
+    exact = solid_angle_winding(points, vertices, triangles)
+    found = structure_cls(vertices, triangles, **small_leaves(structure_cls)).winding_numbers(points, tolerance)
+    np.testing.assert_allclose(found, exact, rtol=0, atol=tolerance + 1e-12)
+
+
+@pytest.mark.parametrize("bad", [-1e-3, np.nan, np.inf * -1, "0.1", None])
+def test_a_tolerance_must_be_a_number_of_zero_or_more(bad):
+    structure = core.CovarianceTree(*sphere_mesh(6))
+    with pytest.raises(ValueError, match="tolerance must be a number >= 0"):
+        structure.winding_numbers(np.zeros((1, 3)), bad)
 
 
 @pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
@@ -186,8 +232,9 @@ def test_signs_and_winding_numbers_follow_a_refit(structure_cls):
         result = structure.signed_distances(mapped, method=method)
         np.testing.assert_array_equal(result.distances < 0, inside)
         np.testing.assert_allclose(np.abs(result.distances), distances, rtol=1e-12, atol=1e-12)
-    # Far-field dipoles make them approximate (off by up to about 0.02 here).
-    np.testing.assert_allclose(structure.winding_numbers(mapped), solid_angle_winding(mapped, moved, triangles), atol=0.05)
+    # Within the tolerance after the refit too: the tables go with the old vertices.
+    np.testing.assert_allclose(structure.winding_numbers(mapped, 1e-4), solid_angle_winding(mapped, moved, triangles),
+                               atol=1e-4)
 
 
 def test_signed_distances_validate():
