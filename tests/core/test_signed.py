@@ -138,6 +138,7 @@ def test_each_nodes_expansion_is_within_its_proven_error_bound(structure_cls):
         np.testing.assert_allclose(tables.centre[node] + structure.origin, centre, rtol=1e-12, atol=1e-12)
         assert tables.radius[node] == pytest.approx(reach, rel=1e-12)
         assert tables.area[node] == pytest.approx(weight.sum(), rel=1e-12)
+        assert tables.third_moment[node] == pytest.approx(third_moment_bound(a[items], b[items], c[items], centre), rel=1e-9)
         directions = rng.normal(size=(40, 3))
         directions /= np.linalg.norm(directions, axis=1, keepdims=True)
         distance = reach * np.geomspace(1.05, 200, 40)
@@ -148,6 +149,55 @@ def test_each_nodes_expansion_is_within_its_proven_error_bound(structure_cls):
         expanded = winding._expansion(tables, np.full(40, node), y, np.linalg.norm(y, axis=1))
         bound = 4 * tables.third_moment[node] / (distance - reach) ** 5
         assert np.all(np.abs(expanded - exact) <= bound * (1 + 1e-9) + 1e-14), node
+
+
+def third_moment_bound(a, b, c, centre):
+    """The sum over triangles of their second moment of area about ``centre`` (area times
+    the squared distance of the centroid plus a twelfth of the corners' squared distances
+    from it) times their farthest corner from ``centre``."""
+    g = (a + b + c) / 3
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    second = area * (np.sum((g - centre) ** 2, axis=1) + sum(np.sum((v - g) ** 2, axis=1) for v in (a, b, c)) / 12)
+    farthest = np.max([np.linalg.norm(v - centre, axis=1) for v in (a, b, c)], axis=0)
+    return float(np.sum(second * farthest))
+
+
+@pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
+@pytest.mark.parametrize("tolerance", [0.05, 1e-3])
+def test_the_nodes_a_point_accepts_have_error_bounds_adding_up_to_the_tolerance(structure_cls, tolerance, monkeypatch):
+    # The proof's claim, checked from the geometry: per point, the bounds 4 T / (d - r)^5
+    # of the nodes summed whole add up to at most the tolerance (in turns: over 4 pi).
+    from closest_surface.measures import winding
+
+    vertices, triangles = sphere_mesh(12)
+    structure = structure_cls(vertices, triangles)
+    tree, accepted = structure.tree, []
+    original = winding.WindingCollector.prune
+
+    def prune(self, depth, q, nodes):
+        q, nodes, keep, bound = original(self, depth, q, nodes)
+        accepted.append((q[~keep], nodes[~keep]))
+        return q, nodes, keep, bound
+
+    monkeypatch.setattr(winding.WindingCollector, "prune", prune)
+    rng = np.random.default_rng(3)
+    points = np.vstack([rng.normal(size=(30, 3)) * 0.7, rng.normal(size=(10, 3)) * 3])
+    structure.winding_numbers(points, tolerance)
+    corners = [vertices[triangles[structure.leaf_order, k]] for k in range(3)]
+    total = np.zeros(len(points))
+    for q, nodes in accepted:
+        for query, node in zip(q, nodes):
+            items = slice(tree.item_start[node], tree.item_start[node] + tree.item_count[node])
+            a, b, c = (corner[items] for corner in corners)
+            weight = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+            centre = weight @ ((a + b + c) / 3) / weight.sum()
+            reach = max(np.linalg.norm(v - centre, axis=1).max() for v in (a, b, c))
+            clear = np.linalg.norm(centre - points[query]) - reach
+            assert clear > 0
+            total[query] += 4 * third_moment_bound(a, b, c, centre) / clear**5 / (4 * np.pi)
+    assert sum(len(q) for q, _ in accepted) > 0
+    assert np.all(total <= tolerance * (1 + 1e-9))
+    assert total.max() > tolerance / 10  # (the budget is used: a bound 10 times too loose would show)
 
 
 @settings(max_examples=30, deadline=None)
