@@ -15,6 +15,9 @@ WHEEL_BUILD := build/wheel
 # bpy (make mutate-addon).
 VENV3 := .venv-mutate
 STAMP3 := $(VENV3)/.installed-$(shell cat requirements-numpy2.txt requirements-mutate.txt | cksum | cut -d' ' -f1)
+# The benchmarks' peers (libigl), beside the numpy-2 set.
+VENV5 := .venv-bench
+STAMP5 := $(VENV5)/.installed-$(shell cat requirements-numpy2.txt requirements-bench.txt | cksum | cut -d' ' -f1)
 VENV4 := .venv-mutate-addon
 STAMP4 := $(VENV4)/.installed-$(shell cat requirements.txt requirements-mutate.txt | cksum | cut -d' ' -f1)
 
@@ -22,7 +25,7 @@ STAMP4 := $(VENV4)/.installed-$(shell cat requirements.txt requirements-mutate.t
 # so that a hang shows where it is.
 HANG_REPORT := -o faulthandler_timeout=600
 
-.PHONY: test test-blender test-numpy2 demo dist bench mutate mutate-addon system-packages clean
+.PHONY: test test-blender test-numpy2 demo dist bench bench-winding mutate mutate-addon system-packages clean
 
 $(STAMP): requirements.txt
 	@command -v $(PYTHON) >/dev/null || { echo "Python 3.11 is required (the bpy 5.0.1 wheel is built for it); set PYTHON=/path/to/python3.11" >&2; exit 1; }
@@ -47,6 +50,12 @@ $(STAMP4): requirements.txt requirements-mutate.txt
 	rm -rf $(VENV4)
 	$(PYTHON) -m venv $(VENV4)
 	$(VENV4)/bin/pip install --quiet --disable-pip-version-check -r requirements.txt -r requirements-mutate.txt
+	touch $@
+
+$(STAMP5): requirements-numpy2.txt requirements-bench.txt
+	rm -rf $(VENV5)
+	$(PYTHON) -m venv $(VENV5)
+	$(VENV5)/bin/pip install --quiet --disable-pip-version-check -r requirements-numpy2.txt -r requirements-bench.txt
 	touch $@
 
 system-packages:
@@ -75,6 +84,10 @@ dist: $(STAMP)
 
 bench: $(STAMP) system-packages
 	$(PY) benchmarks/run.py $(BENCH_ARGS)
+
+# Winding numbers within a tolerance against the exact sum and libigl (benchmarks/winding.py).
+bench-winding: $(STAMP5)
+	$(VENV5)/bin/python benchmarks/winding.py $(BENCH_ARGS)
 
 mutate: $(STAMP3)
 	$(VENV3)/bin/python tools/mutate.py $(MUTATE_ARGS)

@@ -4,6 +4,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from .. import dask_arrays
+from ..dask_arrays import is_dask_array
 from ..kernels.morton import morton_order
 from ..kernels.rounded_lengths import correctly_rounded_distances
 from ..kernels.vectors import gather, shifted
@@ -163,9 +165,10 @@ class SearchStructure:
 
         Parameters
         ----------
-        points : array_like, shape (..., 3)
+        points : array_like or dask array, shape (..., 3)
             Query points: any leading shape (a single point, rows, an image of
-            points...), numpy arrays or nested lists.
+            points...), numpy arrays or nested lists; a dask array gives dask arrays
+            back, computed block by block (see ``dask_arrays``).
         max_distance : float or array_like, shape (...), optional
             Only consider answers within this distance (inclusive); one value for all
             points or one per point. Points with nothing that close get index -1,
@@ -188,6 +191,8 @@ class SearchStructure:
         ClosestPoints
             Arrays of shape (...) and (..., 3), the points' leading shape.
         """
+        if is_dask_array(points):
+            return dask_arrays.closest_points(self, points, max_distance, normals, workers)
         points, shape = as_query_points("points", points)
         if normals is not None and self.is_mesh:  # (a cloud's are refused below)
             normals, normals_shape = as_query_points("normals", normals)
@@ -209,6 +214,8 @@ class SearchStructure:
         """
         from ..measures.signed import signed_distances
 
+        if is_dask_array(points):
+            return dask_arrays.signed_distances(self, points, method, max_distance)
         points, shape = as_query_points("points", points)
         return signed_distances(self, points, method, per_point(max_distance, shape)).reshaped(shape)
 
@@ -233,6 +240,8 @@ class SearchStructure:
         from ..measures.winding import winding_numbers
 
         self._check_complete()
+        if is_dask_array(points):
+            return dask_arrays.winding_numbers(self, points, tolerance)
         points, shape = as_query_points("points", points)
         return winding_numbers(self, points, tolerance).reshape(shape)
 
@@ -283,18 +292,14 @@ class SearchStructure:
         self._check_complete()
         if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
             raise ValueError(f"workers must be a whole number >= 1; got {workers!r}")
-        points = check_range("points", points)
-        limit_sq = as_max_distance(max_distance, len(points))
         if normals is not None and not self.is_mesh:
             raise TypeError("normals filter triangles by facing; a point cloud has none: leave normals=None")
-        # (3, n) rows: each block's coordinates are then one gather.
-        local = np.subtract(points.T, self.origin[:, None], order="C")
+        points, limit_sq, local, order = self._local_queries(points, max_distance)
         n = len(points)
         result = ClosestPoints(points=np.full((n, 3), np.nan), distances=np.full(n, np.inf),
                                indices=np.empty(n, dtype=np.int64),
                                barycentric=np.full((n, 3), np.nan) if self.is_mesh else None)
         pairs = np.full((n, 2), -1, dtype=np.int64) if features else None
-        order = morton_order(local)
         step = self._query_block()
         if workers > 1:
             # Threads gain from longer arrays: more of the time is in numpy's loops, outside the GIL.
@@ -352,25 +357,14 @@ class SearchStructure:
         -------
         ItemsWithin
         """
-        self._check_complete()
         if not isinstance(nearest_first, (bool, np.bool_)):
             raise TypeError(f"nearest_first must be True or False; got {nearest_first!r}")
-        points, shape = as_query_points("points", points)
-        check_range("points", points)
-        if max_distance is None:
-            raise TypeError("within_distance needs max_distance, the reach within which items count "
-                            "(a scalar or one per point); for the nearest item alone use closest_points")
-        limit_sq = as_max_distance(per_point(max_distance, shape), len(points))
-        local = np.subtract(points.T, self.origin[:, None], order="C")
-        n = len(points)
-        order = morton_order(local)
-        step = self._query_block()
+        if is_dask_array(points):
+            raise TypeError("within_distance's pairs are ragged, which a dask array cannot hold: "
+                            "count_within gives their counts as a dask array")
+        points, shape, n, pairs_by_block = self._within_blocks(points, max_distance, progress)
         blocks = []  # per block: its queries, their pair counts, and the pairs' ids, distances, points, weights
-        searched = self._searched()
-        for start in range(0, n, step):
-            block = order[start:start + step]
-            px, py, pz = gather(local, block, axis=1)
-            iq, pos, sq, closest, weights = within(searched, QueryBlock.of(searched, px, py, pz, limit_sq[block]))
+        for block, iq, pos, sq, closest, weights in pairs_by_block:
             ids, distances = gather(self._order, pos), np.sqrt(sq)
             by = order_nearest_first(iq, distances, ids, len(block)) if nearest_first else order_by_query(iq, len(block))
             iq, ids, distances = (gather(a, by) for a in (iq, ids, distances))
@@ -379,9 +373,63 @@ class SearchStructure:
             else:
                 closest, weights = (gather(closest, by, axis=1) + self.origin[:, None]).T, gather(weights, by, axis=1).T
             blocks.append((block, np.bincount(iq, minlength=len(block)), ids, distances, closest, weights))
-            if progress is not None:
-                progress(min(start + step, n), n)
         return self._pairs_by_point(blocks, n, shape)
+
+    def count_within(self, points, max_distance, progress=None):
+        """How many triangles (or cloud points) lie within ``max_distance`` of each point:
+        ``within_distance(points, max_distance).counts`` without holding the pairs.
+
+        Parameters
+        ----------
+        points : array_like or dask array, shape (..., 3)
+        max_distance : float or array_like, shape (...)
+            The reach (inclusive): one value for all points or one per point.
+        progress : callable, optional
+            Called as ``progress(done, total)`` after each block of queries.
+
+        Returns
+        -------
+        ndarray (or dask array), shape (...), int64
+        """
+        if is_dask_array(points):
+            return dask_arrays.count_within(self, points, max_distance)
+        points, shape, n, pairs_by_block = self._within_blocks(points, max_distance, progress)
+        counts = np.zeros(n, dtype=np.int64)
+        for block, iq, *_ in pairs_by_block:
+            counts[block] = np.bincount(iq, minlength=len(block))
+        return counts.reshape(shape)
+
+    def _within_blocks(self, points, max_distance, progress):
+        """``(points (n, 3), their shape, n, pairs)`` for the queries of
+        :meth:`within_distance`: ``pairs`` yields, block by block of queries, the block
+        and its pairs' queries (within the block), items' leaf positions, squared
+        distances, closest points and weights (see ``within.within``)."""
+        self._check_complete()
+        points, shape = as_query_points("points", points)
+        if max_distance is None:
+            raise TypeError("within_distance needs max_distance, the reach within which items count "
+                            "(a scalar or one per point); for the nearest item alone use closest_points")
+        points, limit_sq, local, order = self._local_queries(points, per_point(max_distance, shape))
+        n, step, searched = len(points), self._query_block(), self._searched()
+
+        def pairs():
+            for start in range(0, n, step):
+                block = order[start:start + step]
+                px, py, pz = gather(local, block, axis=1)
+                yield (block, *within(searched, QueryBlock.of(searched, px, py, pz, limit_sq[block])))
+                if progress is not None:
+                    progress(min(start + step, n), n)
+
+        return points, shape, n, pairs()
+
+    def _local_queries(self, points, max_distance):
+        """Checked query rows ``points`` (n, 3), their squared limits (n,), their
+        coordinates relative to ``origin`` as (3, n) rows (each block's are then one
+        gather) and their Morton order (near points searched together)."""
+        points = check_range("points", points)
+        limit_sq = as_max_distance(max_distance, len(points))
+        local = np.subtract(points.T, self.origin[:, None], order="C")
+        return points, limit_sq, local, morton_order(local)
 
     def k_closest(self, points, k, max_distance=None, progress=None):
         """The ``k`` closest triangles (or cloud points) to each query point, nearest first.
@@ -410,15 +458,14 @@ class SearchStructure:
         """
         self._check_complete()
         check_count("k", k)
+        if is_dask_array(points):
+            return dask_arrays.k_closest(self, points, k, max_distance)
         points, shape = as_query_points("points", points)
-        check_range("points", points)
-        limit_sq = as_max_distance(per_point(max_distance, shape), len(points))
+        points, limit_sq, local, order = self._local_queries(points, per_point(max_distance, shape))
         n = len(points)
-        local = np.subtract(points.T, self.origin[:, None], order="C")
         result = ClosestPoints(points=np.full((n * k, 3), np.nan), distances=np.full(n * k, np.inf),
                                indices=np.full(n * k, -1, dtype=np.int64),
                                barycentric=np.full((n * k, 3), np.nan) if self.is_mesh else None)
-        order = morton_order(local)
         # Each query's reach holds some k to a few times k items: fewer queries a block for large k.
         step = max(64, self._query_block() * 16 // max(k, 16))
         searched = self._searched()

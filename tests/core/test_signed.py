@@ -1,5 +1,7 @@
 """Signed distances (pseudo-normals, winding numbers) and two-way Hausdorff distance."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -149,6 +151,30 @@ def test_each_nodes_expansion_is_within_its_proven_error_bound(structure_cls):
         expanded = winding._expansion(tables, np.full(40, node), y, np.linalg.norm(y, axis=1))
         bound = 4 * tables.third_moment[node] / (distance - reach) ** 5
         assert np.all(np.abs(expanded - exact) <= bound * (1 + 1e-9) + 1e-14), node
+
+
+@pytest.fixture(scope="module")
+def bunny():
+    """The Stanford bunny (Turk and Levoy 1994; 35947 vertices, 69451 triangles, holes in
+    its base), and 60 points: in its box, near its surface and far off, with their exact
+    winding numbers (every triangle's solid angle summed)."""
+    data = np.load(Path(__file__).parent / "data" / "stanford_bunny.npz")
+    vertices, triangles = data["vertices"], data["triangles"]
+    rng = np.random.default_rng(12)
+    low, high = vertices.min(axis=0), vertices.max(axis=0)
+    points = np.vstack([rng.uniform(low, high, size=(30, 3)),
+                        vertices[rng.integers(0, len(vertices), 25)] + rng.normal(size=(25, 3)) * 1e-3,
+                        rng.normal(size=(5, 3))])
+    exact = np.concatenate([solid_angle_winding(points[i:i + 10], vertices, triangles) for i in range(0, 60, 10)])
+    return vertices, triangles, points, exact
+
+
+@pytest.mark.parametrize("structure_cls", STRUCTURES, ids=lambda c: c.__name__)
+def test_winding_numbers_on_the_bunny_are_within_the_default_tolerance(structure_cls, bunny):
+    vertices, triangles, points, exact = bunny
+    assert np.ptp(exact) > 0.9  # inside, outside and near the holes
+    found = structure_cls(vertices, triangles).winding_numbers(points)
+    np.testing.assert_allclose(found, exact, rtol=0, atol=1e-3)
 
 
 def third_moment_bound(a, b, c, centre):
