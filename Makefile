@@ -25,7 +25,7 @@ STAMP4 := $(VENV4)/.installed-$(shell cat requirements.txt requirements-mutate.t
 # so that a hang shows where it is.
 HANG_REPORT := -o faulthandler_timeout=600
 
-.PHONY: test test-blender test-numpy2 demo dist bench bench-winding mutate mutate-addon system-packages clean
+.PHONY: test test-blender test-numpy2 install-wheel docs demo dist bench bench-winding bench-dask mutate mutate-addon system-packages clean
 
 $(STAMP): requirements.txt
 	@command -v $(PYTHON) >/dev/null || { echo "Python 3.11 is required (the bpy 5.0.1 wheel is built for it); set PYTHON=/path/to/python3.11" >&2; exit 1; }
@@ -61,18 +61,28 @@ $(STAMP5): requirements-numpy2.txt requirements-bench.txt
 system-packages:
 	@sh tools/system_packages.sh
 
-# The two runs go side by side (two cores): the whole suite in Blender, the core on numpy 2.
+# The two runs go side by side (two cores): the whole suite in Blender, the core on numpy 2
+# (as the installed wheel); and the API reference is built, without a warning.
 test: $(STAMP) $(STAMP2) system-packages
-	$(MAKE) --no-print-directory -j2 test-blender test-numpy2
+	$(MAKE) --no-print-directory -j2 test-blender test-numpy2 docs
 
 test-blender: $(STAMP) system-packages
 	$(PY) -m pytest tests $(HANG_REPORT) $(PYTEST_ARGS)
 
-test-numpy2: $(STAMP2)
+# The wheel of this folder, installed into the numpy-2 environment as users install it.
+install-wheel: $(STAMP2)
 	rm -rf $(WHEEL_BUILD)
 	$(VENV2)/bin/pip wheel --quiet --disable-pip-version-check --no-deps --wheel-dir $(WHEEL_BUILD) .
 	$(VENV2)/bin/pip install --quiet --disable-pip-version-check --no-deps --force-reinstall $(WHEEL_BUILD)/closest_surface-*.whl
+
+test-numpy2: install-wheel
 	CLOSEST_SURFACE_INSTALLED=1 $(VENV2)/bin/python -m pytest tests/core $(HANG_REPORT) $(PYTEST_ARGS)
+
+# The API reference (numpydoc docstrings) rendered by pdoc into docs/api/ from the
+# installed package; any warning fails the build.
+docs: install-wheel
+	rm -rf docs/api
+	$(VENV2)/bin/python -W error -m pdoc --docformat numpy --output-directory docs/api closest_surface
 
 demo: $(STAMP) system-packages
 	$(PY) tools/demo.py --output demo_output
@@ -88,6 +98,10 @@ bench: $(STAMP) system-packages
 # Winding numbers within a tolerance against the exact sum and libigl (benchmarks/winding.py).
 bench-winding: $(STAMP5)
 	$(VENV5)/bin/python benchmarks/winding.py $(BENCH_ARGS)
+
+# 10M points against 1.1M triangles, one process against a dask LocalCluster (benchmarks/dask_cluster.py).
+bench-dask: $(STAMP2)
+	$(VENV2)/bin/python benchmarks/dask_cluster.py $(BENCH_ARGS)
 
 mutate: $(STAMP3)
 	$(VENV3)/bin/python tools/mutate.py $(MUTATE_ARGS)

@@ -15,6 +15,7 @@ spheres, frames), ``tree/`` (the flat tree, its build and the one traversal),
 winding numbers, Hausdorff, alignment, statistics). ``docs/architecture.md`` maps them.
 """
 
+from . import dask_arrays
 from .kernels.morton import query_order
 from .kernels.spheres import bounding_spheres
 from .kernels.triangles import TrianglePoints, closest_points_on_triangles
@@ -43,6 +44,6 @@ __all__ = [
     "AlignResult", "BucketGrid", "COORDINATE_LIMIT", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE",
     "HausdorffResult", "ItemsWithin", "LinearSearch", "STRUCTURES", "SearchStructure", "SphereOctree",
     "SphereSearch", "TrianglePoints", "__version__", "align", "bounding_spheres", "closest_points_on_triangles",
-    "csv_table", "distance_statistics", "hausdorff", "hausdorff_samples", "histogram", "query_order",
+    "csv_table", "dask_arrays", "distance_statistics", "hausdorff", "hausdorff_samples", "histogram", "query_order",
     "statistics_table", "worst_spots",
 ]

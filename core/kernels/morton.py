@@ -1,12 +1,15 @@
 """Morton (Z-order) codes: the order queries are searched in, and the bucket grid's cells."""
 
+from __future__ import annotations
+
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from ..validation import as_points
 from .vectors import gather
 
 
-def query_order(points):
+def query_order(points: ArrayLike) -> NDArray[np.int64]:
     """The order in which queries are searched: a permutation of ``points`` along a
     Morton (Z-order) curve.
 

@@ -9,7 +9,10 @@ triangles always take the first branch. The radius is the largest distance from 
 computed centre to a corner, so the sphere encloses every corner despite rounding.
 """
 
+from __future__ import annotations
+
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .vectors import cross3, dot3, sub3
 
@@ -17,7 +20,7 @@ from .vectors import cross3, dot3, sub3
 _CHUNK = 1 << 13
 
 
-def bounding_spheres(a, b, c):
+def bounding_spheres(a: ArrayLike, b: ArrayLike, c: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Smallest enclosing sphere of each triangle.
 
     Parameters

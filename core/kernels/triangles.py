@@ -16,6 +16,7 @@ edges count.
 from typing import NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..validation import as_query_points
 from .vectors import cross3, dot3, gather, least_aligned_axis, set_rows, sub3
@@ -239,7 +240,7 @@ class TriangleFrames:
         return gather(weights, gather(_FRAME_CORNERS.T, self.first_corner[t], axis=1) * count + np.arange(count))
 
 
-def closest_points_on_triangles(points, a, b, c):
+def closest_points_on_triangles(points: ArrayLike, a: ArrayLike, b: ArrayLike, c: ArrayLike) -> TrianglePoints:
     """Exact closest point on triangle ``(a[i], b[i], c[i])`` to ``points[i]``.
 
     Parameters

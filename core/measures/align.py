@@ -2,10 +2,15 @@
 closest points on the triangles, not on a sampled copy of the mesh.
 """
 
+from __future__ import annotations
+
 from dataclasses import dataclass, field
 from itertools import product
 
+from typing import Any, Callable, Optional
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..structures.search_structure import SearchStructure
 from ..validation import as_points
@@ -67,8 +72,10 @@ class AlignResult:
     poor: bool = False
 
 
-def align(source_points, structure, method="point_to_plane", scale=False, max_distance=None, overlap=1.0,
-          max_iterations=100, tolerance=1e-10, initial=None, principal_axes=False, progress=None):
+def align(source_points: ArrayLike, structure: SearchStructure, method: str = "point_to_plane", scale: bool = False,
+          max_distance: Optional[float] = None, overlap: float = 1.0, max_iterations: int = 100,
+          tolerance: float = 1e-10, initial: Optional[ArrayLike] = None, principal_axes: bool = False,
+          progress: Optional[Callable[[int, int], Any]] = None) -> AlignResult:
     """Align ``source_points`` to the surface of ``structure`` by iterative closest points.
 
     Parameters

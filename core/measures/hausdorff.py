@@ -1,9 +1,14 @@
 """Two-way Hausdorff distance between two triangle meshes."""
 
+from __future__ import annotations
+
 from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+from ..structures.search_structure import SearchStructure
 
 from ..validation import as_points, check_count, check_length
 
@@ -56,7 +61,8 @@ class HausdorffResult:
     closest_approach_bound: Optional[float] = None
 
     @classmethod
-    def from_distances(cls, samples_a, forward, samples_b, backward, covering_a=None, covering_b=None):
+    def from_distances(cls, samples_a: ArrayLike, forward: ArrayLike, samples_b: ArrayLike, backward: ArrayLike,
+                       covering_a: Optional[float] = None, covering_b: Optional[float] = None) -> HausdorffResult:
         """The result from each sample's distance to the other surface (``forward``
         (k,) for ``samples_a`` (k, 3), ``backward`` for ``samples_b``), found by any
         search: what :func:`hausdorff` returns for the same distances. ``covering_a``
@@ -82,7 +88,8 @@ class HausdorffResult:
                    samples_a[i], samples_b[j], *bounds, symmetric_bound, min(nearest), approach_bound)
 
 
-def hausdorff(structure_a, structure_b, samples_a=None, samples_b=None, subdivisions=1):
+def hausdorff(structure_a: SearchStructure, structure_b: SearchStructure, samples_a: Optional[ArrayLike] = None,
+              samples_b: Optional[ArrayLike] = None, subdivisions: int = 1) -> HausdorffResult:
     """Two-way Hausdorff distance between the surfaces of two mesh structures.
 
     Each direction takes the largest exact distance from the samples of one mesh to the
@@ -114,7 +121,7 @@ def hausdorff(structure_a, structure_b, samples_a=None, samples_b=None, subdivis
                                           b, structure_a.closest_points(b).distances, covering_a, covering_b)
 
 
-def hausdorff_samples(structure, subdivisions=1):
+def hausdorff_samples(structure: SearchStructure, subdivisions: int = 1) -> tuple[np.ndarray, float]:
     """The default samples of :func:`hausdorff` on a mesh structure, and how densely
     they cover its surface.
 

@@ -1,9 +1,15 @@
 """Summary statistics of point-to-surface distances."""
 
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 
-def distance_statistics(distances, max_distance=None, bands=()):
+def distance_statistics(distances: ArrayLike, max_distance: Optional[float] = None,
+                        bands: Sequence[float] = ()) -> dict:
     """Summarise distances the way the measure tools report them.
 
     Parameters
@@ -53,7 +59,7 @@ def distance_statistics(distances, max_distance=None, bands=()):
     return {**summary, **{name: float(v) for name, v in zip(names, values)}}
 
 
-def worst_spots(points, distances, count, radius):
+def worst_spots(points: ArrayLike, distances: ArrayLike, count: int, radius: float) -> NDArray[np.int64]:
     """The worst deviations, one per place: indices of up to ``count`` points, largest
     ``|distance|`` first, each the worst point within ``radius`` of itself among those not
     already taken (greedy suppression: a spot's neighbours within ``radius`` are passed

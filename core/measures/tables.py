@@ -1,11 +1,16 @@
 """Histograms and per-vertex CSV tables of measured distances."""
 
+from __future__ import annotations
+
 import io
 
+from typing import Optional, Sequence
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 
-def histogram(values, low, high, bins=20):
+def histogram(values: ArrayLike, low: float, high: float, bins: int = 20) -> tuple[np.ndarray, np.ndarray]:
     """Counts (bins,) and edges (bins + 1,) of the finite values over [low, high] (clamped in)."""
     values = np.asarray(values)
     values = np.clip(values[np.isfinite(values)], low, high)
@@ -13,8 +18,9 @@ def histogram(values, low, high, bins=20):
     return counts, edges
 
 
-def csv_table(indices, positions, closest, distances, items, item_name="triangle", targets=None, columns=(),
-              offsets=None):
+def csv_table(indices: ArrayLike, positions: ArrayLike, closest: ArrayLike, distances: ArrayLike, items: ArrayLike,
+              item_name: str = "triangle", targets: Optional[Sequence[str]] = None,
+              columns: Sequence[tuple[str, ArrayLike]] = (), offsets: Optional[ArrayLike] = None) -> str:
     """Per-vertex CSV text: index, world position, closest point, distance, the index of
     the item matched, in a column named ``item_name`` (triangle, edge or vertex), then
     ``columns``, ``(name, ints (n,))`` pairs, with ``offsets`` (n, 3) the columns dx, dy,
@@ -39,7 +45,7 @@ def csv_table(indices, positions, closest, distances, items, item_name="triangle
     return ",".join(names + ["target"]) + "\n" + body
 
 
-def statistics_table(names, summaries):
+def statistics_table(names: Sequence[str], summaries: Sequence[dict]) -> str:
     """CSV text with one row per measured object: its name (quoted), then the fields of
     its ``distance_statistics`` summary (count, beyond, min, max, mean, median, rms, std,
     p95, and each band's fraction as ``within_<tolerance>``); empty where a field is None.

@@ -1,5 +1,7 @@
 """The seed's bucket grid ("simple spatial sort"): a uniform grid of cells."""
 
+from __future__ import annotations
+
 import numpy as np
 
 from ..kernels.boxes import box_table, squared_box_distance
@@ -106,7 +108,7 @@ class BucketGrid(SearchStructure):
     def _lower_bound(self, px, py, pz, nodes, slack):
         return squared_box_distance(px, py, pz, self.bounds, nodes, slack)
 
-    def cells(self, depth):
+    def cells(self, depth: int) -> np.ndarray:
         """The grid cells of the nodes at ``depth`` (cubes, the finest grid at the
         deepest level), as ``(k, 8, 3)`` world-space corners like ``node_boxes``."""
         nodes = self.tree.level(int(depth))

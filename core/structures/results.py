@@ -1,5 +1,7 @@
 """What queries return: closest points, and the items within reach of each point."""
 
+from __future__ import annotations
+
 from dataclasses import dataclass
 from typing import Optional
 
@@ -32,11 +34,11 @@ class ClosestPoints:
     barycentric: Optional[np.ndarray]
 
     @property
-    def found(self):
+    def found(self) -> np.ndarray:
         """Boolean mask, shape (n,): a closest point lies within ``max_distance``."""
         return self.indices >= 0
 
-    def reshaped(self, shape):
+    def reshaped(self, shape: tuple) -> ClosestPoints:
         """The same answers for points of leading shape ``shape``: arrays (...) and (..., 3)."""
         shape = tuple(shape)
         return ClosestPoints(points=self.points.reshape(shape + (3,)), distances=self.distances.reshape(shape),
@@ -75,12 +77,12 @@ class ItemsWithin:
     shape: Optional[tuple] = None
 
     @property
-    def counts(self):
+    def counts(self) -> np.ndarray:
         """Pairs per query point, shape (n,) (the points' leading shape), int64."""
         counts = np.diff(self.offsets)
         return counts if self.shape is None else counts.reshape(self.shape)
 
     @property
-    def queries(self):
+    def queries(self) -> np.ndarray:
         """The query point of each pair (its row in C order), shape (k,), int64."""
         return np.repeat(np.arange(len(self.offsets) - 1), np.diff(self.offsets))

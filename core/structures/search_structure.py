@@ -1,8 +1,12 @@
 """The interface every search structure implements, and what they share."""
 
+from __future__ import annotations
+
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any, Callable, Generator, Optional, Union
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .. import dask_arrays
 from ..dask_arrays import is_dask_array
@@ -20,6 +24,10 @@ from ..validation import (as_max_distance, as_points, as_query_points, as_triang
                           largest_magnitude, per_point)
 from ..version import __version__
 from .results import ClosestPoints, ItemsWithin
+
+
+#: ``progress(done, total)``, called after each block of queries.
+Progress = Callable[[int, int], Any]
 
 
 class SearchStructure:
@@ -45,12 +53,13 @@ class SearchStructure:
     #: The option that sets how many items a leaf (or a cell) holds, or None.
     leaf_option = None
 
-    def __init__(self, vertices, triangles=None, **options):
+    def __init__(self, vertices: ArrayLike, triangles: Optional[ArrayLike] = None, **options: Any) -> None:
         for _ in self._construct(vertices, triangles, options):
             pass
 
     @classmethod
-    def build_in_steps(cls, vertices, triangles=None, **options):
+    def build_in_steps(cls, vertices: ArrayLike, triangles: Optional[ArrayLike] = None,
+                       **options: Any) -> Generator[float, None, SearchStructure]:
         """Build the structure a stage at a time, for callers that must stay responsive
         (an interactive tool answering Esc): ``cls(vertices, triangles, **options)``
         built as a generator that yields the estimated fraction done (a float from 0
@@ -119,48 +128,50 @@ class SearchStructure:
         self.__dict__.update(state)
 
     @property
-    def is_mesh(self):
+    def is_mesh(self) -> bool:
         """True when searching triangles, False for a point cloud."""
         return self._triangles is not None
 
     @property
-    def item_count(self):
+    def item_count(self) -> int:
         """Number of triangles (or cloud points)."""
         return len(self._order)
 
     @property
-    def extent(self):
+    def extent(self) -> float:
         """Largest coordinate magnitude of the vertices relative to ``origin``."""
         return self._extent
 
     @property
-    def triangles(self):
+    def triangles(self) -> Optional[NDArray[np.integer]]:
         """The triangles as given (checked, int64), shape (m, 3); None for a point cloud."""
         return self._triangles
 
     @property
-    def items(self):
+    def items(self) -> Union[TriangleItems, PointItems]:
         """What is searched, in leaf order and relative to ``origin``: ``TriangleItems``
         (``vertices``, ``triangles``, ``corners``, ``frames``) or ``PointItems``."""
         return self._items
 
     @property
-    def leaf_order(self):
+    def leaf_order(self) -> NDArray[np.int64]:
         """Index of each triangle (or point) of ``items``, in leaf order, shape (m,)."""
         return self._order
 
     @property
-    def leaf_positions(self):
+    def leaf_positions(self) -> NDArray[np.int64]:
         """Position in leaf order (in ``items``) of each triangle or point, shape (m,)."""
         return self._inverse
 
-    def derived(self, name, compute):
+    def derived(self, name: str, compute: Callable[[], Any]) -> Any:
         """``compute()``, once per set of vertices: tables derived from the items (the
         signed distances' pseudo-normals, the winding numbers' dipoles) live as long as
         they do and go with a refit."""
         return self._items.derived(name, compute)
 
-    def closest_points(self, points, max_distance=None, normals=None, progress=None, workers=1):
+    def closest_points(self, points: ArrayLike, max_distance: Optional[ArrayLike] = None,
+                       normals: Optional[ArrayLike] = None, progress: Optional[Progress] = None,
+                       workers: int = 1) -> ClosestPoints:
         """Closest point on the surface (or in the cloud) for each query point.
 
         Parameters
@@ -200,7 +211,8 @@ class SearchStructure:
                 raise ValueError(f"normals must have the points' shape {shape + (3,)}; got {normals_shape + (3,)}")
         return self._search(points, per_point(max_distance, shape), normals, progress, workers).reshaped(shape)
 
-    def signed_distances(self, points, method="pseudonormal", max_distance=None):
+    def signed_distances(self, points: ArrayLike, method: str = "pseudonormal",
+                         max_distance: Optional[ArrayLike] = None) -> ClosestPoints:
         """Like :meth:`closest_points`, with ``distances`` signed: positive outside,
         negative inside (meshes only).
 
@@ -219,7 +231,7 @@ class SearchStructure:
         points, shape = as_query_points("points", points)
         return signed_distances(self, points, method, per_point(max_distance, shape)).reshaped(shape)
 
-    def winding_numbers(self, points, tolerance=1e-3):
+    def winding_numbers(self, points: ArrayLike, tolerance: float = 1e-3) -> NDArray[np.float64]:
         """Generalised winding number of the mesh at each point, within ``tolerance`` of
         the exact sum of the triangles' solid angles (about 1 inside a closed,
         outward-oriented mesh, 0 outside, fractional near holes).
@@ -245,7 +257,7 @@ class SearchStructure:
         points, shape = as_query_points("points", points)
         return winding_numbers(self, points, tolerance).reshape(shape)
 
-    def contains(self, points):
+    def contains(self, points: ArrayLike) -> NDArray[np.bool_]:
         """Whether each point lies inside the mesh: its generalised winding number is
         above one half, as libigl's and Open3D's occupancy give it.
 
@@ -267,7 +279,8 @@ class SearchStructure:
 
         return self.winding_numbers(points, SIGN_TOLERANCE) > 0.5
 
-    def closest_features(self, points, max_distance=None):
+    def closest_features(self, points: ArrayLike, max_distance: Optional[ArrayLike] = None
+                         ) -> tuple[ClosestPoints, NDArray[np.int64]]:
         """:meth:`closest_points` (meshes), and the feature each closest point lies on.
 
         Returns
@@ -333,7 +346,8 @@ class SearchStructure:
                 pool.shutdown(cancel_futures=True)
         return (result, pairs) if features else result
 
-    def within_distance(self, points, max_distance, nearest_first=False, progress=None):
+    def within_distance(self, points: ArrayLike, max_distance: ArrayLike, nearest_first: bool = False,
+                        progress: Optional[Progress] = None) -> ItemsWithin:
         """Every triangle (or cloud point) within ``max_distance`` of each query point.
 
         Parameters
@@ -375,7 +389,8 @@ class SearchStructure:
             blocks.append((block, np.bincount(iq, minlength=len(block)), ids, distances, closest, weights))
         return self._pairs_by_point(blocks, n, shape)
 
-    def count_within(self, points, max_distance, progress=None):
+    def count_within(self, points: ArrayLike, max_distance: ArrayLike,
+                     progress: Optional[Progress] = None) -> NDArray[np.int64]:
         """How many triangles (or cloud points) lie within ``max_distance`` of each point:
         ``within_distance(points, max_distance).counts`` without holding the pairs.
 
@@ -431,7 +446,8 @@ class SearchStructure:
         local = np.subtract(points.T, self.origin[:, None], order="C")
         return points, limit_sq, local, morton_order(local)
 
-    def k_closest(self, points, k, max_distance=None, progress=None):
+    def k_closest(self, points: ArrayLike, k: int, max_distance: Optional[ArrayLike] = None,
+                  progress: Optional[Progress] = None) -> ClosestPoints:
         """The ``k`` closest triangles (or cloud points) to each query point, nearest first.
 
         Parameters
@@ -523,7 +539,7 @@ class SearchStructure:
         return SearchedTree(self.tree, self._items, self._order, self._lower_bound, self._extent,
                             self._seed_side, self._anchors)
 
-    def refit(self, vertices, triangles=None, tight=False):
+    def refit(self, vertices: ArrayLike, triangles: Optional[ArrayLike] = None, tight: bool = False) -> None:
         """Move the vertices (same count) and update the bounds.
 
         The tree keeps its topology and node frames; only the bounds are refitted, so
@@ -552,7 +568,8 @@ class SearchStructure:
         for _ in self.refit_in_steps(vertices, triangles, tight):
             pass
 
-    def refit_in_steps(self, vertices, triangles=None, tight=False):
+    def refit_in_steps(self, vertices: ArrayLike, triangles: Optional[ArrayLike] = None,
+                       tight: bool = False) -> Generator[float, None, None]:
         """:meth:`refit` a stage at a time (see :meth:`build_in_steps`): a generator that
         yields the estimated fraction done after the triangles' tables are made (at
         1M triangles the bounds' fit after them took about 0.3 s). The input is checked
@@ -597,7 +614,7 @@ class SearchStructure:
         if not self._refit_done:
             raise RuntimeError(f"This {type(self).__name__}'s refit was stopped part-way: refit it again, or build a new one")
 
-    def face_normals(self, indices):
+    def face_normals(self, indices: ArrayLike) -> NDArray[np.float64]:
         """Unit normals of triangles ``indices`` (mesh only), any shape (...): shape (..., 3).
 
         Degenerate triangles get an arbitrary unit vector.
@@ -607,7 +624,7 @@ class SearchStructure:
         indices = np.asarray(indices)
         return self._items.frames.normals_of(self._inverse[indices.reshape(-1)]).T.reshape(indices.shape + (3,))
 
-    def surface_samples(self):
+    def surface_samples(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Points spread over the surface with weights: triangle centroids and areas
         (cloud points and ones for a point cloud), world space."""
         if not self.is_mesh:
@@ -616,7 +633,7 @@ class SearchStructure:
         areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
         return (a + b + c) / 3.0 + self.origin, areas + 1e-300
 
-    def node_boxes(self, depth):
+    def node_boxes(self, depth: int) -> NDArray[np.float64]:
         """Boxes of the nodes at ``depth`` (root is 0), for drawing.
 
         Returns

@@ -1,12 +1,16 @@
 """What structures built on the triangles' bounding spheres share."""
 
+from __future__ import annotations
+
+import numpy as np
+
 from ..kernels.spheres import item_spheres
 
 
 class SphereAccess:
     """For structures built on the triangles' bounding spheres."""
 
-    def spheres(self):
+    def spheres(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounding sphere of every triangle in triangle order, world space.
 
         Returns

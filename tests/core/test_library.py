@@ -34,3 +34,46 @@ def test_importing_it_never_imports_bpy():
     run = subprocess.run([sys.executable, "-c", script, str(ROOT / "tests")], capture_output=True, text=True,
                          check=True, env={**os.environ, "PYTHONPATH": ""})
     assert run.stdout.strip() == "[]"
+
+
+def public_callables():
+    """Every public function of the API and every public method and property of its
+    classes (their own and what they inherit from the core), by qualified name."""
+    import inspect
+
+    seen = {}
+    for name in closest_surface.__all__:
+        value = getattr(closest_surface, name)
+        if inspect.isfunction(value):
+            seen[value.__qualname__] = value
+        elif inspect.isclass(value):
+            for cls in value.__mro__:
+                if not cls.__module__.startswith("closest_surface"):
+                    continue
+                for attribute, member in vars(cls).items():
+                    if attribute.startswith("_") and attribute != "__init__":
+                        continue
+                    member = member.fget if isinstance(member, property) else getattr(member, "__func__", member)
+                    if inspect.isfunction(member) and member.__module__.startswith("closest_surface"):
+                        seen[member.__qualname__] = member
+    return seen
+
+
+def test_the_public_api_is_type_hinted_and_marked_typed():
+    import inspect
+    import typing
+
+    callables = public_callables()
+    assert {"SearchStructure.closest_points", "SearchStructure.k_closest", "closest_points_on_triangles",
+            "align", "ClosestPoints.reshaped"} <= set(callables)
+    missing = []
+    for name, function in callables.items():
+        signature = inspect.signature(function)
+        hints = typing.get_type_hints(function)  # every annotation resolves
+        for parameter in list(signature.parameters.values())[1 if "." in name else 0:]:
+            if parameter.name not in hints:
+                missing.append(f"{name}({parameter.name})")
+        if "return" not in hints:
+            missing.append(f"{name} -> ?")
+    assert not missing, missing
+    assert (Path(closest_surface.__file__).parent / "py.typed").exists()
