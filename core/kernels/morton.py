@@ -54,9 +54,11 @@ def morton_codes(columns, low, extent, bits=MORTON_BITS):
     code = np.zeros(len(columns[0]), dtype=np.uint64)
     extent = extent or 1.0  # every point in one cell
     for k, (column, lo) in enumerate(zip(columns, low)):
-        # Divide first: 1024 / extent overflows for extents below about 1e-302.
-        cell = ((column - lo) / extent * float(1 << bits)).astype(np.intp)
-        np.minimum(cell, (1 << bits) - 1, out=cell)
+        # Divide first: 1024 / extent overflows for extents below about 1e-302. Clipped in
+        # float, before the conversion: a point may lie a rounding outside the cube (a
+        # centroid of corners a subnormal extent apart is rounded to their magnitude's
+        # unit in the last place), far outside in cells, even at infinity.
+        cell = np.clip((column - lo) / extent * float(1 << bits), 0.0, float((1 << bits) - 1)).astype(np.intp)
         code |= gather(_SPREAD_BITS, cell) << np.uint64(k)
     return code
 

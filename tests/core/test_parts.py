@@ -993,3 +993,27 @@ def test_the_normals_filter_keeps_the_facing_triangles_only():
             _, expected, _ = closest_on_mesh(points[i:i + 1], vertices, triangles[keep])
             assert result.distances[i] == pytest.approx(expected[0], rel=1e-12, abs=1e-12)
             assert keep[result.indices[i]]
+
+
+def test_centroids_a_rounding_outside_a_subnormal_box_get_the_edge_cells():
+    # Three corners 1e-308 apart at x = y = 48 (the mesh's centre at 0, so the local
+    # coordinates keep them): their centroid rounds to 48 - 7e-15, some 1e293 cells
+    # outside the cube the cells span. Unclipped, the cell index converted to
+    # INT_MIN and numpy's take(mode="wrap") looped for hours; in a child process, so a
+    # hang fails the test instead of stopping the run.
+    x = 47.99954109406666
+    script = f"""
+import sys; sys.path.insert(0, {str(Path(__file__).resolve().parents[1])!r})
+import core_package; core_package.use_source_unless_installed()
+import numpy as np, closest_surface as core
+vertices = np.array([[-{x!r}, -{x!r}, 0], [{x!r}, {x!r}, 0], [{x!r}, {x!r}, 1.1125369292536007e-308], [{x!r}, {x!r}, 0]])
+for structure_cls in core.STRUCTURES.values():
+    print(float(structure_cls(vertices, [[1, 2, 3]]).closest_points([{x!r}, {x!r}, 1.0]).distances))
+codes = core.kernels.morton.morton_codes([np.array([-1e300, 0.5, 1e300, np.inf])] * 3, np.zeros(3), 1.0)
+print(codes.tolist())
+"""
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
+    lines = run.stdout.splitlines()
+    assert lines[:5] == ["1.0"] * 5
+    middle = int(core.kernels.morton.morton_codes([np.array([0.5])] * 3, np.zeros(3), 1.0)[0])
+    assert lines[5] == str([0, middle, 2**30 - 1, 2**30 - 1])  # outside: the first and the last cells
