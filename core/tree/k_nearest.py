@@ -1,9 +1,10 @@
 """The k nearest items to every query: the fixed-reach traversal, with a reach that
 holds k items for sure.
 
-Each query's reach is bounded first by k items near it: the greedy descent gives its
-leaf, and the k items around that leaf in leaf order (which keeps near items together)
-are measured exactly; the k-th nearest item lies no farther than the farthest of them.
+Each query's reach is bounded first by items near it: the greedy descent gives its
+leaf, and the few times k items around that leaf in leaf order (which keeps near items
+together) are measured exactly; the k-th nearest item lies no farther than the k-th
+nearest of them.
 Every item within that reach is then found by :func:`within.within`, and each query
 keeps its k nearest, and the items within rounding of the k-th.
 """
@@ -16,6 +17,9 @@ from ..kernels.vectors import gather
 from ..validation import largest_magnitude
 from .nearest import descend
 from .within import order_nearest_first, within
+
+#: The items around a query's seed leaf measured for its reach, in multiples of k.
+WINDOW = 4
 
 
 def k_nearest(searched, block, k):
@@ -52,17 +56,22 @@ def k_nearest(searched, block, k):
 
 def window_reach_sq(searched, block, k):
     """Per query, a squared distance within which ``k`` items lie for sure (inf where
-    there are fewer): the farthest of the ``k`` leaf-order items around its seed leaf."""
+    there are fewer): the k-th nearest of the ``WINDOW * k`` leaf-order items around its
+    seed leaf (k consecutive items spanned splits of the tree and reached some 3.5 times
+    as far as the k-th nearest item for k = 16 in a cloud: 700 items within reach a
+    query instead of 80)."""
     items, tree = searched.items, searched.tree
     if items.count < k:
         return np.full(block.count, np.inf)
+    width = min(items.count, WINDOW * k)
     leaf, _ = descend(searched, block)
-    start = np.clip(gather(tree.item_start, leaf) + gather(tree.item_count, leaf) // 2 - k // 2, 0, items.count - k)
-    iq = np.repeat(np.arange(block.count), k)
-    pos = np.repeat(start, k) + np.tile(np.arange(k), block.count)
+    start = np.clip(gather(tree.item_start, leaf) + gather(tree.item_count, leaf) // 2 - width // 2, 0,
+                    items.count - width)
+    iq = np.repeat(np.arange(block.count), width)
+    pos = np.repeat(start, width) + np.tile(np.arange(width), block.count)
     sq = items.squared_distances(gather(block.px, iq), gather(block.py, iq), gather(block.pz, iq), pos)
-    farthest = sq.reshape(block.count, k).max(axis=1)
+    kth = np.partition(sq.reshape(block.count, width), k - 1, axis=1)[:, k - 1]
     # Margins for the other rounding of the same distances by ``within`` (relative, and
     # absolute for a query on an item).
     scale = 1e-12 * (searched.extent + max(largest_magnitude(c) for c in (block.px, block.py, block.pz)))
-    return farthest * (1.0 + 1e-9) + scale * scale
+    return kth * (1.0 + 1e-9) + scale * scale

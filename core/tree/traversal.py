@@ -6,7 +6,8 @@ query's reach, or a node near enough not to be summed whole), takes the kept lea
 items, and may tighten its reach between levels. The collectors are the result sets:
 ``nearest.NearestCollector`` (the nearest item, with a shrinking bound),
 ``within.WithinCollector`` (every item within a fixed reach) and
-``measures.winding.WindingCollector`` (winding numbers, far nodes accepted whole).
+``measures.winding.WindingCollector`` (winding numbers, nodes whose expansion is
+within the tolerance accepted whole).
 
 A collector provides::
 
