@@ -327,7 +327,9 @@ class SearchStructure:
             best_sq, best_id = nearest(searched, QueryBlock.of(searched, px, py, pz, limit_sq[block], block_normals))
             # Answered while the block is in cache: 12-22% less time than answering all
             # points at the end.
-            self._answer_block(result, pairs, block, best_sq, best_id, points, block, px, py, pz, lowest=True)
+            # (Facing triangles only: the lowest on a vertex need not face the query's way.)
+            self._answer_block(result, pairs, block, best_sq, best_id, points, block, px, py, pz,
+                               lowest=normals is None)
             return len(block)
 
         done = 0

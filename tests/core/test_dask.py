@@ -20,9 +20,17 @@ SETUP = Path(__file__).resolve().parents[1] / "dask_worker_setup.py"
 
 @pytest.fixture(scope="module")
 def client():
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                      preload=[str(SETUP)]) as cluster, Client(cluster) as client:
-        yield client
+    # distributed sets MALLOC_TRIM_THRESHOLD_, PYTHONHASHSEED and thread counts in this
+    # process's environment for its workers, which the processes later tests start
+    # would inherit: put it back as it was.
+    environment = dict(os.environ)
+    try:
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                          preload=[str(SETUP)]) as cluster, Client(cluster) as client:
+            yield client
+    finally:
+        os.environ.clear()
+        os.environ.update(environment)
 
 
 @pytest.fixture(scope="module")
