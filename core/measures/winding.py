@@ -33,8 +33,8 @@ from ..validation import check_length
 DEFAULT_TOLERANCE = 1e-3
 #: The tolerance inside-or-outside is decided with (``contains``, signed distances by
 #: winding number): the answer is the exact sum's wherever that is more than this from
-#: 1/2, so always on a closed mesh. Cheaper than the default: 144 against 1780 us a
-#: point on the Stanford bunny (70k triangles).
+#: 1/2, so always on a closed mesh. Cheaper than the default: 147 against 2313 us a
+#: point on the Stanford bunny (69k triangles; docs/benchmarks.md).
 SIGN_TOLERANCE = 0.25
 
 

@@ -57,9 +57,8 @@ def k_nearest(searched, block, k):
 def window_reach_sq(searched, block, k):
     """Per query, a squared distance within which ``k`` items lie for sure (inf where
     there are fewer): the k-th nearest of the ``WINDOW * k`` leaf-order items around its
-    seed leaf (k consecutive items spanned splits of the tree and reached some 3.5 times
-    as far as the k-th nearest item for k = 16 in a cloud: 700 items within reach a
-    query instead of 80)."""
+    seed leaf (the farthest of k consecutive items, which span splits of the tree, put
+    700 items within reach a query for k = 16 in a cloud; this, 40)."""
     items, tree = searched.items, searched.tree
     if items.count < k:
         return np.full(block.count, np.inf)
