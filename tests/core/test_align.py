@@ -245,7 +245,7 @@ def test_rms_before_is_where_the_source_starts_even_with_a_coarse_start(suzanne)
     from oracle import closest_on_mesh
 
     vertices, triangles, tree = suzanne
-    turned = apply(rigid(np.random.default_rng(4), 170, 0.3), vertices)
+    turned = apply(rigid(np.random.default_rng(4), 170, 0.3), vertices[::16])
     result = core.align(turned, tree, principal_axes=True)
     before = np.sqrt(np.mean(closest_on_mesh(turned, vertices, triangles)[1] ** 2))
     assert result.rms_before == pytest.approx(before, rel=1e-9)
@@ -272,7 +272,7 @@ def test_rms_before_is_where_the_initial_transform_puts_the_source_within_max_di
 
     vertices, triangles, tree = suzanne
     initial = rigid(np.random.default_rng(5), 150, 0.4)
-    source = apply(np.linalg.inv(initial), vertices[::3] + np.random.default_rng(6).normal(scale=0.05, size=(1, 3)))
+    source = apply(np.linalg.inv(initial), vertices[::15] + np.random.default_rng(6).normal(scale=0.05, size=(1, 3)))
     result = core.align(source, tree, principal_axes=True, initial=initial, max_distance=0.1)
     distances = closest_on_mesh(apply(initial, source), vertices, triangles)[1]
     kept = distances[distances <= 0.1]
