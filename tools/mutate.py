@@ -58,10 +58,14 @@ TESTS = {
     "core/measures/hausdorff.py": ["tests/core/test_signed.py", "tests/core/test_parts.py"],
     "core/measures/statistics.py": ["tests/core/test_statistics.py", "tests/core/test_parts.py"],
     "core/measures/tables.py": ["tests/core/test_tables.py"],
-    "core/validation.py": ["tests/core/test_validation.py", "tests/core/test_bounds.py"],
+    "core/validation.py": ["tests/core/test_validation.py", "tests/core/test_bounds.py", "tests/core/test_shapes.py"],
+    "core/dask_arrays.py": ["tests/core/test_dask.py"],
+    "core/tree/k_nearest.py": ["tests/core/test_k_closest.py"],
     **{f"core/tree/{name}.py": FAST for name in ("build", "flat_tree", "items", "nearest", "queries", "traversal",
                                                  "within")},
-    **{f"core/structures/{name}.py": FAST for name in ("results", "search_structure", "sphere_access")},
+    **{f"core/structures/{name}.py": FAST + ["tests/core/test_shapes.py", "tests/core/test_k_closest.py"]
+       for name in ("results", "search_structure")},
+    "core/structures/sphere_access.py": FAST,
     # The add-on (--addon): option handling, write-back, undo and the command line's exit
     # codes, with the Blender tests that walk them.
     "addon/operators/properties.py": ["tests/blender/test_reliability.py", "tests/blender/test_operators.py",
@@ -120,7 +124,7 @@ def scratch(module, output):
         shutil.copytree(ROOT / "core", folder / "closest_surface", ignore=ignore)
         for part in ("tools", "tests/core"):
             shutil.copytree(ROOT / part, folder / part, ignore=ignore)
-        for name in ("conftest.py", "core_package.py", "oracle.py", "meshes.py"):
+        for name in ("conftest.py", "core_package.py", "oracle.py", "meshes.py", "dask_worker_setup.py"):
             shutil.copy(ROOT / "tests" / name, folder / "tests" / name)
         also_copy = ["closest_surface/", "tools/", "tests/"]
     # One value a line: mutmut passes each line to pytest as one argument.
