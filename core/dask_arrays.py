@@ -13,7 +13,8 @@ computed together, as one array a block, and taken apart lazily: compute the one
 wanted in one call (``dask.compute(result.points, result.distances)``) so that the
 blocks are searched once.
 
-Dask is optional: nothing here imports it until a query is given a dask array.
+Dask is optional: nothing here imports it until a query is given a dask array. The
+options are checked when the query is made; the points, block by block, when computed.
 """
 
 from uuid import uuid4
@@ -21,6 +22,7 @@ from uuid import uuid4
 import numpy as np
 
 from .structures.results import ClosestPoints
+from .validation import check_count, check_length
 
 #: Columns of a block of closest-point answers: the point (3), the distance, the index,
 #: and for meshes the barycentric weights (3).
@@ -34,6 +36,9 @@ def is_dask_array(values):
 
 def closest_points(structure, points, max_distance=None, normals=None, workers=1):
     """:meth:`SearchStructure.closest_points` of a dask array of points."""
+    check_count("workers", workers)
+    if normals is not None and not structure.is_mesh:
+        raise TypeError("normals filter triangles by facing; a point cloud has none: leave normals=None")
     points = _points(points)
     per_point = {"max_distance": max_distance, "normals": normals}
     return _answers(structure, _map(structure, "closest_points", points, per_point, {"workers": workers},
@@ -42,6 +47,12 @@ def closest_points(structure, points, max_distance=None, normals=None, workers=1
 
 def signed_distances(structure, points, method="pseudonormal", max_distance=None):
     """:meth:`SearchStructure.signed_distances` of a dask array of points."""
+    from .measures.signed import METHODS
+
+    if not structure.is_mesh:
+        raise TypeError("signed distances need a mesh (triangles): a point cloud has no inside")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}; got {method!r}")
     points = _points(points)
     return _answers(structure, _map(structure, "signed_distances", points, {"max_distance": max_distance},
                                     {"method": method}, _packed, (_columns(structure),)))
@@ -64,6 +75,9 @@ def count_within(structure, points, max_distance):
 
 def winding_numbers(structure, points, tolerance):
     """:meth:`SearchStructure.winding_numbers` of a dask array of points."""
+    if not structure.is_mesh:
+        raise TypeError("winding numbers need a mesh (triangles)")
+    check_length("tolerance", tolerance)
     points = _points(points)
     return _map(structure, "winding_numbers", points, {}, {"tolerance": tolerance}, None, ())
 

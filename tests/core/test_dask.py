@@ -126,6 +126,22 @@ def test_dask_inputs_are_checked():
         structure.closest_points(da.zeros((10, 3)), max_distance=np.ones(4))
     with pytest.raises(TypeError, match="count_within gives their counts"):
         structure.within_distance(da.zeros((10, 3)), 0.5)
+    # Options are refused when the query is made, as for numpy points.
+    with pytest.raises(ValueError, match="method must be one of"):
+        structure.signed_distances(da.zeros((10, 3)), method="sideways")
+    with pytest.raises(ValueError, match="tolerance must be a number >= 0"):
+        structure.winding_numbers(da.zeros((10, 3)), -1.0)
+    with pytest.raises(ValueError, match="workers must be a whole number >= 1"):
+        structure.closest_points(da.zeros((10, 3)), workers=0)
+    with pytest.raises(ValueError, match="k must be a whole number >= 1"):
+        structure.k_closest(da.zeros((10, 3)), 0)
+    cloud = core.CovarianceTree(np.eye(3))
+    with pytest.raises(TypeError, match="a point cloud has no inside"):
+        cloud.signed_distances(da.zeros((10, 3)))
+    with pytest.raises(TypeError, match="winding numbers need a mesh"):
+        cloud.winding_numbers(da.zeros((10, 3)))
+    with pytest.raises(TypeError, match="a point cloud has none"):
+        cloud.closest_points(da.zeros((10, 3)), normals=np.ones((10, 3)))
     with pytest.raises(ValueError, match="row 3"):  # the block's own checks, when computed
         points = np.zeros((10, 3))
         points[3, 1] = np.nan
