@@ -165,7 +165,7 @@ class SearchStructure:
 
     def derived(self, name: str, compute: Callable[[], Any]) -> Any:
         """``compute()``, once per set of vertices: tables derived from the items (the
-        signed distances' pseudo-normals, the winding numbers' dipoles) live as long as
+        signed distances' pseudo-normals, the winding numbers' expansions) live as long as
         they do and go with a refit."""
         return self._items.derived(name, compute)
 

@@ -32,7 +32,7 @@ class TriangleItems:
 
     def derived(self, name, compute):
         """``compute()``, once: what is derived from these triangles (the signed
-        distances' normal tables, the winding numbers' dipoles) lives as long as they do,
+        distances' normal tables, the winding numbers' expansions) lives as long as they do,
         so a refit, which makes new items, drops it with the old vertices."""
         if name not in self._derived:
             self._derived[name] = compute()
