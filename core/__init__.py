@@ -28,6 +28,7 @@ from .structures.covariance_tree import CovarianceTree
 from .structures.linear_search import LinearSearch
 from .structures.results import ClosestPoints, ItemsWithin
 from .structures.search_structure import SearchStructure
+from .structures.transformed import TransformedStructure
 from .structures.sphere_octree import SphereOctree
 from .structures.sphere_search import SphereSearch
 from .validation import COORDINATE_LIMIT
@@ -43,7 +44,7 @@ DEFAULT_STRUCTURE = CovarianceTree
 __all__ = [
     "AlignResult", "BucketGrid", "COORDINATE_LIMIT", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE",
     "HausdorffResult", "ItemsWithin", "LinearSearch", "STRUCTURES", "SearchStructure", "SphereOctree",
-    "SphereSearch", "TrianglePoints", "__version__", "align", "bounding_spheres", "closest_points_on_triangles",
+    "SphereSearch", "TransformedStructure", "TrianglePoints", "__version__", "align", "bounding_spheres", "closest_points_on_triangles",
     "csv_table", "dask_arrays", "distance_statistics", "hausdorff", "hausdorff_samples", "histogram", "query_order",
     "statistics_table", "worst_spots",
 ]

@@ -155,7 +155,7 @@ def resolve_single_target(operator, context):
 def _world_points(obj, depsgraph):
     """The evaluated vertices (or points) of ``obj`` in world space (a spread subset of large ones)."""
     check_evaluated(obj, depsgraph, "source")
-    vertices, _, _ = read_surface(obj, depsgraph, "POINTS")
+    vertices = read_surface(obj, depsgraph, "POINTS")[0]
     if len(vertices) < 3:
         raise UserError(f"'{obj.name}' has fewer than 3 vertices: nothing to fit")
     if len(vertices) > _MAX_POINTS:

@@ -43,57 +43,104 @@ class TargetSurface:
     Attributes
     ----------
     structure : core.SearchStructure
+        Built (or refitted) over the world-space geometry the object had then.
+    searched : core.SearchStructure or core.TransformedStructure
+        What queries search: the structure, or the structure seen through the rigid
+        move (and uniform scale) of the object since, when that is all that changed.
     element : str
         What of the object is searched: "FACES", "EDGES" or "POINTS".
     build_seconds : float
         Time the build or refit took (0 when the cache was up to date).
+    update : str
+        How the structure last followed the object: "built", "refitted", "moved" (its
+        queries moved into its space) or "kept" (nothing changed).
     refitted : bool
         The structure's last change was a refit to moved vertices, not a build.
     revision : int
         Changes whenever the structure does (built or refitted).
     """
 
-    def __init__(self, obj, element, vertices, triangles, corner_normals, structure, build_seconds):
+    def __init__(self, obj, element, vertices, triangles, corner_normals, placement, structure, build_seconds):
         self.name = obj.name
         self.element = element
         self.triangles = triangles
         self.structure = structure
-        self._take(obj, vertices, corner_normals, build_seconds)
+        self._take(obj, vertices, corner_normals, placement, build_seconds)
         self.refitted = False
+        self.update = "built"
         # Shares are counted from the geometry the tree was built for: many small edits
         # that add up to a large one rebuild it.
         self._built = vertices, triangles
+        self._build_cost = build_seconds
+        self._fresh_query_seconds = None  # a search's time right after the build
+        self._worn = False  # searches after refits cost more than a build would save
 
-    def _take(self, obj, vertices, corner_normals, build_seconds):
+    def _take(self, obj, vertices, corner_normals, placement, build_seconds):
         self.matrix = np.array(obj.matrix_world)  # the transform the world-space structure has
         self.vertices = vertices
+        # A mesh placed once: its object-space vertices and their world matrix (see read_surface).
+        self.placement = placement
         self.corner_normals = corner_normals
+        self.searched = self.structure
         self.build_seconds = build_seconds
         self.revision = next(_revisions)
 
-    def follow(self, obj, vertices, triangles, corner_normals, progress=None):
+    def follow(self, obj, vertices, triangles, corner_normals, placement, progress=None, animated=False):
         """Take the object's current geometry if the counts stayed and at most
         ``REFIT_SHARE`` of the vertices and of the triangles differ from those the
         structure was built for, refitting it; False otherwise (it needs a new one). A
-        generator that yields after each stage of the refit (see :func:`_timed_steps`)."""
+        generator that yields after each stage of the refit (see :func:`_timed_steps`).
+
+        ``animated`` (a frame range, live measurement: every vertex may move each time)
+        refits whatever moved, unless searches after refits came to cost more than a build
+        (see :meth:`note_search`), and where only the object's transform changed, by a
+        rotation, uniform scale and translation, moves the queries instead
+        (``placement``, as :func:`read_surface` gives it, tells so)."""
+        self.update = "kept"
         if len(vertices) != len(self.vertices) or _count(triangles) != _count(self.triangles):
             return False
         same_triangles = triangles is None or np.array_equal(triangles, self.triangles)
         if same_triangles and np.array_equal(vertices, self.vertices):
             self.corner_normals = corner_normals
+            self.searched = self.structure
             self.build_seconds = 0.0
             return True
+        if animated and same_triangles and placement is not None and self.placement is not None and np.array_equal(
+                placement[0], self.placement[0]):
+            try:
+                searched = core.TransformedStructure(self.structure, _relative(self.placement[1], placement[1]))
+            except ValueError:  # a shear, a non-uniform scale or a mirror: distances do not scale alike
+                pass
+            else:
+                self.corner_normals = corner_normals  # read at the new transform
+                self.searched, self.build_seconds, self.update = searched, 0.0, "moved"
+                return True
         built_vertices, built_triangles = self._built
-        moved = np.count_nonzero((vertices != built_vertices).any(axis=1))
-        changed = 0 if same_triangles else np.count_nonzero((triangles != built_triangles).any(axis=1))
-        if moved > REFIT_SHARE * len(vertices) or changed > REFIT_SHARE * _count(triangles):
-            return False
+        if animated:
+            if self._worn:
+                return False
+        else:
+            moved = np.count_nonzero((vertices != built_vertices).any(axis=1))
+            changed = 0 if same_triangles else np.count_nonzero((triangles != built_triangles).any(axis=1))
+            if moved > REFIT_SHARE * len(vertices) or changed > REFIT_SHARE * _count(triangles):
+                return False
         _, seconds = yield from _timed_steps(
             self.structure.refit_in_steps(vertices, None if same_triangles else triangles, tight=True), progress)
         self.triangles = triangles
-        self._take(obj, vertices, corner_normals, seconds)
+        self._take(obj, vertices, corner_normals, placement, seconds)
         self.refitted = True
+        self.update = "refitted"
         return True
+
+    def note_search(self, seconds):
+        """Tell the surface a search of the same points as every time took ``seconds``:
+        once searches after refits cost more over a fresh tree's than its build took,
+        animated follows rebuild (a refit keeps the tree's grouping of the items, which a
+        large deformation makes loose)."""
+        if self.update == "built":
+            self._fresh_query_seconds = seconds
+        elif self._fresh_query_seconds is not None and self.update == "refitted":
+            self._worn = seconds - self._fresh_query_seconds > self._build_cost
 
     @property
     def item_name(self):
@@ -108,6 +155,15 @@ class TargetSurface:
         away = points - closest
         length = np.linalg.norm(away, axis=1, keepdims=True)
         return np.divide(away, length, out=np.zeros_like(away), where=length > 0)
+
+
+def _relative(built, now):
+    """The 4x4 move from world matrix ``built`` to ``now``: ``now @ built^-1``, its last row exact."""
+    linear = now[:3, :3] @ np.linalg.inv(built[:3, :3])
+    moved = np.eye(4)
+    moved[:3, :3] = linear
+    moved[:3, 3] = now[:3, 3] - linear @ built[:3, 3]
+    return moved
 
 
 def _count(triangles):
@@ -187,9 +243,9 @@ def closest_on_surfaces(surfaces, points, max_distance=None, normals=None, progr
         # Each surface searches only within the best distance found on earlier ones.
         bound = np.minimum(limit, np.abs(matches.distances))
         if sign:
-            result = surface.structure.signed_distances(points, method=sign, max_distance=bound)
+            result = surface.searched.signed_distances(points, method=sign, max_distance=bound)
         else:
-            result = surface.structure.closest_points(
+            result = surface.searched.closest_points(
                 points, max_distance=bound, normals=normals, workers=workers,
                 progress=None if progress is None else progress_part(progress, number, len(surfaces)),
             )
@@ -266,18 +322,20 @@ def resolve_targets(context, target="", collection=""):
     return objects
 
 
-def target_surface_steps(context, objects, structure, options, element, role="target", progress=None):
+def target_surface_steps(context, objects, structure, options, element, role="target", progress=None, animated=False):
     """The cached :class:`TargetSurface` of each object, ``structure`` (a name of
     ``core.STRUCTURES``) built with ``options`` over its ``element`` ("FACES", "EDGES"
     or "POINTS"), as a generator that yields after each stage of a build (not at all
     when the cache is up to date) and returns the surfaces, so that a tool answers Esc
     while a large tree is built; ``progress(done, total)`` follows the builds and
-    ``role`` names the objects in messages."""
+    ``role`` names the objects in messages. ``animated`` follows a changed surface as
+    over frames (see :meth:`TargetSurface.follow`)."""
     depsgraph = context.evaluated_depsgraph_get()
     surfaces = []
     for number, obj in enumerate(objects):
         part = None if progress is None else progress_part(progress, number, len(objects))
-        surfaces.append((yield from _target_surface_steps(obj, depsgraph, structure, options, element, role, part)))
+        surfaces.append((yield from _target_surface_steps(obj, depsgraph, structure, options, element, role, part,
+                                                          animated)))
     return surfaces
 
 
@@ -309,8 +367,9 @@ def read_surface(obj, depsgraph, element="FACES"):
         # An instancer's own mesh is not drawn unless it says so (Show Instancer).
         placed.insert(0, _own_mesh(evaluated, element))
     if len(placed) == 1 and len(placed[0][1]) == 1:  # a plain mesh: normals to world space lazily
-        return _place(placed[0][0], placed[0][1][0], element)
-    return _joined([_place_copies(part, matrices, element) for part, matrices in placed], element)
+        (local, _), matrix = placed[0][0], placed[0][1][0]
+        return (*_place(placed[0][0], matrix, element), (local, matrix))
+    return (*_joined([_place_copies(part, matrices, element) for part, matrices in placed], element), None)
 
 
 def _own_mesh(evaluated, element):
@@ -443,16 +502,16 @@ def check_positions(owner, world):
         raise UserError(f"{owner} has vertices beyond +-{core.COORDINATE_LIMIT:g} in world space: scale it down")
 
 
-def _target_surface_steps(obj, depsgraph, structure_name, options, element, role, progress):
+def _target_surface_steps(obj, depsgraph, structure_name, options, element, role, progress, animated):
     """The cached :class:`TargetSurface` of ``obj``'s ``element``, rebuilt when anything
-    changed: a generator that yields after each stage of a build (see
-    :func:`target_surface_steps`)."""
+    changed (refitted or moved as :meth:`TargetSurface.follow` can): a generator that
+    yields after each stage of a build (see :func:`target_surface_steps`)."""
     check_evaluated(obj, depsgraph, role)
     owner = f"The {role} '{obj.name}'"
     # Faces need the inverse transform for their normals; edges and points do not.
     if element == "FACES" and abs(np.linalg.det(np.array(obj.matrix_world)[:3, :3])) < 1e-30:
         raise UserError(f"{owner} has a zero scale: it has no surface to search")
-    vertices, triangles, corner_normals = read_surface(obj, depsgraph, element)
+    vertices, triangles, corner_normals, placement = read_surface(obj, depsgraph, element)
     # Only a target's element is the user's choice.
     is_target = role == "target"
     if element != "POINTS" and len(triangles) == 0:
@@ -468,7 +527,7 @@ def _target_surface_steps(obj, depsgraph, structure_name, options, element, role
     cached = _cache.get(obj.name_full)
     if cached is not None and cached[0] == key:
         try:
-            followed = yield from cached[1].follow(obj, vertices, triangles, corner_normals, progress)
+            followed = yield from cached[1].follow(obj, vertices, triangles, corner_normals, placement, progress, animated)
         except BaseException:  # Esc or a failure during a refit: that tree is neither old nor new
             del _cache[obj.name_full]
             raise
@@ -482,7 +541,7 @@ def _target_surface_steps(obj, depsgraph, structure_name, options, element, role
         del _cache[name]
     structure, seconds = yield from _timed_steps(
         core.STRUCTURES[structure_name].build_in_steps(vertices, triangles, **options), progress)
-    surface = TargetSurface(obj, element, vertices, triangles, corner_normals, structure, seconds)
+    surface = TargetSurface(obj, element, vertices, triangles, corner_normals, placement, structure, seconds)
     _cache[obj.name_full] = (key, surface)
     return surface
 

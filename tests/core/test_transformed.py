@@ -1,0 +1,114 @@
+"""A structure seen through a similarity (TransformedStructure) against brute force on
+the moved items."""
+
+import numpy as np
+import pytest
+
+import closest_surface as core
+from meshes import STRUCTURES, random_mesh, small_leaves, sphere_mesh
+from oracle import closest_on_mesh
+
+
+def similarity(rng, scale):
+    """A random rotation (no mirror) times ``scale``, and a translation, as a 4x4 matrix."""
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q *= np.sign(np.diag(r))
+    if np.linalg.det(q) < 0:
+        q[:, 0] *= -1
+    matrix = np.eye(4)
+    matrix[:3, :3] = scale * q
+    matrix[:3, 3] = rng.normal(size=3) * 10 * scale
+    return matrix
+
+
+def moved(vertices, matrix):
+    return vertices @ matrix[:3, :3].T + matrix[:3, 3]
+
+
+@pytest.mark.parametrize("cls", STRUCTURES)
+@pytest.mark.parametrize("scale", [1.0, 1e-3, 250.0])
+def test_closest_points_equal_brute_force_on_the_moved_mesh(cls, scale):
+    rng = np.random.default_rng(7)
+    vertices, triangles = random_mesh(rng)
+    matrix = similarity(rng, scale)
+    view = core.TransformedStructure(cls(vertices, triangles, **small_leaves(cls)), matrix)
+    world = moved(vertices, matrix)
+    points = world[rng.integers(0, len(world), 300)] + rng.normal(size=(300, 3)) * scale
+    found = view.closest_points(points)
+    closest, distances, _ = closest_on_mesh(points, world, triangles)
+    size = scale * 10
+    np.testing.assert_allclose(found.distances, distances, rtol=0, atol=1e-12 * size)
+    np.testing.assert_allclose(found.points, closest, rtol=0, atol=1e-12 * size)
+    # The items and weights are those of the built mesh, so they place the answer on the moved one.
+    a, b, c = (world[triangles[found.indices, k]] for k in range(3))
+    placed = found.barycentric[:, :1] * a + found.barycentric[:, 1:2] * b + found.barycentric[:, 2:] * c
+    np.testing.assert_allclose(placed, found.points, rtol=0, atol=1e-11 * size)
+
+
+def test_max_distance_and_normals_are_in_the_moved_space():
+    rng = np.random.default_rng(3)
+    vertices, triangles = sphere_mesh(16)
+    matrix = similarity(rng, 4.0)
+    view = core.TransformedStructure(core.CovarianceTree(vertices, triangles), matrix)
+    plain = core.CovarianceTree(moved(vertices, matrix), triangles)
+    directions = rng.normal(size=(400, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    points = matrix[:3, 3] + directions * rng.uniform(0.0, 8.0, (400, 1))
+    limit = rng.uniform(0.0, 4.0, 400)
+    for args in ({"max_distance": 1.5}, {"max_distance": limit}, {"normals": directions},
+                 {"normals": -directions, "max_distance": limit}):
+        found, expected = view.closest_points(points, **args), plain.closest_points(points, **args)
+        np.testing.assert_array_equal(found.found, expected.found)
+        np.testing.assert_allclose(found.distances[found.found], expected.distances[found.found], atol=1e-12)
+    for method in ("pseudonormal", "winding_number"):
+        signed = view.signed_distances(points, method=method, max_distance=limit)
+        expected = plain.signed_distances(points, method=method, max_distance=limit)
+        np.testing.assert_array_equal(np.sign(signed.distances), np.sign(expected.distances))
+        np.testing.assert_allclose(signed.distances, expected.distances, atol=1e-12)
+
+
+def test_shapes_and_clouds():
+    rng = np.random.default_rng(5)
+    cloud = rng.normal(size=(500, 3))
+    matrix = similarity(rng, 2.0)
+    view = core.TransformedStructure(core.CovarianceTree(cloud), matrix)
+    points = rng.normal(size=(4, 5, 3)) * 3
+    found = view.closest_points(points)
+    assert found.distances.shape == (4, 5) and found.points.shape == (4, 5, 3)
+    world = moved(cloud, matrix)
+    brute = np.linalg.norm(points[..., None, :] - world, axis=-1)
+    np.testing.assert_allclose(found.distances, brute.min(axis=-1), atol=1e-12)
+    np.testing.assert_array_equal(found.indices, brute.argmin(axis=-1))
+    with pytest.raises(TypeError, match="normals"):
+        view.closest_points(points, normals=points)
+
+
+@pytest.mark.parametrize("linear, words", [
+    (np.diag([1.0, 1.0, 2.0]), "uniformly"),
+    (np.diag([1.0, 1.0, -1.0]), "mirror"),
+    (np.array([[1.0, 0.3, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]), "shear"),
+    (np.zeros((3, 3)), "uniformly"),
+])
+def test_transforms_that_do_not_keep_distances_alike_are_refused(linear, words):
+    structure = core.LinearSearch(*random_mesh(np.random.default_rng(1), 20, 30))
+    matrix = np.eye(4)
+    matrix[:3, :3] = linear
+    with pytest.raises(ValueError, match=words):
+        core.TransformedStructure(structure, matrix)
+
+
+def test_bad_matrices_and_structures_are_refused():
+    structure = core.LinearSearch(*random_mesh(np.random.default_rng(1), 20, 30))
+    with pytest.raises(ValueError, match="4x4"):
+        core.TransformedStructure(structure, np.eye(3))
+    with pytest.raises(ValueError, match="finite"):
+        core.TransformedStructure(structure, np.full((4, 4), np.nan))
+    perspective = np.eye(4)
+    perspective[3, 2] = 1.0
+    with pytest.raises(ValueError, match="last row"):
+        core.TransformedStructure(structure, perspective)
+    with pytest.raises(TypeError, match="SearchStructure"):
+        core.TransformedStructure(np.eye(3), np.eye(4))
+    view = core.TransformedStructure(structure, np.eye(4))
+    with pytest.raises(ValueError, match="max_distance"):
+        view.closest_points([[0.0, 0.0, 0.0]], max_distance=-1.0)
