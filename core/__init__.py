@@ -20,6 +20,7 @@ from .kernels.morton import query_order
 from .kernels.spheres import bounding_spheres
 from .kernels.triangles import TrianglePoints, closest_points_on_triangles
 from .measures.align import AlignResult, align
+from .measures.frames import FrameSeries
 from .measures.hausdorff import HausdorffResult, hausdorff, hausdorff_samples
 from .measures.statistics import distance_statistics, worst_spots
 from .measures.tables import csv_table, histogram, statistics_table
@@ -42,7 +43,7 @@ STRUCTURES = {
 DEFAULT_STRUCTURE = CovarianceTree
 
 __all__ = [
-    "AlignResult", "BucketGrid", "COORDINATE_LIMIT", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE",
+    "AlignResult", "BucketGrid", "COORDINATE_LIMIT", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "FrameSeries",
     "HausdorffResult", "ItemsWithin", "LinearSearch", "STRUCTURES", "SearchStructure", "SphereOctree",
     "SphereSearch", "TransformedStructure", "TrianglePoints", "__version__", "align", "bounding_spheres", "closest_points_on_triangles",
     "csv_table", "dask_arrays", "distance_statistics", "hausdorff", "hausdorff_samples", "histogram", "query_order",

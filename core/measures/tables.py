@@ -53,13 +53,22 @@ def statistics_table(names: Sequence[str], summaries: Sequence[dict]) -> str:
     fields = ["count", "beyond", "min", "max", "mean", "median", "rms", "std", "p95"]
     tolerances = [band["tolerance"] for band in summaries[0].get("bands", [])] if summaries else []
     header = ["source"] + fields + [f"within_{t:.17g}" for t in tolerances]
-
-    def cell(value):
-        # Counts as integers: a float format would round those beyond 2**53.
-        return "" if value is None else str(value) if isinstance(value, int) else f"{value:.17g}"
-
     lines = [",".join(header)]
     for name, summary in zip(names, summaries):
         values = [summary.get(f) for f in fields] + [band["fraction"] for band in summary.get("bands", [])]
-        lines.append(",".join(['"' + str(name).replace('"', '""') + '"'] + [cell(v) for v in values]))
+        lines.append(",".join([csv_cell(str(name))] + [csv_cell(v) for v in values]))
     return "\n".join(lines) + "\n"
+
+
+def csv_cell(value) -> str:
+    """One CSV cell: empty for None, a text quoted (quotes doubled), an integer as it is
+    (a float format would round those beyond 2**53), a float with 17 significant digits."""
+    if value is None:
+        return ""
+    if isinstance(value, str):
+        return '"' + value.replace('"', '""') + '"'
+    if isinstance(value, (bool, np.bool_)):
+        return str(int(value))
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    return f"{float(value):.17g}"
