@@ -300,3 +300,69 @@ def expected_on(bpy, element, points, target):
     gaps = np.linalg.norm(points[:, None, :] - co[None, :, :], axis=2)
     nearest = np.argmin(gaps, axis=1)
     return co[nearest], gaps[np.arange(len(points)), nearest]
+
+
+def key_frames(owner, path, frames_values, index=-1):
+    """Keyframe ``owner.path`` (element ``index`` of it, if >= 0) to each (frame, value)."""
+    for frame, value in frames_values:
+        if index >= 0:
+            getattr(owner, path)[index] = value
+        else:
+            setattr(owner, path, value)
+        owner.keyframe_insert(path, index=index, frame=frame)
+
+
+def animated_scene(bpy):
+    """A body (sphere) deformed by a shape key, an armature and a subdivision level, moved
+    by its transform, and a cloth (grid) over it whose own location is animated."""
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=1.0, segments=24, ring_count=12)
+    body = bpy.context.object
+    body.name = "Body"
+    body.shape_key_add(name="Basis")
+    bulge = body.shape_key_add(name="Bulge")
+    for k, point in enumerate(bulge.data):
+        point.co = point.co * (1.0 + 0.3 * max(point.co.z, 0.0)) + type(point.co)((0.05 * (k % 3), 0.0, 0.0))
+    group = body.vertex_groups.new(name="Bone")
+    group.add(list(range(len(body.data.vertices))), 1.0, 'REPLACE')
+    armature = bpy.data.objects.new("Rig", bpy.data.armatures.new("Rig"))
+    bpy.context.collection.objects.link(armature)
+    bpy.context.view_layer.objects.active = armature
+    bpy.ops.object.mode_set(mode='EDIT')
+    bone = armature.data.edit_bones.new("Bone")
+    bone.head, bone.tail = (0.0, 0.0, -1.0), (0.0, 0.0, 0.0)
+    bpy.ops.object.mode_set(mode='OBJECT')
+    armature.parent = body  # so that moving the body alone leaves its deformed shape as it was
+    rig = body.modifiers.new("Rig", 'ARMATURE')
+    rig.object = armature
+    subdivision = body.modifiers.new("Subdivision", 'SUBSURF')
+    subdivision.levels = 0
+    pose = armature.pose.bones["Bone"]
+    pose.rotation_mode = 'XYZ'
+    key_frames(body, "location", [(1, 0.0), (2, 0.3)], index=0)
+    key_frames(body, "rotation_euler", [(1, 0.0), (8, 0.7)], index=2)
+    key_frames(body.data.shape_keys.key_blocks["Bulge"], "value", [(1, 0.0), (4, 1.0)])
+    key_frames(pose, "rotation_euler", [(1, 0.0), (5, 0.4)], index=0)
+    key_frames(subdivision, "levels", [(1, 0), (6, 1), (7, 0)])
+    constant_keys(body.animation_data.action)
+    constant_keys(body.data.shape_keys.animation_data.action)
+    constant_keys(armature.animation_data.action)
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=10, y_subdivisions=10, size=2.4, location=(0.0, 0.0, 0.6))
+    cloth = bpy.context.object
+    cloth.name = "Cloth"
+    key_frames(cloth, "location", [(1, 0.6), (3, 0.9), (5, 0.2)], index=2)
+    constant_keys(cloth.animation_data.action)
+    select_only(bpy, cloth)
+    bpy.context.scene.frame_start, bpy.context.scene.frame_end = 1, 9
+    bpy.context.scene.frame_set(3)
+    return body, cloth
+
+
+def constant_keys(action):
+    """Every key of ``action`` held until the next (Blender 5's layered actions keep the
+    curves in channel bags)."""
+    for layer in action.layers:
+        for strip in layer.strips:
+            for bag in strip.channelbags:
+                for curve in bag.fcurves:
+                    for point in curve.keyframe_points:
+                        point.interpolation = 'CONSTANT'

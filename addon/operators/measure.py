@@ -1,5 +1,6 @@
 """Measure distances from vertices to the target surface."""
 
+import copy
 import json
 import time
 from pathlib import Path
@@ -13,25 +14,26 @@ from ... import core
 from ..common import UserError, check_editable
 from ..drawing import colours
 from ..scene import heatmap, output_files, units
-from ..scene.progress import Progress
+from ..scene.progress import Progress, progress_part
 from ..scene.sources import measured_noun, resolve_sources
 from ..scene.surface import closest_in_slices, target_surface_steps
 from ..state import shown, undo_state
 from ..state.settings import scene_settings
 from .operator_base import STEP_POINTS, PointTool, SteppedOperator
-from .properties import LimitProperties, TargetProperties
+from .properties import FrameRangeProperties, LimitProperties, TargetProperties
 
 ATTRIBUTE = "surface_distance"
 CLOSEST_ATTRIBUTE = "surface_closest"
 OFFSET_ATTRIBUTE = "surface_offset"
 #: The last measurement, per source: what the CSV export writes (as undo_state shows it);
 #: its "version" changes whenever it does (the overlay's spots follow it).
-last_measurement = {"rows": [], "summary": None, "message": "", "version": 0}
+#: With a frame range, "series" is its ``core.FrameSeries`` (None otherwise).
+last_measurement = {"rows": [], "summary": None, "message": "", "series": None, "version": 0}
 
 
 def _show_measurement(shown):
     version = last_measurement["version"] + 1
-    last_measurement.update(shown or {"rows": [], "summary": None, "message": ""}, version=version)
+    last_measurement.update(shown or {"rows": [], "summary": None, "message": "", "series": None}, version=version)
 
 
 undo_state.add_part("measurement", _show_measurement)
@@ -74,8 +76,31 @@ class MeasuredSource:
                 rows = self.target == number
                 self.faces[rows] = surface.corner_normals.faces[self.items[rows]]
                 self.loop_triangles[rows] = surface.corner_normals.loop_triangles[self.items[rows]]
+        #: With a frame range, the frame each row comes from (its vertex's worst), else None.
+        self.frames = None
         for array in (self.indices, self.world, self.points, self.distances, self.items):
             array.flags.writeable = False  # shared with the overlay's undo states
+
+    #: The per-vertex arrays, taken whole from the worst frame of each vertex by :meth:`worse_at`.
+    _PER_VERTEX = ("world", "points", "distances", "items", "target", "faces", "loop_triangles", "frames")
+
+    def worse_at(self, later, worse, frame):
+        """This source's rows with those of ``later`` (the same vertices measured at
+        ``frame``) where ``worse`` (k,) says that frame is their worst so far."""
+        if self.frames is None:
+            self.frames = np.full(len(self.indices), frame, dtype=np.int64)
+        if self.targets != later.targets:  # a collection's members can change over frames: number them alike
+            raise UserError(f"The targets changed between frames ({self.targets} and {later.targets}): a frame range "
+                            "needs the same target objects at every frame")
+        later.frames = np.full(len(later.indices), frame, dtype=np.int64)
+        merged = copy.copy(self)
+        for name in self._PER_VERTEX:
+            mine, theirs = getattr(self, name), getattr(later, name)
+            if mine is not None:
+                chosen = np.where(worse.reshape(-1, *[1] * (mine.ndim - 1)), theirs, mine)
+                chosen.flags.writeable = False
+                setattr(merged, name, chosen)
+        return merged
 
 
 # Samples of one surface a Hausdorff distance may search: some 0.5 GB of them, and
@@ -83,7 +108,8 @@ class MeasuredSource:
 MAX_HAUSDORFF_SAMPLES = 20_000_000
 
 
-class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, LimitProperties, bpy.types.Operator):
+class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, LimitProperties, FrameRangeProperties,
+                                 bpy.types.Operator):
     """Measure the distance from vertices (Edit Mode: the selected ones; Object Mode: all of the selected meshes', point clouds' and curves objects') to the target surface, and store it in the 'surface_distance' attribute. Esc cancels"""
 
     bl_idname = "closest_surface.measure"
@@ -155,9 +181,20 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
     histogram_bins: IntProperty(options={'SKIP_SAVE'}, name="Histogram Bins", default=20, soft_min=2, soft_max=200,
                                  description="Bars of the legend's histogram and of the summary's")
 
+    use_keep_frames: BoolProperty(
+        options={'SKIP_SAVE'}, name="Keep Every Frame", default=False,
+        description="With Frame Range: keep every frame's per-vertex distances for export (8 bytes a vertex a frame)",
+    )
+
     cancel_label = "Measurement cancelled"
 
+    def invoke(self, context, event):
+        self.take_scene_frames(context)
+        return SteppedOperator.invoke(self, context, event)
+
     def _steps(self, context, interactive):
+        if self.use_frame_range:
+            return (yield from self._frame_steps(context, interactive))
         start = time.perf_counter()
         bands, targets, sources = self._checked_inputs(context)
         targets, surfaces = yield from self._surface_steps(context, targets)
@@ -197,8 +234,9 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
         scene_settings(context).last_measure = json.dumps(summary)
         return self._finish(context, message, statistics=summary)
 
-    def _checked_inputs(self, context):
-        """The tolerance bands, targets and sources, every option checked before any work."""
+    def _checked_inputs(self, context, warn=True):
+        """The tolerance bands, targets and sources, every option checked before any work
+        (``warn``: report what the sources' modifiers make of them)."""
         # A fixed range also spans the histogram, with or without the heatmap.
         if self.heatmap_range == 'FIXED' and not self.heatmap_max > self.heatmap_min:
             raise UserError("The heatmap's Range Max must be above Range Min")
@@ -208,6 +246,8 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
             bands = units.parse_lengths(context.scene, self.bands, "Tolerance Bands") if self.bands.strip() else []
         except ValueError as error:
             raise UserError(str(error)) from None
+        if self.use_frame_range:
+            self._check_frame_range(context)
         targets = self.targets(context)
         if self.use_hausdorff:
             self._need_faces(context, "The Hausdorff distance between surfaces")
@@ -218,7 +258,7 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
         # Where modifiers make other vertices, the distances can only be stored on the base ones.
         changed = [f"'{s.obj.name}'" for s in sources
                    if s.obj.type == 'MESH' and not (s.edit_mode or s.shown or self.use_base_mesh)]
-        if changed:
+        if changed and warn:
             self.report({'WARNING'}, f"Modifiers of {', '.join(changed)} add or remove vertices: the base vertices were "
                         "measured, as the distances are stored on them")
         for source in sources:  # the distances are written into its mesh
@@ -226,6 +266,94 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
             if self.use_store_closest and source.has_zero_scale():
                 raise UserError(f"'{source.obj.name}' has a zero scale: its own space cannot hold the closest points")
         return bands, targets, sources
+
+    def _check_frame_range(self, context):
+        """A :class:`UserError` for what a frame range cannot do."""
+        if context.mode != 'OBJECT':
+            raise UserError("Frame Range measures in Object Mode: the mesh being edited does not follow the animation; "
+                            "leave Edit Mode")
+        for option, name in ((self.use_hausdorff, "Hausdorff"), (self.use_store_closest, "Store Closest Points"),
+                             (self.use_store_offset, "Store Offsets")):
+            if option:
+                raise UserError(f"{name} is for one frame: turn it (or Frame Range) off; Keep Every Frame keeps "
+                                "each frame's distances")
+        self.frame_numbers(context)
+
+    def _frame_steps(self, context, interactive):
+        """:meth:`_steps` at every frame of the range: the scene set to each frame, the
+        target followed (see ``TargetSurface.follow``, animated), the sources measured,
+        each frame's statistics kept; then, back at the frame the scene was on, each
+        vertex's worst distance over the frames stored and summarised."""
+        start = time.perf_counter()
+        scene = context.scene
+        frames = self.frame_numbers(context)
+        sign = self.sign_method if self.use_signed else None
+        series = core.FrameSeries(signed=bool(sign), keep=self.use_keep_frames)
+        step, workers = STEP_POINTS if interactive else None, scene.closest_surface.threads
+        original, worst_rows, first_sources = (scene.frame_current, scene.frame_subframe), None, None
+        label = f"Measuring frames {frames[0]} to {frames[-1]}" if len(frames) > 1 else f"Measuring frame {frames[0]}"
+        try:
+            with Progress(context, label, announce=True) as progress:
+                for number, frame in enumerate(frames):
+                    scene.frame_set(frame)
+                    bands, targets, sources = self._checked_inputs(context, warn=number == 0)
+                    shape = [(s.obj.name, len(s.indices)) for s in sources]
+                    if first_sources is None:
+                        first_sources = shape
+                    elif shape != first_sources:
+                        raise UserError(f"The sources changed at frame {frame} ({shape}, before {first_sources}): a frame "
+                                        "range measures the same vertices at every frame")
+                    targets, surfaces = yield from self._surface_steps(context, targets, animated=True)
+                    searched, per_source = time.perf_counter(), []
+                    frame_progress = progress_part(progress.update, number, len(frames))
+                    for k, source in enumerate(sources):
+                        per_source.append((source, (yield from closest_in_slices(
+                            surfaces, source.world, step, sign=sign, workers=workers,
+                            progress=progress_part(frame_progress, k, len(sources))))))
+                    seconds = time.perf_counter() - searched
+                    for surface in surfaces:
+                        surface.note_search(seconds)
+                    rows = [MeasuredSource(source.obj.name, source.indices, source.world, matches, targets)
+                            for source, matches in per_source]
+                    distances = np.concatenate([row.distances for row in rows])
+                    summary = core.distance_statistics(distances, self.limit(), bands)
+                    summary.update(_extremes(rows, bool(sign), 0, 0), search_seconds=seconds,
+                                   target_update=" ".join(sorted({surface.update for surface in surfaces})),
+                                   build_seconds=sum(surface.build_seconds for surface in surfaces))
+                    if self.use_select_beyond:
+                        summary["beyond_tolerance"] = int((np.abs(distances) > self.tolerance).sum())
+                    worse = series.add(frame, distances, summary)
+                    starts = np.cumsum([0] + [len(row.indices) for row in rows])
+                    worst_rows = rows if worst_rows is None else [
+                        kept.worse_at(row, worse[starts[k]:starts[k + 1]], frame)
+                        for k, (kept, row) in enumerate(zip(worst_rows, rows))]
+                    if worst_rows is rows:
+                        for row in rows:
+                            row.frames = np.full(len(row.indices), frame, dtype=np.int64)
+        finally:
+            scene.frame_set(original[0], subframe=original[1])
+        signed = bool(sign)
+        distances = series.worst
+        summary = core.distance_statistics(distances, self.limit(), bands)
+        low, high = colours.colour_range(distances, signed, *self._fixed_range())
+        counts, edges = core.histogram(distances, low, high, self.histogram_bins)
+        overview = series.overview(self.tolerance if self.use_select_beyond and signed else None)
+        summary.update(
+            sources=[s.obj.name for s in sources], targets=[t.name for t in targets], signed=signed,
+            sign_method=sign, max_distance=self.limit(), histogram={"counts": counts.tolist(), "edges": edges.tolist()},
+            frame_range=dict(overview, start=frames[0], end=frames[-1], step=frames.step), frames=series.summaries,
+        )
+        summary.update(_extremes(worst_rows, signed, self.worst_count, self.worst_radius))
+        self._store([(source, row) for source, row in zip(sources, worst_rows)], signed, low, high)
+        if self.use_select_beyond:
+            summary["selected_beyond_tolerance"] = int((np.abs(distances) > self.tolerance).sum())
+        summary["seconds"] = time.perf_counter() - start
+        length = units.length_format(context.scene, [summary.get("max") or 0.0], digits=6)
+        message = format_frames(summary, length, measured_noun(sources))
+        self._record_shown(context, sources, worst_rows, summary, message, signed, (low, high, counts), series=series)
+        # The panel shows the range's figures; each frame's are in the result and the export.
+        scene_settings(context).last_measure = json.dumps({k: v for k, v in summary.items() if k != "frames"})
+        return self._finish(context, message, statistics=summary)
 
     def _store(self, per_source, signed, low, high):
         """Write each source's distances (and closest points, offsets, heatmap colours,
@@ -241,9 +369,10 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
             if self.use_select_beyond:
                 source.select(~(np.abs(matches.distances) <= self.tolerance))
 
-    def _record_shown(self, context, sources, rows, summary, message, signed, histogram):
+    def _record_shown(self, context, sources, rows, summary, message, signed, histogram, series=None):
         """Record what the overlay, the legend and Export Measurement show of this
-        measurement, with this operator's undo step."""
+        measurement, with this operator's undo step; a frame range's ``series`` draws no
+        matches (each vertex's lies where it was at its worst frame)."""
         low, high, counts = histogram
         legend_data = None
         if self.use_heatmap:
@@ -252,9 +381,9 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
             labels = [length(v) for v in (low, (low + high) / 2, high)]
             legend_data = shown.LegendData(heatmap.ramp_lut(texture), low, high, counts,
                                            "Signed distance" if signed else "Distance", labels)
-        drawn = {row.name: (row.world, row.points, row.distances) for row in rows}
+        drawn = {} if series is not None else {row.name: (row.world, row.points, row.distances) for row in rows}
         state = dict(matches=shown.matches_with(drawn), legend=legend_data,
-                     measurement={"rows": rows, "summary": summary, "message": message})
+                     measurement={"rows": rows, "summary": summary, "message": message, "series": series})
         if self.use_heatmap:
             state["shading"] = heatmap.show_attribute_colours(context)
             unshown = [f"'{s.obj.name}'" for s in sources if s.obj.type != 'MESH']
@@ -325,6 +454,8 @@ def _extremes(rows, signed, count, radius):
                  "target": row.targets[row.target[local]], "item": int(row.items[local])}
         if row.faces is not None:
             entry["face"] = int(row.faces[local])
+        if row.frames is not None:
+            entry["frame"] = int(row.frames[local])
         return entry
 
     magnitude = np.where(found, np.abs(distances), -np.inf)
@@ -360,6 +491,22 @@ def format_summary(summary, length=None, noun="vertices"):
     return text
 
 
+def format_frames(summary, length, noun="vertices"):
+    """One line for a frame range's report: the frames, the worst one (and, signed, the
+    deepest inside and how many frames went inside beyond the tolerance), then
+    :func:`format_summary` of each vertex's worst distance over them."""
+    frames = summary["frame_range"]
+    text = f"Frames {frames['start']} to {frames['end']}" + (f" by {frames['step']}" if frames["step"] > 1 else "")
+    text += f" ({frames['frame_count']} measured)"
+    if frames["worst_frame"] is not None:
+        text += f": worst at frame {frames['worst_frame']} ({length(frames['worst_distance'])})"
+    if frames.get("deepest_frame") is not None:
+        text += f", deepest inside at frame {frames['deepest_frame']} ({length(frames['deepest_distance'])})"
+    if "frames_inside" in frames:
+        text += f", {len(frames['frames_inside'])} frames inside by more than the tolerance"
+    return f"{text}; worst of each over the frames: {format_summary(summary, length, noun)}"
+
+
 def measurement_files(path):
     """The per-vertex CSV files :func:`write_measurement` writes for ``path`` (one per
     source: with several, ``path``'s stem plus the source's name) and the JSON summary
@@ -372,7 +519,33 @@ def measurement_files(path):
               for row in rows]
     if len(rows) > 1:  # and one row per source
         tables.append(path.with_name(f"{path.stem}_sources{path.suffix}"))
+    if last_measurement["series"] is not None:  # and one row per frame
+        tables.append(path.with_name(f"{path.stem}_frames{path.suffix}"))
     return tables, path.with_suffix(".json")
+
+
+#: What the per-frame table adds to each frame's statistics, where the frames have it.
+FRAME_COLUMNS = ("target_update", "build_seconds", "search_seconds", "beyond_tolerance")
+
+
+def write_frame_distances(path):
+    """Write every frame's per-vertex distances of the last frame range (measured with
+    Keep Every Frame) to ``path`` as a numpy ``.npz``: ``frames`` (f,), ``distances``
+    (f, n) float64 (inf: nothing within Max Distance), and per column ``source`` (n,),
+    an index into ``sources`` (names), and ``index`` (n,), the vertex or point."""
+    series, rows = last_measurement["series"], last_measurement["rows"]
+    if series is None or not series.keep:
+        raise UserError("No frames kept: measure a Frame Range with Keep Every Frame (--store-frames) first")
+
+    def save(temporary):
+        with open(temporary, "wb") as file:
+            np.savez(file, frames=np.array(series.frames), distances=series.distances,
+                     sources=np.array([row.name for row in rows]),
+                     source=np.repeat(np.arange(len(rows)), [len(row.indices) for row in rows]),
+                     index=np.concatenate([row.indices for row in rows]))
+
+    output_files.write_whole(Path(path), save)
+    return Path(path)
 
 
 def measurement_record():
@@ -387,14 +560,19 @@ def write_measurement(path, summary=True):
     ``summary``, its summary record as JSON beside it (see :func:`measurement_files`).
     Returns the files written; each is written whole or not at all."""
     tables, summary_path = measurement_files(path)
-    rows = last_measurement["rows"]
+    rows, series = last_measurement["rows"], last_measurement["series"]
+    if series is not None:
+        extra = [name for name in FRAME_COLUMNS if name in series.summaries[0]]
+        output_files.write_text(tables[-1], series.table(extra))
     if len(rows) > 1:
         per_source = last_measurement["summary"]["per_source"]
-        output_files.write_text(tables[-1], core.statistics_table([s["source"] for s in per_source], per_source))
+        output_files.write_text(tables[len(rows)], core.statistics_table([s["source"] for s in per_source], per_source))
     for table, row in zip(tables, rows):
         item_name = {"FACES": "triangle", "EDGES": "edge", "POINTS": "vertex"}[row.element]
         names = np.array(row.targets + [""], dtype=object)[row.target]  # -1, no match: no target
         columns = [] if row.faces is None else [("face", row.faces), ("loop_triangle", row.loop_triangles)]
+        if row.frames is not None:  # each vertex's row is its worst frame's
+            columns.append(("frame", row.frames))
         offset = row.world - row.points  # from the closest point to the point, world axes (NaN: no match)
         output_files.write_text(table, core.csv_table(row.indices, row.world, row.points, row.distances,
                                                               row.items, item_name, names, columns, offset))

@@ -78,9 +78,9 @@ class ReportingOperator:
         targets (a collection), those without the element searched are skipped and reported."""
         return run_through(self._surface_steps(context, targets))
 
-    def _surface_steps(self, context, targets=None):
+    def _surface_steps(self, context, targets=None, animated=False):
         """:meth:`_surfaces` as a generator that yields after each stage of a build, with
-        its progress shown (see :func:`target_surface_steps`)."""
+        its progress shown (see :func:`target_surface_steps`, and for ``animated`` there)."""
         if targets is None:
             targets = self.targets(context)
         structure, options = self.structure_choice(context)
@@ -88,13 +88,13 @@ class ReportingOperator:
         with Progress(context, "Building the search tree") as progress:
             if len(targets) == 1:
                 return targets, (yield from target_surface_steps(
-                    context, targets, structure, options, element, progress=progress.update))
+                    context, targets, structure, options, element, progress=progress.update, animated=animated))
             kept, surfaces, skipped = [], [], []
             for number, obj in enumerate(targets):
                 try:
                     surfaces += yield from target_surface_steps(
                         context, [obj], structure, options, element,
-                        progress=progress_part(progress.update, number, len(targets)))
+                        progress=progress_part(progress.update, number, len(targets)), animated=animated)
                 except NothingToSearch as error:
                     skipped.append(obj.name)
                     what = error.what

@@ -106,6 +106,36 @@ class LimitProperties:
         return self.max_distance if self.use_max_distance else None
 
 
+class FrameRangeProperties:
+    use_frame_range: BoolProperty(
+        options={'SKIP_SAVE'}, name="Frame Range", default=False,
+        description="Measure at every frame from Start to End (each frame's statistics, the worst frame, and per "
+        "vertex its worst distance over the frames); the scene returns to the frame it was on",
+    )
+    frame_start: IntProperty(options={'SKIP_SAVE'}, name="Start", default=1,
+                             description="First frame measured (a script that leaves it unset gets the scene's start)")
+    frame_end: IntProperty(options={'SKIP_SAVE'}, name="End", default=250,
+                           description="Last frame measured (a script that leaves it unset gets the scene's end)")
+    frame_step: IntProperty(options={'SKIP_SAVE'}, name="Step", default=1, soft_min=1, soft_max=100000,
+                            description="Frames from one measured frame to the next")
+
+    def take_scene_frames(self, context):
+        """Start and End from the scene where the call did not set them (a click, so that
+        the redo panel shows the frames measured)."""
+        for name in ("frame_start", "frame_end"):
+            if not self.properties.is_property_set(name):
+                setattr(self, name, getattr(context.scene, name))
+
+    def frame_numbers(self, context):
+        """The frames measured: Start to End (the scene's where unset) by Step."""
+        scene = context.scene
+        start, end = (getattr(self, name) if self.properties.is_property_set(name) else getattr(scene, name)
+                      for name in ("frame_start", "frame_end"))
+        if end < start:
+            raise UserError(f"Frame Range: End ({end}) is before Start ({start}): give an End at or after Start")
+        return range(start, end + 1, self.frame_step)
+
+
 class OffsetProperties:
     offset: FloatProperty(
         options={'SKIP_SAVE'}, name="Offset", default=0.0, unit='LENGTH', subtype='DISTANCE',

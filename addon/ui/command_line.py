@@ -116,6 +116,13 @@ def _measure_arguments(measure):
                          "(inside by more than -VALUE)")
     measure.add_argument("--fail-fraction", type=_fraction, default=0.0, metavar="F",
                          help="fail only when more than this fraction of the points is beyond the tolerance (default 0)")
+    measure.add_argument("--frames", type=_frame_range, metavar="START:END[:STEP]",
+                         help="measure at every frame from START to END (included) by STEP: each frame's statistics "
+                         "go to the JSON and, with --csv, to FILE_frames.csv; the stored distances, CSV rows, gates "
+                         "and report take each point's worst over the frames (signed: its smallest)")
+    measure.add_argument("--store-frames", metavar="FILE",
+                         help="with --frames: write every frame's per-vertex distances to FILE (numpy .npz: frames, "
+                         "distances (frames x points), sources, source, index)")
 
 
 def _placing_arguments(cursor, origins):
@@ -160,6 +167,19 @@ _positive_float = _ranged(float, lambda v: v > 0, "a number > 0")
 _fraction = _ranged(float, lambda v: 0 <= v <= 1, "between 0 and 1")
 
 
+def _frame_range(text):
+    """``START:END[:STEP]`` as (start, end, step), whole numbers, END >= START, STEP >= 1."""
+    parts = text.split(":")
+    try:
+        numbers = [int(part) for part in parts]
+    except ValueError:
+        numbers = []
+    if len(numbers) not in (2, 3) or numbers[1] < numbers[0] or (len(numbers) == 3 and numbers[2] < 1):
+        raise argparse.ArgumentTypeError(f"must be START:END or START:END:STEP, whole numbers with END >= START and "
+                                         f"STEP >= 1, as 1:250 or 1:250:5; got {text}")
+    return numbers[0], numbers[1], numbers[2] if len(numbers) == 3 else 1
+
+
 def _operator_call(args):
     common = {"target": args.target, "target_collection": args.target_collection,
               "target_element": args.element.upper() if args.element else 'PANEL',
@@ -185,6 +205,9 @@ def _operator_call(args):
             options.update(heatmap_range='FIXED', heatmap_min=args.range[0], heatmap_max=args.range[1])
         if args.tolerance is not None:
             options.update(use_select_beyond=True, tolerance=args.tolerance)
+        if args.frames:
+            options.update(use_frame_range=True, frame_start=args.frames[0], frame_end=args.frames[1],
+                           frame_step=args.frames[2], use_keep_frames=bool(args.store_frames))
         return bpy.ops.closest_surface.measure, options
     if args.command == "align":
         return bpy.ops.closest_surface.align, dict(
@@ -199,7 +222,7 @@ def _operator_call(args):
 # Exit statuses: success, a failure during the work, bad arguments or inputs, and a
 # measurement beyond --fail-above or --fail-below.
 OK, FAILED, BAD_INPUT, FAILED_CHECK = 0, 1, 2, 3
-_OUTPUTS = ("json", "csv", "legend", "report", "save")
+_OUTPUTS = ("json", "csv", "store_frames", "legend", "report", "save")
 
 
 class _Stop(Exception):
@@ -224,6 +247,8 @@ def run(argv):
         paths = _output_paths(args)
         if getattr(args, "fail_below", None) is not None and not args.signed and not args.winding_number:
             raise _Stop(BAD_INPUT, "--fail-below needs --signed (or --winding-number): unsigned distances are never negative")
+        if getattr(args, "store_frames", None) and not args.frames:
+            raise _Stop(BAD_INPUT, "--store-frames needs --frames START:END: it keeps each frame's distances")
         check = _run_checked(args, paths)
     except _Stop as stop:
         print(f"closest_surface {args.command}: {stop}", file=sys.stderr)
@@ -264,6 +289,11 @@ def _gate(args):
     return check
 
 
+def _flag(option):
+    """The command-line flag of an ``args`` attribute: ``store_frames`` is ``--store-frames``."""
+    return "--" + option.replace("_", "-")
+
+
 def _output_paths(args):
     """Each output option's absolute path, checked (folder there and writable, no two the
     same file) before the work, which may take minutes."""
@@ -273,13 +303,13 @@ def _output_paths(args):
         if not path:
             continue
         try:
-            paths[option] = output_files.output_path(path, f"--{option}")
+            paths[option] = output_files.output_path(path, _flag(option))
         except UserError as error:
             raise _Stop(BAD_INPUT, str(error)) from None
     named = {}
     for option, path in paths.items():
         if path in named:
-            raise _Stop(BAD_INPUT, f"--{named[path]} and --{option} name the same file {path}: give each its own")
+            raise _Stop(BAD_INPUT, f"{_flag(named[path])} and {_flag(option)} name the same file {path}: give each its own")
         named[path] = option
     return paths
 
@@ -358,6 +388,7 @@ def _run_checked(args, paths):
     _write("json", paths, lambda path: output_files.write_summary(path, record))
     # The summary beside the CSV is left to --json when both name one file (one schema).
     _write("csv", paths, lambda path: _write_csv(path, path.with_suffix(".json") != paths.get("json")))
+    _write("store_frames", paths, _write_frame_distances)
     _write("legend", paths, _write_legend)
     _write("report", paths, lambda path: _write_report(path, record, args))
     _write("save", paths, lambda path: bpy.ops.wm.save_as_mainfile(filepath=str(path)))
@@ -371,7 +402,7 @@ def _write(option, paths, write):
         write(paths[option])
     except (OSError, RuntimeError) as error:
         reason = getattr(error, "strerror", None) or str(error).removeprefix("Error: ").strip()
-        raise _Stop(FAILED, f"cannot write --{option} {paths[option]}: {reason}") from None
+        raise _Stop(FAILED, f"cannot write {_flag(option)} {paths[option]}: {reason}") from None
 
 
 def _check_save(path, args):
@@ -414,6 +445,12 @@ def _write_csv(path, summary):
 
     for written in write_measurement(path, summary):
         print(f"wrote {written}")
+
+
+def _write_frame_distances(path):
+    from ..operators.measure import write_frame_distances
+
+    print(f"wrote {write_frame_distances(path)}")
 
 
 def _write_report(path, record, args):

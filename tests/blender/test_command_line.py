@@ -206,7 +206,7 @@ _NUMBER_OPTIONS = [
     ("cursor", "--offset"), ("origins", "--offset"), ("origins", "--max-distance"), ("align", "--max-distance"),
     ("align", "--overlap"), ("align", "--iterations"), ("measure", "--fail-above"), ("measure", "--fail-below"),
     ("measure", "--fail-fraction"), ("measure", "--worst"), ("measure", "--worst-radius"), ("snap", "--import-scale"),
-    ("measure", "--import-scale"), ("align", "--import-scale"),
+    ("measure", "--import-scale"), ("align", "--import-scale"), ("measure", "--frames"),
     ("build", "--leaf-size"), ("build", "--threads"),  # every command's; tried with one
 ]
 

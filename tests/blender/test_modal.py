@@ -15,7 +15,7 @@ from oracle import closest_on_mesh, hausdorff_samples
 from scenes import (add_source, add_target, edit_with_selection, evaluated_surface, expected_snap, float32_tolerance,
                     select_only, world_positions)
 from scenes import scan_scene
-from scenes import scene_state
+from scenes import animated_scene, scene_state
 
 RUNNING = ({'RUNNING_MODAL'}, {'PASS_THROUGH'})
 # Per driven call: the events sent and what ``invoke`` then ``modal`` returned for each.
@@ -319,3 +319,25 @@ def test_a_click_refits_the_tree_in_steps_and_esc_then_keeps_no_tree(bpy, scene,
     assert cached_surface("Target").structure is structure and cached_surface("Target").refitted
     assert _timer_steps() == 1 + 13
     np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+
+
+def test_a_frame_range_from_a_click_measures_the_scenes_frames_and_esc_puts_everything_back(bpy, scene, driven,
+                                                                                           small_steps):
+    _, cloth = animated_scene(bpy)
+    measure = sys.modules[blender_env.MODULE].addon.operators.measure
+    scene.frame_end = 4  # a click takes the scene's range
+    assert driven.measure(target="Body", use_frame_range=True, use_keep_frames=True) == {'FINISHED'}
+    clicked = measure.last_measurement["series"]
+    assert clicked.frames == [1, 2, 3, 4] and _timer_steps() >= 4  # 121 vertices a frame, 50 a slice
+    assert bpy.ops.closest_surface.measure(target="Body", use_frame_range=True, use_keep_frames=True) == {'FINISHED'}
+    np.testing.assert_array_equal(clicked.distances, measure.last_measurement["series"].distances)
+    bpy.data.objects["Cloth"].data.attributes.remove(bpy.data.objects["Cloth"].data.attributes["surface_distance"])
+    bpy.context.view_layer.update()
+    before = scene_state(bpy)
+    log.clear()
+    script["events"] = ['TIMER'] * 5 + ['ESC']  # part-way through the frames
+    assert driven.measure(target="Body", use_frame_range=True) == {'CANCELLED'}
+    assert log[-1] == ("ESC", {'CANCELLED'})
+    assert scene.frame_current == 3 and "surface_distance" not in cloth.data.attributes
+    bpy.context.view_layer.update()
+    assert scene_state(bpy) == before
