@@ -116,7 +116,9 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
     bl_label = "Measure Distances"
     bl_options = {'REGISTER', 'UNDO'}
 
-    source: StringProperty(options={'SKIP_SAVE'}, name="Source", description="Mesh, point cloud or curves object to measure; empty uses the selection")
+    source: StringProperty(options={'SKIP_SAVE'}, name="Source",
+                           description="Mesh, point cloud or curves object to measure (several: one name a line); empty "
+                           "uses the selection")
     use_signed: BoolProperty(options={'SKIP_SAVE'}, name="Signed", default=False,
                              description="Negative inside the target, positive outside")
     sign_method: EnumProperty(
@@ -181,6 +183,11 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
     histogram_bins: IntProperty(options={'SKIP_SAVE'}, name="Histogram Bins", default=20, soft_min=2, soft_max=200,
                                  description="Bars of the legend's histogram and of the summary's")
 
+    use_follow: BoolProperty(
+        options={'HIDDEN', 'SKIP_SAVE'}, name="Follow Changes", default=False,
+        description="Follow a changed target as over frames: refit whatever moved (unless searches after refits came "
+        "to cost more than a build), move the queries where only its transform did; what Live does",
+    )
     use_keep_frames: BoolProperty(
         options={'SKIP_SAVE'}, name="Keep Every Frame", default=False,
         description="With Frame Range: keep every frame's per-vertex distances for export (8 bytes a vertex a frame)",
@@ -197,17 +204,21 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
             return (yield from self._frame_steps(context, interactive))
         start = time.perf_counter()
         bands, targets, sources = self._checked_inputs(context)
-        targets, surfaces = yield from self._surface_steps(context, targets)
+        targets, surfaces = yield from self._surface_steps(context, targets, animated=self.use_follow)
         if self.use_hausdorff:  # refused before the searches; the sources' own surfaces when they are built
             self._check_hausdorff_samples(targets[0].name, surfaces[0].structure)
         sign = self.sign_method if self.use_signed else None
         per_source = []
+        searched = time.perf_counter()
         for number, source in enumerate(sources, 1):
             label = "Measuring" if len(sources) == 1 else f"Measuring '{source.obj.name}' ({number}/{len(sources)})"
             with Progress(context, label, announce=len(sources) > 1) as progress:
                 per_source.append((source, (yield from closest_in_slices(
                     surfaces, source.world, STEP_POINTS if interactive else None, progress=progress.update, sign=sign,
                     workers=context.scene.closest_surface.threads))))
+        if self.use_follow:  # how searches after refits compare with those after a build
+            for surface in surfaces:
+                surface.note_search(time.perf_counter() - searched)
         distances = np.concatenate([m.distances for _, m in per_source])
         summary = core.distance_statistics(distances, self.limit(), bands)
         low, high = colours.colour_range(distances, bool(sign), *self._fixed_range())
@@ -231,7 +242,9 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
         message = format_summary(summary, units.length_format(context.scene, [summary.get("max") or 0.0], digits=6),
                                  measured_noun(sources))
         self._record_shown(context, sources, rows, summary, message, bool(sign), (low, high, counts))
-        scene_settings(context).last_measure = json.dumps(summary)
+        settings = scene_settings(context)
+        settings.last_measure = json.dumps(summary)
+        settings.live_options = json.dumps(self._live_options(sources))
         return self._finish(context, message, statistics=summary)
 
     def _checked_inputs(self, context, warn=True):
@@ -352,8 +365,22 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
         message = format_frames(summary, length, measured_noun(sources))
         self._record_shown(context, sources, worst_rows, summary, message, signed, (low, high, counts), series=series)
         # The panel shows the range's figures; each frame's are in the result and the export.
-        scene_settings(context).last_measure = json.dumps({k: v for k, v in summary.items() if k != "frames"})
+        settings = scene_settings(context)
+        settings.last_measure = json.dumps({k: v for k, v in summary.items() if k != "frames"})
+        settings.live_options = json.dumps(self._live_options(sources))
         return self._finish(context, message, statistics=summary)
+
+    # What Live does not repeat: the frames (it follows the current one), the slow
+    # Hausdorff distance, and the sources, which it names.
+    _NOT_LIVE = ("rna_type", "source", "use_follow", "use_frame_range", "frame_start", "frame_end", "frame_step",
+                 "use_keep_frames", "use_hausdorff", "hausdorff_subdivisions")
+
+    def _live_options(self, sources):
+        """This call's options as Live repeats them: on the sources measured, by name."""
+        options = {prop.identifier: getattr(self, prop.identifier) for prop in self.properties.bl_rna.properties
+                   if prop.identifier not in self._NOT_LIVE}
+        options.update(source="\n".join(source.obj.name for source in sources), use_follow=True)
+        return options
 
     def _store(self, per_source, signed, low, high):
         """Write each source's distances (and closest points, offsets, heatmap colours,

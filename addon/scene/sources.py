@@ -261,14 +261,15 @@ def measured_noun(sources):
 
 
 def resolve_sources(context, targets, source="", vertex_group="", allow_target=False, read="mix"):
-    """The vertices to work on: ``source``'s, edit mode's selection, or the selected objects',
+    """The vertices to work on: ``source``'s (names, one per line), edit mode's selection, or the selected objects',
     meshes in Object Mode read as ``read`` says (see :class:`SourceVertices`)."""
     if source:
         # A source in Edit Mode is read and written through its edit data (its selected
         # vertices or points, as when clicked there): its mesh is stale and would be replaced on leaving.
-        objects = [source_object(source, "source")]
-        edit_mode = objects[0].mode == 'EDIT'
-        check_evaluated(objects[0], context.evaluated_depsgraph_get(), "source")
+        objects = [source_object(name, "source") for name in source.split("\n")]
+        edit_mode = any(obj.mode == 'EDIT' for obj in objects)
+        for obj in objects:
+            check_evaluated(obj, context.evaluated_depsgraph_get(), "source")
     elif context.mode in {'EDIT_MESH', 'EDIT_POINTCLOUD', 'EDIT_CURVES'}:
         objects, edit_mode = list(context.objects_in_mode_unique_data), True
     else:

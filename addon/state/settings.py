@@ -21,19 +21,24 @@ def _is_target_type(_self, obj):
     return is_target_type(obj)
 
 
-# Called as ``f(settings, context)`` when Show Overlay changes: the overlay subscribes
-# when it registers, so that the settings need not know the drawing code.
-_show_overlay_listener = [None]
+# Per toggle, called as ``f(settings, context)`` when it changes: the overlay and live
+# measurement subscribe when they register, so that the settings need not know them.
+_listeners = {"show_overlay": None, "live_measure": None}
 
 
-def subscribe_show_overlay(listener):
-    """Have ``listener(settings, context)`` called when Show Overlay changes (None: nobody)."""
-    _show_overlay_listener[0] = listener
+def subscribe(toggle, listener):
+    """Have ``listener(settings, context)`` called when the setting ``toggle`` ("show_overlay"
+    or "live_measure") changes (None: nobody)."""
+    if toggle not in _listeners:
+        raise KeyError(f"no toggle {toggle!r}: one of {sorted(_listeners)}")
+    _listeners[toggle] = listener
 
 
-def _show_overlay(settings, context):
-    if _show_overlay_listener[0] is not None:
-        _show_overlay_listener[0](settings, context)
+def _notifier(toggle):
+    def notify(settings, context):
+        if _listeners[toggle] is not None:
+            _listeners[toggle](settings, context)
+    return notify
 
 
 class ClosestSurfaceSettings(bpy.types.PropertyGroup):
@@ -62,7 +67,7 @@ class ClosestSurfaceSettings(bpy.types.PropertyGroup):
         description="Items per leaf (or per grid cell) of the search structure",
     )
     show_overlay: BoolProperty(
-        name="Show Overlay", default=False, update=_show_overlay,
+        name="Show Overlay", default=False, update=_notifier("show_overlay"),
         description="Draw the target's search tree and the last matches in the viewport",
     )
     overlay_depth: IntProperty(name="Depth", default=4, min=0, max=64, description="First tree depth drawn (the root is 0)")
@@ -93,6 +98,18 @@ class ClosestSurfaceSettings(bpy.types.PropertyGroup):
         name="State Step", options={'HIDDEN', 'SKIP_SAVE'},
         description="Internal: the matches, measurement and legend shown in this undo state",
     )
+    live_measure: BoolProperty(
+        name="Live", default=False, update=_notifier("live_measure"),
+        description="Repeat the last Measure Distances (its options, its sources and targets) whenever they change: "
+        "edits, sculpting, transforms, the target's deformation and frames as the timeline plays. Adds no undo steps; "
+        "off when a file is loaded",
+    )
+    live_options: StringProperty(
+        name="Live Options", options={'HIDDEN', 'SKIP_SAVE'},
+        description="Internal: the last Measure Distances call's options, as JSON, which Live repeats",
+    )
+    live_status: StringProperty(name="Live Status", options={'SKIP_SAVE'},
+                                description="What the last live update did, or why it could not")
     last_report: StringProperty(name="Last Result", description="Summary of the last operation")
     last_measure: StringProperty(
         name="Last Measurement", description="Statistics of the last measurement, as JSON",

@@ -16,7 +16,7 @@ from ..drawing import geometry
 from ..scene import units
 from ..scene.surface import cached_surface
 from ..state import shown
-from ..state.settings import scene_settings, subscribe_show_overlay
+from ..state.settings import scene_settings, subscribe
 from .offscreen import draw_pixels
 
 _state = {"handle": None, "labels": None, "key": None, "batches": None, "note": ""}
@@ -347,11 +347,11 @@ _register_classes, _unregister_classes = bpy.utils.register_classes_factory(clas
 
 def register():
     _register_classes()
-    subscribe_show_overlay(_on_show_overlay)
+    subscribe("show_overlay", _on_show_overlay)
 
 
 def unregister():
-    subscribe_show_overlay(None)
+    subscribe("show_overlay", None)
     set_enabled(False)
     clear()
     _unregister_classes()

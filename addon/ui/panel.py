@@ -52,7 +52,12 @@ class CLOSEST_SURFACE_PT_tools(SubPanel, bpy.types.Panel):
         column.operator("closest_surface.snap", icon='SNAP_FACE')
         column.operator("closest_surface.snap_cursor", icon='PIVOT_CURSOR')
         column.operator("closest_surface.snap_origins", icon='OBJECT_ORIGIN')
-        column.operator("closest_surface.measure", icon='DRIVER_DISTANCE')
+        row = column.row(align=True)
+        row.operator("closest_surface.measure", icon='DRIVER_DISTANCE')
+        settings = scene_settings(context)
+        live = row.row(align=True)
+        live.enabled = bool(settings.live_options)  # it repeats a measurement
+        live.prop(settings, "live_measure", text="", icon='REC' if settings.live_measure else 'PLAY', toggle=True)
         column.operator("closest_surface.align", icon='CON_OBJECTSOLVER')
 
 
@@ -82,7 +87,9 @@ class CLOSEST_SURFACE_PT_results(SubPanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         settings = scene_settings(context)
-        if settings.last_report:
+        if settings.live_measure and settings.live_status:
+            layout.label(text=settings.live_status, icon='REC')
+        elif settings.last_report:
             layout.label(text=settings.last_report, icon='INFO')
         if settings.last_measure:
             summary = json.loads(settings.last_measure)
