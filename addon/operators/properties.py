@@ -106,15 +106,19 @@ class LimitProperties:
         return self.max_distance if self.use_max_distance else None
 
 
+#: Blender's last frame (MAXFRAME); frames run from its negative to it.
+MAX_FRAME = 1048574
+
+
 class FrameRangeProperties:
     use_frame_range: BoolProperty(
         options={'SKIP_SAVE'}, name="Frame Range", default=False,
         description="Measure at every frame from Start to End (each frame's statistics, the worst frame, and per "
         "vertex its worst distance over the frames); the scene returns to the frame it was on",
     )
-    frame_start: IntProperty(options={'SKIP_SAVE'}, name="Start", default=1,
+    frame_start: IntProperty(options={'SKIP_SAVE'}, name="Start", default=1, soft_min=-MAX_FRAME, soft_max=MAX_FRAME,
                              description="First frame measured (a script that leaves it unset gets the scene's start)")
-    frame_end: IntProperty(options={'SKIP_SAVE'}, name="End", default=250,
+    frame_end: IntProperty(options={'SKIP_SAVE'}, name="End", default=250, soft_min=-MAX_FRAME, soft_max=MAX_FRAME,
                            description="Last frame measured (a script that leaves it unset gets the scene's end)")
     frame_step: IntProperty(options={'SKIP_SAVE'}, name="Step", default=1, soft_min=1, soft_max=100000,
                             description="Frames from one measured frame to the next")
