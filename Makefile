@@ -25,7 +25,7 @@ STAMP4 := $(VENV4)/.installed-$(shell cat requirements.txt requirements-mutate.t
 # so that a hang shows where it is.
 HANG_REPORT := -o faulthandler_timeout=600
 
-.PHONY: test test-blender test-numpy2 install-wheel docs demo dist bench bench-winding bench-dask mutate mutate-addon system-packages clean
+.PHONY: test test-blender test-numpy2 install-wheel docs demo dist bench bench-frames bench-live bench-winding bench-dask mutate mutate-addon system-packages clean
 
 $(STAMP): requirements.txt
 	@command -v $(PYTHON) >/dev/null || { echo "Python 3.11 is required (the bpy 5.0.1 wheel is built for it); set PYTHON=/path/to/python3.11" >&2; exit 1; }
@@ -94,6 +94,13 @@ dist: $(STAMP)
 
 bench: $(STAMP) system-packages
 	$(PY) benchmarks/run.py $(BENCH_ARGS)
+
+# Frame ranges (refit against rebuild per frame, the demo plot) and live updates, in Blender.
+bench-frames: $(STAMP) system-packages
+	$(PY) benchmarks/frames.py $(BENCH_ARGS)
+
+bench-live: $(STAMP) system-packages
+	$(PY) benchmarks/live.py $(BENCH_ARGS)
 
 # Winding numbers within a tolerance against the exact sum and libigl (benchmarks/winding.py).
 bench-winding: $(STAMP5)

@@ -308,6 +308,7 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
         try:
             with Progress(context, label, announce=True) as progress:
                 for number, frame in enumerate(frames):
+                    progress.label = f"{label}: frame {frame} ({number + 1}/{len(frames)})"
                     scene.frame_set(frame)
                     bands, targets, sources = self._checked_inputs(context, warn=number == 0)
                     shape = [(s.obj.name, len(s.indices)) for s in sources]
