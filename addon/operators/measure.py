@@ -204,7 +204,8 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
             return (yield from self._frame_steps(context, interactive))
         start = time.perf_counter()
         bands, targets, sources = self._checked_inputs(context)
-        targets, surfaces = yield from self._surface_steps(context, targets, animated=self.use_follow)
+        targets, surfaces = yield from self._surface_steps(context, targets, animated=self.use_follow,
+                                                           signed=self.use_signed)
         if self.use_hausdorff:  # refused before the searches; the sources' own surfaces when they are built
             self._check_hausdorff_samples(targets[0].name, surfaces[0].structure)
         sign = self.sign_method if self.use_signed else None
@@ -317,7 +318,8 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
                     elif shape != first_sources:
                         raise UserError(f"The sources changed at frame {frame} ({shape}, before {first_sources}): a frame "
                                         "range measures the same vertices at every frame")
-                    targets, surfaces = yield from self._surface_steps(context, targets, animated=True)
+                    targets, surfaces = yield from self._surface_steps(context, targets, animated=True,
+                                                                       signed=bool(sign))
                     searched, per_source = time.perf_counter(), []
                     frame_progress = progress_part(progress.update, number, len(frames))
                     for k, source in enumerate(sources):

@@ -78,9 +78,10 @@ class ReportingOperator:
         targets (a collection), those without the element searched are skipped and reported."""
         return run_through(self._surface_steps(context, targets))
 
-    def _surface_steps(self, context, targets=None, animated=False):
+    def _surface_steps(self, context, targets=None, animated=False, signed=False):
         """:meth:`_surfaces` as a generator that yields after each stage of a build, with
-        its progress shown (see :func:`target_surface_steps`, and for ``animated`` there)."""
+        its progress shown (see :func:`target_surface_steps`, and for ``animated`` and
+        ``signed`` there)."""
         if targets is None:
             targets = self.targets(context)
         structure, options = self.structure_choice(context)
@@ -88,13 +89,15 @@ class ReportingOperator:
         with Progress(context, "Building the search tree") as progress:
             if len(targets) == 1:
                 return targets, (yield from target_surface_steps(
-                    context, targets, structure, options, element, progress=progress.update, animated=animated))
+                    context, targets, structure, options, element, progress=progress.update, animated=animated,
+                    signed=signed))
             kept, surfaces, skipped = [], [], []
             for number, obj in enumerate(targets):
                 try:
                     surfaces += yield from target_surface_steps(
                         context, [obj], structure, options, element,
-                        progress=progress_part(progress.update, number, len(targets)), animated=animated)
+                        progress=progress_part(progress.update, number, len(targets)), animated=animated,
+                        signed=signed)
                 except NothingToSearch as error:
                     skipped.append(obj.name)
                     what = error.what

@@ -8,6 +8,7 @@ vertices moved (and some triangles changed), the cached structure is refitted in
 (see ``REFIT_SHARE``).
 """
 
+import contextlib
 import itertools
 import time
 
@@ -73,11 +74,13 @@ class TargetSurface:
         self._built = vertices, triangles
         self._build_cost = build_seconds
         self._fresh_query_seconds = None  # a search's time right after the build
-        self._worn = False  # searches after refits cost more than a build would save
+        self._extra_search_seconds = 0.0  # what searches after refits cost beyond it, together
+        self._worn = False  # they came to cost more than a build
 
     def _take(self, obj, vertices, corner_normals, placement, build_seconds):
         self.matrix = np.array(obj.matrix_world)  # the transform the world-space structure has
         self.vertices = vertices
+        self._seen = vertices  # the geometry last followed: the structure's, or moved from it
         # A mesh placed once: its object-space vertices and their world matrix (see read_surface).
         self.placement = placement
         self.corner_normals = corner_normals
@@ -85,7 +88,7 @@ class TargetSurface:
         self.build_seconds = build_seconds
         self.revision = next(_revisions)
 
-    def follow(self, obj, vertices, triangles, corner_normals, placement, progress=None, animated=False):
+    def follow(self, obj, vertices, triangles, corner_normals, placement, progress=None, animated=False, signed=False):
         """Take the object's current geometry if the counts stayed and at most
         ``REFIT_SHARE`` of the vertices and of the triangles differ from those the
         structure was built for, refitting it; False otherwise (it needs a new one). A
@@ -93,27 +96,35 @@ class TargetSurface:
 
         ``animated`` (a frame range, live measurement: every vertex may move each time)
         refits whatever moved, unless searches after refits came to cost more than a build
-        (see :meth:`note_search`), and where only the object's transform changed, by a
-        rotation, uniform scale and translation, moves the queries instead
-        (``placement``, as :func:`read_surface` gives it, tells so)."""
+        (see :meth:`note_search`), and where only the object's transform changed moves the
+        queries instead (``placement``, as :func:`read_surface` gives it, tells so): for
+        ``signed`` distances only by a rotation, uniform scale and translation (see
+        ``core.TransformedStructure``)."""
         self.update = "kept"
         if len(vertices) != len(self.vertices) or _count(triangles) != _count(self.triangles):
             return False
         same_triangles = triangles is None or np.array_equal(triangles, self.triangles)
+        # What is searched now still fits (for an animated follow, a move of the queries may do).
+        fits = self.searched is self.structure or (animated and (self.searched.scale is not None or not signed))
+        if same_triangles and fits and np.array_equal(vertices, self._seen):
+            self.corner_normals = corner_normals
+            self.build_seconds = 0.0
+            return True
         if same_triangles and np.array_equal(vertices, self.vertices):
             self.corner_normals = corner_normals
-            self.searched = self.structure
+            self.searched, self._seen = self.structure, vertices
             self.build_seconds = 0.0
             return True
         if animated and same_triangles and placement is not None and self.placement is not None and np.array_equal(
                 placement[0], self.placement[0]):
             try:
                 searched = core.TransformedStructure(self.structure, _relative(self.placement[1], placement[1]))
-            except ValueError:  # a shear, a non-uniform scale or a mirror: distances do not scale alike
-                pass
-            else:
+            except ValueError:  # a mirror, or a transform that crushes the mesh
+                searched = None
+            if searched is not None and (searched.scale is not None or not signed):
                 self.corner_normals = corner_normals  # read at the new transform
                 self.searched, self.build_seconds, self.update = searched, 0.0, "moved"
+                self._seen = vertices
                 return True
         built_vertices, built_triangles = self._built
         if animated:
@@ -132,15 +143,39 @@ class TargetSurface:
         self.update = "refitted"
         return True
 
+    def move_to(self, obj, signed=False):
+        """Follow a change of ``obj``'s transform alone (its mesh as when last followed):
+        move the queries to where it is now, as :meth:`follow` does, without reading it.
+        False where that cannot be done (instances, curves; a mirror; for ``signed``
+        distances anything but a similarity)."""
+        if self.placement is None:
+            return False
+        now = np.array(obj.matrix_world)
+        try:
+            searched = core.TransformedStructure(self.structure, _relative(self.placement[1], now))
+        except ValueError:
+            return False
+        if searched.scale is None and signed:
+            return False
+        if self.corner_normals is not None:  # the same object-space normals, through the new transform
+            normals = self.corner_normals
+            self.corner_normals = CornerNormals(normals.local, normals.corners, now, normals.faces,
+                                                normals.loop_triangles)
+        self.searched, self.build_seconds, self.update = searched, 0.0, "moved"
+        self._seen = None  # not read: the next follow compares the geometry anew
+        return True
+
     def note_search(self, seconds):
-        """Tell the surface a search of the same points as every time took ``seconds``:
-        once searches after refits cost more over a fresh tree's than its build took,
-        animated follows rebuild (a refit keeps the tree's grouping of the items, which a
-        large deformation makes loose)."""
+        """Tell the surface a search of the same points as every time took ``seconds``.
+        A refit keeps the tree's grouping of the items, which a large deformation makes
+        loose: once the searches after refits have cost, together, more over a fresh
+        tree's than a build of it took, animated follows rebuild (as one rents skis until
+        the rent paid would have bought them: never more than twice the best cost)."""
         if self.update == "built":
             self._fresh_query_seconds = seconds
         elif self._fresh_query_seconds is not None and self.update == "refitted":
-            self._worn = seconds - self._fresh_query_seconds > self._build_cost
+            self._extra_search_seconds += max(0.0, seconds - self._fresh_query_seconds)
+            self._worn = self._extra_search_seconds > self._build_cost
 
     @property
     def item_name(self):
@@ -322,20 +357,21 @@ def resolve_targets(context, target="", collection=""):
     return objects
 
 
-def target_surface_steps(context, objects, structure, options, element, role="target", progress=None, animated=False):
+def target_surface_steps(context, objects, structure, options, element, role="target", progress=None, animated=False,
+                         signed=False):
     """The cached :class:`TargetSurface` of each object, ``structure`` (a name of
     ``core.STRUCTURES``) built with ``options`` over its ``element`` ("FACES", "EDGES"
     or "POINTS"), as a generator that yields after each stage of a build (not at all
     when the cache is up to date) and returns the surfaces, so that a tool answers Esc
     while a large tree is built; ``progress(done, total)`` follows the builds and
     ``role`` names the objects in messages. ``animated`` follows a changed surface as
-    over frames (see :meth:`TargetSurface.follow`)."""
+    over frames, for ``signed`` distances if asked (see :meth:`TargetSurface.follow`)."""
     depsgraph = context.evaluated_depsgraph_get()
     surfaces = []
     for number, obj in enumerate(objects):
         part = None if progress is None else progress_part(progress, number, len(objects))
         surfaces.append((yield from _target_surface_steps(obj, depsgraph, structure, options, element, role, part,
-                                                          animated)))
+                                                          animated, signed)))
     return surfaces
 
 
@@ -502,7 +538,7 @@ def check_positions(owner, world):
         raise UserError(f"{owner} has vertices beyond +-{core.COORDINATE_LIMIT:g} in world space: scale it down")
 
 
-def _target_surface_steps(obj, depsgraph, structure_name, options, element, role, progress, animated):
+def _target_surface_steps(obj, depsgraph, structure_name, options, element, role, progress, animated, signed):
     """The cached :class:`TargetSurface` of ``obj``'s ``element``, rebuilt when anything
     changed (refitted or moved as :meth:`TargetSurface.follow` can): a generator that
     yields after each stage of a build (see :func:`target_surface_steps`)."""
@@ -511,6 +547,11 @@ def _target_surface_steps(obj, depsgraph, structure_name, options, element, role
     # Faces need the inverse transform for their normals; edges and points do not.
     if element == "FACES" and abs(np.linalg.det(np.array(obj.matrix_world)[:3, :3])) < 1e-30:
         raise UserError(f"{owner} has a zero scale: it has no surface to search")
+    key = (structure_name, tuple(sorted(options.items())), element)
+    cached = _cache.get(obj.name_full)
+    if cached is not None and cached[0] == key and obj.name_full in _known and (
+            not _known[obj.name_full] or cached[1].move_to(obj, signed)):
+        return cached[1]  # the caller knows the geometry is as cached: not read again
     vertices, triangles, corner_normals, placement = read_surface(obj, depsgraph, element)
     # Only a target's element is the user's choice.
     is_target = role == "target"
@@ -523,11 +564,10 @@ def _target_surface_steps(obj, depsgraph, structure_name, options, element, role
     if len(vertices) == 0:
         raise NothingToSearch("vertices", f"{owner} has no vertices: pick a mesh with some")
     check_positions(owner, vertices)
-    key = (structure_name, tuple(sorted(options.items())), element)
-    cached = _cache.get(obj.name_full)
     if cached is not None and cached[0] == key:
         try:
-            followed = yield from cached[1].follow(obj, vertices, triangles, corner_normals, placement, progress, animated)
+            followed = yield from cached[1].follow(obj, vertices, triangles, corner_normals, placement, progress,
+                                                      animated, signed)
         except BaseException:  # Esc or a failure during a refit: that tree is neither old nor new
             del _cache[obj.name_full]
             raise
@@ -564,6 +604,26 @@ def _timed_steps(steps, progress):
         if progress is not None:
             progress(int(1000 * fraction), 1000)
         yield
+
+
+# Objects a caller knows from Blender's depsgraph to be as cached, by name: False where
+# nothing changed, True where only the transform may have (see known_targets).
+_known = {}
+
+
+@contextlib.contextmanager
+def known_targets(unchanged=(), moved=()):
+    """Within it, the cached surfaces of the objects named in ``unchanged`` are taken as
+    they are, and those of ``moved`` (their meshes as cached, only their transforms
+    changed) moved to where they are now, without reading their meshes again: for a
+    caller that knows so from Blender's depsgraph (Live; at a million triangles the read
+    and compare take some 0.45 s)."""
+    _known.update(dict.fromkeys(unchanged, False))
+    _known.update(dict.fromkeys(moved, True))
+    try:
+        yield
+    finally:
+        _known.clear()
 
 
 def cached_surface(name):

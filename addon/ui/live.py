@@ -20,14 +20,15 @@ from bpy.app.handlers import persistent
 
 from ..common import UserError, add_handlers, remove_handlers
 from ..scene.sources import resolve_sources
-from ..scene.surface import resolve_targets
+from ..scene.surface import known_targets, resolve_targets
 from ..state.settings import subscribe
 
 #: Seconds between the end of one live update and the start of the next, at least.
 MIN_INTERVAL = 0.1
 _state = {
     "pending": False,  # a timer is set (or, without an event loop, an update waits for run_pending)
-    "targets_changed": True,  # since the last update: a target, or the frame
+    "targets_changed": True,  # since the last update: a target's geometry (or anything: a frame, Live switched on)
+    "targets_moved": set(),  # since the last update: targets whose transform alone changed
     "measured": None,  # the sources' (indices, world positions) the last update measured
     "next": 0.0,  # perf_counter time before which no update starts
     "updates": 0,  # updates run (for tests and the benchmark)
@@ -54,7 +55,10 @@ def _on_depsgraph_update(scene, depsgraph):
             continue
         name = update.id.name
         if name in targets:
-            _state["targets_changed"] = True
+            if update.is_updated_geometry:
+                _state["targets_changed"] = True
+            else:
+                _state["targets_moved"].add(name)
             _schedule()
         elif name in sources:
             _schedule()
@@ -116,12 +120,17 @@ def run_pending(context=None):
         return False
     options = json.loads(settings.live_options)
     start = time.perf_counter()
+    changed, moved = _state["targets_changed"], _state["targets_moved"]
     try:
         measured = _sources_now(context, options)
-        if not _state["targets_changed"] and _same(measured, _state["measured"]):
+        if not changed and not moved and _same(measured, _state["measured"]):
             return False  # the update was this tool's own write, or left the points as they were
-        _state["targets_changed"] = False
-        bpy.ops.closest_surface.measure('EXEC_DEFAULT', False, **options)
+        _state.update(targets_changed=False, targets_moved=set())
+        # What the depsgraph said of the targets spares reading unchanged ones again.
+        _, targets = _watched(settings)
+        known = {} if changed else {"unchanged": targets - moved, "moved": moved}
+        with known_targets(**known):
+            bpy.ops.closest_surface.measure('EXEC_DEFAULT', False, **options)
         _state["measured"] = measured
         status = f"Live: {settings.last_report}"
     except (UserError, RuntimeError) as error:
@@ -149,7 +158,7 @@ def _same(now, before):
 
 def _on_toggle(settings, _context):
     if settings.live_measure:
-        _state.update(targets_changed=True, measured=None)
+        _state.update(targets_changed=True, targets_moved=set(), measured=None)
         _schedule()
     else:
         stop()
@@ -158,7 +167,7 @@ def _on_toggle(settings, _context):
 
 def stop():
     """No live update waits any more."""
-    _state.update(pending=False, measured=None, targets_changed=True, next=0.0)
+    _state.update(pending=False, measured=None, targets_changed=True, targets_moved=set(), next=0.0)
     if bpy.app.timers.is_registered(_timer):
         bpy.app.timers.unregister(_timer)
 

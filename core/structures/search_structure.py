@@ -143,6 +143,11 @@ class SearchStructure:
         return self._extent
 
     @property
+    def vertices(self) -> NDArray[np.float64]:
+        """The vertices as given to the build or the last refit (float64), shape (v, 3)."""
+        return self._vertices
+
+    @property
     def triangles(self) -> Optional[NDArray[np.integer]]:
         """The triangles as given (checked, int64), shape (m, 3); None for a point cloud."""
         return self._triangles

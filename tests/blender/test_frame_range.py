@@ -19,12 +19,12 @@ from scenes import constant_keys
 STORY = {
     1: "built",
     2: "moved",      # the target's location only (its rig is its child)
-    3: "moved",      # nothing changes: the queries still move as at frame 2
+    3: "kept",       # nothing changes (the queries move as at frame 2)
     4: "refitted",   # the shape key's value
     5: "refitted",   # the armature's bone turns
     6: "built",      # a subdivision level: other triangles
     7: "built",      # the level back
-    8: "refitted",   # the target turns about its own axis (float32 rotations are not exact similarities)
+    8: "moved",      # the target turns about its own axis: its queries move (exactly, see TransformedStructure)
     9: "kept",       # nothing changes
 }
 

@@ -166,3 +166,22 @@ def test_live_without_a_measurement_says_so(bpy, scene):
     assert module.pending() and not module.run_pending()
     assert settings.live_status == "Measure Distances once: Live repeats it"
     settings.live_measure = False
+
+
+def test_a_target_the_depsgraph_left_alone_is_not_read_again(bpy, live, monkeypatch):
+    module, source, target = live
+    surface = addon().scene.surface
+    reads = []
+    real = surface.read_surface
+    monkeypatch.setattr(surface, "read_surface", lambda obj, *args: reads.append(obj.name) or real(obj, *args))
+    source.location.x += 0.2  # the source only
+    assert changed(bpy) and module.run_pending()
+    target.parent.location.z += 0.1  # the target's transform only: moved without reading its mesh
+    assert changed(bpy) and module.run_pending()
+    assert reads == [] and surface.cached_surface("Target").update == "moved"
+    np.testing.assert_allclose(stored(source), expected(bpy, source, target), atol=2e-6)
+    target.data.vertices[0].co.x += 0.1  # its geometry: read
+    target.data.update()
+    assert changed(bpy) and module.run_pending()
+    assert reads == ["Target"]
+    np.testing.assert_allclose(stored(source), expected(bpy, source, target), atol=2e-6)

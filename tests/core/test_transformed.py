@@ -83,13 +83,79 @@ def test_shapes_and_clouds():
         view.closest_points(points, normals=points)
 
 
+def affine_cases(rng):
+    """Transforms that are not similarities: a float32-rounded rotation (as Blender stores
+    one), a non-uniform scale, a shear."""
+    rotation = similarity(rng, 1.0)
+    rounded = rotation.astype(np.float32).astype(np.float64)
+    stretched = rotation.copy()
+    stretched[:3, :3] = rotation[:3, :3] @ np.diag([1.0, 2.5, 0.4])
+    sheared = rotation.copy()
+    sheared[:3, :3] = rotation[:3, :3] @ np.array([[1.0, 0.6, 0.0], [0.0, 1.0, 0.3], [0.0, 0.0, 1.0]])
+    return {"float32 rotation": rounded, "non-uniform scale": stretched, "shear": sheared}
+
+
+@pytest.mark.parametrize("cls", STRUCTURES)
+@pytest.mark.parametrize("case", ["float32 rotation", "non-uniform scale", "shear"])
+def test_other_affine_transforms_are_exact_too(cls, case):
+    rng = np.random.default_rng(11)
+    vertices, triangles = random_mesh(rng)
+    matrix = affine_cases(rng)[case]
+    view = core.TransformedStructure(cls(vertices, triangles, **small_leaves(cls)), matrix)
+    assert view.scale is None
+    world = moved(vertices, matrix)
+    points = world[rng.integers(0, len(world), 300)] + rng.normal(size=(300, 3))
+    # Points on a vertex (exact ties of the triangles around it) and one far away.
+    points[:20] = world[triangles[:20, 0]]
+    points[20] = [1e3, -1e3, 50.0]
+    found = view.closest_points(points)
+    closest, distances, indices = closest_on_mesh(points, world, triangles)
+    size = np.abs(world).max()
+    np.testing.assert_allclose(found.distances, distances, rtol=0, atol=1e-12 * size)
+    np.testing.assert_allclose(found.points, closest, rtol=0, atol=1e-12 * size)
+    a, b, c = (world[triangles[found.indices, k]] for k in range(3))
+    placed = found.barycentric[:, :1] * a + found.barycentric[:, 1:2] * b + found.barycentric[:, 2:] * c
+    np.testing.assert_allclose(placed, found.points, rtol=0, atol=1e-11 * size)
+    # On a vertex every triangle around it is at distance 0: the lowest index answers.
+    np.testing.assert_array_equal(found.indices[:20], indices[:20])
+    assert (found.distances[:20] == 0).all()
+    limit = rng.uniform(0.0, 1.0, 300)
+    bounded = view.closest_points(points, max_distance=limit)
+    within = distances <= limit
+    np.testing.assert_array_equal(bounded.found, within)
+    np.testing.assert_allclose(bounded.distances[within], distances[within], rtol=0, atol=1e-12 * size)
+
+
+def test_a_cloud_under_a_shear_equals_brute_force():
+    rng = np.random.default_rng(12)
+    cloud = rng.normal(size=(400, 3))
+    matrix = affine_cases(rng)["shear"]
+    view = core.TransformedStructure(core.CovarianceTree(cloud), matrix)
+    points = rng.normal(size=(200, 3)) * 2
+    found = view.closest_points(points)
+    brute = np.linalg.norm(points[:, None] - moved(cloud, matrix)[None], axis=2)
+    np.testing.assert_allclose(found.distances, brute.min(axis=1), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(found.indices, brute.argmin(axis=1))
+    assert found.barycentric is None
+
+
+def test_what_needs_a_similarity_says_so():
+    rng = np.random.default_rng(13)
+    vertices, triangles = sphere_mesh(8)
+    view = core.TransformedStructure(core.CovarianceTree(vertices, triangles), affine_cases(rng)["float32 rotation"])
+    points = rng.normal(size=(5, 3))
+    with pytest.raises(ValueError, match="normals .* similarity"):
+        view.closest_points(points, normals=points)
+    with pytest.raises(ValueError, match="signed distances need .* similarity"):
+        view.signed_distances(points)
+
+
 @pytest.mark.parametrize("linear, words", [
-    (np.diag([1.0, 1.0, 2.0]), "uniformly"),
-    (np.diag([1.0, 1.0, -1.0]), "mirror"),
-    (np.array([[1.0, 0.3, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]), "shear"),
-    (np.zeros((3, 3)), "uniformly"),
+    (np.diag([1.0, 1.0, -1.0]), "mirrors"),
+    (np.zeros((3, 3)), "mirrors or flattens"),
+    (np.diag([1.0, 1.0, 1e-9]), "stretches one way"),
 ])
-def test_transforms_that_do_not_keep_distances_alike_are_refused(linear, words):
+def test_transforms_that_turn_or_crush_the_items_are_refused(linear, words):
     structure = core.LinearSearch(*random_mesh(np.random.default_rng(1), 20, 30))
     matrix = np.eye(4)
     matrix[:3, :3] = linear
