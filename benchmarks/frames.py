@@ -33,12 +33,7 @@ import numpy as np  # noqa: E402
 
 
 def deforming_scene(frames):
-    bpy.ops.wm.read_homefile(use_empty=True)
-    bpy.ops.mesh.primitive_monkey_add(size=2.0)
-    target = bpy.context.object
-    target.name = "Target"
-    target.modifiers.new("Subdivision", 'SUBSURF').levels = 4
-    bpy.ops.object.modifier_apply(modifier="Subdivision")  # the deformation, not the subdivision, each frame
+    target = blender_env.subdivided_suzanne(4)  # the deformation, not the subdivision, each frame
     twist = target.modifiers.new("Twist", 'SIMPLE_DEFORM')
     twist.deform_method, twist.deform_axis = 'TWIST', 'Z'
     twist.angle = 0.0

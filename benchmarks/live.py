@@ -28,12 +28,7 @@ import numpy as np  # noqa: E402
 
 
 def scene(source_vertices):
-    bpy.ops.wm.read_homefile(use_empty=True)
-    bpy.ops.mesh.primitive_monkey_add(size=2.0)
-    target = bpy.context.object
-    target.name = "Target"
-    target.modifiers.new("Subdivision", 'SUBSURF').levels = 5
-    bpy.ops.object.modifier_apply(modifier="Subdivision")
+    target = blender_env.subdivided_suzanne(5)
     side = int(round(np.sqrt(source_vertices))) - 1
     bpy.ops.mesh.primitive_grid_add(x_subdivisions=side, y_subdivisions=side, size=2.4, location=(0.0, 0.0, 0.1))
     source = bpy.context.object

@@ -77,3 +77,18 @@ def suzanne(level):
     if level:
         obj.modifiers.new("Subdivision", 'SUBSURF').levels = level
     return evaluated_arrays(obj)
+
+
+def subdivided_suzanne(level, name="Target", size=2.0):
+    """A new empty file holding Suzanne subdivided ``level`` times with the subdivision
+    applied (a mesh of 968 x 4**level triangles, none to evaluate each frame), as the
+    object ``name``, which it returns."""
+    import bpy
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.mesh.primitive_monkey_add(size=size)
+    obj = bpy.context.object
+    obj.name = name
+    obj.modifiers.new("Subdivision", 'SUBSURF').levels = level
+    bpy.ops.object.modifier_apply(modifier="Subdivision")
+    return obj

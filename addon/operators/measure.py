@@ -86,9 +86,8 @@ class MeasuredSource:
 
     def worse_at(self, later, worse, frame):
         """This source's rows with those of ``later`` (the same vertices measured at
-        ``frame``) where ``worse`` (k,) says that frame is their worst so far."""
-        if self.frames is None:
-            self.frames = np.full(len(self.indices), frame, dtype=np.int64)
+        ``frame``) where ``worse`` (k,) says that frame is their worst so far (this
+        source's ``frames`` set)."""
         if self.targets != later.targets:  # a collection's members can change over frames: number them alike
             raise UserError(f"The targets changed between frames ({self.targets} and {later.targets}): a frame range "
                             "needs the same target objects at every frame")
