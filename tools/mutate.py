@@ -61,6 +61,8 @@ TESTS = {
     "core/validation.py": ["tests/core/test_validation.py", "tests/core/test_bounds.py", "tests/core/test_shapes.py"],
     "core/dask_arrays.py": ["tests/core/test_dask.py"],
     "core/tree/k_nearest.py": ["tests/core/test_k_closest.py"],
+    "core/structures/transformed.py": ["tests/core/test_transformed.py"],
+    "core/measures/frames.py": ["tests/core/test_frame_series.py"],
     **{f"core/tree/{name}.py": FAST for name in ("build", "flat_tree", "items", "nearest", "queries", "traversal",
                                                  "within")},
     **{f"core/structures/{name}.py": FAST + ["tests/core/test_shapes.py", "tests/core/test_k_closest.py"]

@@ -19,7 +19,7 @@ from ..scene.sources import measured_noun, resolve_sources
 from ..scene.surface import closest_in_slices, target_surface_steps
 from ..state import shown, undo_state
 from ..state.settings import scene_settings
-from .operator_base import STEP_POINTS, PointTool, SteppedOperator
+from .operator_base import STEP_POINTS, SteppedOperator, poll_modes
 from .properties import FrameRangeProperties, LimitProperties, TargetProperties
 
 ATTRIBUTE = "surface_distance"
@@ -107,9 +107,9 @@ class MeasuredSource:
 MAX_HAUSDORFF_SAMPLES = 20_000_000
 
 
-class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, LimitProperties, FrameRangeProperties,
+class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitProperties, FrameRangeProperties,
                                  bpy.types.Operator):
-    """Measure the distance from vertices (Edit Mode: the selected ones; Object Mode: all of the selected meshes', point clouds' and curves objects') to the target surface, and store it in the 'surface_distance' attribute. Esc cancels"""
+    """Measure the distance from vertices (Edit Mode: the selected ones; Object and Sculpt Mode: all of the selected meshes', point clouds' and curves objects') to the target surface, and store it in the 'surface_distance' attribute. Esc cancels"""
 
     bl_idname = "closest_surface.measure"
     bl_label = "Measure Distances"
@@ -193,6 +193,13 @@ class CLOSEST_SURFACE_OT_measure(PointTool, SteppedOperator, TargetProperties, L
     )
 
     cancel_label = "Measurement cancelled"
+
+    @classmethod
+    def poll(cls, context):
+        # Measuring moves nothing, so Sculpt Mode is no obstacle (Live while sculpting).
+        return poll_modes(cls, context, {'OBJECT', 'EDIT_MESH', 'EDIT_POINTCLOUD', 'EDIT_CURVES', 'SCULPT'},
+                          "Works in Object Mode, Sculpt Mode, or Edit Mode of meshes, point clouds or Curves (hair) "
+                          "objects")
 
     def invoke(self, context, event):
         self.take_scene_frames(context)

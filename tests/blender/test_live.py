@@ -185,3 +185,18 @@ def test_a_target_the_depsgraph_left_alone_is_not_read_again(bpy, live, monkeypa
     assert changed(bpy) and module.run_pending()
     assert reads == ["Target"]
     np.testing.assert_allclose(stored(source), expected(bpy, source, target), atol=2e-6)
+
+
+def test_live_follows_sculpting_the_source(bpy, live):
+    module, source, target = live
+    bpy.context.view_layer.objects.active = source
+    bpy.ops.object.mode_set(mode='SCULPT')
+    co = np.empty(len(source.data.vertices) * 3, dtype=np.float32)
+    source.data.vertices.foreach_get("co", co)
+    co[2::3] += 0.2  # a stroke over the whole mesh, as sculpting writes the positions
+    source.data.vertices.foreach_set("co", co)
+    source.data.update()
+    assert changed(bpy) and module.run_pending()
+    assert bpy.context.mode == 'SCULPT'
+    np.testing.assert_allclose(stored(source), expected(bpy, source, target), atol=2e-6)
+    bpy.ops.object.mode_set(mode='OBJECT')

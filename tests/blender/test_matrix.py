@@ -339,8 +339,10 @@ def test_every_edit_mode(bpy, scene, kind, tool):
 def test_paint_and_sculpt_modes_are_refused_with_the_reason(bpy, scene, mode):
     _source_scene(bpy, "MESH")
     bpy.ops.object.mode_set(mode=mode)
-    for operator in (bpy.ops.closest_surface.snap, bpy.ops.closest_surface.measure, bpy.ops.closest_surface.align,
-                     bpy.ops.closest_surface.snap_origins):
+    tools = [bpy.ops.closest_surface.snap, bpy.ops.closest_surface.align, bpy.ops.closest_surface.snap_origins]
+    if mode != 'SCULPT':  # measuring moves nothing: it works while sculpting (see test_live)
+        tools.append(bpy.ops.closest_surface.measure)
+    for operator in tools:
         assert "Works in Object Mode" in refused(bpy, lambda: operator(target="T"))
 
 
