@@ -156,23 +156,23 @@ class TransformedStructure:
         # The point taken back is rounded (by some 1e-16 of the coordinates' size): a
         # slack of that size keeps an item it touches within reach.
         slack = _REACH_MARGIN * (np.abs(back[rows]).max(axis=1) + self._vertex_size)
-        reach = self._measured(points[rows], first.indices[rows]).distances / self._smallest_stretch * widen + slack
+        reach = self._measured(points[rows], first.indices[rows])[1] / self._smallest_stretch * widen + slack
         pairs = structure.within_distance(back[rows], reach)
         owner = np.repeat(np.arange(len(rows)), np.diff(pairs.offsets))
-        measured = self._measured(points[rows][owner], pairs.indices)
+        closest, measured, weights = self._measured(points[rows][owner], pairs.indices)
         # Per point the nearest pair, equal distances by the lower index.
-        order = np.lexsort((pairs.indices, measured.distances, owner))
+        order = np.lexsort((pairs.indices, measured, owner))
         best = order[np.r_[True, owner[order][1:] != owner[order][:-1]]]
         keep = rows[owner[best]]
-        distances = measured.distances[best]
+        distances = measured[best]
         if limit is not None:
             inside = distances <= np.broadcast_to(limit, (n,))[keep]
             best, keep, distances = best[inside], keep[inside], distances[inside]
-        result.points[keep] = measured.points[best]
+        result.points[keep] = closest[best]
         result.distances[keep] = distances
         result.indices[keep] = pairs.indices[best]
         if result.barycentric is not None:
-            result.barycentric[keep] = measured.barycentric[best]
+            result.barycentric[keep] = weights[best]
             self._vertex_hits(result, keep, points[keep])
         return result
 
@@ -198,13 +198,13 @@ class TransformedStructure:
 
     def _measured(self, points, items):
         """The exact closest point of each moved item ``items[i]`` (a triangle, or a cloud
-        point) to ``points[i]``: points, distances and, for triangles, weights."""
+        point) to ``points[i]``: ``(points, distances, weights)``, weights None for a cloud."""
         if self.structure.is_mesh:
             corners = self._moved_vertices[self.structure.triangles[items]]
-            return closest_points_on_triangles(points, corners[:, 0], corners[:, 1], corners[:, 2])
+            found = closest_points_on_triangles(points, corners[:, 0], corners[:, 1], corners[:, 2])
+            return found.points, found.distances, found.barycentric
         found = self._moved_vertices[items]
-        return ClosestPoints(points=found, distances=correctly_rounded_distances(points, found), indices=items,
-                             barycentric=None)
+        return found, correctly_rounded_distances(points, found), None
 
 
 def similarity_scale(linear: np.ndarray) -> Optional[float]:

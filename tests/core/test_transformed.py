@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import closest_surface as core
+from closest_surface.structures.transformed import similarity_scale
 from meshes import STRUCTURES, random_mesh, small_leaves, sphere_mesh
 from oracle import closest_on_mesh
 
@@ -32,6 +33,7 @@ def test_closest_points_equal_brute_force_on_the_moved_mesh(cls, scale):
     vertices, triangles = random_mesh(rng)
     matrix = similarity(rng, scale)
     view = core.TransformedStructure(cls(vertices, triangles, **small_leaves(cls)), matrix)
+    assert view.scale == pytest.approx(scale, rel=1e-12) and np.array_equal(view.matrix, matrix)
     world = moved(vertices, matrix)
     points = world[rng.integers(0, len(world), 300)] + rng.normal(size=(300, 3)) * scale
     found = view.closest_points(points)
@@ -120,10 +122,20 @@ def test_other_affine_transforms_are_exact_too(cls, case):
     np.testing.assert_array_equal(found.indices[:20], indices[:20])
     assert (found.distances[:20] == 0).all()
     limit = rng.uniform(0.0, 1.0, 300)
+    limit[30:40] = found.distances[30:40]  # inclusive: a point exactly at the limit is found
     bounded = view.closest_points(points, max_distance=limit)
-    within = distances <= limit
+    within = found.distances <= limit
+    assert within[30:40].all() and not within.all()
     np.testing.assert_array_equal(bounded.found, within)
-    np.testing.assert_allclose(bounded.distances[within], distances[within], rtol=0, atol=1e-12 * size)
+    np.testing.assert_array_equal(bounded.distances[within], found.distances[within])
+    assert (bounded.indices[~within] == -1).all() and np.isinf(bounded.distances[~within]).all()
+    assert np.isnan(bounded.points[~within]).all() and np.isnan(bounded.barycentric[~within]).all()
+    # Shaped points and limits, and progress reported through.
+    calls = []
+    shaped = view.closest_points(points[:20].reshape(4, 5, 3), max_distance=limit[:20].reshape(4, 5),
+                                 progress=lambda done, total: calls.append((done, total)))
+    np.testing.assert_array_equal(shaped.distances.ravel(), bounded.distances[:20])
+    assert calls and calls[-1][0] == calls[-1][1]
 
 
 def test_a_cloud_under_a_shear_equals_brute_force():
@@ -139,21 +151,62 @@ def test_a_cloud_under_a_shear_equals_brute_force():
     assert found.barycentric is None
 
 
+def test_signed_distances_and_their_defaults_under_a_similarity():
+    rng = np.random.default_rng(14)
+    vertices, triangles = sphere_mesh(12)
+    matrix = similarity(rng, 0.5)
+    view = core.TransformedStructure(core.CovarianceTree(vertices, triangles), matrix)
+    plain = core.CovarianceTree(moved(vertices, matrix), triangles)
+    points = matrix[:3, 3] + rng.normal(size=(4, 5, 3)) * 0.5
+    limit = rng.uniform(0.1, 0.6, (4, 5))
+    np.testing.assert_allclose(view.signed_distances(points).distances,
+                               plain.signed_distances(points, method="pseudonormal").distances, atol=1e-12)
+    bounded, expected = view.signed_distances(points, max_distance=limit), plain.signed_distances(points, max_distance=limit)
+    np.testing.assert_array_equal(bounded.found, expected.found)
+    assert bounded.distances.shape == (4, 5) and not expected.found.all()
+    calls = []
+    view.closest_points(points, progress=lambda done, total: calls.append(done))
+    assert calls
+
+
+def test_bad_points_and_normals_are_named():
+    view = core.TransformedStructure(core.CovarianceTree(*sphere_mesh(8)), similarity(np.random.default_rng(2), 1.0))
+    with pytest.raises(ValueError, match="^points must have shape"):
+        view.closest_points(np.zeros((5, 2)))
+    with pytest.raises(ValueError, match="^points must have shape"):
+        view.signed_distances(np.zeros((5, 2)))
+    with pytest.raises(ValueError, match=r"^normals must have the points' shape \(5, 3\); got \(4, 3\)$"):
+        view.closest_points(np.zeros((5, 3)), normals=np.ones((4, 3)))
+    with pytest.raises(ValueError, match="^normals must have shape"):
+        view.closest_points(np.zeros((5, 3)), normals=np.ones((5, 2)))
+
+
+def test_similarity_scale():
+    rotation = similarity(np.random.default_rng(3), 1.0)[:3, :3]
+    assert similarity_scale(0.25 * rotation) == pytest.approx(0.25, rel=1e-12)
+    for linear in (np.zeros((3, 3)), -rotation, np.diag([1.0, 1.0, 1.0 + 1e-9])):
+        assert similarity_scale(linear) is None
+
+
 def test_what_needs_a_similarity_says_so():
     rng = np.random.default_rng(13)
     vertices, triangles = sphere_mesh(8)
     view = core.TransformedStructure(core.CovarianceTree(vertices, triangles), affine_cases(rng)["float32 rotation"])
     points = rng.normal(size=(5, 3))
-    with pytest.raises(ValueError, match="normals .* similarity"):
+    with pytest.raises(ValueError, match=r"^normals \(the facing filter\) need a transform that is a similarity: "
+                       "refit the structure to the moved vertices$"):
         view.closest_points(points, normals=points)
-    with pytest.raises(ValueError, match="signed distances need .* similarity"):
+    with pytest.raises(ValueError, match=r"^signed distances need a transform that is a similarity \(pseudo-normals "
+                       r"and the winding numbers of open meshes weigh angles, which other transforms change\): refit "
+                       "the structure to the moved vertices$"):
         view.signed_distances(points)
 
 
 @pytest.mark.parametrize("linear, words", [
-    (np.diag([1.0, 1.0, -1.0]), "mirrors"),
-    (np.zeros((3, 3)), "mirrors or flattens"),
-    (np.diag([1.0, 1.0, 1e-9]), "stretches one way"),
+    (np.diag([1.0, 1.0, -1.0]), r"^matrix mirrors or flattens the items \(its determinant is not positive\), which "
+                                "turns them inside out: refit the structure to the moved vertices$"),
+    (np.zeros((3, 3)), "^matrix mirrors or flattens"),
+    (np.diag([1.0, 1e-9, 1e-9]), r"^matrix stretches one way 1e\+09 times as much as another \(at most 1e\+08\)"),
 ])
 def test_transforms_that_turn_or_crush_the_items_are_refused(linear, words):
     structure = core.LinearSearch(*random_mesh(np.random.default_rng(1), 20, 30))
@@ -161,6 +214,11 @@ def test_transforms_that_turn_or_crush_the_items_are_refused(linear, words):
     matrix[:3, :3] = linear
     with pytest.raises(ValueError, match=words):
         core.TransformedStructure(structure, matrix)
+
+
+def test_stretches_up_to_the_condition_limit_are_taken():
+    structure = core.LinearSearch(*random_mesh(np.random.default_rng(1), 20, 30))
+    assert core.TransformedStructure(structure, np.diag([1e8, 1.0, 1.0, 1.0])).scale is None
 
 
 def test_bad_matrices_and_structures_are_refused():
@@ -173,7 +231,7 @@ def test_bad_matrices_and_structures_are_refused():
     perspective[3, 2] = 1.0
     with pytest.raises(ValueError, match="last row"):
         core.TransformedStructure(structure, perspective)
-    with pytest.raises(TypeError, match="SearchStructure"):
+    with pytest.raises(TypeError, match="SearchStructure; got ndarray"):
         core.TransformedStructure(np.eye(3), np.eye(4))
     view = core.TransformedStructure(structure, np.eye(4))
     with pytest.raises(ValueError, match="max_distance"):
