@@ -108,6 +108,9 @@ def test_ties_keep_the_earlier_frame_and_the_positive_extreme():
             series.add(frame, distances, core.distance_statistics(distances))
         np.testing.assert_array_equal(series.worst_frames, [3, 3])
         assert series.overview()["worst_frame"] == 3 and series.overview()["worst_distance"] == 0.5
+    deeper = core.FrameSeries(signed=True)
+    deeper.add(1, [-0.9, 0.1], core.distance_statistics([-0.9, 0.1]))
+    assert deeper.overview()["worst_distance"] == -0.9  # the larger magnitude, with its sign
 
 
 def test_zero_distances_have_a_worst_frame_and_integer_input_stays_exact():

@@ -207,6 +207,7 @@ def test_what_needs_a_similarity_says_so():
                                 "turns them inside out: refit the structure to the moved vertices$"),
     (np.zeros((3, 3)), "^matrix mirrors or flattens"),
     (np.diag([1.0, 1e-9, 1e-9]), r"^matrix stretches one way 1e\+09 times as much as another \(at most 1e\+08\)"),
+    (np.diag([1.0, 1.0, 1e-9]), r"^matrix stretches one way 1e\+09 times"),
 ])
 def test_transforms_that_turn_or_crush_the_items_are_refused(linear, words):
     structure = core.LinearSearch(*random_mesh(np.random.default_rng(1), 20, 30))
@@ -216,9 +217,11 @@ def test_transforms_that_turn_or_crush_the_items_are_refused(linear, words):
         core.TransformedStructure(structure, matrix)
 
 
-def test_stretches_up_to_the_condition_limit_are_taken():
+def test_stretches_up_to_the_condition_limit_are_taken_and_matrices_are_float():
     structure = core.LinearSearch(*random_mesh(np.random.default_rng(1), 20, 30))
     assert core.TransformedStructure(structure, np.diag([1e8, 1.0, 1.0, 1.0])).scale is None
+    view = core.TransformedStructure(structure, np.eye(4, dtype=int))
+    assert view.matrix.dtype == np.float64 and view.scale == 1.0
 
 
 def test_bad_matrices_and_structures_are_refused():
