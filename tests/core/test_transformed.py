@@ -7,7 +7,7 @@ import pytest
 import closest_surface as core
 from closest_surface.structures.transformed import similarity_scale
 from meshes import STRUCTURES, random_mesh, small_leaves, sphere_mesh
-from oracle import closest_on_mesh
+from oracle import closest_on_mesh, exact_closest_on_mesh
 
 
 def similarity(rng, scale):
@@ -102,6 +102,10 @@ def affine_cases(rng):
 def test_other_affine_transforms_are_exact_too(cls, case):
     rng = np.random.default_rng(11)
     vertices, triangles = random_mesh(rng)
+    # And a triangle apart, whose last point below projects a hair inside a corner: near
+    # a vertex, not on it.
+    vertices = np.vstack([vertices, [[100.0, 0.0, 0.0], [101.0, 0.0, 0.0], [100.0, 1.0, 0.0]]])
+    triangles = np.vstack([triangles, [[200, 201, 202]]])
     matrix = affine_cases(rng)[case]
     view = core.TransformedStructure(cls(vertices, triangles, **small_leaves(cls)), matrix)
     assert view.scale is None
@@ -110,11 +114,20 @@ def test_other_affine_transforms_are_exact_too(cls, case):
     # Points on a vertex (exact ties of the triangles around it) and one far away.
     points[:20] = world[triangles[:20, 0]]
     points[20] = [1e3, -1e3, 50.0]
+    a, b, c = world[200:203]
+    normal = np.cross(b - a, c - a)
+    points[21] = a + 1e-8 * ((b - a) + (c - a)) + 0.5 * normal / np.linalg.norm(normal)
     found = view.closest_points(points)
+    assert found.indices[21] == 400 and 1.0 - 1e-6 < found.barycentric[21, 0] < 1.0
     closest, distances, indices = closest_on_mesh(points, world, triangles)
     size = np.abs(world).max()
     np.testing.assert_allclose(found.distances, distances, rtol=0, atol=1e-12 * size)
-    np.testing.assert_allclose(found.points, closest, rtol=0, atol=1e-12 * size)
+    # Near that corner, far from the origin, the float64 oracle's projection is some 1e-8
+    # off (cancellation): the exact oracle judges that point.
+    np.testing.assert_allclose(np.delete(found.points, 21, axis=0), np.delete(closest, 21, axis=0), rtol=0,
+                               atol=1e-12 * size)
+    exact, winners = exact_closest_on_mesh(points[21:22], world, triangles)
+    assert winners == [{400}] and abs(found.distances[21] - exact[0]) <= 1e-15 * size
     a, b, c = (world[triangles[found.indices, k]] for k in range(3))
     placed = found.barycentric[:, :1] * a + found.barycentric[:, 1:2] * b + found.barycentric[:, 2:] * c
     np.testing.assert_allclose(placed, found.points, rtol=0, atol=1e-11 * size)
