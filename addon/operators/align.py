@@ -33,6 +33,7 @@ class CLOSEST_SURFACE_OT_align(SteppedOperator, TargetProperties, LimitPropertie
                            description="Object to move; empty uses the active object (or the selected one that is not the target)")
     method: EnumProperty(
         options={'SKIP_SAVE'}, name="Method", default='point_to_plane',
+        description="What each ICP step minimises: distances to the surface's tangent planes, or to the closest points",
         items=[('point_to_plane', "Point to Plane", "Fast convergence on surfaces"),
                ('point_to_point', "Point to Point", "Closed-form steps; allows uniform scale")],
     )

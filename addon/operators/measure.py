@@ -122,6 +122,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
                              description="Negative inside the target, positive outside")
     sign_method: EnumProperty(
         options={'SKIP_SAVE'}, name="Sign", default='pseudonormal',
+        description="How inside is told from outside (with Signed)",
         items=[('pseudonormal', "Pseudo-Normal", "Exact and fast on closed, consistently oriented meshes"),
                ('winding_number', "Winding Number", "For open meshes, holes and some inverted faces")],
     )
@@ -137,17 +138,22 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
                               description="Colour the vertices by distance (attribute 'surface_distance_color') and show a legend")
     heatmap_range: EnumProperty(
         options={'SKIP_SAVE'}, name="Range", default='DATA',
+        description="The distances the heatmap's colours and the histogram span",
         items=[('DATA', "From Data", "Span the measured distances (symmetric about 0 when signed)"),
                ('FIXED', "Fixed", "Span Range Min to Range Max")],
     )
-    heatmap_min: FloatProperty(options={'SKIP_SAVE'}, name="Range Min", default=0.0, unit='LENGTH')
-    heatmap_max: FloatProperty(options={'SKIP_SAVE'}, name="Range Max", default=0.1, unit='LENGTH')
+    heatmap_min: FloatProperty(options={'SKIP_SAVE'}, name="Range Min", default=0.0, unit='LENGTH', subtype='DISTANCE',
+                               description="The distance the ramp's first colour stands for (with a Fixed range)")
+    heatmap_max: FloatProperty(options={'SKIP_SAVE'}, name="Range Max", default=0.1, unit='LENGTH', subtype='DISTANCE',
+                               description="The distance the ramp's last colour stands for (with a Fixed range)")
     heatmap_clamp: BoolProperty(options={'SKIP_SAVE'}, name="Clamp", default=True,
                                 description="Distances outside the range take the end colours (else grey)")
     use_select_beyond: BoolProperty(options={'SKIP_SAVE'}, name="Select Beyond Tolerance", default=False,
                                     description="Select the vertices farther from the target than Tolerance")
     tolerance: FloatProperty(options={'SKIP_SAVE'}, name="Tolerance", default=0.01, soft_min=0.0,
-                           unit='LENGTH', description="Distance beyond which Select Beyond Tolerance selects vertices")
+                           unit='LENGTH', subtype='DISTANCE',
+                           description="Distance beyond which Select Beyond Tolerance selects vertices (and, signed "
+                           "over a frame range, how deep inside a frame counts as inside)")
     use_store_closest: BoolProperty(
         options={'SKIP_SAVE'}, name="Store Closest Points", default=False,
         description="Also store each vertex's closest surface point, in the object's own space, in the "

@@ -29,6 +29,7 @@ class CLOSEST_SURFACE_OT_select_spot(ReportingOperator, bpy.types.Operator):
     location: FloatVectorProperty(options={'SKIP_SAVE'}, name="Location", size=3, subtype='TRANSLATION',
                                   soft_min=-1e18, soft_max=1e18, description="The spot, world space")
     size: FloatProperty(options={'SKIP_SAVE'}, name="Size", default=0.1, soft_min=0.0, soft_max=1e18, unit='LENGTH',
+                        subtype='DISTANCE',
                         description="The neighbourhood the spot stands for: the views show about three times it")
 
     @classmethod

@@ -83,12 +83,15 @@ class ClosestSurfaceSettings(bpy.types.PropertyGroup):
         name="Node Limit", default=20000, min=1, max=1000000,
         description="Draw at most this many nodes so the viewport stays interactive",
     )
-    overlay_line_width: FloatProperty(name="Line Width", default=1.5, min=0.5, max=10.0, subtype='PIXEL')
+    overlay_line_width: FloatProperty(name="Line Width", default=1.5, min=0.5, max=10.0, subtype='PIXEL',
+                                      description="Width of the overlay's lines, in pixels")
     overlay_box_colour: FloatVectorProperty(
         name="Node Colour", subtype='COLOR', size=4, min=0.0, max=1.0, default=(1.0, 0.6, 0.1, 0.9),
+        description="Colour of the node boxes (and cells) drawn",
     )
     overlay_sphere_colour: FloatVectorProperty(
         name="Sphere Colour", subtype='COLOR', size=4, min=0.0, max=1.0, default=(0.35, 0.7, 1.0, 0.6),
+        description="Colour of the triangles' bounding spheres drawn",
     )
     cursor_step: StringProperty(
         name="Cursor Step", options={'HIDDEN', 'SKIP_SAVE'},

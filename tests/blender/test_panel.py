@@ -129,3 +129,34 @@ def test_worst_spots_are_listed_and_each_button_goes_to_its_vertex(bpy, scene, p
     assert_cancelled(bpy, lambda: bpy.ops.closest_surface.select_spot(source="Source", index=10**6),
                      "'Source' has 42 vertices, not vertex 1000000: measure again")
     assert_cancelled(bpy, lambda: bpy.ops.closest_surface.select_spot(source="Gone", index=0), "No object named 'Gone'")
+
+
+# Every option that is a length: typed in a field it takes the scene's units ("5 mm").
+LENGTHS = {("snap", "offset"), ("snap", "max_distance"), ("snap_cursor", "offset"), ("snap_origins", "offset"),
+           ("snap_origins", "max_distance"), ("measure", "max_distance"), ("measure", "tolerance"),
+           ("measure", "heatmap_min"), ("measure", "heatmap_max"), ("measure", "worst_radius"),
+           ("align", "max_distance"), ("select_spot", "size"), ("select_spot", "location")}
+
+
+def _all_properties(bpy):
+    """(owner, property) for every option of every operator and every panel setting a person sees."""
+    for name in dir(bpy.ops.closest_surface):
+        for prop in getattr(bpy.ops.closest_surface, name).get_rna_type().properties:
+            if prop.identifier != "rna_type" and not prop.is_hidden:
+                yield name, prop
+    for prop in bpy.types.Scene.bl_rna.properties["closest_surface"].fixed_type.properties:
+        if prop.identifier not in ("rna_type", "name") and not prop.is_hidden:
+            yield "settings", prop
+
+
+def test_every_option_has_a_tooltip_and_lengths_take_the_scenes_units(bpy):
+    walked = list(_all_properties(bpy))
+    assert len(walked) > 80
+    assert [(owner, p.identifier) for owner, p in walked if not p.description.strip()] == []
+    lengths = {(owner, p.identifier) for owner, p in walked if p.type == 'FLOAT' and p.unit == 'LENGTH'}
+    assert lengths == LENGTHS
+    for owner, prop in walked:
+        if (owner, prop.identifier) in LENGTHS:  # a distance (or a position), not a bare number
+            assert prop.subtype in ('DISTANCE', 'TRANSLATION'), (owner, prop.identifier, prop.subtype)
+    # What that gives a person typing "5 mm" into such a field in a metric scene:
+    assert bpy.utils.units.to_value('METRIC', 'LENGTH', "5 mm") == pytest.approx(0.005)
