@@ -32,9 +32,6 @@ class CLOSEST_SURFACE_PT_main(SidebarPanel, bpy.types.Panel):
         column.prop(settings, "target")
         column.prop(settings, "target_collection", text="Collection")
         column.prop(settings, "target_element", text="Element")
-        column.prop(settings, "structure")
-        column.prop(settings, "leaf_size")
-        column.prop(settings, "threads")
         target = settings.target
         surface = cached_surface(target.name_full) if target is not None else None
         if surface is not None:
@@ -42,6 +39,23 @@ class CLOSEST_SURFACE_PT_main(SidebarPanel, bpy.types.Panel):
             layout.label(text=f"{type(s).__name__}: {s.item_count} {surface.item_name}, {s.tree.node_count} nodes",
                          icon='OUTLINER_DATA_LATTICE')
         layout.operator("closest_surface.build_tree", icon='FILE_REFRESH')
+
+
+class CLOSEST_SURFACE_PT_advanced(SubPanel, bpy.types.Panel):
+    """How the search works: the structure built, its leaves, the threads searching."""
+
+    bl_label = "Advanced"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = scene_settings(context)
+        column = layout.column()
+        column.prop(settings, "structure")
+        column.prop(settings, "leaf_size")
+        column.prop(settings, "threads")
 
 
 class CLOSEST_SURFACE_PT_tools(SubPanel, bpy.types.Panel):
@@ -153,6 +167,6 @@ class CLOSEST_SURFACE_PT_overlay(SubPanel, bpy.types.Panel):
 
 
 classes = (CLOSEST_SURFACE_PT_main, CLOSEST_SURFACE_PT_tools, CLOSEST_SURFACE_PT_overlay, CLOSEST_SURFACE_PT_deviation,
-           CLOSEST_SURFACE_PT_results)
+           CLOSEST_SURFACE_PT_results, CLOSEST_SURFACE_PT_advanced)
 
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -37,17 +37,24 @@ class Layout:
 
     column = row = box = grid_flow = split = _child
 
+    def _icon(self, kwargs):
+        icons = self.bpy.types.UILayout.bl_rna.functions["prop"].parameters["icon"].enum_items.keys()
+        assert kwargs.get("icon", "NONE") in icons, f"no icon {kwargs['icon']}"
+
     def prop(self, data, name, **kwargs):
         assert name in data.bl_rna.properties, f"{type(data).__name__} has no property {name}"
+        self._icon(kwargs)
         self.calls.append(("prop", name))
 
     def operator(self, idname, **kwargs):
+        self._icon(kwargs)
         properties = OperatorProperties(self.bpy, idname)
         self.calls.append(("operator", idname))
         self.calls.append(("operator properties", properties))
         return properties
 
     def label(self, **kwargs):
+        self._icon(kwargs)
         self.calls.append(("label", kwargs.get("text", "")))
 
     def separator(self, **kwargs):
@@ -63,12 +70,15 @@ def panels(bpy):
     return sys.modules[blender_env.MODULE].addon.ui.panel.classes
 
 
-def test_every_panel_draws_with_real_names(bpy, scene, panels):
+@pytest.mark.parametrize("mode", ['OBJECT', 'EDIT', 'SCULPT', 'VERTEX_PAINT', 'WEIGHT_PAINT', 'TEXTURE_PAINT'])
+def test_every_panel_draws_with_real_names(bpy, scene, panels, mode):
     bpy.ops.mesh.primitive_monkey_add()
     bpy.context.scene.closest_surface.target = bpy.context.object
     bpy.ops.closest_surface.build_tree()
     bpy.ops.mesh.primitive_cube_add(location=(3, 0, 0))
     bpy.ops.closest_surface.measure(target="Suzanne", use_heatmap=True, use_hausdorff=True)
+    bpy.context.scene.closest_surface.live_measure = True  # its toggle and status drawn too
+    bpy.ops.object.mode_set(mode=mode)
     drawn = {}
     for cls in panels:
         calls = []
@@ -83,10 +93,15 @@ def test_every_panel_draws_with_real_names(bpy, scene, panels):
             "closest_surface.export_measurement"} <= operators
     assert ("prop", "show_overlay") in drawn["CLOSEST_SURFACE_PT_overlay"]
     assert ("prop", "target_element") in drawn["CLOSEST_SURFACE_PT_main"]
+    assert [name for kind, name in drawn["CLOSEST_SURFACE_PT_advanced"] if kind == "prop"] == [
+        "structure", "leaf_size", "threads"]
     assert ("ramp", "color_ramp") in drawn["CLOSEST_SURFACE_PT_deviation"]
     labels = [text for kind, text in drawn["CLOSEST_SURFACE_PT_results"] if kind == "label"]
     assert any(text.startswith("Hausdorff") for text in labels)
     assert any("CovarianceTree" in text for kind, text in drawn["CLOSEST_SURFACE_PT_main"] if kind == "label")
+    assert ("prop", "live_measure") in drawn["CLOSEST_SURFACE_PT_tools"]
+    bpy.ops.object.mode_set(mode='OBJECT')
+    bpy.context.scene.closest_surface.live_measure = False
 
 
 def test_the_snap_menu_lists_the_snapping_tools_until_unregistered(bpy, scene):
