@@ -1,5 +1,6 @@
-"""Progress for long work: the window manager's progress in the UI, a line on stderr
-in background mode (the command line and scripts, where Blender shows nothing)."""
+"""Progress for long work: in the UI the status bar's text (what is done, how far, that
+Esc cancels) and the window manager's progress; a line on stderr in background mode
+(the command line and scripts, where Blender shows nothing)."""
 
 import sys
 import time
@@ -20,8 +21,11 @@ class Progress:
     part of several, each of which the command line names).
     """
 
-    def __init__(self, context, label, delay=0.5, announce=False):
+    def __init__(self, context, label, delay=0.5, announce=False, interactive=None):
         self.wm = context.window_manager
+        self.workspace = getattr(context, "workspace", None)
+        #: Shown in Blender's window (by default, unless in background mode).
+        self.interactive = not bpy.app.background if interactive is None else interactive
         self.label = label
         self.announce = announce
         self.delay = delay
@@ -30,7 +34,7 @@ class Progress:
         self.last_line = 0.0
 
     def __enter__(self):
-        if self.announce and bpy.app.background:
+        if self.announce and not self.interactive:
             print(f"{self.label}", file=sys.stderr, flush=True)
         return self
 
@@ -38,11 +42,13 @@ class Progress:
         now = time.perf_counter()
         if now - self.start < self.delay:
             return
-        if not bpy.app.background and self.wm is not None:
+        if self.interactive and self.wm is not None:
             if not self.began:
                 self.wm.progress_begin(0, 1000)
             self.wm.progress_update(int(1000 * done / max(total, 1)))
-        if bpy.app.background and (now - self.last_line > 0.5 or done >= total):
+        if self.interactive and self.workspace is not None:
+            self.workspace.status_text_set(f"{self.label}: {100 * done / max(total, 1):.0f}%    Esc to cancel")
+        if not self.interactive and (now - self.last_line > 0.5 or done >= total):
             sys.stderr.write(f"\r{self.label}: {100 * done / max(total, 1):5.1f}% ({done}/{total})")
             if done >= total:
                 sys.stderr.write("\n")
@@ -51,6 +57,9 @@ class Progress:
         self.began = True
 
     def __exit__(self, *exc):
-        if self.began and not bpy.app.background and self.wm is not None:
-            self.wm.progress_end()
+        if self.began and self.interactive:
+            if self.wm is not None:
+                self.wm.progress_end()
+            if self.workspace is not None:
+                self.workspace.status_text_set(None)  # Blender's own status bar back
         return False

@@ -155,7 +155,7 @@ def test_progress_line_on_the_command_line(bpy, scene, capfd):
 
 def test_a_build_shows_its_progress_on_the_command_line(bpy, scene, capfd, monkeypatch):
     addon = sys.modules[blender_env.MODULE].addon
-    monkeypatch.setattr(addon.scene.progress.Progress.__init__, "__defaults__", (0.0, False))  # no delay
+    monkeypatch.setattr(addon.scene.progress.Progress.__init__, "__defaults__", (0.0, False, None))  # no delay
     add_target(bpy)
     assert addon.ui.command_line.run(["build", "--target", "Target"]) == 0
     lines = capfd.readouterr().err.split("\r")

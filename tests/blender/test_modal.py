@@ -341,3 +341,25 @@ def test_a_frame_range_from_a_click_measures_the_scenes_frames_and_esc_puts_ever
     assert scene.frame_current == 3 and "surface_distance" not in cloth.data.attributes
     bpy.context.view_layer.update()
     assert scene_state(bpy) == before
+
+
+def test_in_the_ui_progress_is_the_status_bars_text_and_the_windows_progress(bpy):
+    """What a click shows (drawn by Blender only with a window: recorded here)."""
+    import types
+
+    progress_module = sys.modules[blender_env.MODULE].addon.scene.progress
+    shown = []
+    window_manager = types.SimpleNamespace(progress_begin=lambda low, high: shown.append(("begin", low, high)),
+                                           progress_update=lambda value: shown.append(("update", value)),
+                                           progress_end=lambda: shown.append(("end",)))
+    workspace = types.SimpleNamespace(status_text_set=lambda text: shown.append(("status", text)))
+    context = types.SimpleNamespace(window_manager=window_manager, workspace=workspace)
+    with progress_module.Progress(context, "Measuring", delay=0.0, interactive=True) as progress:
+        progress.update(1, 4)
+        progress.update(4, 4)
+    assert shown == [("begin", 0, 1000), ("update", 250), ("status", "Measuring: 25%    Esc to cancel"),
+                     ("update", 1000), ("status", "Measuring: 100%    Esc to cancel"), ("end",), ("status", None)]
+    shown.clear()
+    with progress_module.Progress(context, "Quick", delay=60.0, interactive=True) as progress:
+        progress.update(1, 1)  # done before the delay: nothing shown, nothing to take back
+    assert shown == []

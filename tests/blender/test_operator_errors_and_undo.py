@@ -257,7 +257,7 @@ def test_a_refusal_is_the_last_result_scripts_read(bpy, scene):
 def test_building_shows_its_progress_and_names_the_targets_it_skips(bpy, scene, capfd, monkeypatch, collection):
     addon = sys.modules[blender_env.MODULE].addon
     # Every update printed: the progress starts after half a second, longer than these builds.
-    monkeypatch.setattr(addon.scene.progress.Progress.__init__, "__defaults__", (0.0, False))
+    monkeypatch.setattr(addon.scene.progress.Progress.__init__, "__defaults__", (0.0, False, None))
     target = add_target(bpy)
     options = {"target": "Target"}
     if collection:
