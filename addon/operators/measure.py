@@ -7,7 +7,7 @@ from pathlib import Path
 
 import bpy
 import numpy as np
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
 from ... import core
@@ -19,6 +19,7 @@ from ..scene.sources import measured_noun, resolve_sources
 from ..scene.surface import closest_in_slices, target_surface_steps
 from ..state import shown, undo_state
 from ..state.settings import scene_settings
+from ..state.remembered import operator_option
 from .operator_base import STEP_POINTS, SteppedOperator, poll_modes
 from .properties import FrameRangeProperties, LimitProperties, TargetProperties
 
@@ -118,14 +119,8 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
     source: StringProperty(options={'SKIP_SAVE'}, name="Source",
                            description="Mesh, point cloud or curves object to measure (several: one name a line); empty "
                            "uses the selection")
-    use_signed: BoolProperty(options={'SKIP_SAVE'}, name="Signed", default=False,
-                             description="Negative inside the target, positive outside")
-    sign_method: EnumProperty(
-        options={'SKIP_SAVE'}, name="Sign", default='pseudonormal',
-        description="How inside is told from outside (with Signed)",
-        items=[('pseudonormal', "Pseudo-Normal", "Exact and fast on closed, consistently oriented meshes"),
-               ('winding_number', "Winding Number", "For open meshes, holes and some inverted faces")],
-    )
+    use_signed: operator_option("use_signed")
+    sign_method: operator_option("sign_method")
     use_hausdorff: BoolProperty(options={'SKIP_SAVE'}, name="Hausdorff", default=False,
                                 description="Also the two-way Hausdorff distance between the source and target surfaces")
     hausdorff_subdivisions: IntProperty(
@@ -134,26 +129,13 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
         "the lattice that cuts each triangle into n x n similar ones; more samples narrow the range the distance "
         "between the surfaces themselves lies in (the report gives its upper end)",
     )
-    use_heatmap: BoolProperty(options={'SKIP_SAVE'}, name="Heatmap", default=False,
-                              description="Colour the vertices by distance (attribute 'surface_distance_color') and show a legend")
-    heatmap_range: EnumProperty(
-        options={'SKIP_SAVE'}, name="Range", default='DATA',
-        description="The distances the heatmap's colours and the histogram span",
-        items=[('DATA', "From Data", "Span the measured distances (symmetric about 0 when signed)"),
-               ('FIXED', "Fixed", "Span Range Min to Range Max")],
-    )
-    heatmap_min: FloatProperty(options={'SKIP_SAVE'}, name="Range Min", default=0.0, unit='LENGTH', subtype='DISTANCE',
-                               description="The distance the ramp's first colour stands for (with a Fixed range)")
-    heatmap_max: FloatProperty(options={'SKIP_SAVE'}, name="Range Max", default=0.1, unit='LENGTH', subtype='DISTANCE',
-                               description="The distance the ramp's last colour stands for (with a Fixed range)")
-    heatmap_clamp: BoolProperty(options={'SKIP_SAVE'}, name="Clamp", default=True,
-                                description="Distances outside the range take the end colours (else grey)")
-    use_select_beyond: BoolProperty(options={'SKIP_SAVE'}, name="Select Beyond Tolerance", default=False,
-                                    description="Select the vertices farther from the target than Tolerance")
-    tolerance: FloatProperty(options={'SKIP_SAVE'}, name="Tolerance", default=0.01, soft_min=0.0,
-                           unit='LENGTH', subtype='DISTANCE',
-                           description="Distance beyond which Select Beyond Tolerance selects vertices (and, signed "
-                           "over a frame range, how deep inside a frame counts as inside)")
+    use_heatmap: operator_option("use_heatmap")
+    heatmap_range: operator_option("heatmap_range")
+    heatmap_min: operator_option("heatmap_min")
+    heatmap_max: operator_option("heatmap_max")
+    heatmap_clamp: operator_option("heatmap_clamp")
+    use_select_beyond: operator_option("use_select_beyond")
+    tolerance: operator_option("tolerance")
     use_store_closest: BoolProperty(
         options={'SKIP_SAVE'}, name="Store Closest Points", default=False,
         description="Also store each vertex's closest surface point, in the object's own space, in the "

@@ -11,13 +11,14 @@ through, so :func:`check_options` refuses both before any work, naming the optio
 import math
 
 import numpy as np
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 from mathutils import Vector
 
 from ... import core
 from ..common import UserError, check_target_type
 from ..scene.surface import resolve_targets
 from ..state.settings import ELEMENT_ITEMS, scene_settings
+from ..state.remembered import operator_option
 
 STRUCTURE_ITEMS = [('PANEL', "Panel Setting", "Use the structure chosen in the Closest Surface panel")] + [
     (name, name, (cls.__doc__ or "").strip().splitlines()[0]) for name, cls in core.STRUCTURES.items()
@@ -93,14 +94,8 @@ class TargetProperties:
 
 
 class LimitProperties:
-    use_max_distance: BoolProperty(
-        options={'SKIP_SAVE'}, name="Limit Distance", default=False,
-        description="Leave points farther from the surface than Max Distance alone",
-    )
-    max_distance: FloatProperty(
-        options={'SKIP_SAVE'}, name="Max Distance", default=1.0, soft_min=0.0, unit='LENGTH', subtype='DISTANCE',
-        description="Points farther than this are left alone and reported",
-    )
+    use_max_distance: operator_option("use_max_distance")
+    max_distance: operator_option("max_distance")
 
     def limit(self):
         return self.max_distance if self.use_max_distance else None
@@ -141,11 +136,7 @@ class FrameRangeProperties:
 
 
 class OffsetProperties:
-    offset: FloatProperty(
-        options={'SKIP_SAVE'}, name="Offset", default=0.0, unit='LENGTH', subtype='DISTANCE',
-        description="Distance to keep from the surface along its interpolated normal "
-        "(from edges and points: away from them, towards where the point was)",
-    )
+    offset: operator_option("offset")
 
     def offset_points(self, points, normals, what):
         """``points`` (k, 3) moved Offset along ``normals``: a :class:`UserError` where that

@@ -4,7 +4,7 @@ import time
 
 import bpy
 import numpy as np
-from bpy.props import BoolProperty, FloatProperty, StringProperty
+from bpy.props import StringProperty
 from mathutils import Vector
 
 from ..common import UserError, check_editable
@@ -14,6 +14,7 @@ from ..scene.progress import Progress
 from ..scene.sources import measured_noun, resolve_sources
 from ..scene.surface import closest_in_slices, closest_on_surfaces
 from ..state import shown
+from ..state.remembered import operator_option
 from .operator_base import STEP_POINTS, PointTool, ReportingOperator, SteppedOperator, poll_modes
 from .properties import AlignNormalProperties, LimitProperties, OffsetProperties, TargetProperties
 
@@ -26,19 +27,9 @@ class CLOSEST_SURFACE_OT_snap(PointTool, SteppedOperator, TargetProperties, Limi
     bl_options = {'REGISTER', 'UNDO'}
 
     source: StringProperty(options={'SKIP_SAVE'}, name="Source", description="Mesh, point cloud or curves object whose vertices or points move; empty uses the selection")
-    vertex_group: StringProperty(
-        options={'SKIP_SAVE'}, name="Vertex Group", description="Only move this group's vertices, each weighted by its weight",
-    )
-    influence: FloatProperty(
-        options={'SKIP_SAVE'}, name="Influence", default=1.0, soft_min=0.0, soft_max=1.0, subtype='FACTOR',
-        description="Fraction of the way to move towards the surface (times the vertex-group weight)",
-    )
-    use_facing: BoolProperty(
-        options={'SKIP_SAVE'}, name="Facing Only", default=False,
-        description="Ignore target faces whose normal points away from the vertex normal, "
-        "so thin shells do not snap through to their back side (vertices in no face and points of point clouds or curves "
-        "have no normal of their own and take the nearest face)",
-    )
+    vertex_group: operator_option("vertex_group")
+    influence: operator_option("influence")
+    use_facing: operator_option("use_facing")
 
     cancel_label = "Snap cancelled"
 

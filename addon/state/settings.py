@@ -5,6 +5,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProp
 
 from ... import core
 from ..common import is_target_type
+from .remembered import option
 
 _STRUCTURE_ITEMS = [
     (name, name, (cls.__doc__ or "").strip().splitlines()[0]) for name, cls in core.STRUCTURES.items()
@@ -113,6 +114,22 @@ class ClosestSurfaceSettings(bpy.types.PropertyGroup):
     )
     live_status: StringProperty(name="Live Status", options={'SKIP_SAVE'},
                                 description="What the last live update did, or why it could not")
+    # The options an artist sets once, which the panel's buttons pass to the tools (see remembered.py).
+    offset: option("offset")
+    use_max_distance: option("use_max_distance")
+    max_distance: option("max_distance")
+    vertex_group: option("vertex_group")
+    influence: option("influence")
+    use_facing: option("use_facing")
+    use_signed: option("use_signed")
+    sign_method: option("sign_method")
+    use_heatmap: option("use_heatmap")
+    heatmap_range: option("heatmap_range")
+    heatmap_min: option("heatmap_min")
+    heatmap_max: option("heatmap_max")
+    heatmap_clamp: option("heatmap_clamp")
+    use_select_beyond: option("use_select_beyond")
+    tolerance: option("tolerance")
     last_report: StringProperty(name="Last Result", description="Summary of the last operation")
     last_measure: StringProperty(
         name="Last Measurement", description="Statistics of the last measurement, as JSON",

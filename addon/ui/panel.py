@@ -6,6 +6,7 @@ import bpy
 
 from ..scene import heatmap, units
 from ..scene.surface import cached_surface
+from ..state.remembered import fill_call
 from ..state.settings import scene_settings
 from . import overlay
 
@@ -58,21 +59,90 @@ class CLOSEST_SURFACE_PT_advanced(SubPanel, bpy.types.Panel):
         column.prop(settings, "threads")
 
 
+def tool_button(layout, settings, idname, **kwargs):
+    """A button calling the tool ``idname`` with the options the panel remembers."""
+    properties = layout.operator(idname, **kwargs)
+    fill_call(properties, settings, idname)
+    return properties
+
+
 class CLOSEST_SURFACE_PT_tools(SubPanel, bpy.types.Panel):
+    """The tools, with the options they take from here (the redo panel then adjusts one call)."""
+
     bl_label = "Tools"
 
     def draw(self, context):
-        column = self.layout.column(align=True)
-        column.operator("closest_surface.snap", icon='SNAP_FACE')
-        column.operator("closest_surface.snap_cursor", icon='PIVOT_CURSOR')
-        column.operator("closest_surface.snap_origins", icon='OBJECT_ORIGIN')
-        row = column.row(align=True)
-        row.operator("closest_surface.measure", icon='DRIVER_DISTANCE')
+        layout = self.layout
         settings = scene_settings(context)
+        column = layout.column(align=True)
+        tool_button(column, settings, "closest_surface.snap", icon='SNAP_FACE')
+        tool_button(column, settings, "closest_surface.snap_cursor", icon='PIVOT_CURSOR')
+        tool_button(column, settings, "closest_surface.snap_origins", icon='OBJECT_ORIGIN')
+        row = column.row(align=True)
+        tool_button(row, settings, "closest_surface.measure", icon='DRIVER_DISTANCE')
         live = row.row(align=True)
         live.enabled = bool(settings.live_options)  # it repeats a measurement
         live.prop(settings, "live_measure", text="", icon='REC' if settings.live_measure else 'PLAY', toggle=True)
-        column.operator("closest_surface.align", icon='CON_OBJECTSOLVER')
+        tool_button(column, settings, "closest_surface.align", icon='CON_OBJECTSOLVER')
+
+
+class CLOSEST_SURFACE_PT_snap_options(SubPanel, bpy.types.Panel):
+    """What the panel's Snap, Cursor and Origins buttons pass."""
+
+    bl_label = "Snap Options"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = scene_settings(context)
+        column = layout.column()
+        column.prop(settings, "offset")
+        row = column.row(heading="Limit")
+        row.prop(settings, "use_max_distance", text="")
+        sub = row.row()
+        sub.active = settings.use_max_distance
+        sub.prop(settings, "max_distance", text="")
+        column.prop(settings, "influence", slider=True)
+        column.prop(settings, "use_facing")
+        obj = context.active_object
+        if obj is not None and obj.type == 'MESH':
+            column.prop_search(settings, "vertex_group", obj, "vertex_groups")
+        else:
+            column.prop(settings, "vertex_group")
+
+
+class CLOSEST_SURFACE_PT_measure_options(SubPanel, bpy.types.Panel):
+    """What the panel's Measure and heatmap buttons pass."""
+
+    bl_label = "Measure Options"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = scene_settings(context)
+        column = layout.column()
+        row = column.row(heading="Signed")
+        row.prop(settings, "use_signed", text="")
+        sub = row.row()
+        sub.active = settings.use_signed
+        sub.prop(settings, "sign_method", text="")
+        row = column.row(heading="Select Beyond")
+        row.prop(settings, "use_select_beyond", text="")
+        sub = row.row()
+        sub.active = settings.use_select_beyond
+        sub.prop(settings, "tolerance", text="")
+        column.prop(settings, "use_heatmap")
+        heat = column.column()
+        heat.active = settings.use_heatmap
+        heat.prop(settings, "heatmap_range")
+        if settings.heatmap_range == 'FIXED':
+            heat.prop(settings, "heatmap_min")
+            heat.prop(settings, "heatmap_max")
+        heat.prop(settings, "heatmap_clamp")
 
 
 class CLOSEST_SURFACE_PT_deviation(SubPanel, bpy.types.Panel):
@@ -88,9 +158,10 @@ class CLOSEST_SURFACE_PT_deviation(SubPanel, bpy.types.Panel):
                 column.label(text=text)
                 column.template_color_ramp(texture, "color_ramp", expand=True)
         row = layout.row(align=True)
-        op = row.operator("closest_surface.measure", text="Heatmap", icon='COLORSET_04_VEC')
+        settings = scene_settings(context)
+        op = tool_button(row, settings, "closest_surface.measure", text="Heatmap", icon='COLORSET_04_VEC')
         op.use_heatmap = True
-        op = row.operator("closest_surface.measure", text="Signed", icon='COLORSET_01_VEC')
+        op = tool_button(row, settings, "closest_surface.measure", text="Signed", icon='COLORSET_01_VEC')
         op.use_heatmap, op.use_signed = True, True
         layout.operator("closest_surface.export_measurement", icon='EXPORT')
 
@@ -166,7 +237,8 @@ class CLOSEST_SURFACE_PT_overlay(SubPanel, bpy.types.Panel):
             layout.label(text=overlay.note(), icon='INFO')
 
 
-classes = (CLOSEST_SURFACE_PT_main, CLOSEST_SURFACE_PT_tools, CLOSEST_SURFACE_PT_overlay, CLOSEST_SURFACE_PT_deviation,
+classes = (CLOSEST_SURFACE_PT_main, CLOSEST_SURFACE_PT_tools, CLOSEST_SURFACE_PT_snap_options,
+           CLOSEST_SURFACE_PT_measure_options, CLOSEST_SURFACE_PT_overlay, CLOSEST_SURFACE_PT_deviation,
            CLOSEST_SURFACE_PT_results, CLOSEST_SURFACE_PT_advanced)
 
 register, unregister = bpy.utils.register_classes_factory(classes)

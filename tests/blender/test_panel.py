@@ -5,6 +5,7 @@ import json
 import sys
 import types
 
+import numpy as np
 import pytest
 
 import blender_env
@@ -52,6 +53,11 @@ class Layout:
         self.calls.append(("operator", idname))
         self.calls.append(("operator properties", properties))
         return properties
+
+    def prop_search(self, data, name, search_data, search_name, **kwargs):
+        assert name in data.bl_rna.properties and search_name in search_data.bl_rna.properties
+        self._icon(kwargs)
+        self.calls.append(("prop", name))
 
     def label(self, **kwargs):
         self._icon(kwargs)
@@ -150,7 +156,10 @@ def test_worst_spots_are_listed_and_each_button_goes_to_its_vertex(bpy, scene, p
 LENGTHS = {("snap", "offset"), ("snap", "max_distance"), ("snap_cursor", "offset"), ("snap_origins", "offset"),
            ("snap_origins", "max_distance"), ("measure", "max_distance"), ("measure", "tolerance"),
            ("measure", "heatmap_min"), ("measure", "heatmap_max"), ("measure", "worst_radius"),
-           ("align", "max_distance"), ("select_spot", "size"), ("select_spot", "location")}
+           ("align", "max_distance"), ("select_spot", "size"), ("select_spot", "location"),
+           # and the panel's remembered ones
+           ("settings", "offset"), ("settings", "max_distance"), ("settings", "tolerance"), ("settings", "heatmap_min"),
+           ("settings", "heatmap_max")}
 
 
 def _all_properties(bpy):
@@ -175,3 +184,52 @@ def test_every_option_has_a_tooltip_and_lengths_take_the_scenes_units(bpy):
             assert prop.subtype in ('DISTANCE', 'TRANSLATION'), (owner, prop.identifier, prop.subtype)
     # What that gives a person typing "5 mm" into such a field in a metric scene:
     assert bpy.utils.units.to_value('METRIC', 'LENGTH', "5 mm") == pytest.approx(0.005)
+
+
+REMEMBERED = dict(offset=0.25, use_max_distance=True, max_distance=0.5, vertex_group="Group", influence=0.5,
+                  use_facing=True, use_signed=True, sign_method='winding_number', use_heatmap=True,
+                  heatmap_range='FIXED', heatmap_min=0.1, heatmap_max=0.9, heatmap_clamp=False,
+                  use_select_beyond=True, tolerance=0.2)
+
+
+def _drawn_calls(bpy, panels, name):
+    cls = next(c for c in panels if c.__name__ == name)
+    calls = []
+    cls.draw(types.SimpleNamespace(layout=Layout(bpy, calls)), bpy.context)
+    return calls
+
+
+def test_the_panels_buttons_pass_the_remembered_options_and_scripts_do_not_see_them(bpy, scene, panels):
+    remembered = sys.modules[blender_env.MODULE].addon.state.remembered
+    assert set(REMEMBERED) == set(remembered.remembered_names())  # every one set below
+    target, source = add_target(bpy), add_source(bpy)
+    select_only(bpy, source)
+    source.vertex_groups.new(name="Group").add(list(range(len(source.data.vertices))), 1.0, 'REPLACE')
+    settings = scene.closest_surface
+    for name, value in REMEMBERED.items():
+        setattr(settings, name, value)
+    calls = _drawn_calls(bpy, panels, "CLOSEST_SURFACE_PT_tools") + _drawn_calls(bpy, panels,
+                                                                                 "CLOSEST_SURFACE_PT_deviation")
+    buttons = [(calls[k][1], calls[k + 1][1]) for k in range(len(calls) - 1) if calls[k][0] == "operator"]
+    checked = set()
+    for idname, properties in buttons:
+        for name in remembered.BY_OPERATOR.get(idname, ()):
+            assert getattr(properties, name) == pytest.approx(REMEMBERED[name]) if isinstance(REMEMBERED[name], float) \
+                else getattr(properties, name) == REMEMBERED[name], (idname, name)
+            checked.add(name)
+    assert checked == set(REMEMBERED)
+    # The options shown where they are set: every remembered one is drawn in one of the option panels.
+    drawn = {name for panel in ("CLOSEST_SURFACE_PT_snap_options", "CLOSEST_SURFACE_PT_measure_options")
+             for kind, name in _drawn_calls(bpy, panels, panel) if kind == "prop"}
+    assert drawn == set(REMEMBERED)
+    # A script's call gets its defaults, whatever the panel holds: vertices land on the surface.
+    from scenes import expected_snap, float32_tolerance, world_positions
+    expected, _ = expected_snap(bpy, world_positions(source), [target])
+    assert bpy.ops.closest_surface.snap(target="Target") == {'FINISHED'}
+    np.testing.assert_allclose(world_positions(source), expected, atol=float32_tolerance(expected))
+    # The click's call, with the options copied from the panel, offsets them instead.
+    snap = dict(next(vars(p) for i, p in buttons if i == "closest_surface.snap"))
+    snap = {k: v for k, v in snap.items() if not k.startswith("_")}
+    assert bpy.ops.closest_surface.snap(target="Target", **snap) == {'FINISHED'}
+    moved = world_positions(source)
+    assert not np.allclose(moved, expected, atol=1e-3)
