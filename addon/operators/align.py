@@ -80,6 +80,21 @@ class CLOSEST_SURFACE_OT_align(SteppedOperator, TargetProperties, LimitPropertie
     def _options(self):
         return dict(method=self.method, scale=self.use_scale, max_distance=self.limit(), overlap=self.overlap)
 
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        self.draw_target(layout, context)
+        layout.prop_search(self, "source", context.scene, "objects")
+        layout.prop(self, "method")
+        if self.method == 'point_to_point':  # a scale is fitted in closed form only there
+            layout.prop(self, "use_scale")
+        self.draw_limit(layout)
+        layout.prop(self, "overlap", slider=True)
+        layout.prop(self, "iterations")
+        layout.prop(self, "use_principal_axes")
+        self.draw_advanced(layout)
+
     cancel_label = "Alignment cancelled"
 
     def _steps(self, context, interactive):

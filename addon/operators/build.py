@@ -17,6 +17,13 @@ class CLOSEST_SURFACE_OT_build_tree(SteppedOperator, TargetProperties, bpy.types
     def poll(cls, context):
         return context.scene is not None
 
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        self.draw_target(layout, context)
+        self.draw_advanced(layout)
+
     cancel_label = "Build cancelled"
 
     def _steps(self, context, interactive):

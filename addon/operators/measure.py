@@ -180,6 +180,38 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
         description="With Frame Range: keep every frame's per-vertex distances for export (8 bytes a vertex a frame)",
     )
 
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        self.draw_target(layout, context)
+        layout.prop_search(self, "source", context.scene, "objects")
+        layout.prop(self, "use_base_mesh")
+        self.draw_limit(layout)
+        for flag, details in (("use_signed", ("sign_method",)),
+                              ("use_select_beyond", ("tolerance",)),
+                              ("use_heatmap", ("heatmap_clamp",)),
+                              ("use_hausdorff", ("hausdorff_subdivisions",)),
+                              ("use_frame_range", ("frame_start", "frame_end", "frame_step", "use_keep_frames"))):
+            layout.prop(self, flag)
+            if getattr(self, flag):  # what only applies with it
+                column = layout.column()
+                for name in details:
+                    column.prop(self, name)
+        # The range spans the heatmap's colours and the histogram, with or without the heatmap.
+        layout.prop(self, "heatmap_range")
+        if self.heatmap_range == 'FIXED':
+            layout.prop(self, "heatmap_min")
+            layout.prop(self, "heatmap_max")
+        layout.prop(self, "histogram_bins")
+        layout.prop(self, "worst_count")
+        if self.worst_count:
+            layout.prop(self, "worst_radius")
+        layout.prop(self, "bands")
+        layout.prop(self, "use_store_closest")
+        layout.prop(self, "use_store_offset")
+        self.draw_advanced(layout)
+
     cancel_label = "Measurement cancelled"
 
     @classmethod

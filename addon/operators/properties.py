@@ -10,6 +10,7 @@ through, so :func:`check_options` refuses both before any work, naming the optio
 
 import math
 
+import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 from mathutils import Vector
@@ -53,7 +54,9 @@ def _range_text(prop):
 
 class TargetProperties:
     target: StringProperty(
-        options={'SKIP_SAVE'}, name="Target", description="Mesh object to search; empty uses the panel's target (or collection)",
+        options={'SKIP_SAVE'}, name="Target",
+        description="Object whose surface is searched; empty uses the panel's Target (or Collection), and without "
+        "one, in Object Mode, the active object, the other selected ones being the sources (selected to active)",
     )
     target_collection: StringProperty(
         options={'SKIP_SAVE'}, name="Target Collection",
@@ -77,16 +80,37 @@ class TargetProperties:
         return name, {leaf_option: self.leaf_size or settings.leaf_size} if leaf_option else {}
 
     def targets(self, context):
-        """The target objects: this call's target or collection, else the panel's."""
+        """The target objects: this call's target or collection, else the panel's, else (in
+        Object Mode, with other objects selected) the active object."""
         if self.target or self.target_collection:
             return resolve_targets(context, self.target, self.target_collection)
         settings = scene_settings(context)
         if settings.target_collection is not None:
             return resolve_targets(context, collection=settings.target_collection.name)
         if settings.target is None:
-            raise UserError("No target: set Target in the Closest Surface panel or pass target='Name'")
+            # Blender's "selected to active": the active object is the target, the other selected ones the sources.
+            active = context.active_object
+            if context.mode == 'OBJECT' and active is not None and active.select_get() and any(
+                    obj is not active for obj in context.selected_objects):
+                return [check_target_type(active)]
+            raise UserError("No target: set Target in the Closest Surface panel, pass target='Name', or select the "
+                            "sources and then the target last (the active object)")
         # The panel's field offers targets only, but a script can assign any object.
         return [check_target_type(settings.target)]
+
+    def draw_target(self, layout, context):
+        """The redo panel's target fields: search fields over the scene's objects and the collections."""
+        layout.prop_search(self, "target", context.scene, "objects")
+        layout.prop_search(self, "target_collection", bpy.data, "collections", text="Collection")
+        layout.prop(self, "target_element", text="Element")
+
+    def draw_advanced(self, layout):
+        """The structure options, in a closed sub-panel of the redo panel."""
+        header, body = layout.panel("closest_surface_advanced", default_closed=True)
+        header.label(text="Advanced")
+        if body is not None:
+            body.prop(self, "structure")
+            body.prop(self, "leaf_size")
 
     def element(self, context):
         """The target element searched: this call's, else the panel's."""
@@ -99,6 +123,14 @@ class LimitProperties:
 
     def limit(self):
         return self.max_distance if self.use_max_distance else None
+
+    def draw_limit(self, layout):
+        """Limit Distance and, where it is on, Max Distance, in one row."""
+        row = layout.row(heading="Limit Distance")
+        row.prop(self, "use_max_distance", text="")
+        sub = row.row()
+        sub.active = self.use_max_distance
+        sub.prop(self, "max_distance", text="")
 
 
 #: Blender's last frame (MAXFRAME); frames run from its negative to it.

@@ -31,6 +31,23 @@ class CLOSEST_SURFACE_OT_snap(PointTool, SteppedOperator, TargetProperties, Limi
     influence: operator_option("influence")
     use_facing: operator_option("use_facing")
 
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        self.draw_target(layout, context)
+        layout.prop_search(self, "source", context.scene, "objects")
+        source = context.scene.objects.get(self.source) or context.active_object
+        if source is not None and source.type == 'MESH':
+            layout.prop_search(self, "vertex_group", source, "vertex_groups")
+        else:
+            layout.prop(self, "vertex_group")
+        layout.prop(self, "offset")
+        self.draw_limit(layout)
+        layout.prop(self, "influence", slider=True)
+        layout.prop(self, "use_facing")
+        self.draw_advanced(layout)
+
     cancel_label = "Snap cancelled"
 
     def _steps(self, context, interactive):
@@ -119,6 +136,15 @@ class CLOSEST_SURFACE_OT_snap_cursor(ReportingOperator, TargetProperties, Offset
     def poll(cls, context):
         return context.scene is not None
 
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        self.draw_target(layout, context)
+        layout.prop(self, "offset")
+        layout.prop(self, "use_align_normal")
+        self.draw_advanced(layout)
+
     def _run(self, context):
         cursor = context.scene.cursor
         if self.use_align_normal:
@@ -146,6 +172,16 @@ class CLOSEST_SURFACE_OT_snap_origins(ReportingOperator, TargetProperties, Limit
     @classmethod
     def poll(cls, context):
         return poll_modes(cls, context, {'OBJECT'}, "Works in Object Mode")
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        self.draw_target(layout, context)
+        layout.prop(self, "offset")
+        self.draw_limit(layout)
+        layout.prop(self, "use_align_normal")
+        self.draw_advanced(layout)
 
     def _run(self, context):
         targets = self.targets(context)
