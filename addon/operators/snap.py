@@ -7,12 +7,12 @@ import numpy as np
 from bpy.props import StringProperty
 from mathutils import Vector
 
-from ..common import UserError, check_editable
+from ..common import UserError, check_editable, is_target_type
 from ..scene import units
 from ..scene.cursor_undo import move_cursor
 from ..scene.progress import Progress
 from ..scene.sources import measured_noun, resolve_sources
-from ..scene.surface import closest_in_slices, closest_on_surfaces
+from ..scene.surface import closest_in_slices, closest_on_surfaces, read_surface
 from ..state import shown
 from ..state.remembered import operator_option
 from .operator_base import STEP_POINTS, PointTool, ReportingOperator, SteppedOperator, poll_modes
@@ -227,6 +227,70 @@ class CLOSEST_SURFACE_OT_snap_origins(ReportingOperator, TargetProperties, Limit
         obj.matrix_basis = placed
 
 
+class CLOSEST_SURFACE_OT_snap_objects(ReportingOperator, TargetProperties, LimitProperties, OffsetProperties,
+                                      bpy.types.Operator):
+    """Move each selected object, without turning it, until it touches the target surface where it comes closest to it (its nearest vertex onto the surface; an object without vertices by its origin)"""
+
+    bl_idname = "closest_surface.snap_objects"
+    bl_label = "Selected Objects onto Surface"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        return poll_modes(cls, context, {'OBJECT'}, "Works in Object Mode")
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        self.draw_target(layout, context)
+        layout.prop(self, "offset")
+        self.draw_limit(layout)
+        self.draw_advanced(layout)
+
+    def _run(self, context):
+        targets = self.targets(context)
+        objects = [o for o in context.selected_objects if o not in targets]
+        if not objects:
+            raise UserError("Nothing selected: select the objects to move (other than the target)")
+        for obj in objects:
+            check_editable(obj)
+        _, surfaces = self._surfaces(context, targets)
+        moved = 0
+        # Parents first, each moved before its children are read: moving a parent moves them.
+        for obj in sorted(objects, key=_depth):
+            context.view_layer.update()
+            points = _world_points(obj, context.evaluated_depsgraph_get())
+            matches = closest_on_surfaces(surfaces, points, self.limit())
+            if not matches.found.any():
+                continue
+            nearest = int(np.argmin(np.where(matches.found, matches.distances, np.inf)))
+            goal = self.offset_points(matches.points[nearest:nearest + 1], matches.normals[nearest:nearest + 1],
+                                      f"'{obj.name}'")[0]
+            shift = Vector(goal - points[nearest])
+            parent = obj.matrix_world @ obj.matrix_basis.inverted_safe()
+            basis = obj.matrix_basis.copy()
+            basis.translation = parent.inverted_safe() @ (obj.matrix_world.translation + shift)
+            obj.matrix_basis = basis
+            moved += 1
+        message = f"Moved {moved} of {len(objects)} objects onto the surface"
+        if moved < len(objects):
+            length = units.length_format(context.scene, [self.max_distance])
+            message += f"; {len(objects) - moved} farther than {length(self.max_distance)} left in place"
+        return self._finish(context, message, moved=moved, objects=[o.name for o in objects])
+
+
+def _world_points(obj, depsgraph):
+    """Where ``obj`` is drawn, for touching a surface: its evaluated vertices in world space
+    (those of the mesh Blender makes of a curve, text or metaball, a point cloud's points,
+    the instances it makes), or its origin where it has none."""
+    if is_target_type(obj):
+        vertices = read_surface(obj, depsgraph, "POINTS")[0]
+        if len(vertices):
+            return vertices
+    return np.array([obj.matrix_world.translation[:]])
+
+
 def _depth(obj):
     depth = 0
     while obj.parent is not None:
@@ -234,6 +298,7 @@ def _depth(obj):
     return depth
 
 
-classes = (CLOSEST_SURFACE_OT_snap, CLOSEST_SURFACE_OT_snap_cursor, CLOSEST_SURFACE_OT_snap_origins)
+classes = (CLOSEST_SURFACE_OT_snap, CLOSEST_SURFACE_OT_snap_cursor, CLOSEST_SURFACE_OT_snap_origins,
+           CLOSEST_SURFACE_OT_snap_objects)
 
 register, unregister = bpy.utils.register_classes_factory(classes)

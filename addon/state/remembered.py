@@ -64,6 +64,7 @@ BY_OPERATOR = {
     "closest_surface.snap": ("offset", "use_max_distance", "max_distance", "vertex_group", "influence", "use_facing"),
     "closest_surface.snap_cursor": ("offset",),
     "closest_surface.snap_origins": ("offset", "use_max_distance", "max_distance"),
+    "closest_surface.snap_objects": ("offset", "use_max_distance", "max_distance"),
     "closest_surface.measure": ("use_max_distance", "max_distance", "use_signed", "sign_method", "use_heatmap",
                                 "heatmap_range", "heatmap_min", "heatmap_max", "heatmap_clamp", "use_select_beyond",
                                 "tolerance"),

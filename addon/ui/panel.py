@@ -75,9 +75,13 @@ class CLOSEST_SURFACE_PT_tools(SubPanel, bpy.types.Panel):
         layout = self.layout
         settings = scene_settings(context)
         column = layout.column(align=True)
-        tool_button(column, settings, "closest_surface.snap", icon='SNAP_FACE')
+        # In Object Mode Snap moves every vertex of the selected meshes: the label says so.
+        every = context.mode == 'OBJECT'
+        tool_button(column, settings, "closest_surface.snap", icon='SNAP_FACE',
+                    text="Snap Every Vertex of Selected" if every else "Snap Selected to Surface")
         tool_button(column, settings, "closest_surface.snap_cursor", icon='PIVOT_CURSOR')
         tool_button(column, settings, "closest_surface.snap_origins", icon='OBJECT_ORIGIN')
+        tool_button(column, settings, "closest_surface.snap_objects", icon='SNAP_VOLUME')
         row = column.row(align=True)
         tool_button(row, settings, "closest_surface.measure", icon='DRIVER_DISTANCE')
         live = row.row(align=True)

@@ -95,7 +95,8 @@ def test_every_panel_draws_with_real_names(bpy, scene, panels, mode):
         drawn[cls.__name__] = calls
     operators = {name for calls in drawn.values() for kind, name in calls if kind == "operator"}
     assert {"closest_surface.build_tree", "closest_surface.snap", "closest_surface.snap_cursor",
-            "closest_surface.snap_origins", "closest_surface.measure", "closest_surface.align",
+            "closest_surface.snap_origins", "closest_surface.snap_objects", "closest_surface.measure",
+            "closest_surface.align",
             "closest_surface.export_measurement"} <= operators
     assert ("prop", "show_overlay") in drawn["CLOSEST_SURFACE_PT_overlay"]
     assert ("prop", "target_element") in drawn["CLOSEST_SURFACE_PT_main"]
@@ -115,10 +116,17 @@ def test_the_snap_menu_lists_the_snapping_tools_until_unregistered(bpy, scene):
 
     menus = sys.modules[blender_env.MODULE].addon.ui.menus
     assert menus.draw_snap_menu in bpy.types.VIEW3D_MT_snap._dyn_ui_initialize()
-    calls = []
-    menus.draw_snap_menu(types.SimpleNamespace(layout=Layout(bpy, calls)), bpy.context)
-    assert [name for kind, name in calls if kind == "operator"] == [
-        "closest_surface.snap", "closest_surface.snap_cursor", "closest_surface.snap_origins"]
+    def listed():
+        calls = []
+        menus.draw_snap_menu(types.SimpleNamespace(layout=Layout(bpy, calls)), bpy.context)
+        return [name for kind, name in calls if kind == "operator"]
+
+    # Object Mode moves objects; whole meshes are not flattened from here.
+    assert listed() == ["closest_surface.snap_objects", "closest_surface.snap_origins", "closest_surface.snap_cursor"]
+    bpy.ops.mesh.primitive_cube_add()
+    bpy.ops.object.mode_set(mode='EDIT')
+    assert listed() == ["closest_surface.snap", "closest_surface.snap_cursor"]
+    bpy.ops.object.mode_set(mode='OBJECT')
     addon_utils.disable(blender_env.MODULE, default_set=True)
     try:
         assert menus.draw_snap_menu not in bpy.types.VIEW3D_MT_snap._dyn_ui_initialize()
@@ -154,7 +162,8 @@ def test_worst_spots_are_listed_and_each_button_goes_to_its_vertex(bpy, scene, p
 
 # Every option that is a length: typed in a field it takes the scene's units ("5 mm").
 LENGTHS = {("snap", "offset"), ("snap", "max_distance"), ("snap_cursor", "offset"), ("snap_origins", "offset"),
-           ("snap_origins", "max_distance"), ("measure", "max_distance"), ("measure", "tolerance"),
+           ("snap_origins", "max_distance"), ("snap_objects", "offset"), ("snap_objects", "max_distance"),
+           ("measure", "max_distance"), ("measure", "tolerance"),
            ("measure", "heatmap_min"), ("measure", "heatmap_max"), ("measure", "worst_radius"),
            ("align", "max_distance"), ("select_spot", "size"), ("select_spot", "location"),
            # and the panel's remembered ones

@@ -54,7 +54,8 @@ def _operator(bpy, name):
     return next(cls for cls in classes if cls.bl_idname == f"closest_surface.{name}")
 
 
-@pytest.mark.parametrize("name", ["snap", "snap_cursor", "snap_origins", "measure", "align", "build_tree"])
+@pytest.mark.parametrize("name", ["snap", "snap_cursor", "snap_origins", "snap_objects", "measure", "align",
+                                  "build_tree"])
 def test_every_option_is_drawn_where_it_applies_and_only_there(bpy, scene, name):
     add_target(bpy)
     source = add_source(bpy)

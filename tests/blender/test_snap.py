@@ -51,3 +51,39 @@ def test_snap_is_one_undo_step_and_redo_reapplies(bpy, scene, mode):
     # From Python, ('EXEC_DEFAULT', True) asks for the undo step a UI click makes.
     undo_redo_check(bpy, lambda: bpy.ops.closest_surface.snap('EXEC_DEFAULT', True, target="Target"),
                     lambda: local_positions(bpy, "Source").tobytes())
+
+
+def test_selected_objects_onto_surface_moves_each_without_turning_it_until_it_touches(bpy, scene):
+    from oracle import closest_on_mesh
+    from scenes import evaluated_surface, select_only, world_positions
+
+    bpy.ops.mesh.primitive_plane_add(size=20.0, rotation=(0.3, 0.2, 0.0))
+    bpy.context.object.name = "Slope"
+    bpy.ops.mesh.primitive_ico_sphere_add(radius=0.5, location=(0.5, 1.0, 3.0), rotation=(0.2, 0.4, 0.0))
+    rock = bpy.context.object
+    bpy.ops.mesh.primitive_cube_add(size=0.4, location=(-2.0, 0.5, 2.0))
+    box = bpy.context.object
+    box.parent = rock  # moved with its parent first, then on its own
+    bpy.ops.object.empty_add(location=(3.0, -1.0, 1.5))
+    marker = bpy.context.object  # no vertices: its origin touches
+    bpy.ops.mesh.primitive_cube_add(location=(0.0, 0.0, 80.0))
+    far = bpy.context.object
+    select_only(bpy, rock, box, marker, far)
+    bpy.context.view_layer.update()
+    co, tris, _ = evaluated_surface(bpy, bpy.data.objects["Slope"])
+    before = {obj.name: np.array(obj.matrix_world) for obj in (rock, box, marker, far)}
+    # The rock's own move: from its nearest vertex to that vertex's closest point.
+    points = world_positions(rock)
+    closest, distances, _ = closest_on_mesh(points, co, tris)
+    nearest = int(np.argmin(distances))
+    shift = closest[nearest] - points[nearest]
+    assert bpy.ops.closest_surface.snap_objects(target="Slope", use_max_distance=True, max_distance=10.0) == {'FINISHED'}
+    bpy.context.view_layer.update()
+    after = {obj.name: np.array(obj.matrix_world) for obj in (rock, box, marker, far)}
+    np.testing.assert_allclose(after[rock.name][:3, 3] - before[rock.name][:3, 3], shift, atol=1e-5)
+    for obj in (rock, box, marker):
+        np.testing.assert_allclose(after[obj.name][:3, :3], before[obj.name][:3, :3], atol=1e-6)  # not turned
+        touching = world_positions(obj) if obj.type == 'MESH' else after[obj.name][None, :3, 3]
+        assert closest_on_mesh(touching, co, tris)[1].min() < 1e-5, obj.name
+    np.testing.assert_array_equal(after[far.name], before[far.name])  # beyond Max Distance: left
+    assert "Moved 3 of 4 objects" in bpy.context.scene.closest_surface.last_report
