@@ -81,10 +81,7 @@ class CLOSEST_SURFACE_OT_align(SteppedOperator, TargetProperties, LimitPropertie
         return dict(method=self.method, scale=self.use_scale, max_distance=self.limit(), overlap=self.overlap)
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        self.draw_target(layout, context)
+        layout = self.begin_draw(context)
         layout.prop_search(self, "source", context.scene, "objects")
         layout.prop(self, "method")
         if self.method == 'point_to_point':  # a scale is fitted in closed form only there

@@ -18,11 +18,7 @@ class CLOSEST_SURFACE_OT_build_tree(SteppedOperator, TargetProperties, bpy.types
         return context.scene is not None
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        self.draw_target(layout, context)
-        self.draw_advanced(layout)
+        self.draw_options(context)
 
     cancel_label = "Build cancelled"
 

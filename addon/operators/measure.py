@@ -181,10 +181,7 @@ class CLOSEST_SURFACE_OT_measure(SteppedOperator, TargetProperties, LimitPropert
     )
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        self.draw_target(layout, context)
+        layout = self.begin_draw(context)
         layout.prop_search(self, "source", context.scene, "objects")
         layout.prop(self, "use_base_mesh")
         self.draw_limit(layout)

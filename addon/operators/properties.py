@@ -98,6 +98,25 @@ class TargetProperties:
         # The panel's field offers targets only, but a script can assign any object.
         return [check_target_type(settings.target)]
 
+    def begin_draw(self, context):
+        """The redo panel's layout, the target fields drawn first."""
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        self.draw_target(layout, context)
+        return layout
+
+    def draw_options(self, context, *names):
+        """A whole redo panel: the target fields, the options ``names`` in turn
+        (``"limit"`` for Limit Distance's row), then Advanced."""
+        layout = self.begin_draw(context)
+        for name in names:
+            if name == "limit":
+                self.draw_limit(layout)
+            else:
+                layout.prop(self, name)
+        self.draw_advanced(layout)
+
     def draw_target(self, layout, context):
         """The redo panel's target fields: search fields over the scene's objects and the collections."""
         layout.prop_search(self, "target", context.scene, "objects")

@@ -32,10 +32,7 @@ class CLOSEST_SURFACE_OT_snap(PointTool, SteppedOperator, TargetProperties, Limi
     use_facing: operator_option("use_facing")
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        self.draw_target(layout, context)
+        layout = self.begin_draw(context)
         layout.prop_search(self, "source", context.scene, "objects")
         source = context.scene.objects.get(self.source) or context.active_object
         if source is not None and source.type == 'MESH':
@@ -137,13 +134,7 @@ class CLOSEST_SURFACE_OT_snap_cursor(ReportingOperator, TargetProperties, Offset
         return context.scene is not None
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        self.draw_target(layout, context)
-        layout.prop(self, "offset")
-        layout.prop(self, "use_align_normal")
-        self.draw_advanced(layout)
+        self.draw_options(context, "offset", "use_align_normal")
 
     def _run(self, context):
         cursor = context.scene.cursor
@@ -174,14 +165,7 @@ class CLOSEST_SURFACE_OT_snap_origins(ReportingOperator, TargetProperties, Limit
         return poll_modes(cls, context, {'OBJECT'}, "Works in Object Mode")
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        self.draw_target(layout, context)
-        layout.prop(self, "offset")
-        self.draw_limit(layout)
-        layout.prop(self, "use_align_normal")
-        self.draw_advanced(layout)
+        self.draw_options(context, "offset", "limit", "use_align_normal")
 
     def _run(self, context):
         targets = self.targets(context)
@@ -206,11 +190,8 @@ class CLOSEST_SURFACE_OT_snap_origins(ReportingOperator, TargetProperties, Limit
             self._place(objects[number], goal[number], matches.normals[number])
             context.view_layer.update()
         moved = len(goal)
-        message = f"Moved {moved} of {len(objects)} objects onto the surface"
-        if moved < len(objects):
-            length = units.length_format(context.scene, [self.max_distance])
-            message += f"; {len(objects) - moved} farther than {length(self.max_distance)} left in place"
-        return self._finish(context, message, moved=moved, objects=[o.name for o in objects])
+        return self._finish(context, _moved_message(context, moved, len(objects), self.max_distance), moved=moved,
+                            objects=[o.name for o in objects])
 
     def _place(self, obj, location, normal):
         """Put ``obj``'s origin at ``location`` (world) and, with Align to Normal, its world Z
@@ -240,13 +221,7 @@ class CLOSEST_SURFACE_OT_snap_objects(ReportingOperator, TargetProperties, Limit
         return poll_modes(cls, context, {'OBJECT'}, "Works in Object Mode")
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        self.draw_target(layout, context)
-        layout.prop(self, "offset")
-        self.draw_limit(layout)
-        self.draw_advanced(layout)
+        self.draw_options(context, "offset", "limit")
 
     def _run(self, context):
         targets = self.targets(context)
@@ -273,11 +248,8 @@ class CLOSEST_SURFACE_OT_snap_objects(ReportingOperator, TargetProperties, Limit
             basis.translation = parent.inverted_safe() @ (obj.matrix_world.translation + shift)
             obj.matrix_basis = basis
             moved += 1
-        message = f"Moved {moved} of {len(objects)} objects onto the surface"
-        if moved < len(objects):
-            length = units.length_format(context.scene, [self.max_distance])
-            message += f"; {len(objects) - moved} farther than {length(self.max_distance)} left in place"
-        return self._finish(context, message, moved=moved, objects=[o.name for o in objects])
+        return self._finish(context, _moved_message(context, moved, len(objects), self.max_distance), moved=moved,
+                            objects=[o.name for o in objects])
 
 
 def _world_points(obj, depsgraph):
@@ -289,6 +261,15 @@ def _world_points(obj, depsgraph):
         if len(vertices):
             return vertices
     return np.array([obj.matrix_world.translation[:]])
+
+
+def _moved_message(context, moved, count, max_distance):
+    """The report of a tool that moved ``moved`` of ``count`` objects, the others beyond ``max_distance``."""
+    message = f"Moved {moved} of {count} objects onto the surface"
+    if moved < count:
+        length = units.length_format(context.scene, [max_distance])
+        message += f"; {count - moved} farther than {length(max_distance)} left in place"
+    return message
 
 
 def _depth(obj):

@@ -11,6 +11,22 @@ from ..state.settings import scene_settings
 from . import overlay
 
 
+def _split_column(layout, context):
+    """A column of label-and-field rows (as Blender's property panels), and the scene's settings."""
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    return layout.column(), scene_settings(context)
+
+
+def _toggled(column, settings, toggle, value, heading):
+    """A row headed ``heading``: the setting ``toggle``'s box, then ``value``, greyed while it is off."""
+    row = column.row(heading=heading)
+    row.prop(settings, toggle, text="")
+    sub = row.row()
+    sub.active = getattr(settings, toggle)
+    sub.prop(settings, value, text="")
+
+
 class SidebarPanel:
     bl_space_type = 'VIEW_3D'
     bl_region_type = 'UI'
@@ -26,10 +42,7 @@ class CLOSEST_SURFACE_PT_main(SidebarPanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        settings = scene_settings(context)
-        column = layout.column()
+        column, settings = _split_column(layout, context)
         column.prop(settings, "target")
         column.prop(settings, "target_collection", text="Collection")
         column.prop(settings, "target_element", text="Element")
@@ -50,10 +63,7 @@ class CLOSEST_SURFACE_PT_advanced(SubPanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        settings = scene_settings(context)
-        column = layout.column()
+        column, settings = _split_column(layout, context)
         column.prop(settings, "structure")
         column.prop(settings, "leaf_size")
         column.prop(settings, "threads")
@@ -98,16 +108,9 @@ class CLOSEST_SURFACE_PT_snap_options(SubPanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        settings = scene_settings(context)
-        column = layout.column()
+        column, settings = _split_column(layout, context)
         column.prop(settings, "offset")
-        row = column.row(heading="Limit")
-        row.prop(settings, "use_max_distance", text="")
-        sub = row.row()
-        sub.active = settings.use_max_distance
-        sub.prop(settings, "max_distance", text="")
+        _toggled(column, settings, "use_max_distance", "max_distance", "Limit")
         column.prop(settings, "influence", slider=True)
         column.prop(settings, "use_facing")
         obj = context.active_object
@@ -125,20 +128,9 @@ class CLOSEST_SURFACE_PT_measure_options(SubPanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        settings = scene_settings(context)
-        column = layout.column()
-        row = column.row(heading="Signed")
-        row.prop(settings, "use_signed", text="")
-        sub = row.row()
-        sub.active = settings.use_signed
-        sub.prop(settings, "sign_method", text="")
-        row = column.row(heading="Select Beyond")
-        row.prop(settings, "use_select_beyond", text="")
-        sub = row.row()
-        sub.active = settings.use_select_beyond
-        sub.prop(settings, "tolerance", text="")
+        column, settings = _split_column(layout, context)
+        _toggled(column, settings, "use_signed", "sign_method", "Signed")
+        _toggled(column, settings, "use_select_beyond", "tolerance", "Select Beyond")
         column.prop(settings, "use_heatmap")
         heat = column.column()
         heat.active = settings.use_heatmap
