@@ -14,10 +14,10 @@ from .operators import align, build, measure, snap, spots
 from .scene import cursor_undo
 from .scene import surface
 from .state import settings, undo_state
-from .ui import command_line, file_handlers, legend, live, menus, overlay, panel
+from .ui import command_line, file_handlers, legend, live, menus, overlay, panel, probe
 
 _modules = (settings, file_handlers, cursor_undo, undo_state, overlay, legend, build, snap, measure, align, spots, live,
-            panel, menus, command_line)
+            probe, panel, menus, command_line)
 
 
 def register():

@@ -86,3 +86,35 @@ def spot_markers(positions, size):
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     arms = np.repeat(np.eye(3) * size, 2, axis=0) * np.tile([[-1.0], [1.0]], (3, 1))  # (6, 3)
     return np.ascontiguousarray((positions[:, None, :] + arms[None]).reshape(-1, 3), dtype=np.float32)
+
+
+def mouse_ray(view, projection, size, mouse):
+    """The world-space ray under a pixel of a view: ``(origin, direction)``, the origin on
+    the near clipping plane and the direction of unit length (perspective or orthographic).
+
+    Parameters
+    ----------
+    view, projection : array_like, shape (4, 4)
+        The view's matrices (``region_data.view_matrix`` and ``window_matrix``, or a
+        camera's inverse world matrix and ``calc_matrix_camera``).
+    size : (int, int)
+        The region's width and height in pixels.
+    mouse : (float, float)
+        The pixel, from the region's bottom left (``event.mouse_region_x``, ``_y``).
+    """
+    inverse = np.linalg.inv(np.asarray(projection, dtype=np.float64) @ np.asarray(view, dtype=np.float64))
+    x, y = (2.0 * mouse[0] / size[0] - 1.0, 2.0 * mouse[1] / size[1] - 1.0)
+    near, far = (inverse @ np.array([x, y, depth, 1.0]) for depth in (-1.0, 1.0))
+    near, far = near[:3] / near[3], far[:3] / far[3]
+    direction = far - near
+    return near, direction / np.linalg.norm(direction)
+
+
+def ray_plane(origin, direction, point, normal):
+    """Where the ray meets the plane through ``point`` across ``normal`` (None where it
+    runs along the plane or away from it)."""
+    facing = float(np.dot(direction, normal))
+    if abs(facing) < 1e-12:
+        return None
+    t = float(np.dot(np.asarray(point) - origin, normal)) / facing
+    return None if t < 0 else np.asarray(origin) + t * np.asarray(direction)

@@ -89,8 +89,13 @@ def remembered_names():
     return tuple(_DEFINITIONS)
 
 
+def remembered_options(settings, idname):
+    """The options the scene's ``settings`` hold for the operator ``idname``, by name."""
+    return {name: getattr(settings, name) for name in BY_OPERATOR.get(idname, ())}
+
+
 def fill_call(properties, settings, idname):
     """Copy the scene's ``settings`` into the ``properties`` of a panel button's call of
     the operator ``idname``."""
-    for name in BY_OPERATOR.get(idname, ()):
-        setattr(properties, name, getattr(settings, name))
+    for name, value in remembered_options(settings, idname).items():
+        setattr(properties, name, value)
