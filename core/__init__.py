@@ -43,9 +43,9 @@ STRUCTURES = {
 DEFAULT_STRUCTURE = CovarianceTree
 
 __all__ = [
-    "AlignResult", "BucketGrid", "COORDINATE_LIMIT", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE", "FrameSeries",
-    "HausdorffResult", "ItemsWithin", "LinearSearch", "STRUCTURES", "SearchStructure", "SphereOctree",
-    "SphereSearch", "TransformedStructure", "TrianglePoints", "__version__", "align", "bounding_spheres", "closest_points_on_triangles",
-    "csv_table", "dask_arrays", "distance_statistics", "hausdorff", "hausdorff_samples", "histogram", "query_order",
-    "statistics_table", "worst_spots",
+    "AlignResult", "BucketGrid", "COORDINATE_LIMIT", "ClosestPoints", "CovarianceTree", "DEFAULT_STRUCTURE",
+    "FrameSeries", "HausdorffResult", "ItemsWithin", "LinearSearch", "STRUCTURES", "SearchStructure", "SphereOctree",
+    "SphereSearch", "TransformedStructure", "TrianglePoints", "__version__", "align", "bounding_spheres",
+    "closest_points_on_triangles", "csv_table", "dask_arrays", "distance_statistics", "hausdorff",
+    "hausdorff_samples", "histogram", "query_order", "statistics_table", "worst_spots",
 ]

@@ -67,8 +67,6 @@ def csv_cell(value) -> str:
         return ""
     if isinstance(value, str):
         return '"' + value.replace('"', '""') + '"'
-    if isinstance(value, (bool, np.bool_)):
-        return str(int(value))
-    if isinstance(value, (int, np.integer)):
+    if isinstance(value, (int, np.integer, np.bool_)):  # bool is an int: 0 or 1
         return str(int(value))
     return f"{float(value):.17g}"
