@@ -62,11 +62,30 @@ def test_max_distance_and_normals_are_in_the_moved_space():
         found, expected = view.closest_points(points, **args), plain.closest_points(points, **args)
         np.testing.assert_array_equal(found.found, expected.found)
         np.testing.assert_allclose(found.distances[found.found], expected.distances[found.found], atol=1e-12)
+    # Against brute force and, for the signs, the convex sphere's own inside (behind every face's plane).
+    world = moved(vertices, matrix)
+    _, distances, _ = closest_on_mesh(points, world, triangles)
+    inside = convex_inside(points, world, triangles)
+    bounded = view.closest_points(points, max_distance=limit)
+    np.testing.assert_array_equal(bounded.found, distances <= limit)
     for method in ("pseudonormal", "winding_number"):
         signed = view.signed_distances(points, method=method, max_distance=limit)
         expected = plain.signed_distances(points, method=method, max_distance=limit)
         np.testing.assert_array_equal(np.sign(signed.distances), np.sign(expected.distances))
         np.testing.assert_allclose(signed.distances, expected.distances, atol=1e-12)
+        kept = signed.found
+        np.testing.assert_allclose(np.abs(signed.distances[kept]), distances[kept], rtol=0, atol=1e-11)
+        np.testing.assert_array_equal(signed.distances[kept] < 0, inside[kept])
+        assert inside[kept].any() and not inside[kept].all()
+
+
+def convex_inside(points, vertices, triangles):
+    """Inside a closed convex mesh wound outwards: behind the plane of every face."""
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    normals = np.cross(b - a, c - a)
+    keep = np.linalg.norm(normals, axis=1) > 1e-12  # the poles' slivers have no plane
+    side = np.einsum("pk,tk->pt", points, normals[keep]) - np.einsum("tk,tk->t", a[keep], normals[keep])
+    return (side < 0).all(axis=1)
 
 
 def test_shapes_and_clouds():
@@ -174,6 +193,9 @@ def test_signed_distances_and_their_defaults_under_a_similarity():
     limit = rng.uniform(0.1, 0.6, (4, 5))
     np.testing.assert_allclose(view.signed_distances(points).distances,
                                plain.signed_distances(points, method="pseudonormal").distances, atol=1e-12)
+    world = moved(vertices, matrix)
+    unsigned = np.abs(view.signed_distances(points).distances).ravel()
+    np.testing.assert_allclose(unsigned, closest_on_mesh(points.reshape(-1, 3), world, triangles)[1], atol=1e-11)
     bounded, expected = view.signed_distances(points, max_distance=limit), plain.signed_distances(points, max_distance=limit)
     np.testing.assert_array_equal(bounded.found, expected.found)
     assert bounded.distances.shape == (4, 5) and not expected.found.all()
