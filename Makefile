@@ -15,7 +15,7 @@ WHEEL_BUILD := build/wheel
 # bpy (make mutate-addon).
 VENV3 := .venv-mutate
 STAMP3 := $(VENV3)/.installed-$(shell cat requirements-numpy2.txt requirements-mutate.txt | cksum | cut -d' ' -f1)
-# The benchmarks' peers (libigl), beside the numpy-2 set.
+# The benchmarks' peers (Open3D, libigl, fcpw) and matplotlib, beside the numpy-2 set.
 VENV5 := .venv-bench
 STAMP5 := $(VENV5)/.installed-$(shell cat requirements-numpy2.txt requirements-bench.txt | cksum | cut -d' ' -f1)
 VENV4 := .venv-mutate-addon
@@ -92,8 +92,13 @@ dist: $(STAMP)
 	$(PY) tools/build_dist.py --output dist
 	$(PY) -m pip wheel --quiet --disable-pip-version-check --no-deps --wheel-dir dist .
 
-bench: $(STAMP) system-packages
-	$(PY) benchmarks/run.py $(BENCH_ARGS)
+# PEERS=1: also Open3D, libigl and fcpw (benchmarks/peers.py) in the numpy-2 environment
+# their wheels need, on the meshes and queries run.py made in Blender (PEER_ARGS its flags).
+BENCH_MESHES := build/bench-meshes
+bench: $(STAMP) system-packages $(if $(PEERS),$(STAMP5))
+	$(if $(PEERS),@sh tools/system_packages.sh libusb-1.0-0)
+	$(PY) benchmarks/run.py $(BENCH_ARGS) $(if $(PEERS),--export $(BENCH_MESHES))
+	$(if $(PEERS),$(VENV5)/bin/python benchmarks/peers.py --meshes $(BENCH_MESHES) $(PEER_ARGS))
 
 # Frame ranges (refit against rebuild per frame, the demo plot) and live updates, in Blender.
 bench-frames: $(STAMP) system-packages

@@ -4,7 +4,7 @@ The base's ``core/`` is taken from git (``git archive REV core``) into a tempora
 folder and imported as a second package beside this checkout's; both build the same
 structure over Blender's Suzanne (Subdivision levels as ``benchmarks/run.py``), answer
 the same near and spread queries and refit, their runs taking turns (see
-``run.taking_turns``), and every answer is asserted bit for bit equal (with
+``timing.taking_turns``), and every answer is asserted bit for bit equal (with
 ``--changed``, for a change meant to alter answers: how many differ and by how much is
 printed instead). Prints the time of each step in both and their ratio (this checkout
 over the base: below 1 is faster).
@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 import run  # noqa: E402  (sets up the profile, bpy and the path to this checkout's core)
+import timing  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -44,12 +45,12 @@ def compare(level, name, cores, queries, repeat, changed=False):
     vertices, triangles = run.blender_env.suzanne(level)
     moved = vertices * 1.01 + 0.01
     built = {}
-    builds = run.taking_turns(repeat, {k: (lambda c=c: c.STRUCTURES[name](vertices, triangles)) for k, c in cores.items()})
+    builds = timing.taking_turns(repeat, {k: (lambda c=c: c.STRUCTURES[name](vertices, triangles)) for k, c in cores.items()})
     rows = [("build", builds)]
     for k in cores:
         built[k] = builds[k][1]
     for key, points in queries(vertices, triangles).items():
-        answers = run.taking_turns(repeat, {k: (lambda s=s: s.closest_points(points)) for k, s in built.items()})
+        answers = timing.taking_turns(repeat, {k: (lambda s=s: s.closest_points(points)) for k, s in built.items()})
         first, second = (answers[k][1] for k in cores)
         for field in ("distances", "indices", "points", "barycentric"):
             mine, theirs = getattr(first, field), getattr(second, field)
@@ -61,7 +62,7 @@ def compare(level, name, cores, queries, repeat, changed=False):
             else:
                 assert np.array_equal(mine, theirs, equal_nan=True), (level, key, field)
         rows.append((key, answers))
-    refits = run.taking_turns(repeat, {k: (lambda s=s: s.refit(moved)) for k, s in built.items()})
+    refits = timing.taking_turns(repeat, {k: (lambda s=s: s.refit(moved)) for k, s in built.items()})
     rows.append(("refit", refits))
     return len(triangles), rows
 
@@ -81,7 +82,7 @@ def main():
         print(f"{'triangles':>9} {'step':>7} {'this s':>8} {'base s':>8} {'this/base':>9}")
         for level in args.levels:
             count, rows = compare(level, args.structure, cores,
-                                  lambda v, t: run.query_sets(v, t, args.queries, rng)[0], args.repeat, args.changed)
+                                  lambda v, t: timing.query_sets(v, t, args.queries, rng)[0], args.repeat, args.changed)
             for step, times in rows:
                 this, base = times["this"][0], times["base"][0]
                 print(f"{count:>9} {step:>7} {this:8.4f} {base:8.4f} {this / base:9.3f}")

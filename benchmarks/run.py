@@ -12,17 +12,15 @@ ratios to BVHTree is printed and written to ``benchmarks/results/`` as JSON and 
 log-log PNG.
 
 Usage: python benchmarks/run.py [--levels 0 1 2 3 4 5] [--structures CovarianceTree ...]
-                                [--queries 100000] [--quick] [--operator] [--workers] [--range]
+                                [--queries 100000] [--quick] [--operator] [--workers] [--range] [--export DIR]
 """
 
 import argparse
-import gc
 import json
 import platform
 import resource
 import subprocess
 import sys
-import time
 from functools import partial
 from pathlib import Path
 
@@ -38,68 +36,11 @@ import numpy as np  # noqa: E402
 from mathutils.bvhtree import BVHTree  # noqa: E402
 
 import core  # noqa: E402
+from timing import best_of, query_sets, taking_turns  # noqa: E402
 
 # Structures whose query cost grows with triangles times points run on a subset of the
 # queries so that no row takes minutes (--pair-budget (point, triangle) pairs at most).
 QUADRATIC = {"LinearSearch", "SphereSearch"}
-
-
-def query_sets(vertices, triangles, n, rng):
-    v = vertices.astype(np.float64)
-    low, high = v.min(axis=0), v.max(axis=0)
-    size = float(np.linalg.norm(high - low))
-    centre, extent = (low + high) / 2, (high - low) * 1.2
-    spread = centre + (rng.random((n, 3)) - 0.5) * extent
-    a, b, c = (v[triangles[:, k]] for k in range(3))
-    area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    pick = rng.choice(len(triangles), n, p=area / area.sum())
-    r1, r2 = np.sqrt(rng.random(n)), rng.random(n)
-    on_surface = (1 - r1)[:, None] * a[pick] + (r1 * (1 - r2))[:, None] * b[pick] + (r1 * r2)[:, None] * c[pick]
-    direction = rng.normal(size=(n, 3))
-    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
-    near = on_surface + direction * (rng.random(n) * 0.02 * size)[:, None]
-    return {"near": near, "spread": spread}, size
-
-
-# With repeat > 1, short calls run until this much time is spent (at most MAX_RUNS
-# times), as timeit does: on this noisy machine one slow run of a few milliseconds
-# would otherwise decide a ratio. repeat=1 means exactly once (first-frame costs).
-MIN_SECONDS, MAX_RUNS = 0.5, 50
-
-
-def best_of(repeat, function):
-    """Fastest of the runs of ``function`` and its last result (see :func:`taking_turns`)."""
-    return taking_turns(repeat, {None: function})[None]
-
-
-def taking_turns(repeat, functions, prepare=None):
-    """Fastest run of each of ``functions`` (name -> callable) and its last result, the
-    functions taking turns (who goes first rotates), so that this machine's slow spells,
-    which last tens of seconds and slow everything by up to half, fall on all of them
-    alike and the ratios between them hold. ``prepare`` (name -> callable) sets up a
-    function's run, untimed. Garbage is collected before each run but the collector
-    stays on while it is timed, as in a script: building Python lists for BVHTree
-    triggers collections, and that is part of its cost."""
-    prepare = prepare or {}
-    times = {name: [] for name in functions}
-    results = {}
-
-    def wants_more(name):
-        done = times[name]
-        return len(done) < repeat or (repeat > 1 and sum(done) < MIN_SECONDS and len(done) < MAX_RUNS)
-
-    names = list(functions)
-    while any(wants_more(name) for name in names):
-        for name in names:
-            if wants_more(name):
-                if name in prepare:
-                    prepare[name]()
-                gc.collect()
-                start = time.perf_counter()
-                results[name] = functions[name]()
-                times[name].append(time.perf_counter() - start)
-        names = names[1:] + names[:1]
-    return {name: (min(times[name]), results[name]) for name in functions}
 
 
 def held_bytes(obj, seen=None):
@@ -414,6 +355,8 @@ def main():
     parser.add_argument("--pair-budget", type=float, default=2e8,
                         help="(point, triangle) pairs the linear searches may test per row; they run on fewer queries")
     parser.add_argument("--output", type=Path, default=HERE / "results")
+    parser.add_argument("--export", type=Path, metavar="DIR",
+                        help="also write each level's mesh and query sets to DIR/suzanneN.npz (for peers.py)")
     parser.add_argument("--memory-child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.memory_child is not None:
@@ -427,6 +370,9 @@ def main():
     for level in args.levels:
         vertices, triangles = blender_env.suzanne(level)
         queries, size = query_sets(vertices, triangles, args.queries, rng)
+        if args.export:
+            args.export.mkdir(parents=True, exist_ok=True)
+            np.savez(args.export / f"suzanne{level}.npz", vertices=vertices, triangles=triangles, size=size, **queries)
         rows = level_rows([core.STRUCTURES[name] for name in args.structures], vertices, triangles, queries,
                           args.repeat, size, args.pair_budget)
         print(f"  level {level} ({len(triangles)} triangles) done", file=sys.stderr)
