@@ -25,7 +25,7 @@ STAMP4 := $(VENV4)/.installed-$(shell cat requirements.txt requirements-mutate.t
 # so that a hang shows where it is.
 HANG_REPORT := -o faulthandler_timeout=600
 
-.PHONY: test test-blender test-numpy2 install-wheel docs demo dist bench bench-frames bench-live bench-winding bench-dask mutate mutate-addon system-packages clean
+.PHONY: test test-blender test-numpy2 install-wheel docs demo dist bench bench-scale bench-frames bench-live bench-winding bench-dask mutate mutate-addon system-packages clean
 
 $(STAMP): requirements.txt
 	@command -v $(PYTHON) >/dev/null || { echo "Python 3.11 is required (the bpy 5.0.1 wheel is built for it); set PYTHON=/path/to/python3.11" >&2; exit 1; }
@@ -99,6 +99,11 @@ bench: $(STAMP) system-packages $(if $(PEERS),$(STAMP5))
 	$(if $(PEERS),@sh tools/system_packages.sh libusb-1.0-0)
 	$(PY) benchmarks/run.py $(BENCH_ARGS) $(if $(PEERS),--export $(BENCH_MESHES))
 	$(if $(PEERS),$(VENV5)/bin/python benchmarks/peers.py --meshes $(BENCH_MESHES) $(PEER_ARGS))
+
+# Time per query and memory from 1k to 10M queries at 1M triangles (benchmarks/scale.py).
+bench-scale: $(STAMP) $(STAMP5)
+	$(PY) benchmarks/run.py --levels 5 --export $(BENCH_MESHES) --export-only
+	$(VENV5)/bin/python benchmarks/scale.py --mesh $(BENCH_MESHES)/suzanne5.npz $(BENCH_ARGS)
 
 # Frame ranges (refit against rebuild per frame, the demo plot) and live updates, in Blender.
 bench-frames: $(STAMP) system-packages

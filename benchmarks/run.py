@@ -12,7 +12,7 @@ ratios to BVHTree is printed and written to ``benchmarks/results/`` as JSON and 
 log-log PNG.
 
 Usage: python benchmarks/run.py [--levels 0 1 2 3 4 5] [--structures CovarianceTree ...]
-                                [--queries 100000] [--quick] [--operator] [--workers] [--range] [--export DIR]
+                                [--queries 100000] [--quick] [--operator] [--workers] [--range] [--export DIR [--export-only]]
 """
 
 import argparse
@@ -356,7 +356,8 @@ def main():
                         help="(point, triangle) pairs the linear searches may test per row; they run on fewer queries")
     parser.add_argument("--output", type=Path, default=HERE / "results")
     parser.add_argument("--export", type=Path, metavar="DIR",
-                        help="also write each level's mesh and query sets to DIR/suzanneN.npz (for peers.py)")
+                        help="also write each level's mesh and query sets to DIR/suzanneN.npz (for peers.py, scale.py)")
+    parser.add_argument("--export-only", action="store_true", help="with --export: write the meshes and stop")
     parser.add_argument("--memory-child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.memory_child is not None:
@@ -373,6 +374,8 @@ def main():
         if args.export:
             args.export.mkdir(parents=True, exist_ok=True)
             np.savez(args.export / f"suzanne{level}.npz", vertices=vertices, triangles=triangles, size=size, **queries)
+            if args.export_only:
+                continue
         rows = level_rows([core.STRUCTURES[name] for name in args.structures], vertices, triangles, queries,
                           args.repeat, size, args.pair_budget)
         print(f"  level {level} ({len(triangles)} triangles) done", file=sys.stderr)
@@ -388,6 +391,8 @@ def main():
                 row.pop(f"{key}_distances")
         assert entry["agreement_between_structures"] < 1e-12, "structures disagree with each other"
         results["levels"].append(entry)
+    if args.export_only:
+        return
     if args.operator:
         results["operator"] = operator_row(max(1, min(args.repeat, 3)))
     if args.overlay:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import closing
 from typing import Any, Callable, Generator, Optional, Union
 
 import numpy as np
@@ -312,18 +313,39 @@ class SearchStructure:
             raise ValueError(f"workers must be a whole number >= 1; got {workers!r}")
         if normals is not None and not self.is_mesh:
             raise TypeError("normals filter triangles by facing; a point cloud has none: leave normals=None")
-        points, limit_sq, local, order = self._local_queries(points, max_distance)
+        points = check_range("points", points)
         n = len(points)
+        limit_sq = as_max_distance(max_distance, n)
         result = ClosestPoints(points=np.full((n, 3), np.nan), distances=np.full(n, np.inf),
                                indices=np.empty(n, dtype=np.int64),
                                barycentric=np.full((n, 3), np.nan) if self.is_mesh else None)
         pairs = np.full((n, 2), -1, dtype=np.int64) if features else None
+        # Queries are ordered and searched a chunk at a time, so that what the search
+        # holds besides the answers stays bounded however many points there are.
+        done = 0
+        for start in range(0, n, SEARCH_CHUNK):
+            part = slice(start, start + SEARCH_CHUNK)
+            chunk = ClosestPoints(points=result.points[part], distances=result.distances[part],
+                                  indices=result.indices[part],
+                                  barycentric=None if result.barycentric is None else result.barycentric[part])
+            with closing(self._search_chunk(chunk, None if pairs is None else pairs[part], points[part], limit_sq[part],
+                                            None if normals is None else normals[part], workers)) as counts:
+                for count in counts:  # (a progress that raises closes the threads' pool)
+                    done += count
+                    if progress is not None:
+                        progress(done, n)
+        return (result, pairs) if features else result
+
+    def _search_chunk(self, result, pairs, points, limit_sq, normals, workers):
+        """Answer ``points`` into ``result`` (and ``pairs``) in Morton-ordered blocks,
+        ``workers`` threads at a time: a generator yielding each block's size when done."""
+        local = np.subtract(points.T, self.origin[:, None], order="C")
+        order = morton_order(local)
         step = self._query_block()
         if workers > 1:
             # Threads gain from longer arrays: more of the time is in numpy's loops, outside the GIL.
             step *= 2
-        blocks = [order[start:start + step] for start in range(0, n, step)]
-
+        blocks = [order[start:start + step] for start in range(0, len(points), step)]
         searched = self._searched()
 
         def search(block):
@@ -337,21 +359,14 @@ class SearchStructure:
                                lowest=normals is None)
             return len(block)
 
-        done = 0
         if workers == 1 or len(blocks) < 2:
-            finished = map(search, blocks)
-        else:
-            pool = ThreadPoolExecutor(workers)
-            finished = pool.map(search, blocks)
+            yield from map(search, blocks)
+            return
+        pool = ThreadPoolExecutor(workers)
         try:
-            for count in finished:
-                done += count
-                if progress is not None:
-                    progress(done, n)
+            yield from pool.map(search, blocks)
         finally:
-            if workers > 1 and len(blocks) >= 2:
-                pool.shutdown(cancel_futures=True)
-        return (result, pairs) if features else result
+            pool.shutdown(cancel_futures=True)
 
     def within_distance(self, points: ArrayLike, max_distance: ArrayLike, nearest_first: bool = False,
                         progress: Optional[Progress] = None) -> ItemsWithin:
@@ -832,6 +847,12 @@ def _own(vertices, given):
 _NEAR_CORNER = 1e-6
 _POINT_ROUNDING = 2.0**-46
 
+
+# Queries ordered and searched at a time: with 10M points the search's own arrays (their
+# local coordinates and order, a few times 8 bytes a point) stay some 100 MB beside the
+# answers, at the same cost per query (1M points per chunk take 100 blocks: the Morton
+# order within a chunk keeps neighbours together as well as over all points).
+SEARCH_CHUNK = 1 << 20
 
 # The key under which a pickled structure records the release that pickled it.
 _PICKLED_BY = "closest_surface_version"

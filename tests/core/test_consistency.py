@@ -337,6 +337,41 @@ def test_workers_give_identical_results(structure_cls):
         structure.closest_points(points[:3], workers=0)
 
 
+@pytest.mark.parametrize("workers", [1, 2])
+def test_queries_in_chunks_answer_every_point(structure_cls, workers, monkeypatch):
+    import threading
+
+    from closest_surface.structures import search_structure
+
+    # Chunks of 1000 points: three whole ones and a short one, each with its own order.
+    monkeypatch.setattr(search_structure, "SEARCH_CHUNK", 1000)
+    rng = np.random.default_rng(16)
+    vertices, triangles = random_mesh(rng, 200, 300)
+    points = rng.normal(size=(3500, 3)) * 1.5
+    limits = np.where(rng.random(len(points)) < 0.2, 0.05, np.inf)  # per point, some finding nothing
+    structure = structure_cls(vertices, triangles)
+    calls = []
+    result = structure.closest_points(points, max_distance=limits, progress=lambda done, total: calls.append((done, total)),
+                                      workers=workers)
+    expected_points, distances, _ = closest_on_mesh(points, vertices, triangles)
+    within = distances <= limits
+    np.testing.assert_allclose(result.distances[within], distances[within], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(result.points[within], expected_points[within], rtol=0, atol=1e-9)
+    assert np.isinf(result.distances[~within]).all() and (result.indices[~within] == -1).all() and (~within).any()
+    done = [d for d, _ in calls]
+    assert done == sorted(done) and done[-1] == len(points) and {t for _, t in calls} == {len(points)}
+    # A progress that raises in the second chunk stops the search there, its threads with it.
+    threads = threading.active_count()
+
+    def cancel(done, total):
+        if done > 1000:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        structure.closest_points(points, progress=cancel, workers=workers)
+    assert threading.active_count() == threads
+
+
 def mesh_or_cloud(seed, cloud, n_vertices, n_triangles, n_points):
     """A random mesh (or its vertices as a cloud: triangles None) and query points."""
     rng = np.random.default_rng(seed)

@@ -1,0 +1,124 @@
+"""Time per query and memory from 1k to 10M queries against the 1M-triangle Suzanne.
+
+The default structure is built once per process on the mesh ``run.py --export`` wrote
+(``suzanne5.npz``, 1,007,616 triangles); each count of queries (the benchmark's "near"
+and "spread" sets, drawn anew at each count) is answered by ``closest_points(points,
+workers=...)`` in a fresh child process, which reports the seconds (best of
+``--repeat`` runs below 10M, one run at 10M), the time per query, its resident memory
+before the search (mesh, structure and points) and the peak during it (the high-water
+mark is reset first), against the answers' own bytes (64 a point). Prints a table and
+writes ``benchmarks/results/scale.json`` and ``scale.png``.
+
+Usage: python benchmarks/scale.py --mesh DIR/suzanne5.npz [--counts 1000 ... 10000000] [--workers 2]
+(``make bench-scale`` exports the mesh and runs this in ``.venv-bench``.)
+"""
+
+import argparse
+import json
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "tests"))
+import core_package  # noqa: E402
+
+core_package.use_source_unless_installed()
+import closest_surface  # noqa: E402
+from timing import best_of, query_sets  # noqa: E402
+
+COUNTS = (1_000, 10_000, 100_000, 1_000_000, 10_000_000)
+# The bytes of a ClosestPoints answer per point: points, barycentric (3 float64 each),
+# distance and index.
+ANSWER_BYTES = 64
+
+
+def status_mb(field):
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1]) / 1024
+    raise RuntimeError(f"/proc/self/status has no {field}")
+
+
+def child(mesh_path, count, query_set, workers, repeat):
+    with np.load(mesh_path) as mesh:
+        vertices, triangles = mesh["vertices"].astype(np.float64), mesh["triangles"]
+    structure = closest_surface.DEFAULT_STRUCTURE(vertices, triangles)
+    points = query_sets(vertices, triangles, count, np.random.default_rng(count))[0][query_set]
+    structure.closest_points(points[:1000], workers=workers)  # first-call costs (thread pool, imports)
+    before = status_mb("VmRSS")
+    Path("/proc/self/clear_refs").write_text("5")  # resets the high-water mark to the resident size
+    runs = 1 if count >= 10_000_000 else repeat
+    seconds, result = best_of(runs, lambda: structure.closest_points(points, workers=workers))
+    peak = status_mb("VmHWM")
+    assert np.isfinite(result.distances).all()
+    return {"count": count, "query_set": query_set, "seconds": seconds, "us_per_query": seconds / count * 1e6,
+            "resident_before_mb": before, "peak_mb": peak, "answers_mb": count * ANSWER_BYTES / 2**20,
+            "triangles": int(len(triangles)), "runs": runs}
+
+
+def plot(rows, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for query_set in ("near", "spread"):
+        own = [r for r in rows if r["query_set"] == query_set]
+        xs = [r["count"] for r in own]
+        axes[0].semilogx(xs, [r["us_per_query"] for r in own], marker="o", label=query_set)
+        axes[1].loglog(xs, [r["peak_mb"] - r["resident_before_mb"] for r in own], marker="o", label=f"{query_set}: search peak")
+    axes[1].loglog(xs, [r["answers_mb"] for r in own], linestyle="--", color="gray", label="the answers' own bytes")
+    axes[0].set_title("time per query, 1M triangles")
+    axes[0].set_ylabel("microseconds")
+    axes[1].set_title("memory above the points and the structure")
+    axes[1].set_ylabel("MB")
+    for ax in axes:
+        ax.set_xlabel("queries")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--mesh", type=Path, required=True, help="suzanne5.npz from run.py --export")
+    parser.add_argument("--counts", type=int, nargs="+", default=list(COUNTS))
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--output", type=Path, default=HERE / "results")
+    parser.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child:
+        print(json.dumps(child(args.mesh, int(args.child[0]), args.child[1], args.workers, args.repeat)))
+        return
+    if not args.mesh.exists():
+        sys.exit(f"{args.mesh} is missing: run benchmarks/run.py --levels 5 --export {args.mesh.parent} --export-only")
+    rows = []
+    for query_set in ("near", "spread"):
+        for count in args.counts:
+            start = time.perf_counter()
+            out = subprocess.run([sys.executable, __file__, "--mesh", str(args.mesh), "--workers", str(args.workers),
+                                  "--repeat", str(args.repeat), "--child", str(count), query_set],
+                                 check=True, capture_output=True, text=True).stdout
+            row = json.loads(out.strip().splitlines()[-1])
+            rows.append(row)
+            print(f"{query_set:>6} {count:>9} queries: {row['seconds']:8.3f} s, {row['us_per_query']:6.2f} us a query; "
+                  f"resident {row['resident_before_mb']:6.0f} MB before, peak {row['peak_mb']:6.0f} MB "
+                  f"(answers {row['answers_mb']:5.0f} MB)  [{time.perf_counter() - start:.0f} s]", flush=True)
+    results = {"machine": platform.platform(), "numpy": np.__version__, "workers": args.workers,
+               "structure": closest_surface.DEFAULT_STRUCTURE.__name__, "rows": rows}
+    args.output.mkdir(parents=True, exist_ok=True)
+    (args.output / "scale.json").write_text(json.dumps(results, indent=2))
+    plot(rows, args.output / "scale.png")
+    print(f"wrote {args.output / 'scale.json'} and {args.output / 'scale.png'}")
+
+
+if __name__ == "__main__":
+    main()
