@@ -2,7 +2,8 @@
 
 Open3D's ``RaycastingScene`` (Embree, float32), libigl's ``AABB`` (float64) and fcpw's
 ``scene_3D`` (a SIMD BVH, float32), all from their PyPI wheels, every one using every
-core it finds, against the default structure with ``workers=1`` and ``workers=2``, in
+core it finds, against the default structure with ``workers=1`` and ``workers=2`` (threads
+and processes), in
 one process (the numpy-2 environment: the peers' wheels need numpy 2), the runs taking
 turns. On the meshes and query sets ``run.py --export DIR`` wrote from Blender (its
 subdivided Suzannes and its "near" and "spread" sets), build and queries are timed
@@ -16,7 +17,7 @@ apart:
   distances into an array costs more again, timed apart as ``fcpw_read``).
 - libigl's build is ``AABB.init``; its query ``AABB.squared_distance`` (squared
   distances, triangle ids, points).
-- Ours: the structure's constructor and ``closest_points(points, workers=...)``.
+- Ours: the structure's constructor and ``closest_points(points, workers=..., parallel=...)``.
 
 Every peer's distances are checked against ours: libigl to 1e-12 of the mesh size, the
 float32 peers to 1e-5. Prints a table of seconds and of ratios to the fastest peer, and
@@ -44,7 +45,8 @@ import closest_surface  # noqa: E402
 from timing import taking_turns  # noqa: E402
 
 PEERS = ("Open3D", "libigl", "fcpw")
-OURS = {"ours, 1 worker": 1, "ours, 2 workers": 2}
+# Ours: (workers, parallel) of closest_points.
+OURS = {"ours, 1 worker": (1, "threads"), "ours, 2 threads": (2, "threads"), "ours, 2 processes": (2, "processes")}
 # Largest distance difference from ours, relative to the mesh size.
 TOLERANCE = {"Open3D": 1e-5, "fcpw": 1e-5, "libigl": 1e-12}
 
@@ -125,12 +127,14 @@ def level_row(mesh, repeat, peers):
     built = {name: timed[name][1] for name in peers}
     for query_set in ("near", "spread"):
         points = mesh[query_set]
-        searches = {label: (lambda w=workers: ours.closest_points(points, workers=w)) for label, workers in OURS.items()}
+        searches = {label: (lambda w=workers, p=parallel: ours.closest_points(points, workers=w, parallel=p))
+                    for label, (workers, parallel) in OURS.items()}
         searches.update({name: (lambda b=built[name]: b.search(points)) for name in peers})
         found = taking_turns(repeat, searches)
         row[query_set] = {label: found[label][0] for label in searches}
-        reference = found["ours, 2 workers"][1].distances
-        assert np.array_equal(reference, found["ours, 1 worker"][1].distances), "workers changed the answers"
+        reference = found["ours, 1 worker"][1].distances
+        for label in OURS:
+            assert np.array_equal(reference, found[label][1].distances), f"{label} changed the answers"
         errors = {}
         for name in peers:
             read_seconds, distances = taking_turns(1, {"read": lambda: built[name].read(found[name][1])})["read"]
@@ -159,9 +163,10 @@ def print_table(results):
                   f"{near[label]:10.3f} {spread[label]:12.3f}")
         for query_set, total in (("near", near), ("spread", spread)):
             fastest = min(peers, key=total.get)
-            print(f"{'':>9} build+{query_set}: ours with 2 workers {total['ours, 2 workers'] / total[fastest]:.2f}x the "
-                  f"fastest peer ({fastest}); build {row['build']['ours'] / min(row['build'][p] for p in peers):.2f}x the "
-                  f"fastest peer's; queries alone {row[query_set]['ours, 2 workers'] / min(row[query_set][p] for p in peers):.2f}x")
+            ours = min(("ours, 2 threads", "ours, 2 processes"), key=total.get)
+            print(f"{'':>9} build+{query_set}: {ours} {total[ours] / total[fastest]:.2f}x the fastest peer ({fastest}); "
+                  f"build {row['build']['ours'] / min(row['build'][p] for p in peers):.2f}x the fastest peer's; "
+                  f"queries alone {row[query_set][ours] / min(row[query_set][p] for p in peers):.2f}x")
     print("ratios above 1: ours takes longer. Peers use every core.")
 
 
@@ -177,7 +182,7 @@ def plot(results, path):
     for ax, key in zip(axes, ("build", "near", "spread")):
         for label in labels:
             if key == "build":
-                if label == "ours, 1 worker":
+                if label in OURS and label != "ours, 1 worker":  # one build, whatever the workers
                     continue
                 ys = [row["build"]["ours" if label in OURS else label] for row in results["levels"]]
                 name = "ours" if label in OURS else label

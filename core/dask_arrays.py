@@ -22,7 +22,7 @@ from uuid import uuid4
 import numpy as np
 
 from .structures.results import ClosestPoints
-from .validation import check_count, check_length
+from .validation import check_count, check_parallel, check_length
 
 #: Columns of a block of closest-point answers: the point (3), the distance, the index,
 #: and for meshes the barycentric weights (3).
@@ -34,14 +34,15 @@ def is_dask_array(values):
     return type(values).__module__.split(".")[0] == "dask" and hasattr(values, "map_blocks")
 
 
-def closest_points(structure, points, max_distance=None, normals=None, workers=1):
+def closest_points(structure, points, max_distance=None, normals=None, workers=1, parallel="threads"):
     """:meth:`SearchStructure.closest_points` of a dask array of points."""
     check_count("workers", workers)
+    check_parallel(parallel)
     if normals is not None and not structure.is_mesh:
         raise TypeError("normals filter triangles by facing; a point cloud has none: leave normals=None")
     points = _points(points)
     per_point = {"max_distance": max_distance, "normals": normals}
-    return _answers(structure, _map(structure, "closest_points", points, per_point, {"workers": workers},
+    return _answers(structure, _map(structure, "closest_points", points, per_point, {"workers": workers, "parallel": parallel},
                                     _packed, (_columns(structure),)))
 
 

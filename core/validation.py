@@ -154,6 +154,12 @@ def check_count(name, value, minimum=1):
         raise ValueError(f"{name} must be a whole number >= {minimum}; got {value!r}")
 
 
+def check_parallel(parallel):
+    """How workers run: ``"threads"`` or ``"processes"``."""
+    if parallel not in ("threads", "processes"):
+        raise ValueError(f"parallel must be 'threads' or 'processes'; got {parallel!r}")
+
+
 def check_length(name, value):
     """Options that are lengths: numbers >= 0."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not value >= 0:

@@ -15,14 +15,15 @@ from ..kernels.morton import morton_order
 from ..kernels.rounded_lengths import correctly_rounded_distances
 from ..kernels.vectors import gather, shifted
 from ..memory import settle_allocator
+from ..processes import SharedArrays, forked_map
 from ..tree.flat_tree import segment_positions
 from ..tree.items import PointItems, TriangleItems
 from ..tree.k_nearest import k_nearest
 from ..tree.nearest import nearest, node_anchors
 from ..tree.queries import QUERY_BLOCK, QueryBlock, SearchedTree
 from ..tree.within import order_by_query, order_nearest_first, within
-from ..validation import (as_max_distance, as_points, as_query_points, as_triangles, check_count, check_range,
-                          largest_magnitude, per_point)
+from ..validation import (as_max_distance, as_points, as_query_points, as_triangles, check_count, check_parallel,
+                          check_range, largest_magnitude, per_point)
 from ..version import __version__
 from .results import ClosestPoints, ItemsWithin
 
@@ -177,7 +178,7 @@ class SearchStructure:
 
     def closest_points(self, points: ArrayLike, max_distance: Optional[ArrayLike] = None,
                        normals: Optional[ArrayLike] = None, progress: Optional[Progress] = None,
-                       workers: int = 1) -> ClosestPoints:
+                       workers: int = 1, parallel: str = "threads") -> ClosestPoints:
         """Closest point on the surface (or in the cloud) for each query point.
 
         Parameters
@@ -198,10 +199,15 @@ class SearchStructure:
             Called as ``progress(done, total)`` after each block of queries; it may
             raise an exception to cancel the search.
         workers : int
-            Threads searching blocks of queries at once (twice as long as with one
-            thread). numpy releases the GIL in its array loops only, so 2 threads ran
-            1.1-1.8 times as fast as one on a 2-core machine (near queries, 1k-1M
-            triangles; see the benchmarks); results are identical.
+            Threads or processes searching blocks of queries at once; the results are
+            identical whatever the number.
+        parallel : {"threads", "processes"}
+            How ``workers`` above 1 run. ``"threads"``: in this process; numpy
+            releases the GIL in its array loops only, so they overlap there alone.
+            ``"processes"``: ``workers - 1`` children forked for the call (``os.fork``:
+            Linux, macOS; they share the structure and the points with this process
+            without copying them and write their answers into shared memory), each
+            with a GIL of its own. ``docs/benchmarks.md`` has both speed-ups measured.
 
         Returns
         -------
@@ -209,13 +215,14 @@ class SearchStructure:
             Arrays of shape (...) and (..., 3), the points' leading shape.
         """
         if is_dask_array(points):
-            return dask_arrays.closest_points(self, points, max_distance, normals, workers)
+            return dask_arrays.closest_points(self, points, max_distance, normals, workers, parallel)
         points, shape = as_query_points("points", points)
         if normals is not None and self.is_mesh:  # (a cloud's are refused below)
             normals, normals_shape = as_query_points("normals", normals)
             if normals_shape != shape:
                 raise ValueError(f"normals must have the points' shape {shape + (3,)}; got {normals_shape + (3,)}")
-        return self._search(points, per_point(max_distance, shape), normals, progress, workers).reshaped(shape)
+        return self._search(points, per_point(max_distance, shape), normals, progress, workers,
+                            parallel=parallel).reshaped(shape)
 
     def signed_distances(self, points: ArrayLike, method: str = "pseudonormal",
                          max_distance: Optional[ArrayLike] = None) -> ClosestPoints:
@@ -304,13 +311,14 @@ class SearchStructure:
         result, features = self._search(points, per_point(max_distance, shape), None, None, features=True)
         return result.reshaped(shape), features.reshape(tuple(shape) + (2,))
 
-    def _search(self, points, max_distance, normals, progress, workers=1, features=False):
+    def _search(self, points, max_distance, normals, progress, workers=1, features=False, parallel="threads"):
         """The :class:`ClosestPoints` of the nearest items to ``points`` (checked rows
         (n, 3), as ``normals``), and with ``features`` (meshes)
         the corner pair of the feature each closest point lies on (see TriangleFrames.closest)."""
         self._check_complete()
         if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
             raise ValueError(f"workers must be a whole number >= 1; got {workers!r}")
+        check_parallel(parallel)
         if normals is not None and not self.is_mesh:
             raise TypeError("normals filter triangles by facing; a point cloud has none: leave normals=None")
         points = check_range("points", points)
@@ -325,28 +333,35 @@ class SearchStructure:
         done = 0
         for start in range(0, n, SEARCH_CHUNK):
             part = slice(start, start + SEARCH_CHUNK)
-            chunk = ClosestPoints(points=result.points[part], distances=result.distances[part],
-                                  indices=result.indices[part],
-                                  barycentric=None if result.barycentric is None else result.barycentric[part])
-            with closing(self._search_chunk(chunk, None if pairs is None else pairs[part], points[part], limit_sq[part],
-                                            None if normals is None else normals[part], workers)) as counts:
+            chunk, chunk_pairs = _answers_in({name: a[part] for name, a in _answer_arrays(result, pairs).items()})
+            with closing(self._search_chunk(chunk, chunk_pairs, points[part], limit_sq[part],
+                                            None if normals is None else normals[part], workers, parallel)) as counts:
                 for count in counts:  # (a progress that raises closes the threads' pool)
                     done += count
                     if progress is not None:
                         progress(done, n)
         return (result, pairs) if features else result
 
-    def _search_chunk(self, result, pairs, points, limit_sq, normals, workers):
+    def _search_chunk(self, result, pairs, points, limit_sq, normals, workers, parallel):
         """Answer ``points`` into ``result`` (and ``pairs``) in Morton-ordered blocks,
-        ``workers`` threads at a time: a generator yielding each block's size when done."""
+        ``workers`` threads or processes at a time: a generator yielding each block's
+        size when done."""
         local = np.subtract(points.T, self.origin[:, None], order="C")
         order = morton_order(local)
         step = self._query_block()
-        if workers > 1:
+        if workers > 1 and parallel == "threads":
             # Threads gain from longer arrays: more of the time is in numpy's loops, outside the GIL.
             step *= 2
         blocks = [order[start:start + step] for start in range(0, len(points), step)]
         searched = self._searched()
+        forked = parallel == "processes" and workers > 1 and len(blocks) >= 2
+        if forked:  # the children write where the parent reads: shared copies of the answers
+            shared = SharedArrays({name: (a.shape, a.dtype) for name, a in _answer_arrays(result, pairs).items()})
+            for name, a in _answer_arrays(result, pairs).items():
+                shared.arrays[name][...] = a
+            into, into_pairs = _answers_in(shared.arrays)
+        else:
+            into, into_pairs = result, pairs
 
         def search(block):
             px, py, pz = gather(local, block, axis=1)
@@ -355,18 +370,25 @@ class SearchStructure:
             # Answered while the block is in cache: 12-22% less time than answering all
             # points at the end.
             # (Facing triangles only: the lowest on a vertex need not face the query's way.)
-            self._answer_block(result, pairs, block, best_sq, best_id, points, block, px, py, pz,
+            self._answer_block(into, into_pairs, block, best_sq, best_id, points, block, px, py, pz,
                                lowest=normals is None)
             return len(block)
 
-        if workers == 1 or len(blocks) < 2:
+        if forked:
+            try:
+                yield from forked_map(search, blocks, workers)
+                for name, a in _answer_arrays(result, pairs).items():
+                    a[...] = shared.arrays[name]
+            finally:
+                shared.close()
+        elif workers == 1 or len(blocks) < 2:
             yield from map(search, blocks)
-            return
-        pool = ThreadPoolExecutor(workers)
-        try:
-            yield from pool.map(search, blocks)
-        finally:
-            pool.shutdown(cancel_futures=True)
+        else:
+            pool = ThreadPoolExecutor(workers)
+            try:
+                yield from pool.map(search, blocks)
+            finally:
+                pool.shutdown(cancel_futures=True)
 
     def within_distance(self, points: ArrayLike, max_distance: ArrayLike, nearest_first: bool = False,
                         progress: Optional[Progress] = None) -> ItemsWithin:
@@ -846,6 +868,22 @@ def _own(vertices, given):
 # frames and the shift to world coordinates stays under a few units of 2**-52).
 _NEAR_CORNER = 1e-6
 _POINT_ROUNDING = 2.0**-46
+
+
+def _answer_arrays(result, pairs):
+    """The arrays a search writes answers into, by name."""
+    arrays = {"points": result.points, "distances": result.distances, "indices": result.indices}
+    if result.barycentric is not None:
+        arrays["barycentric"] = result.barycentric
+    if pairs is not None:
+        arrays["pairs"] = pairs
+    return arrays
+
+
+def _answers_in(arrays):
+    """``(ClosestPoints, pairs)`` over the arrays of :func:`_answer_arrays`."""
+    return (ClosestPoints(points=arrays["points"], distances=arrays["distances"], indices=arrays["indices"],
+                          barycentric=arrays.get("barycentric")), arrays.get("pairs"))
 
 
 # Queries ordered and searched at a time: with 10M points the search's own arrays (their

@@ -5,6 +5,7 @@ indices equal except at exact ties (where the oracle's distance to our triangle 
 equal its minimum).
 """
 
+import os
 import pickle
 
 import numpy as np
@@ -370,6 +371,81 @@ def test_queries_in_chunks_answer_every_point(structure_cls, workers, monkeypatc
     with pytest.raises(KeyboardInterrupt):
         structure.closest_points(points, progress=cancel, workers=workers)
     assert threading.active_count() == threads
+
+
+def child_processes():
+    """Pids of this process's children, from /proc."""
+    own = os.getpid()
+    children = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = open(f"/proc/{entry}/stat").read()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == own:
+                children.append(int(entry))
+    return children
+
+
+@pytest.mark.parametrize("cloud", [False, True], ids=["mesh", "cloud"])
+def test_worker_processes_give_identical_results(structure_cls, cloud, monkeypatch):
+    from closest_surface.structures import search_structure
+    from closest_surface.tree.queries import QUERY_BLOCK
+
+    rng, vertices, triangles, points = mesh_or_cloud(17, cloud, 300, 500, 3 * QUERY_BLOCK + 77)
+    structure = structure_cls(vertices, triangles)
+    limits = np.where(rng.random(len(points)) < 0.2, 0.05, np.inf)
+    normals = None if cloud else rng.normal(size=points.shape)
+    one = structure.closest_points(points, max_distance=limits, normals=normals)
+    calls = []
+    forked = structure.closest_points(points, max_distance=limits, normals=normals, workers=3, parallel="processes",
+                                      progress=lambda done, total: calls.append(done))
+    for field in ("distances", "indices", "points", "barycentric"):
+        np.testing.assert_array_equal(getattr(one, field), getattr(forked, field))
+    assert calls == sorted(calls) and calls[-1] == len(points)
+    sample = rng.choice(len(points), 200, replace=False)
+    assert_brute_force_distances(structure.closest_points(points[sample], workers=2, parallel="processes"),
+                                 points[sample], vertices, triangles)
+    # Over several chunks, the children's answers land at their own rows.
+    monkeypatch.setattr(search_structure, "SEARCH_CHUNK", 5000)
+    chunked = structure.closest_points(points, max_distance=limits, normals=normals, workers=2, parallel="processes")
+    np.testing.assert_array_equal(one.distances, chunked.distances)
+    np.testing.assert_array_equal(one.indices, chunked.indices)
+    assert child_processes() == []
+
+
+def test_worker_processes_stop_on_cancel_and_report_failures(structure_cls, monkeypatch):
+    from closest_surface import processes
+    from closest_surface.structures import search_structure
+    from closest_surface.tree.queries import QUERY_BLOCK
+
+    rng, vertices, triangles, points = mesh_or_cloud(18, False, 300, 500, 4 * QUERY_BLOCK)
+    structure = structure_cls(vertices, triangles)
+
+    def cancel(done, total):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        structure.closest_points(points, progress=cancel, workers=2, parallel="processes")
+    assert child_processes() == []
+    parent = os.getpid()
+    answer = search_structure.SearchStructure._answer_block
+
+    def failing_in_children(self, *args, **kwargs):
+        if os.getpid() != parent:
+            raise MemoryError("a child ran out of memory")
+        return answer(self, *args, **kwargs)
+
+    monkeypatch.setattr(search_structure.SearchStructure, "_answer_block", failing_in_children)
+    with pytest.raises(RuntimeError, match="worker process failed(.|\n)*MemoryError: a child ran out of memory"):
+        structure.closest_points(points, workers=2, parallel="processes")
+    assert child_processes() == []
+    with pytest.raises(ValueError, match="parallel must be 'threads' or 'processes'; got 'fork'"):
+        structure.closest_points(points, workers=2, parallel="fork")
+    monkeypatch.setattr(processes, "CAN_FORK", False)
+    with pytest.raises(ValueError, match="needs os.fork, which this platform lacks"):
+        structure.closest_points(points, workers=2, parallel="processes")
 
 
 def mesh_or_cloud(seed, cloud, n_vertices, n_triangles, n_points):

@@ -1,0 +1,106 @@
+"""Worker processes that share a structure by fork, for ``closest_points(parallel="processes")``.
+
+numpy releases the GIL only inside its array loops, so threads searching blocks of
+queries overlap only there; processes do not share a GIL. A forked child sees the
+structure and the query points as they are in the parent (the pages are shared until
+written, nothing is pickled or copied), writes its answers into anonymous shared
+memory made before the fork, counts its finished queries there for the parent's
+progress, and exits with ``os._exit`` (no interpreter shutdown, no atexit handlers).
+The parent searches its own share meanwhile. ``docs/benchmarks.md`` has the measured
+speed-ups and the fork's cost.
+"""
+
+import mmap
+import os
+import signal
+import time
+import traceback
+
+import numpy as np
+
+# Whether this platform can fork (Linux, macOS, the BSDs; not Windows).
+CAN_FORK = hasattr(os, "fork")
+# Bytes a child may use to say why it failed.
+_MESSAGE_BYTES = 4096
+# How long the parent sleeps between looks at its children once its own share is done.
+_POLL_SECONDS = 0.001
+
+
+class SharedArrays:
+    """Arrays in one anonymous shared mapping, made before a fork: what a child writes
+    into them the parent reads. ``shapes`` maps names to ``(shape, dtype)``."""
+
+    def __init__(self, shapes):
+        layout, offset = {}, 0
+        for name, (shape, dtype) in shapes.items():
+            dtype = np.dtype(dtype)
+            layout[name] = (offset, shape, dtype)
+            offset += -(-int(np.prod(shape, dtype=np.int64)) * dtype.itemsize // 8) * 8  # 8-byte aligned
+        self._map = mmap.mmap(-1, max(offset, 1))
+        self.arrays = {name: np.ndarray(shape, dtype, buffer=self._map, offset=start)
+                       for name, (start, shape, dtype) in layout.items()}
+
+    def close(self):
+        self.arrays.clear()
+        self._map.close()
+
+
+def forked_map(task, items, workers):
+    """Run ``task(item)`` for every item, the parent and ``workers - 1`` forked children
+    sharing them (item ``i`` goes to process ``i % workers``: neighbouring items, which
+    cost alike, spread over all); a generator yielding the counts the tasks return as
+    they finish. ``task`` must leave its results in memory the parent shares (see
+    :class:`SharedArrays`) and return a count.
+
+    A failing child makes the parent raise ``RuntimeError`` with the child's traceback;
+    closing the generator (or an exception in the caller between counts) kills the
+    children that are still running.
+    """
+    if not CAN_FORK:
+        raise ValueError("parallel='processes' needs os.fork, which this platform lacks: use parallel='threads'")
+    shared = SharedArrays({"done": ((workers,), np.int64), "message": ((workers, _MESSAGE_BYTES), np.uint8)})
+    done, message = shared.arrays["done"], shared.arrays["message"]
+    children = {}
+    try:
+        for k in range(1, workers):
+            pid = os.fork()
+            if pid == 0:  # the child: its share, then out without running anything of the parent's
+                status = 0
+                try:
+                    for item in items[k::workers]:
+                        done[k] += task(item)
+                except BaseException:
+                    text = traceback.format_exc().encode()[-_MESSAGE_BYTES:]
+                    message[k, :len(text)] = np.frombuffer(text, dtype=np.uint8)
+                    status = 1
+                os._exit(status)
+            children[pid] = k
+        reported = 0
+        for item in items[::workers]:
+            done[0] += task(item)
+            reported = yield from _report(done, reported, children, message)
+        while children:
+            time.sleep(_POLL_SECONDS)
+            reported = yield from _report(done, reported, children, message)
+    finally:
+        for pid in children:
+            os.kill(pid, signal.SIGKILL)
+        for pid in children:
+            os.waitpid(pid, 0)
+        shared.close()
+
+
+def _report(done, reported, children, message):
+    """Yield what was finished since ``reported``, and collect the children that have
+    exited (raising where one failed); returns the new total."""
+    for pid in list(children):
+        finished, status = os.waitpid(pid, os.WNOHANG)
+        if finished:
+            k = children.pop(pid)
+            if not (os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0):
+                text = bytes(message[k]).rstrip(b"\0").decode(errors="replace") or f"exit status {status}"
+                raise RuntimeError(f"a worker process failed:\n{text}")
+    total = int(done.sum())
+    if total > reported:
+        yield total - reported
+    return total
