@@ -133,6 +133,8 @@ def test_dask_inputs_are_checked():
         structure.winding_numbers(da.zeros((10, 3)), -1.0)
     with pytest.raises(ValueError, match="workers must be a whole number >= 1"):
         structure.closest_points(da.zeros((10, 3)), workers=0)
+    with pytest.raises(ValueError, match="parallel must be 'threads' or 'processes'"):
+        structure.closest_points(da.zeros((10, 3)), parallel="gpu")
     with pytest.raises(ValueError, match="k must be a whole number >= 1"):
         structure.k_closest(da.zeros((10, 3)), 0)
     cloud = core.CovarianceTree(np.eye(3))
