@@ -28,7 +28,9 @@ _POLL_SECONDS = 0.001
 
 class SharedArrays:
     """Arrays in one anonymous shared mapping, made before a fork: what a child writes
-    into them the parent reads. ``shapes`` maps names to ``(shape, dtype)``."""
+    into them the parent reads. ``shapes`` maps names to ``(shape, dtype)``. Every
+    array holds the mapping: it is unmapped when the last of them goes (never closed
+    under them)."""
 
     def __init__(self, shapes):
         layout, offset = {}, 0
@@ -36,13 +38,9 @@ class SharedArrays:
             dtype = np.dtype(dtype)
             layout[name] = (offset, shape, dtype)
             offset += -(-int(np.prod(shape, dtype=np.int64)) * dtype.itemsize // 8) * 8  # 8-byte aligned
-        self._map = mmap.mmap(-1, max(offset, 1))
-        self.arrays = {name: np.ndarray(shape, dtype, buffer=self._map, offset=start)
+        mapping = mmap.mmap(-1, max(offset, 1))
+        self.arrays = {name: np.ndarray(shape, dtype, buffer=mapping, offset=start)
                        for name, (start, shape, dtype) in layout.items()}
-
-    def close(self):
-        self.arrays.clear()
-        self._map.close()
 
 
 def forked_map(task, items, workers):
@@ -87,7 +85,6 @@ def forked_map(task, items, workers):
             os.kill(pid, signal.SIGKILL)
         for pid in children:
             os.waitpid(pid, 0)
-        shared.close()
 
 
 def _report(done, reported, children, message):

@@ -375,12 +375,9 @@ class SearchStructure:
             return len(block)
 
         if forked:
-            try:
-                yield from forked_map(search, blocks, workers)
-                for name, a in _answer_arrays(result, pairs).items():
-                    a[...] = shared.arrays[name]
-            finally:
-                shared.close()
+            yield from forked_map(search, blocks, workers)
+            for name, a in _answer_arrays(result, pairs).items():
+                a[...] = shared.arrays[name]
         elif workers == 1 or len(blocks) < 2:
             yield from map(search, blocks)
         else:
