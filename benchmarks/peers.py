@@ -17,7 +17,8 @@ apart:
   distances into an array costs more again, timed apart as ``fcpw_read``).
 - libigl's build is ``AABB.init``; its query ``AABB.squared_distance`` (squared
   distances, triangle ids, points).
-- Ours: the structure's constructor and ``closest_points(points, workers=..., parallel=...)``.
+- Ours: the structure's constructor (``workers`` 1 or 2 threads) and
+  ``closest_points(points, workers=..., parallel=...)``.
 
 Every peer's distances are checked against ours: libigl to 1e-12 of the mesh size, the
 float32 peers to 1e-5. Prints a table of seconds and of ratios to the fastest peer, and
@@ -45,8 +46,10 @@ import closest_surface  # noqa: E402
 from timing import taking_turns  # noqa: E402
 
 PEERS = ("Open3D", "libigl", "fcpw")
-# Ours: (workers, parallel) of closest_points.
+# Ours: (workers, parallel) of closest_points, and the build each counts (the build's
+# workers are threads).
 OURS = {"ours, 1 worker": (1, "threads"), "ours, 2 threads": (2, "threads"), "ours, 2 processes": (2, "processes")}
+BUILD_OF = {"ours, 1 worker": "ours, 1 worker", "ours, 2 threads": "ours, 2 threads", "ours, 2 processes": "ours, 2 threads"}
 # Largest distance difference from ours, relative to the mesh size.
 TOLERANCE = {"Open3D": 1e-5, "fcpw": 1e-5, "libigl": 1e-12}
 
@@ -119,11 +122,11 @@ def level_row(mesh, repeat, peers):
     vertices, triangles, size = mesh["vertices"], mesh["triangles"], float(mesh["size"])
     v64 = vertices.astype(np.float64)
     structure = closest_surface.DEFAULT_STRUCTURE
-    builds = {"ours": lambda: structure(v64, triangles)}
+    builds = {label: (lambda w=OURS[label][0]: structure(v64, triangles, workers=w)) for label in set(BUILD_OF.values())}
     builds.update({name: (lambda b=BUILDERS[name]: b(vertices, triangles)) for name in peers})
     timed = taking_turns(repeat, builds)
     row = {"triangles": int(len(triangles)), "build": {name: timed[name][0] for name in builds}}
-    ours = timed["ours"][1]
+    ours = timed["ours, 1 worker"][1]
     built = {name: timed[name][1] for name in peers}
     for query_set in ("near", "spread"):
         points = mesh[query_set]
@@ -148,8 +151,7 @@ def level_row(mesh, repeat, peers):
 
 def totals(row, query_set):
     """Build plus queries of every contestant: ours (each worker count) and each peer."""
-    ours = {label: row["build"]["ours"] + row[query_set][label] for label in OURS}
-    return {**ours, **{name: row["build"][name] + row[query_set][name] for name in row["build"] if name != "ours"}}
+    return {label: row["build"][BUILD_OF.get(label, label)] + row[query_set][label] for label in row[query_set]}
 
 
 def print_table(results):
@@ -158,14 +160,14 @@ def print_table(results):
     for row in results["levels"]:
         near, spread = totals(row, "near"), totals(row, "spread")
         for label in list(OURS) + peers:
-            build = row["build"]["ours" if label in OURS else label]
+            build = row["build"][BUILD_OF.get(label, label)]
             print(f"{row['triangles']:>9} {label:<15} {build:8.3f} {row['near'][label]:7.3f} {row['spread'][label]:8.3f} "
                   f"{near[label]:10.3f} {spread[label]:12.3f}")
         for query_set, total in (("near", near), ("spread", spread)):
             fastest = min(peers, key=total.get)
             ours = min(("ours, 2 threads", "ours, 2 processes"), key=total.get)
             print(f"{'':>9} build+{query_set}: {ours} {total[ours] / total[fastest]:.2f}x the fastest peer ({fastest}); "
-                  f"build {row['build']['ours'] / min(row['build'][p] for p in peers):.2f}x the fastest peer's; "
+                  f"build {row['build'][BUILD_OF[ours]] / min(row['build'][p] for p in peers):.2f}x the fastest peer's; "
                   f"queries alone {row[query_set][ours] / min(row[query_set][p] for p in peers):.2f}x")
     print("ratios above 1: ours takes longer. Peers use every core.")
 
@@ -182,10 +184,10 @@ def plot(results, path):
     for ax, key in zip(axes, ("build", "near", "spread")):
         for label in labels:
             if key == "build":
-                if label in OURS and label != "ours, 1 worker":  # one build, whatever the workers
+                if label == "ours, 2 processes":  # its build is the threads'
                     continue
-                ys = [row["build"]["ours" if label in OURS else label] for row in results["levels"]]
-                name = "ours" if label in OURS else label
+                ys = [row["build"][label] for row in results["levels"]]
+                name = label
             else:
                 ys = [totals(row, key)[label] for row in results["levels"]]
                 name = label

@@ -18,6 +18,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..parallel import thread_map
 from ..validation import as_query_points
 from .vectors import cross3, dot3, gather, least_aligned_axis, set_rows, sub3
 
@@ -75,16 +76,19 @@ class TriangleFrames:
         ``first_corner``, as a refit has). Where A->B is still the first longest edge
         they are taken as they are, which saves picking them; elsewhere they are turned
         again from the input order. The frames are those of the corners given plainly.
+    workers : int, default 1
+        Threads computing the chunks of triangles.
     """
 
-    def __init__(self, a, b, c, turns=None):
+    def __init__(self, a, b, c, turns=None, workers=1):
         # In cache-sized chunks: large temporaries cost more in page faults than in arithmetic.
         m = a.shape[1]
         self.count = m
         self.first_corner = np.empty(m, dtype=np.int8)
         self.table = np.empty((_STORED, m))
         self.screen = np.empty((_SCREENED, m), dtype=np.float32)
-        for start in range(0, m, _CHUNK):
+
+        def fill(start):
             part = slice(start, start + _CHUNK)
             corners = a[:, part], b[:, part], c[:, part]
             # The table's rows are written in place: no (rows, chunk) temporary, no copies.
@@ -95,6 +99,8 @@ class TriangleFrames:
                 self.first_corner[part] = self._turned_frames(*corners, turns[part], stored)
             for row, values in zip(self.screen[:, part], _fields(stored)[:_SCREENED]):
                 row[:] = values
+
+        thread_map(fill, range(0, m, _CHUNK), workers)
 
     @staticmethod
     def _frames(a, b, c, out):

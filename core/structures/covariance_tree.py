@@ -1,12 +1,14 @@
 """The seed's covariance tree: a binary tree of oriented boxes, over triangles or
 over the points of a cloud (its boxes are fitted in ``oriented_boxes``)."""
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..kernels.frames import moment_sums, principal_frames
 from ..kernels.vectors import gather
+from ..parallel import thread_map
 from ..tree.build import BUILD_CHUNK, build_tree
 from ..tree.flat_tree import segment_chunks
 from ..validation import check_count, check_length
@@ -72,7 +74,7 @@ class CovarianceTree(SearchStructure):
         leaf_size = self.options["leaf_size"]
         split = _PrincipalSplit(corners, leaf_size, self.options["min_diagonal"])
         expected_depth = int(np.ceil(np.log2(max(items.count / leaf_size, 1))))
-        tree, order = yield from build_tree(sort, split, expected_depth=expected_depth)
+        tree, order = yield from build_tree(sort, split, expected_depth=expected_depth, workers=self._workers)
         rotation = np.concatenate(split.frames)
         # Each inner node's split plane, x axis and centroid offset along it: the seeding
         # descent goes to the query's own side of each split (child boxes overlap, and
@@ -92,11 +94,15 @@ class CovarianceTree(SearchStructure):
         counts = tree.item_count[leaves]
         corners = self._items.corner_columns
         ends = np.cumsum(counts)
-        for first, last in segment_chunks(counts, BUILD_CHUNK):
+
+        def fit(chunk):
+            first, last = chunk
             lo, hi = ends[first - 1] if first else 0, ends[last - 1]
             own = [list(corner[:, lo:hi]) for corner in corners]
             fan = counts[first:last]
             rotation[leaves[first:last]] = principal_frames(moment_sums(own, np.cumsum(fan) - fan, fan), len(corners) * fan)[1]
+
+        thread_map(fit, segment_chunks(counts, BUILD_CHUNK), self._workers)
         # Row 3 i + j: component j of every node's axis i, contiguous for the fits and
         # bounds (the frames stay fixed through refits).
         return NodeFrames(np.ascontiguousarray(rotation.reshape(len(rotation), 9).T), built.split)
@@ -113,7 +119,7 @@ class CovarianceTree(SearchStructure):
         if frames is None:
             frames = self.bounds.frames
         plan = fit_plan(self.tree, self._items, self.options["exact_box_items"], refit=False)
-        return fit_boxes(plan, self._items, frames, self.tree.node_count)
+        return fit_boxes(plan, self._items, frames, self.tree.node_count, self._workers)
 
     def _refit_bounds(self):
         """Boxes from the refit plan (made at the first refit, kept: the tree never
@@ -123,7 +129,7 @@ class CovarianceTree(SearchStructure):
         frames = self.bounds.frames
         if frames.refit_plan is None:
             frames.refit_plan = fit_plan(self.tree, self._items, self.options["exact_box_items"], refit=True)
-        return fit_boxes(frames.refit_plan, self._items, frames, self.tree.node_count)
+        return fit_boxes(frames.refit_plan, self._items, frames, self.tree.node_count, self._workers)
 
     def _lower_bound(self, px, py, pz, nodes, slack):
         g = gather(self.bounds.table, nodes, axis=1)
@@ -148,23 +154,29 @@ class _PrincipalSplit:
     """The covariance tree's split rule for ``build_tree``: a node divides at the plane
     through its sort points' centroid normal to its frame's x axis. The frame is the
     node's own principal axes at depths divisible by ``FRAME_EVERY``, else its parent's
-    turned a quarter about z. Collects every node's frame and split offset, level by
-    level, in node order."""
+    turned a quarter about z. Collects every node's frame and split offset by (depth,
+    first node of the call), so that a level's calls may come in any order, on threads
+    at once; :attr:`frames` and :attr:`offsets` give them in node order."""
 
     def __init__(self, corners, leaf_size, min_diagonal):
         self.corners, self.leaf_size, self.min_diagonal = corners, leaf_size, min_diagonal
-        self.frames, self.offsets = [], []
-        # Per depth: the frames of the dividing nodes in node order, and how many nodes
-        # the calls so far have handled.
-        self.dividing, self.handled = {}, {}
+        self._frames, self._offsets = {}, {}
+        # Per depth: the frames of the dividing nodes by call, and joined in node order
+        # (once, for the level below, under the lock).
+        self._dividing, self._joined = {}, {}
+        self._lock = threading.Lock()
 
-    def __call__(self, values, seg, counts, depth):
+    @property
+    def frames(self):
+        return [self._frames[key] for key in sorted(self._frames)]
+
+    @property
+    def offsets(self):
+        return [self._offsets[key] for key in sorted(self._offsets)]
+
+    def __call__(self, values, seg, counts, depth, first):
         ids, coords = values[0], values[1:]
         splits = self._splits(ids, seg, counts)
-        first = self.handled.get(depth, 0)
-        self.handled[depth] = first + len(counts)
-        if not first:  # a new level: the one above is complete, older ones are done
-            self.dividing.pop(depth - 2, None)
         # Only dividing nodes need a frame here (a leaf's comes from its corners);
         # small trees pay per call, so the common case, where all divide, masks nothing.
         every = bool(splits.all())
@@ -172,7 +184,7 @@ class _PrincipalSplit:
         owned = counts[divide]
         kept = coords if every else [c[np.repeat(splits, counts)] for c in coords]
         starts = np.cumsum(owned) - owned
-        mean, dividing_frames = self._frames(depth, first, counts, divide, every, kept, starts, owned)
+        mean, dividing_frames = self._node_frames(depth, first, counts, divide, every, kept, starts, owned)
         # Which side of the plane through the centroid, normal to the x axis.
         axis = dividing_frames[:, 0]
         axis32 = axis.astype(np.float32)
@@ -184,10 +196,10 @@ class _PrincipalSplit:
         else:
             plane = np.add.reduceat(x, starts) / owned if owned.size else np.zeros(0)
         if every:
-            self.offsets.append(plane)
+            self._offsets[depth, first] = plane
         else:
-            self.offsets.append(np.zeros(len(counts)))  # leaves have no split plane
-            self.offsets[-1][divide] = plane
+            self._offsets[depth, first] = offsets = np.zeros(len(counts))  # leaves have no split plane
+            offsets[divide] = plane
         return x >= np.repeat(plane.astype(np.float32), owned), 2, splits
 
     def _splits(self, ids, seg, counts):
@@ -201,7 +213,7 @@ class _PrincipalSplit:
             splits &= np.linalg.norm(high - low, axis=0) > self.min_diagonal
         return splits
 
-    def _frames(self, depth, first, counts, divide, every, kept, starts, owned):
+    def _node_frames(self, depth, first, counts, divide, every, kept, starts, owned):
         """The frames of this call's nodes (recorded) and of the dividing ones (returned,
         with their sort points' mean where the frames are their own, else None)."""
         if depth % FRAME_EVERY == 0:  # leaves keep the identity until their corners' frames replace it
@@ -214,12 +226,19 @@ class _PrincipalSplit:
         else:
             # A dividing node always has two children: node i of this level is a
             # child of the (i // 2)-th dividing node of the level above.
-            if not first:
-                self.dividing[depth - 1] = np.concatenate(self.dividing[depth - 1])
-            parent = self.dividing[depth - 1][(first + np.arange(len(counts))) // 2]
+            parent = self._parents(depth)[(first + np.arange(len(counts))) // 2]
             rotation = np.stack([parent[:, 1], -parent[:, 0], parent[:, 2]], axis=1)
             mean, dividing_frames = None, rotation if every else rotation[divide]
         if (depth + 1) % FRAME_EVERY:  # the next level turns these frames
-            self.dividing.setdefault(depth, []).append(dividing_frames)
-        self.frames.append(rotation)
+            with self._lock:
+                self._dividing.setdefault(depth, {})[first] = dividing_frames
+        self._frames[depth, first] = rotation
         return mean, dividing_frames
+
+    def _parents(self, depth):
+        """The dividing nodes' frames of the level above ``depth``, in node order."""
+        with self._lock:
+            if depth - 1 not in self._joined:
+                calls = self._dividing.pop(depth - 1)
+                self._joined = {depth - 1: np.concatenate([calls[first] for first in sorted(calls)])}
+            return self._joined[depth - 1]

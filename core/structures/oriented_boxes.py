@@ -16,6 +16,7 @@ import numpy as np
 
 from ..kernels.boxes import outward_float32
 from ..kernels.vectors import gather
+from ..parallel import thread_map
 from ..tree.build import BUILD_CHUNK
 from ..tree.flat_tree import padded_positions, run_starts, segment_chunks, segment_positions
 
@@ -74,13 +75,14 @@ class FitPlan:
     steps: list
 
 
-def fit_boxes(plan, items, frames, node_count):
-    """The :class:`OrientedBoxes` of every node, by ``plan`` (from :func:`fit_plan`)."""
+def fit_boxes(plan, items, frames, node_count, workers=1):
+    """The :class:`OrientedBoxes` of every node, by ``plan`` (from :func:`fit_plan`),
+    each step's independent parts on ``workers`` threads."""
     # Zeros, not garbage, in the inner nodes until their boxes are set (a refit
     # stores every node's vectors first).
     low = np.zeros((node_count, 3))
     high = np.zeros((node_count, 3))
-    fit = _Fit(items, frames.axes, low, high, _BoxVectors(frames.axes, low, high, plan.count))
+    fit = _Fit(items, frames.axes, low, high, _BoxVectors(frames.axes, low, high, plan.count), workers)
     for step in plan.steps:
         step.apply(fit)
     # float32 rows, the query's slack covering the rotation's rounding.
@@ -101,6 +103,7 @@ class _Fit:
     low: np.ndarray
     high: np.ndarray
     vectors: object
+    workers: int = 1
 
 
 @dataclass
@@ -112,15 +115,19 @@ class CornerExtents:
 
     def apply(self, fit):
         vertices = fit.items.vertex_columns
+
         # The axes broadcast over each table and the extremes reduce over its rows,
         # several times faster than repeats and reduceat.
-        for part, rows in self.tables:
+        def extremes(table):
+            part, rows = table
             own = gather(vertices, rows, axis=1)  # (3, width, nodes)
             for i in range(3):
                 axis = gather(fit.axes[3 * i:3 * i + 3], part, axis=1)
                 values = own[0] * axis[0] + own[1] * axis[1] + own[2] * axis[2]
                 fit.low[part, i] = values.min(axis=0)
                 fit.high[part, i] = values.max(axis=0)
+
+        thread_map(extremes, self.tables, fit.workers)
 
 
 @dataclass
@@ -142,7 +149,8 @@ class UnionOfBoxes:
     chunks: list
 
     def apply(self, fit):
-        for part, fan, below, seg in self.chunks:
+        def union(chunk):
+            part, fan, below, seg = chunk
             lc = gather(fit.vectors.centre, below, axis=1)
             la = gather(fit.vectors.half_axes, below, axis=2)
             for i in range(3):
@@ -151,6 +159,8 @@ class UnionOfBoxes:
                 h = sum(np.abs(n[0] * a[0] + n[1] * a[1] + n[2] * a[2]) for a in la)
                 fit.low[part, i] = np.minimum.reduceat(c - h, seg)
                 fit.high[part, i] = np.maximum.reduceat(c + h, seg)
+
+        thread_map(union, self.chunks, fit.workers)
 
 
 @dataclass

@@ -15,7 +15,7 @@ from ..kernels.morton import morton_order
 from ..kernels.rounded_lengths import correctly_rounded_distances
 from ..kernels.vectors import gather, shifted
 from ..memory import settle_allocator
-from ..processes import SharedArrays, forked_map
+from ..parallel import SharedArrays, forked_map
 from ..tree.flat_tree import segment_positions
 from ..tree.items import PointItems, TriangleItems
 from ..tree.k_nearest import k_nearest
@@ -55,12 +55,13 @@ class SearchStructure:
     #: The option that sets how many items a leaf (or a cell) holds, or None.
     leaf_option = None
 
-    def __init__(self, vertices: ArrayLike, triangles: Optional[ArrayLike] = None, **options: Any) -> None:
-        for _ in self._construct(vertices, triangles, options):
+    def __init__(self, vertices: ArrayLike, triangles: Optional[ArrayLike] = None, *, workers: int = 1,
+                 **options: Any) -> None:
+        for _ in self._construct(vertices, triangles, options, workers):
             pass
 
     @classmethod
-    def build_in_steps(cls, vertices: ArrayLike, triangles: Optional[ArrayLike] = None,
+    def build_in_steps(cls, vertices: ArrayLike, triangles: Optional[ArrayLike] = None, *, workers: int = 1,
                        **options: Any) -> Generator[float, None, SearchStructure]:
         """Build the structure a stage at a time, for callers that must stay responsive
         (an interactive tool answering Esc): ``cls(vertices, triangles, **options)``
@@ -81,11 +82,15 @@ class SearchStructure:
         ...         break
         """
         structure = cls.__new__(cls)
-        yield from structure._construct(vertices, triangles, options)
+        yield from structure._construct(vertices, triangles, options, workers)
         return structure
 
-    def _construct(self, vertices, triangles, options):
+    # Threads the build at hand may use (see ``_construct``); none is kept with a structure.
+    _workers = 1
+
+    def _construct(self, vertices, triangles, options, workers=1):
         """The build, as a generator (see :meth:`build_in_steps`)."""
+        check_count("workers", workers)
         settle_allocator()
         unknown = sorted(set(options) - set(self.defaults))
         if unknown:
@@ -108,11 +113,15 @@ class SearchStructure:
         self.origin = (columns.min(axis=1) + columns.max(axis=1)) / 2.0
         local = shifted(vertices, -self.origin)
         self._extent = largest_magnitude(local)
-        self.tree, self._order, built = yield from _rescaled(self._build(self._make_items(local, None)), 0.0, _TREE_SHARE)
-        self._inverse = np.empty_like(self._order)  # the permutation inverted, in O(m)
-        self._inverse[self._order] = np.arange(len(self._order))
-        self._items = self._make_items(local, self._order)
-        yield from _rescaled(self._prepare_items(building=True, built=built), _TREE_SHARE, 1.0)
+        self._workers = workers
+        try:
+            self.tree, self._order, built = yield from _rescaled(self._build(self._make_items(local, None)), 0.0, _TREE_SHARE)
+            self._inverse = np.empty_like(self._order)  # the permutation inverted, in O(m)
+            self._inverse[self._order] = np.arange(len(self._order))
+            self._items = self._make_items(local, self._order)
+            yield from _rescaled(self._prepare_items(building=True, built=built), _TREE_SHARE, 1.0)
+        finally:
+            del self._workers
 
     def __getstate__(self):
         # Pickled as the arrays it holds, marked with the release that laid them out.
@@ -758,7 +767,7 @@ class SearchStructure:
             if building:
                 built = self._finish_build(built)
                 yield 0.25
-            self._items.prepare()
+            self._items.prepare(self._workers)
             yield 0.45
             self.bounds = self._refit_bounds() if refit else self._fit_bounds(built)
         self._anchors = node_anchors(self.tree, self._items)

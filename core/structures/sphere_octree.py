@@ -51,7 +51,7 @@ class SphereOctree(SphereAccess, SearchStructure):
         min_count = self.options["min_count"]
         min_diagonal = self.options["min_diagonal"]
 
-        def split(values, seg, counts, depth):
+        def split(values, seg, counts, depth, first):
             coords = values[1:]
             extent = [np.maximum.reduceat(c, seg) - np.minimum.reduceat(c, seg) for c in coords]
             splits = (counts > min_count) & (np.sqrt(sum(e * e for e in extent)) > min_diagonal)

@@ -3,6 +3,7 @@
 import numpy as np
 
 from ..kernels.vectors import gather
+from ..parallel import thread_map
 from .flat_tree import FlatTree, segment_chunks, segment_positions
 
 # Items a build handles at once: the per-level temporaries stay in cache. 64k against
@@ -11,7 +12,7 @@ from .flat_tree import FlatTree, segment_chunks, segment_positions
 BUILD_CHUNK = 1 << 16
 
 
-def build_tree(fields, split, max_depth=48, expected_depth=1):
+def build_tree(fields, split, max_depth=48, expected_depth=1, workers=1):
     """Build a :class:`FlatTree` over items, level by level: a generator that yields,
     after each level, the estimated fraction built (levels done over
     ``expected_depth + 1``, kept below 1) and returns ``(tree, order)``.
@@ -24,19 +25,23 @@ def build_tree(fields, split, max_depth=48, expected_depth=1):
         a contiguous slice, and processes each level in chunks of whole nodes of about
         ``BUILD_CHUNK`` items: the temporaries stay in cache.
     split : callable
-        ``split(values, seg, counts, depth) -> (labels, n_groups, splits)``, called
-        with consecutive nodes of one level: ``values`` are the item ids followed by
-        ``fields``, each sliced to those nodes' items; node ``i`` owns
-        ``values[k][seg[i]:seg[i] + counts[i]]``. ``splits`` (k,) bool says which nodes
-        divide; ``labels`` gives, for every item of the dividing nodes in node order, a
-        group in ``0..n_groups-1`` (integers, or bool for two groups). Empty groups are
-        dropped; a division that leaves everything in one group falls back to halving
-        the range, so that the build always terminates. Calls come in breadth-first
-        node order, once for every node.
+        ``split(values, seg, counts, depth, first) -> (labels, n_groups, splits)``,
+        called with consecutive nodes of one level, the first of them the level's node
+        ``first``: ``values`` are the item ids followed by ``fields``, each sliced to
+        those nodes' items; node ``i`` owns ``values[k][seg[i]:seg[i] + counts[i]]``.
+        ``splits`` (k,) bool says which nodes divide; ``labels`` gives, for every item
+        of the dividing nodes in node order, a group in ``0..n_groups-1`` (integers, or
+        bool for two groups). Empty groups are dropped; a division that leaves
+        everything in one group falls back to halving the range, so that the build
+        always terminates. Every node comes in exactly one call; a level's calls come
+        after all of the level above's, in any order among themselves (on threads at
+        once when ``workers`` > 1).
     max_depth : int
         Nodes at this depth become leaves (whatever ``split`` says).
     expected_depth : int
         The depth the leaves are expected at, for the fractions yielded.
+    workers : int
+        Threads dividing each level's chunks of nodes.
 
     Returns
     -------
@@ -55,31 +60,36 @@ def build_tree(fields, split, max_depth=48, expected_depth=1):
         seg = np.cumsum(counts) - counts
         ends = seg + counts
         child_counts = np.zeros(len(counts), dtype=np.int64)
-        moved, child_starts, child_sizes = [], [], []  # positions in ``active`` of the next level's items
-        for first, last in segment_chunks(counts, BUILD_CHUNK):
+
+        def divide(chunk):
+            """One chunk of this level's nodes: its leaves' items placed, and its dividing
+            nodes' children (their items' positions in ``active``, starts and sizes)."""
+            first, last = chunk
             lo, hi = seg[first], ends[last - 1]
             values = [a[lo:hi] for a in active]
             c_counts, c_seg = counts[first:last], seg[first:last] - lo
-            labels, n_groups, splits = split(values, c_seg, c_counts, depth)
+            labels, n_groups, splits = split(values, c_seg, c_counts, depth, first)
             if depth == max_depth:
                 splits = np.zeros(last - first, dtype=bool)
             if not splits.all():
                 done = ~splits
                 order[segment_positions(starts[first:last][done], c_counts[done])] = values[0][np.repeat(done, c_counts)]
-            if splits.any():
-                perm, groups, group_starts, group_sizes = _divide(labels, max(n_groups, 2), c_counts[splits],
-                                                                  starts[first:last][splits])
-                # Index arrays composed, one take per field and level: no masked copies.
-                moved.append(lo + (perm if splits.all() else gather(np.flatnonzero(np.repeat(splits, c_counts)), perm)))
-                child_counts[first + np.flatnonzero(splits)] = groups
-                child_starts.append(group_starts)
-                child_sizes.append(group_sizes)
+            if not splits.any():
+                return None
+            perm, groups, group_starts, group_sizes = _divide(labels, max(n_groups, 2), c_counts[splits],
+                                                              starts[first:last][splits])
+            child_counts[first + np.flatnonzero(splits)] = groups
+            # Index arrays composed, one take per field and level: no masked copies.
+            return lo + (perm if splits.all() else gather(np.flatnonzero(np.repeat(splits, c_counts)), perm)), group_starts, group_sizes
+
+        divided = [part for part in thread_map(divide, segment_chunks(counts, BUILD_CHUNK), workers) if part is not None]
         levels.append((starts, counts, child_counts))
-        if not moved:
+        if not divided:
             break
         yield min((depth + 1) / (expected_depth + 1), 0.99)
+        moved, child_starts, child_sizes = zip(*divided)
         moved = np.concatenate(moved)
-        active = [gather(a, moved) for a in active]
+        active = thread_map(lambda a: gather(a, moved), active, workers)
         starts, counts = np.concatenate(child_starts), np.concatenate(child_sizes)
     return _flat_tree(levels), order
 

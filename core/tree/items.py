@@ -98,8 +98,11 @@ class TriangleItems:
     @cached_property
     def frames(self):
         """Per-triangle frames (builders need only the corners; structures prepare them)."""
+        return self._frames(1)
+
+    def _frames(self, workers):
         if self._turns is None:
-            return TriangleFrames(*self.corner_columns)
+            return TriangleFrames(*self.corner_columns, workers=workers)
         # Each triangle's corners gathered as its previous frame turned them: where its
         # first edge is still the first longest, nothing needs picking (refits 4-8% faster
         # at 1k-1M triangles; the same frames).
@@ -109,13 +112,15 @@ class TriangleItems:
         flat = np.asarray(self.triangles, dtype=np.intp).ravel()  # int64 already: no copy
         rows = 3 * np.arange(self.count)
         turned = [gather(self.vertex_columns, gather(flat, rows + gather(corner, turns)), axis=1) for corner in TURNS.T]
-        frames = TriangleFrames(*turned, turns=self._turns)
+        frames = TriangleFrames(*turned, turns=self._turns, workers=workers)
         self._turns = None  # needed once: the frames keep their own
         return frames
 
-    def prepare(self):
-        """Compute what queries need, so that build and refit times include it."""
-        self.frames
+    def prepare(self, workers=1):
+        """Compute what queries need, so that build and refit times include it, on
+        ``workers`` threads."""
+        if "frames" not in self.__dict__:
+            self.frames = self._frames(workers)
 
     @property
     def sort_points(self):
@@ -173,7 +178,7 @@ class PointItems:
     def sort_points(self):
         return self.corners[0]
 
-    def prepare(self):
+    def prepare(self, workers=1):
         pass
 
     def holding_corners(self):

@@ -373,6 +373,33 @@ def test_queries_in_chunks_answer_every_point(structure_cls, workers, monkeypatc
     assert threading.active_count() == threads
 
 
+def test_builds_on_threads_give_the_same_structure(structure_cls, monkeypatch):
+    from closest_surface.kernels import triangles as triangle_kernels
+    from closest_surface.structures import covariance_tree, oriented_boxes
+    from closest_surface.tree import build
+
+    # Small chunks: every stage the threads share (levels, leaf frames, triangle
+    # tables, box fits) comes in many parts.
+    for module in (build, covariance_tree, oriented_boxes):
+        monkeypatch.setattr(module, "BUILD_CHUNK", 256)
+    monkeypatch.setattr(triangle_kernels, "_CHUNK", 256)
+    rng = np.random.default_rng(19)
+    vertices, triangles = random_mesh(rng, 1500, 3000)
+    one, two = structure_cls(vertices, triangles), structure_cls(vertices, triangles, workers=2)
+    for field in ("first_child", "child_count", "item_start", "item_count"):
+        np.testing.assert_array_equal(getattr(one.tree, field), getattr(two.tree, field))
+    np.testing.assert_array_equal(one._order, two._order)
+    np.testing.assert_array_equal(one._items.frames.table, two._items.frames.table)
+    assert pickle.dumps(one.bounds) == pickle.dumps(two.bounds)
+    assert "_workers" not in vars(two)  # nothing of the build's threads is kept
+    points = rng.normal(size=(3000, 3))
+    answer = two.closest_points(points)
+    np.testing.assert_array_equal(one.closest_points(points).distances, answer.distances)
+    assert_brute_force_distances(answer, points, vertices, triangles)
+    with pytest.raises(ValueError, match="workers must be a whole number >= 1"):
+        structure_cls(vertices, triangles, workers=0)
+
+
 def child_processes():
     """Pids of this process's children, from /proc."""
     own = os.getpid()
@@ -416,7 +443,7 @@ def test_worker_processes_give_identical_results(structure_cls, cloud, monkeypat
 
 
 def test_worker_processes_stop_on_cancel_and_report_failures(structure_cls, monkeypatch):
-    from closest_surface import processes
+    from closest_surface import parallel
     from closest_surface.structures import search_structure
     from closest_surface.tree.queries import QUERY_BLOCK
 
@@ -443,7 +470,7 @@ def test_worker_processes_stop_on_cancel_and_report_failures(structure_cls, monk
     assert child_processes() == []
     with pytest.raises(ValueError, match="parallel must be 'threads' or 'processes'; got 'fork'"):
         structure.closest_points(points, workers=2, parallel="fork")
-    monkeypatch.setattr(processes, "CAN_FORK", False)
+    monkeypatch.setattr(parallel, "CAN_FORK", False)
     with pytest.raises(ValueError, match="needs os.fork, which this platform lacks"):
         structure.closest_points(points, workers=2, parallel="processes")
 

@@ -596,9 +596,10 @@ def test_build_tree_calls_split_for_every_node_and_stops_at_max_depth():
 
     calls = []
 
-    def peel_one(values, seg, counts, depth):
+    def peel_one(values, seg, counts, depth, first):
         # Every node gives its first item to one child and the rest to the other: a
         # path as deep as there are items, unless max_depth stops it.
+        assert first == 0  # one chunk a level
         calls.append(len(counts))
         splits = counts > 1
         labels = np.ones(int(counts[splits].sum()), dtype=np.int64)
@@ -614,6 +615,44 @@ def test_build_tree_calls_split_for_every_node_and_stops_at_max_depth():
     leaves = np.flatnonzero(tree.child_count == 0)
     spans = sorted(zip(tree.item_start[leaves], tree.item_count[leaves]))
     assert spans == [(i, 1) for i in range(6)] + [(6, 34)]
+
+
+@pytest.mark.parametrize("workers", [1, 2, 3])
+def test_build_tree_on_threads_calls_split_once_per_node_and_builds_the_same_tree(workers, monkeypatch):
+    import threading
+
+    from closest_surface.tree import build
+
+    # Chunks of about 64 items: each level's nodes come in many calls, on the threads at once.
+    monkeypatch.setattr(build, "BUILD_CHUNK", 64)
+    calls, lock = [], threading.Lock()
+
+    def halve_by_value(values, seg, counts, depth, first):
+        with lock:
+            calls.append((depth, first, len(counts)))
+        splits = counts > 3
+        coords = values[1][np.repeat(splits, counts)]
+        owned = counts[splits]
+        middle = np.repeat(np.add.reduceat(coords, np.cumsum(owned) - owned) / owned, owned) if owned.size else coords
+        return coords > middle, 2, splits
+
+    values = np.random.default_rng(5).random(5000)
+    tree, order = run_steps(build.build_tree([values], halve_by_value, workers=workers))[1]
+    # The calls of each level cover its nodes once, consecutively from node 0.
+    for depth in range(tree.depth + 1):
+        level = sorted((first, count) for d, first, count in calls if d == depth)
+        assert [first for first, _ in level] == np.cumsum([0] + [count for _, count in level[:-1]]).tolist()
+        assert sum(count for _, count in level) == len(tree.level(depth))
+    assert len({first for d, first, _ in calls if d == tree.depth - 1}) > 1  # several chunks a level
+    # The tree a single thread builds, node for node, and its leaves hold values in order.
+    monkeypatch.setattr(build, "BUILD_CHUNK", 1 << 16)
+    one_tree, one_order = run_steps(build.build_tree([values], halve_by_value))[1]
+    np.testing.assert_array_equal(order, one_order)
+    for field in ("first_child", "child_count", "item_start", "item_count"):
+        np.testing.assert_array_equal(getattr(tree, field), getattr(one_tree, field))
+    leaves = np.flatnonzero(tree.child_count == 0)
+    assert sorted(order.tolist()) == list(range(len(values)))
+    assert all(tree.item_count[leaves] <= 3)
 
 
 # 9000 nodes of 8 groups: more (node, label) keys than 16 bits hold.

@@ -1,7 +1,8 @@
-"""Worker processes that share a structure by fork, for ``closest_points(parallel="processes")``.
+"""Work spread over threads (:func:`thread_map`) or forked processes (:func:`forked_map`).
 
-numpy releases the GIL only inside its array loops, so threads searching blocks of
-queries overlap only there; processes do not share a GIL. A forked child sees the
+numpy releases the GIL only inside its array loops, so threads overlap only there: they
+serve the builds' and searches' loops over long arrays. Processes do not share a GIL:
+``closest_points(parallel="processes")`` forks its workers. A forked child sees the
 structure and the query points as they are in the parent (the pages are shared until
 written, nothing is pickled or copied), writes its answers into anonymous shared
 memory made before the fork, counts its finished queries there for the parent's
@@ -13,8 +14,10 @@ speed-ups and the fork's cost.
 import mmap
 import os
 import signal
+import threading
 import time
 import traceback
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -24,6 +27,30 @@ CAN_FORK = hasattr(os, "fork")
 _MESSAGE_BYTES = 4096
 # How long the parent sleeps between looks at its children once its own share is done.
 _POLL_SECONDS = 0.001
+
+
+def thread_map(function, items, workers):
+    """``[function(item) for item in items]``, on ``workers`` threads when above 1 and
+    there are several items (in the calling thread when it is one of the pool's
+    itself: a task waiting for tasks of its own pool could wait for ever)."""
+    items = list(items)
+    if workers == 1 or len(items) < 2 or threading.current_thread().name.startswith(_THREAD_NAME):
+        return [function(item) for item in items]
+    return list(_pool(workers).map(function, items))
+
+
+# One pool per number of workers, made at first use and kept: a build maps over every
+# level's chunks, and starting threads each time cost more than small levels' work.
+_POOLS = {}
+_POOLS_LOCK = threading.Lock()
+_THREAD_NAME = "closest_surface_worker"
+
+
+def _pool(workers):
+    with _POOLS_LOCK:
+        if workers not in _POOLS:
+            _POOLS[workers] = ThreadPoolExecutor(workers, thread_name_prefix=_THREAD_NAME)
+        return _POOLS[workers]
 
 
 class SharedArrays:
