@@ -89,7 +89,8 @@ def build_tree(fields, split, max_depth=48, expected_depth=1, workers=1):
         yield min((depth + 1) / (expected_depth + 1), 0.99)
         moved, child_starts, child_sizes = zip(*divided)
         moved = np.concatenate(moved)
-        active = thread_map(lambda a: gather(a, moved), active, workers)
+        # (On threads only when long: dispatching small gathers costs more than they do.)
+        active = thread_map(lambda a: gather(a, moved), active, workers if len(moved) >= BUILD_CHUNK else 1)
         starts, counts = np.concatenate(child_starts), np.concatenate(child_sizes)
     return _flat_tree(levels), order
 
