@@ -191,7 +191,8 @@ def plot(results, path):
             else:
                 ys = [totals(row, key)[label] for row in results["levels"]]
                 name = label
-            ax.loglog(xs, ys, marker="o", label=name, linestyle="-" if label in OURS else "--")
+            ax.loglog(xs, ys, marker="o", label=name, linestyle="-" if label in OURS else "--",
+                      color=f"C{labels.index(label)}")  # one colour a contestant in every panel
         ax.set_title({"build": "build", "near": "build + 100k queries near the surface",
                       "spread": "build + 100k queries spread in the box"}[key])
         ax.set_xlabel("triangles")
