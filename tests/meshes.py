@@ -33,6 +33,13 @@ def random_mesh(rng, n_vertices=200, n_triangles=400):
     return vertices, triangles
 
 
+def mesh_or_cloud(seed, cloud, n_vertices, n_triangles, n_points):
+    """A random mesh (or its vertices as a cloud: triangles None) and query points."""
+    rng = np.random.default_rng(seed)
+    vertices, triangles = random_mesh(rng, n_vertices, n_triangles)
+    return rng, vertices, None if cloud else triangles, rng.normal(size=(n_points, 3)) * 1.5
+
+
 def sphere_mesh(n=24):
     """A UV sphere of unit radius (closed, with many queries' exact ties at poles)."""
     theta = np.linspace(0, np.pi, n)[1:-1]

@@ -66,6 +66,15 @@ def closest_on_mesh(points, vertices, triangles, chunk=200000):
     return out_p, out_d, out_i
 
 
+def assert_brute_force_distances(result, points, vertices, triangles):
+    """Distances to the mesh, or to the nearest cloud point when ``triangles`` is None."""
+    if triangles is None:
+        expected = np.linalg.norm(points[:, None] - vertices[None], axis=2).min(axis=1)
+    else:
+        expected = closest_on_mesh(points, vertices, triangles)[1]
+    np.testing.assert_allclose(result.distances, expected, rtol=1e-12, atol=1e-12)
+
+
 def _f(v):
     return [Fraction(float(x)) for x in v]
 

@@ -60,6 +60,7 @@ TESTS = {
     "core/measures/tables.py": ["tests/core/test_tables.py"],
     "core/validation.py": ["tests/core/test_validation.py", "tests/core/test_bounds.py", "tests/core/test_shapes.py"],
     "core/dask_arrays.py": ["tests/core/test_dask.py"],
+    "core/parallel.py": ["tests/core/test_parallel.py"],
     "core/tree/k_nearest.py": ["tests/core/test_k_closest.py"],
     "core/structures/transformed.py": ["tests/core/test_transformed.py"],
     "core/measures/frames.py": ["tests/core/test_frame_series.py"],

@@ -5,7 +5,6 @@ indices equal except at exact ties (where the oracle's distance to our triangle 
 equal its minimum).
 """
 
-import os
 import pickle
 
 import numpy as np
@@ -14,8 +13,9 @@ from hypothesis import given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 
 import closest_surface as core
-from meshes import STRUCTURES, random_mesh, run_steps, small_leaves, sphere_mesh
-from oracle import all_pairs, closest_on_mesh, closest_on_triangles, exact_closest_on_mesh, fraction_sqrt
+from meshes import STRUCTURES, mesh_or_cloud, random_mesh, run_steps, small_leaves, sphere_mesh
+from oracle import (all_pairs, assert_brute_force_distances, closest_on_mesh, closest_on_triangles, exact_closest_on_mesh,
+                    fraction_sqrt)
 
 REL = 1e-12
 
@@ -315,180 +315,6 @@ def test_normals_with_nothing_facing_find_nothing(structure_cls):
     result = structure.closest_points([[0.2, 0.2, 1.0], [0.2, 0.2, 1.0]], normals=[[0, 0, -1.0], [0, 0, 1.0]])
     assert result.indices.tolist() == [-1, 0]
     assert np.isinf(result.distances[0])
-
-
-def test_workers_give_identical_results(structure_cls):
-    from closest_surface.tree.queries import QUERY_BLOCK
-
-    rng = np.random.default_rng(15)
-    vertices, triangles = random_mesh(rng, 300, 500)
-    # Enough points for several of the (doubled) blocks the threads take, and a short last one.
-    points = rng.normal(size=(4 * QUERY_BLOCK + 123, 3))
-    structure = structure_cls(vertices, triangles)
-    one = structure.closest_points(points)
-    two = structure.closest_points(points, workers=2)
-    for field in ("distances", "indices", "points", "barycentric"):
-        np.testing.assert_array_equal(getattr(one, field), getattr(two, field))
-    # Each block's answers landed at its own points: against brute force, across blocks.
-    sample = rng.choice(len(points), 300, replace=False)
-    expected_points, distances, _ = closest_on_mesh(points[sample], vertices, triangles)
-    np.testing.assert_allclose(two.distances[sample], distances, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(two.points[sample], expected_points, rtol=0, atol=1e-9)
-    with pytest.raises(ValueError, match="workers must be a whole number >= 1"):
-        structure.closest_points(points[:3], workers=0)
-
-
-@pytest.mark.parametrize("workers", [1, 2])
-def test_queries_in_chunks_answer_every_point(structure_cls, workers, monkeypatch):
-    import threading
-
-    from closest_surface.structures import search_structure
-
-    # Chunks of 1000 points: three whole ones and a short one, each with its own order.
-    monkeypatch.setattr(search_structure, "SEARCH_CHUNK", 1000)
-    rng = np.random.default_rng(16)
-    vertices, triangles = random_mesh(rng, 200, 300)
-    points = rng.normal(size=(3500, 3)) * 1.5
-    limits = np.where(rng.random(len(points)) < 0.2, 0.05, np.inf)  # per point, some finding nothing
-    structure = structure_cls(vertices, triangles)
-    calls = []
-    result = structure.closest_points(points, max_distance=limits, progress=lambda done, total: calls.append((done, total)),
-                                      workers=workers)
-    expected_points, distances, _ = closest_on_mesh(points, vertices, triangles)
-    within = distances <= limits
-    np.testing.assert_allclose(result.distances[within], distances[within], rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(result.points[within], expected_points[within], rtol=0, atol=1e-9)
-    assert np.isinf(result.distances[~within]).all() and (result.indices[~within] == -1).all() and (~within).any()
-    done = [d for d, _ in calls]
-    assert done == sorted(done) and done[-1] == len(points) and {t for _, t in calls} == {len(points)}
-    # A progress that raises in the second chunk stops the search there, its threads with it.
-    threads = threading.active_count()
-
-    def cancel(done, total):
-        if done > 1000:
-            raise KeyboardInterrupt
-
-    with pytest.raises(KeyboardInterrupt):
-        structure.closest_points(points, progress=cancel, workers=workers)
-    assert threading.active_count() == threads
-
-
-def test_builds_on_threads_give_the_same_structure(structure_cls, monkeypatch):
-    from closest_surface.kernels import triangles as triangle_kernels
-    from closest_surface.structures import covariance_tree, oriented_boxes
-    from closest_surface.tree import build
-
-    # Small chunks: every stage the threads share (levels, leaf frames, triangle
-    # tables, box fits) comes in many parts.
-    for module in (build, covariance_tree, oriented_boxes):
-        monkeypatch.setattr(module, "BUILD_CHUNK", 256)
-    monkeypatch.setattr(triangle_kernels, "_CHUNK", 256)
-    rng = np.random.default_rng(19)
-    vertices, triangles = random_mesh(rng, 1500, 3000)
-    one, two = structure_cls(vertices, triangles), structure_cls(vertices, triangles, workers=2)
-    for field in ("first_child", "child_count", "item_start", "item_count"):
-        np.testing.assert_array_equal(getattr(one.tree, field), getattr(two.tree, field))
-    np.testing.assert_array_equal(one._order, two._order)
-    np.testing.assert_array_equal(one._items.frames.table, two._items.frames.table)
-    assert pickle.dumps(one.bounds) == pickle.dumps(two.bounds)
-    assert "_workers" not in vars(two)  # nothing of the build's threads is kept
-    points = rng.normal(size=(3000, 3))
-    answer = two.closest_points(points)
-    np.testing.assert_array_equal(one.closest_points(points).distances, answer.distances)
-    assert_brute_force_distances(answer, points, vertices, triangles)
-    with pytest.raises(ValueError, match="workers must be a whole number >= 1"):
-        structure_cls(vertices, triangles, workers=0)
-
-
-def child_processes():
-    """Pids of this process's children, from /proc."""
-    own = os.getpid()
-    children = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                stat = open(f"/proc/{entry}/stat").read()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == own:
-                children.append(int(entry))
-    return children
-
-
-@pytest.mark.parametrize("cloud", [False, True], ids=["mesh", "cloud"])
-def test_worker_processes_give_identical_results(structure_cls, cloud, monkeypatch):
-    from closest_surface.structures import search_structure
-    from closest_surface.tree.queries import QUERY_BLOCK
-
-    rng, vertices, triangles, points = mesh_or_cloud(17, cloud, 300, 500, 3 * QUERY_BLOCK + 77)
-    structure = structure_cls(vertices, triangles)
-    limits = np.where(rng.random(len(points)) < 0.2, 0.05, np.inf)
-    normals = None if cloud else rng.normal(size=points.shape)
-    one = structure.closest_points(points, max_distance=limits, normals=normals)
-    calls = []
-    forked = structure.closest_points(points, max_distance=limits, normals=normals, workers=3, parallel="processes",
-                                      progress=lambda done, total: calls.append(done))
-    for field in ("distances", "indices", "points", "barycentric"):
-        np.testing.assert_array_equal(getattr(one, field), getattr(forked, field))
-    assert calls == sorted(calls) and calls[-1] == len(points)
-    sample = rng.choice(len(points), 200, replace=False)
-    assert_brute_force_distances(structure.closest_points(points[sample], workers=2, parallel="processes"),
-                                 points[sample], vertices, triangles)
-    # Over several chunks, the children's answers land at their own rows.
-    monkeypatch.setattr(search_structure, "SEARCH_CHUNK", 5000)
-    chunked = structure.closest_points(points, max_distance=limits, normals=normals, workers=2, parallel="processes")
-    np.testing.assert_array_equal(one.distances, chunked.distances)
-    np.testing.assert_array_equal(one.indices, chunked.indices)
-    assert child_processes() == []
-
-
-def test_worker_processes_stop_on_cancel_and_report_failures(structure_cls, monkeypatch):
-    from closest_surface import parallel
-    from closest_surface.structures import search_structure
-    from closest_surface.tree.queries import QUERY_BLOCK
-
-    rng, vertices, triangles, points = mesh_or_cloud(18, False, 300, 500, 4 * QUERY_BLOCK)
-    structure = structure_cls(vertices, triangles)
-
-    def cancel(done, total):
-        raise KeyboardInterrupt
-
-    with pytest.raises(KeyboardInterrupt):
-        structure.closest_points(points, progress=cancel, workers=2, parallel="processes")
-    assert child_processes() == []
-    parent = os.getpid()
-    answer = search_structure.SearchStructure._answer_block
-
-    def failing_in_children(self, *args, **kwargs):
-        if os.getpid() != parent:
-            raise MemoryError("a child ran out of memory")
-        return answer(self, *args, **kwargs)
-
-    monkeypatch.setattr(search_structure.SearchStructure, "_answer_block", failing_in_children)
-    with pytest.raises(RuntimeError, match="worker process failed(.|\n)*MemoryError: a child ran out of memory"):
-        structure.closest_points(points, workers=2, parallel="processes")
-    assert child_processes() == []
-    with pytest.raises(ValueError, match="parallel must be 'threads' or 'processes'; got 'fork'"):
-        structure.closest_points(points, workers=2, parallel="fork")
-    monkeypatch.setattr(parallel, "CAN_FORK", False)
-    with pytest.raises(ValueError, match="needs os.fork, which this platform lacks"):
-        structure.closest_points(points, workers=2, parallel="processes")
-
-
-def mesh_or_cloud(seed, cloud, n_vertices, n_triangles, n_points):
-    """A random mesh (or its vertices as a cloud: triangles None) and query points."""
-    rng = np.random.default_rng(seed)
-    vertices, triangles = random_mesh(rng, n_vertices, n_triangles)
-    return rng, vertices, None if cloud else triangles, rng.normal(size=(n_points, 3)) * 1.5
-
-
-def assert_brute_force_distances(result, points, vertices, triangles):
-    """Distances to the mesh, or to the nearest cloud point when ``triangles`` is None."""
-    if triangles is None:
-        expected = np.linalg.norm(points[:, None] - vertices[None], axis=2).min(axis=1)
-    else:
-        expected = closest_on_mesh(points, vertices, triangles)[1]
-    np.testing.assert_allclose(result.distances, expected, rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("cloud", [False, True], ids=["mesh", "cloud"])

@@ -617,44 +617,6 @@ def test_build_tree_calls_split_for_every_node_and_stops_at_max_depth():
     assert spans == [(i, 1) for i in range(6)] + [(6, 34)]
 
 
-@pytest.mark.parametrize("workers", [1, 2, 3])
-def test_build_tree_on_threads_calls_split_once_per_node_and_builds_the_same_tree(workers, monkeypatch):
-    import threading
-
-    from closest_surface.tree import build
-
-    # Chunks of about 64 items: each level's nodes come in many calls, on the threads at once.
-    monkeypatch.setattr(build, "BUILD_CHUNK", 64)
-    calls, lock = [], threading.Lock()
-
-    def halve_by_value(values, seg, counts, depth, first):
-        with lock:
-            calls.append((depth, first, len(counts)))
-        splits = counts > 3
-        coords = values[1][np.repeat(splits, counts)]
-        owned = counts[splits]
-        middle = np.repeat(np.add.reduceat(coords, np.cumsum(owned) - owned) / owned, owned) if owned.size else coords
-        return coords > middle, 2, splits
-
-    values = np.random.default_rng(5).random(5000)
-    tree, order = run_steps(build.build_tree([values], halve_by_value, workers=workers))[1]
-    # The calls of each level cover its nodes once, consecutively from node 0.
-    for depth in range(tree.depth + 1):
-        level = sorted((first, count) for d, first, count in calls if d == depth)
-        assert [first for first, _ in level] == np.cumsum([0] + [count for _, count in level[:-1]]).tolist()
-        assert sum(count for _, count in level) == len(tree.level(depth))
-    assert len({first for d, first, _ in calls if d == tree.depth - 1}) > 1  # several chunks a level
-    # The tree a single thread builds, node for node, and its leaves hold values in order.
-    monkeypatch.setattr(build, "BUILD_CHUNK", 1 << 16)
-    one_tree, one_order = run_steps(build.build_tree([values], halve_by_value))[1]
-    np.testing.assert_array_equal(order, one_order)
-    for field in ("first_child", "child_count", "item_start", "item_count"):
-        np.testing.assert_array_equal(getattr(tree, field), getattr(one_tree, field))
-    leaves = np.flatnonzero(tree.child_count == 0)
-    assert sorted(order.tolist()) == list(range(len(values)))
-    assert all(tree.item_count[leaves] <= 3)
-
-
 # 9000 nodes of 8 groups: more (node, label) keys than 16 bits hold.
 @pytest.mark.parametrize("n_groups, as_bool, nodes", [(2, False, 200), (2, True, 200), (3, False, 200), (8, False, 200),
                                                       (8, False, 9000)])
