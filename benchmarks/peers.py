@@ -29,7 +29,6 @@ Usage: python benchmarks/peers.py --meshes DIR [--levels 1 3 5] [--repeat 3]
 """
 
 import argparse
-import json
 import platform
 import sys
 from importlib import metadata
@@ -43,7 +42,7 @@ import core_package  # noqa: E402
 
 core_package.use_source_unless_installed()
 import closest_surface  # noqa: E402
-from timing import taking_turns  # noqa: E402
+from timing import finish_plot, taking_turns, write_results  # noqa: E402
 
 PEERS = ("Open3D", "libigl", "fcpw")
 # Ours: (workers, parallel) of closest_points, and the build each counts (the build's
@@ -195,12 +194,8 @@ def plot(results, path):
                       color=f"C{labels.index(label)}")  # one colour a contestant in every panel
         ax.set_title({"build": "build", "near": "build + 100k queries near the surface",
                       "spread": "build + 100k queries spread in the box"}[key])
-        ax.set_xlabel("triangles")
         ax.set_ylabel("seconds")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    finish_plot(fig, axes, "triangles", path)
 
 
 def available_peers():
@@ -236,10 +231,7 @@ def main():
             results["levels"].append(level_row(dict(mesh), args.repeat, peers))
         print(f"  {path.name} done", file=sys.stderr)
     print_table(results)
-    args.output.mkdir(parents=True, exist_ok=True)
-    (args.output / "peers.json").write_text(json.dumps(results, indent=2))
-    plot(results, args.output / "peers.png")
-    print(f"wrote {args.output / 'peers.json'} and {args.output / 'peers.png'}")
+    write_results(args.output, "peers", results, plot, results)
 
 
 if __name__ == "__main__":

@@ -35,7 +35,7 @@ import core_package  # noqa: E402
 
 core_package.use_source_unless_installed()
 import closest_surface  # noqa: E402
-from timing import best_of, query_sets, taking_turns  # noqa: E402
+from timing import best_of, finish_plot, query_sets, taking_turns, write_results  # noqa: E402
 
 COUNTS = (1_000, 10_000, 100_000, 1_000_000, 10_000_000)
 # The bytes of a ClosestPoints answer per point: points, barycentric (3 float64 each),
@@ -110,12 +110,7 @@ def plot(rows, path):
     axes[0].set_ylabel("microseconds")
     axes[1].set_title("memory above the points and the structure")
     axes[1].set_ylabel("MB")
-    for ax in axes:
-        ax.set_xlabel("queries")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    finish_plot(fig, axes, "queries", path)
 
 
 def main():
@@ -165,10 +160,7 @@ def main():
     results = {"machine": platform.platform(), "numpy": np.__version__, "workers": args.workers, "cores": cores,
                "structure": closest_surface.DEFAULT_STRUCTURE.__name__, "rows": rows, "threads": threads,
                "serial_fraction": fractions}
-    args.output.mkdir(parents=True, exist_ok=True)
-    (args.output / "scale.json").write_text(json.dumps(results, indent=2))
-    plot(rows, args.output / "scale.png")
-    print(f"wrote {args.output / 'scale.json'} and {args.output / 'scale.png'}")
+    write_results(args.output, "scale", results, plot, rows)
 
 
 if __name__ == "__main__":

@@ -1,10 +1,12 @@
-"""Timing shared by the benchmarks, without Blender: the query sets and runs taking turns.
+"""Timing shared by the benchmarks, without Blender: the query sets, runs taking turns
+and the plots' common finish.
 
 The benchmarks in Blender's wheel (``run.py``) and in the numpy-2 environment
 (``peers.py``, ``scale.py``) time alike and ask the same questions.
 """
 
 import gc
+import json
 import time
 
 import numpy as np
@@ -66,3 +68,21 @@ def taking_turns(repeat, functions, prepare=None):
                 times[name].append(time.perf_counter() - start)
         names = names[1:] + names[:1]
     return {name: (min(times[name]), results[name]) for name in functions}
+
+
+def finish_plot(fig, axes, xlabel, path):
+    """Label, grid and legend every axis of ``fig`` alike and save it to ``path``."""
+    for ax in axes:
+        ax.set_xlabel(xlabel)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def write_results(folder, stem, results, plot, plotted):
+    """``results`` as ``folder/stem.json`` and ``plot(plotted, folder/stem.png)``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / f"{stem}.json").write_text(json.dumps(results, indent=2))
+    plot(plotted, folder / f"{stem}.png")
+    print(f"wrote {folder / (stem + '.json')} and {folder / (stem + '.png')}")
