@@ -365,13 +365,15 @@ def target_surface_steps(context, objects, structure, options, element, role="ta
     when the cache is up to date) and returns the surfaces, so that a tool answers Esc
     while a large tree is built; ``progress(done, total)`` follows the builds and
     ``role`` names the objects in messages. ``animated`` follows a changed surface as
-    over frames, for ``signed`` distances if asked (see :meth:`TargetSurface.follow`)."""
+    over frames, for ``signed`` distances if asked (see :meth:`TargetSurface.follow`).
+    Builds run on the scene's Threads, as the searches do."""
     depsgraph = context.evaluated_depsgraph_get()
+    workers = context.scene.closest_surface.threads
     surfaces = []
     for number, obj in enumerate(objects):
         part = None if progress is None else progress_part(progress, number, len(objects))
         surfaces.append((yield from _target_surface_steps(obj, depsgraph, structure, options, element, role, part,
-                                                          animated, signed)))
+                                                          animated, signed, workers)))
     return surfaces
 
 
@@ -538,7 +540,7 @@ def check_positions(owner, world):
         raise UserError(f"{owner} has vertices beyond +-{core.COORDINATE_LIMIT:g} in world space: scale it down")
 
 
-def _target_surface_steps(obj, depsgraph, structure_name, options, element, role, progress, animated, signed):
+def _target_surface_steps(obj, depsgraph, structure_name, options, element, role, progress, animated, signed, workers):
     """The cached :class:`TargetSurface` of ``obj``'s ``element``, rebuilt when anything
     changed (refitted or moved as :meth:`TargetSurface.follow` can): a generator that
     yields after each stage of a build (see :func:`target_surface_steps`)."""
@@ -580,7 +582,7 @@ def _target_surface_steps(obj, depsgraph, structure_name, options, element, role
     for name in [name for name in _cache if name not in existing]:
         del _cache[name]
     structure, seconds = yield from _timed_steps(
-        core.STRUCTURES[structure_name].build_in_steps(vertices, triangles, **options), progress)
+        core.STRUCTURES[structure_name].build_in_steps(vertices, triangles, workers=workers, **options), progress)
     surface = TargetSurface(obj, element, vertices, triangles, corner_normals, placement, structure, seconds)
     _cache[obj.name_full] = (key, surface)
     return surface

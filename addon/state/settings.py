@@ -61,7 +61,7 @@ class ClosestSurfaceSettings(bpy.types.PropertyGroup):
     )
     threads: IntProperty(
         name="Threads", default=1, min=1, max=64,
-        description="Threads searching blocks of points at once (2 gave 1.2-1.7x on 2 cores)",
+        description="Threads building the tree and searching blocks of points at once (on 2 cores 2 gave 1.5-1.7x searching, and up to 1.3x building from 250k triangles up)",
     )
     leaf_size: IntProperty(
         name="Leaf Size", default=8, min=1, max=256,

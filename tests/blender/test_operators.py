@@ -31,6 +31,29 @@ def test_the_leaf_size_reaches_the_structure_built(bpy, scene, structure, option
             assert built.options[option] == (leaf_size or 5)
 
 
+def test_the_scene_threads_build_the_same_tree(bpy, scene, monkeypatch):
+    add_target(bpy)
+    surface = sys.modules[blender_env.MODULE].addon.scene.surface
+    core = sys.modules[blender_env.MODULE].core
+    asked = []
+    build_in_steps = core.CovarianceTree.build_in_steps.__func__
+
+    def recording(cls, vertices, triangles=None, **options):
+        asked.append(options.get("workers"))
+        return build_in_steps(cls, vertices, triangles, **options)
+
+    monkeypatch.setattr(core.CovarianceTree, "build_in_steps", classmethod(recording))
+    bpy.context.scene.closest_surface.threads = 2
+    assert bpy.ops.closest_surface.build_tree(target="Target") == {'FINISHED'}
+    assert asked == [2]
+    built = surface.cached_surface("Target").structure
+    one = core.CovarianceTree(built.vertices, built.triangles)  # the same input, one thread
+    for field in ("first_child", "child_count", "item_start", "item_count"):
+        np.testing.assert_array_equal(getattr(built.tree, field), getattr(one.tree, field))
+    points = np.random.default_rng(3).normal(size=(500, 3))
+    np.testing.assert_array_equal(built.closest_points(points).distances, one.closest_points(points).distances)
+
+
 def test_turning_a_matrix_to_a_normal_keeps_it_where_either_direction_is_undefined(bpy):
     from mathutils import Matrix, Vector
 
