@@ -41,16 +41,18 @@ def thread_map(function, items, workers):
 
 # One pool per number of workers, made at first use and kept: a build maps over every
 # level's chunks, and starting threads each time cost more than small levels' work.
+# Keyed by process too: a forked child has the parent's pools but none of their threads.
 _POOLS = {}
 _POOLS_LOCK = threading.Lock()
 _THREAD_NAME = "closest_surface_worker"
 
 
 def _pool(workers):
+    key = (os.getpid(), workers)
     with _POOLS_LOCK:
-        if workers not in _POOLS:
-            _POOLS[workers] = ThreadPoolExecutor(workers, thread_name_prefix=_THREAD_NAME)
-        return _POOLS[workers]
+        if key not in _POOLS:
+            _POOLS[key] = ThreadPoolExecutor(workers, thread_name_prefix=_THREAD_NAME)
+        return _POOLS[key]
 
 
 class SharedArrays:

@@ -4,6 +4,7 @@ no thread or process behind."""
 
 import os
 import pickle
+import signal
 
 import numpy as np
 import pytest
@@ -231,3 +232,19 @@ def test_thread_map_keeps_order_raises_and_runs_nested_calls_inline():
     with pytest.raises(ZeroDivisionError, match="item 3"):
         thread_map(fail, range(6), 2)
     assert thread_map(fail, [1], 4) == [1] and thread_map(fail, [], 4) == []
+
+
+def test_thread_map_in_a_forked_child_starts_threads_of_its_own():
+    from closest_surface.parallel import SharedArrays, forked_map, thread_map
+
+    thread_map(abs, range(-4, 4), 2)  # the parent's pool of two, with its threads
+    shared = SharedArrays({"sums": ((2,), np.int64)})
+
+    def task(k):
+        signal.alarm(30)  # a child waiting for ever on the parent's pool dies of it: the call fails
+        shared.arrays["sums"][k] = sum(thread_map(abs, range(-4, 4), 2))
+        signal.alarm(0)
+        return 1
+
+    assert sum(forked_map(task, [0, 1], 2)) == 2
+    assert shared.arrays["sums"].tolist() == [16, 16]
