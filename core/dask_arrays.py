@@ -42,8 +42,9 @@ def closest_points(structure, points, max_distance=None, normals=None, workers=1
         raise TypeError("normals filter triangles by facing; a point cloud has none: leave normals=None")
     points = _points(points)
     per_point = {"max_distance": max_distance, "normals": normals}
-    return _answers(structure, _map(structure, "closest_points", points, per_point, {"workers": workers, "parallel": parallel},
-                                    _packed, (_columns(structure),)))
+    options = {"workers": workers, "parallel": parallel}
+    return _answers(structure, _map(structure, "closest_points", points, per_point, options, _packed,
+                                    (_columns(structure),)))
 
 
 def signed_distances(structure, points, method="pseudonormal", max_distance=None):

@@ -61,7 +61,8 @@ class ClosestSurfaceSettings(bpy.types.PropertyGroup):
     )
     threads: IntProperty(
         name="Threads", default=1, min=1, max=64,
-        description="Threads building the tree and searching blocks of points at once (on 2 cores 2 gave 1.5-1.7x searching, and up to 1.3x building from 250k triangles up)",
+        description="Threads building the tree and searching blocks of points at once (on 2 cores, 2 searched "
+                    "1.5-1.7x as fast, and built up to 1.3x as fast from 250k triangles up)",
     )
     leaf_size: IntProperty(
         name="Leaf Size", default=8, min=1, max=256,

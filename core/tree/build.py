@@ -80,7 +80,8 @@ def build_tree(fields, split, max_depth=48, expected_depth=1, workers=1):
                                                               starts[first:last][splits])
             child_counts[first + np.flatnonzero(splits)] = groups
             # Index arrays composed, one take per field and level: no masked copies.
-            return lo + (perm if splits.all() else gather(np.flatnonzero(np.repeat(splits, c_counts)), perm)), group_starts, group_sizes
+            moved = lo + (perm if splits.all() else gather(np.flatnonzero(np.repeat(splits, c_counts)), perm))
+            return moved, group_starts, group_sizes
 
         divided = [part for part in thread_map(divide, segment_chunks(counts, BUILD_CHUNK), workers) if part is not None]
         levels.append((starts, counts, child_counts))
