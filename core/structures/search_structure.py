@@ -41,6 +41,11 @@ class SearchStructure:
         Vertex positions (any real dtype; float32 input is widened to float64).
     triangles : array_like, shape (m, 3), optional
         Vertex indices of each triangle. ``None`` searches the points ``vertices``.
+    workers : int, default 1
+        Threads the build may use (each level's chunks of nodes, the leaves' frames,
+        the triangle tables, the box fits; 1.2-1.3 times as fast with 2 from 250k
+        triangles up, the same structure whatever the number). Not kept: queries take
+        their own ``workers``.
     **options
         Structure-specific build options (see each structure).
 
@@ -345,7 +350,7 @@ class SearchStructure:
             chunk, chunk_pairs = _answers_in({name: a[part] for name, a in _answer_arrays(result, pairs).items()})
             with closing(self._search_chunk(chunk, chunk_pairs, points[part], limit_sq[part],
                                             None if normals is None else normals[part], workers, parallel)) as counts:
-                for count in counts:  # (a progress that raises closes the threads' pool)
+                for count in counts:  # (a progress that raises stops the chunk's threads or processes)
                     done += count
                     if progress is not None:
                         progress(done, n)
