@@ -102,7 +102,8 @@ def test_builds_on_threads_give_the_same_structure(structure_cls, monkeypatch):
 
 
 def child_processes():
-    """Pids of this process's children, from /proc."""
+    """Pids of this process's children, from /proc (other tests' may live on: dask's
+    LocalCluster leaves multiprocessing's resource tracker, so compare with before)."""
     own = os.getpid()
     children = []
     for entry in os.listdir("/proc"):
@@ -121,6 +122,7 @@ def test_worker_processes_give_identical_results(structure_cls, cloud, monkeypat
     from closest_surface.structures import search_structure
     from closest_surface.tree.queries import QUERY_BLOCK
 
+    before = set(child_processes())
     rng, vertices, triangles, points = mesh_or_cloud(17, cloud, 300, 500, 3 * QUERY_BLOCK + 77)
     structure = structure_cls(vertices, triangles)
     limits = np.where(rng.random(len(points)) < 0.2, 0.05, np.inf)
@@ -140,7 +142,7 @@ def test_worker_processes_give_identical_results(structure_cls, cloud, monkeypat
     chunked = structure.closest_points(points, max_distance=limits, normals=normals, workers=2, parallel="processes")
     np.testing.assert_array_equal(one.distances, chunked.distances)
     np.testing.assert_array_equal(one.indices, chunked.indices)
-    assert child_processes() == []
+    assert set(child_processes()) <= before
 
 
 def test_worker_processes_stop_on_cancel_and_report_failures(structure_cls, monkeypatch):
@@ -148,6 +150,7 @@ def test_worker_processes_stop_on_cancel_and_report_failures(structure_cls, monk
     from closest_surface.structures import search_structure
     from closest_surface.tree.queries import QUERY_BLOCK
 
+    before = set(child_processes())
     rng, vertices, triangles, points = mesh_or_cloud(18, False, 300, 500, 4 * QUERY_BLOCK)
     structure = structure_cls(vertices, triangles)
 
@@ -156,7 +159,7 @@ def test_worker_processes_stop_on_cancel_and_report_failures(structure_cls, monk
 
     with pytest.raises(KeyboardInterrupt):
         structure.closest_points(points, progress=cancel, workers=2, parallel="processes")
-    assert child_processes() == []
+    assert set(child_processes()) <= before
     parent = os.getpid()
     answer = search_structure.SearchStructure._answer_block
 
@@ -168,7 +171,7 @@ def test_worker_processes_stop_on_cancel_and_report_failures(structure_cls, monk
     monkeypatch.setattr(search_structure.SearchStructure, "_answer_block", failing_in_children)
     with pytest.raises(RuntimeError, match="worker process failed(.|\n)*MemoryError: a child ran out of memory"):
         structure.closest_points(points, workers=2, parallel="processes")
-    assert child_processes() == []
+    assert set(child_processes()) <= before
     with pytest.raises(ValueError, match="parallel must be 'threads' or 'processes'; got 'fork'"):
         structure.closest_points(points, workers=2, parallel="fork")
     monkeypatch.setattr(parallel, "CAN_FORK", False)
