@@ -15,7 +15,9 @@ if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
   apt-get update -qq
   DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $missing >/dev/null
 else
-  echo "Missing Debian packages for headless drawing:$missing" >&2
+  echo "Missing Debian packages:$missing" >&2
   echo "Install them with: sudo apt-get install$missing" >&2
-  echo "(without them the drawing and report tests and the demo pictures cannot run)" >&2
+  if [ -z "$*" ]; then
+    echo "(without them the drawing and report tests and the demo pictures cannot run)" >&2
+  fi
 fi
