@@ -90,7 +90,7 @@ class SearchStructure:
         yield from structure._construct(vertices, triangles, options, workers)
         return structure
 
-    # Threads the build at hand may use (see ``_construct``); none is kept with a structure.
+    # Threads the build or refit at hand may use; none is kept with a structure.
     _workers = 1
 
     def _construct(self, vertices, triangles, options, workers=1):
@@ -594,7 +594,8 @@ class SearchStructure:
         return SearchedTree(self.tree, self._items, self._order, self._lower_bound, self._extent,
                             self._seed_side, self._anchors)
 
-    def refit(self, vertices: ArrayLike, triangles: Optional[ArrayLike] = None, tight: bool = False) -> None:
+    def refit(self, vertices: ArrayLike, triangles: Optional[ArrayLike] = None, tight: bool = False,
+              workers: int = 1) -> None:
         """Move the vertices (same count) and update the bounds.
 
         The tree keeps its topology and node frames; only the bounds are refitted, so
@@ -619,12 +620,15 @@ class SearchStructure:
             the queries after it 8-28% slower (62k-1M triangles): when more
             than some 10k (62k triangles) to 100k (248k) queries follow a refit,
             ``tight=True`` pays for itself.
+        workers : int, default 1
+            Threads the refit may use (the triangle tables and the box fits, as a
+            build's); the same bounds whatever the number.
         """
-        for _ in self.refit_in_steps(vertices, triangles, tight):
+        for _ in self.refit_in_steps(vertices, triangles, tight, workers):
             pass
 
     def refit_in_steps(self, vertices: ArrayLike, triangles: Optional[ArrayLike] = None,
-                       tight: bool = False) -> Generator[float, None, None]:
+                       tight: bool = False, workers: int = 1) -> Generator[float, None, None]:
         """:meth:`refit` a stage at a time (see :meth:`build_in_steps`): a generator that
         yields the estimated fraction done after the triangles' tables are made (at
         1M triangles the bounds' fit after them took about 0.3 s). The input is checked
@@ -632,6 +636,7 @@ class SearchStructure:
         structure half-way, so that its searches raise until it is refitted again."""
         if not isinstance(tight, (bool, np.bool_)):
             raise TypeError(f"tight must be True or False; got {tight!r}")
+        check_count("workers", workers)
         vertices = _own(check_range("vertices", as_points("vertices", vertices, allow_empty=False)), vertices)
         if len(vertices) != self.vertex_count:
             raise ValueError(
@@ -662,7 +667,11 @@ class SearchStructure:
         else:
             self._items = self._make_items(local, self._order)
         self._vertices = vertices
-        yield from self._prepare_items(refit=not tight)
+        self._workers = workers
+        try:
+            yield from self._prepare_items(refit=not tight)
+        finally:
+            del self._workers
         self._refit_done = True
 
     def _check_complete(self):

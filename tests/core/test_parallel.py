@@ -99,6 +99,17 @@ def test_builds_on_threads_give_the_same_structure(structure_cls, monkeypatch):
     assert_brute_force_distances(answer, points, vertices, triangles)
     with pytest.raises(ValueError, match="workers must be a whole number >= 1"):
         structure_cls(vertices, triangles, workers=0)
+    # Refits on threads too: the same bounds, loose and tight, and answers on the moved mesh.
+    moved = vertices + rng.normal(scale=0.02, size=vertices.shape)
+    for tight in (False, True):
+        one.refit(moved, tight=tight)
+        two.refit(moved, tight=tight, workers=2)
+        assert pickle.dumps(one.bounds) == pickle.dumps(two.bounds)
+        np.testing.assert_array_equal(one._items.frames.table, two._items.frames.table)
+        assert "_workers" not in vars(two)
+    assert_brute_force_distances(two.closest_points(points), points, moved, triangles)
+    with pytest.raises(ValueError, match="workers must be a whole number >= 1"):
+        two.refit(moved, workers=0)
 
 
 def child_processes():
